@@ -1,0 +1,1 @@
+"""Bone collision detection from the slope ratio of the force curve."""

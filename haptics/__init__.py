@@ -1,0 +1,1 @@
+"""The master side: force-feedback devices, force rendering and haptic cues."""

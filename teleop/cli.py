@@ -1,0 +1,81 @@
+"""The ``fracture-teleop`` command line.
+
+Each subcommand lives in its own module that exposes
+
+- ``HELP``: one line for the command list,
+- ``add_arguments(parser)``: declares its options (import nothing heavy at
+  module level: ``fracture-teleop --help`` must start in well under a second),
+- ``run(args) -> int``: does the work, importing what it needs.
+
+Register a subcommand by adding one line to :data:`COMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from teleop import __version__
+from teleop.errors import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, UserError
+
+PROG = "fracture-teleop"
+
+#: subcommand name -> module implementing HELP / add_arguments / run
+COMMANDS: dict[str, str] = {
+}
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is a single line on stderr (exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(
+        prog=PROG,
+        description="Teleoperated fracture reduction with slope-ratio bone collision detection.",
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
+    sub.required = True
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(cmd)
+        cmd.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except UserError as exc:
+        print(f"{PROG} {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # e.g. `fracture-teleop detect … | head`: not an error of ours.
+        return 0
+    except Exception as exc:  # a bug: still one line, unless the engineer asks for more
+        if os.environ.get("FRACTURE_TELEOP_DEBUG"):
+            raise
+        print(
+            f"{PROG} {args.command}: internal error: {type(exc).__name__}: {exc} "
+            "(set FRACTURE_TELEOP_DEBUG=1 for a traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
