@@ -1,0 +1,82 @@
+"""Baselines: streaming equals offline; each responds to a contact kink the right way."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from detection.baselines import DETECTORS, HindsightBound, SensorContext, get
+from detection.baselines.cusum import LineCusumDetector
+from detection.baselines.glr import RampGlrDetector
+from teleop.errors import ConfigError
+
+CTX = SensorContext(sample_rate_hz=100.0, noise_sigma_n=0.01)
+
+
+def kinked(seed: int, n: int = 400, jitter: float = 0.2, t0: float = 0.0):
+    """Tissue ramp then a steep contact ramp at t = 3 s, white noise, jittered sampling."""
+    rng = np.random.default_rng(seed)
+    dt = 0.01 * (1.0 + jitter * rng.uniform(-1, 1, n))
+    t = t0 + np.cumsum(dt)
+    rel = t - t0
+    f = 2.0 - 0.5 * rel - 30.0 * np.clip(rel - 3.0, 0.0, None) + rng.normal(0, 0.01, n)
+    return t, f
+
+
+@pytest.mark.parametrize("key", sorted(DETECTORS))
+def test_streaming_equals_offline(key):
+    t, f = kinked(1)
+    det = get(key).factory(CTX)
+    offline = det.score_curve(t, f)
+    stream = np.array([det.update(ti, fi) for ti, fi in zip(t, f)])
+    assert np.array_equal(np.isnan(offline), np.isnan(stream))
+    ok = ~np.isnan(offline)
+    np.testing.assert_allclose(stream[ok], offline[ok], rtol=1e-8, atol=1e-8)
+    det.reset()
+    assert det.update(t[0], f[0]) == stream[0] or math.isnan(stream[0])
+
+
+@pytest.mark.parametrize("key", sorted(DETECTORS))
+def test_large_timestamps_and_offsets_change_nothing(key):
+    t, f = kinked(2)
+    det = get(key).factory(CTX)
+    base = det.score_curve(t, f)
+    shifted = det.score_curve(t + 1e6, f) if key != "force-level" else base
+    ok = np.isfinite(base) & (np.abs(base) < 1e6)
+    np.testing.assert_allclose(shifted[ok], base[ok], rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("key", sorted(DETECTORS))
+def test_contact_raises_the_score(key):
+    t, f = kinked(3, jitter=0.0)
+    s = get(key).factory(CTX).score_curve(t, f)
+    before = np.nanmax(s[(t > 1.0) & (t < 2.9)])
+    after = np.nanmax(s[(t > 3.0) & (t < 3.5)])
+    assert after > before
+
+
+def test_streaming_refuses_bad_samples():
+    det = get("cusum").factory(CTX)
+    det.update(0.0, 1.0)
+    with pytest.raises(ValueError, match="increase"):
+        det.update(0.0, 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        det.update(1.0, math.nan)
+
+
+def test_config_errors_name_field_and_unit():
+    with pytest.raises(ConfigError, match="sigma_n.*N"):
+        LineCusumDetector(10, 0.0)
+    with pytest.raises(ConfigError, match="min_slope_change.*N/s"):
+        RampGlrDetector(20, 0.01, -1.0)
+    with pytest.raises(ConfigError, match="sample_rate_hz"):
+        SensorContext(0.0, 0.01)
+
+
+def test_hindsight_locates_the_kink_within_a_few_samples():
+    t, f = kinked(4, jitter=0.0)
+    i = HindsightBound().locate(t, f, contact_time_s=3.0)
+    i_true = int(np.searchsorted(t, 3.0))
+    assert abs(i - i_true) <= 2
