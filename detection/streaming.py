@@ -1,0 +1,340 @@
+"""Streaming slope-ratio detector: one force sample in, one result out, O(1).
+
+Same window convention and Eq. 11 rule as :mod:`detection.curves`, sample by
+sample, for the slave's force stream.
+
+Numerics
+--------
+Both windows are kept as sliding sums of centred values ``x = t − t_ref``,
+``y = F − F_ref`` (Σx, Σx², Σy, Σxy), so each sample costs a constant number
+of additions whatever a and b are. The reference is rebased to the newest
+sample every ``a+b+2`` samples, and the sums are then recomputed exactly from
+the ring buffer. Rebasing keeps ``|x|`` within about two window spans (so Eq. 8
+never cancels catastrophically, even with ``t`` near 1e9 s or a force offset
+of kilonewtons), and the exact recompute stops rounding errors of the
+add/subtract updates from accumulating over hours of data. The recompute
+costs O(a+b) once per a+b+2 samples: amortised O(1), worst case ~47 extra
+multiply-adds for the default windows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from detection.errors import InvalidSampleError
+from detection.params import SlopeRatioParams
+
+_NAN = math.nan
+
+
+@dataclass(frozen=True, slots=True)
+class SlopeRatioResult:
+    """The detector's output for one sample.
+
+    Attributes
+    ----------
+    t_s : float
+        The sample's time, seconds.
+    k_anew, k_ba : float
+        Slopes of the newest and the older window, N/s (NaN until full).
+    kr : float
+        Raw ratio, Eq. 10 (NaN until ``ready``).
+    kr_opt : float
+        Optimised ratio, Eq. 11 (0 until ``ready``).
+    collision : bool
+        The detection curve (``kr_opt``, or ``kr`` when the detector is
+        unoptimised) is at or above the threshold at this sample.
+    ready : bool
+        Both windows are full (sample index >= a+b).
+    blanked : bool
+        ``kr_opt`` is 0 because of a blanking span (Eq. 11, ``|K_ba| < A``).
+    index : int
+        0-based index of the sample since construction or :meth:`reset`.
+    """
+
+    t_s: float
+    k_anew: float
+    k_ba: float
+    kr: float
+    kr_opt: float
+    collision: bool
+    ready: bool
+    blanked: bool
+    index: int
+
+
+# The detector builds one result per sample: a dataclass __init__ costs about
+# 1 µs more than filling the slots directly (a third of the update's budget).
+_new_object = object.__new__
+(
+    _set_t_s,
+    _set_k_anew,
+    _set_k_ba,
+    _set_kr,
+    _set_kr_opt,
+    _set_collision,
+    _set_ready,
+    _set_blanked,
+    _set_index,
+) = (getattr(SlopeRatioResult, name).__set__ for name in SlopeRatioResult.__slots__)
+
+
+def _result(
+    t_s: float,
+    k_anew: float,
+    k_ba: float,
+    kr: float,
+    kr_opt: float,
+    collision: bool,
+    ready: bool,
+    blanked: bool,
+    index: int,
+) -> SlopeRatioResult:
+    """Same as ``SlopeRatioResult(...)``, faster (no frozen-dataclass __init__)."""
+    r = _new_object(SlopeRatioResult)
+    _set_t_s(r, t_s)
+    _set_k_anew(r, k_anew)
+    _set_k_ba(r, k_ba)
+    _set_kr(r, kr)
+    _set_kr_opt(r, kr_opt)
+    _set_collision(r, collision)
+    _set_ready(r, ready)
+    _set_blanked(r, blanked)
+    _set_index(r, index)
+    return r
+
+
+class SlopeRatioDetector:
+    """Streaming slope-ratio bone collision detector (paper Sec. 2.2).
+
+    Parameters
+    ----------
+    a, b : int
+        Window lengths in samples (>= 2): ``K_anew`` over samples ``i−a … i``,
+        ``K_ba`` over ``i−a−b … i−a``.
+    min_slope : float
+        The paper's A in N/s (>= 0).
+    threshold : float
+        Collision when the detection curve is >= threshold (> 0).
+    optimized : bool
+        Threshold ``KR_opt`` (Eq. 11) or the raw ``KR`` (Eq. 10).
+
+    Examples
+    --------
+    >>> det = SlopeRatioDetector()
+    >>> result = det.update(0.0, 3.2)
+    >>> result.ready
+    False
+    """
+
+    __slots__ = (
+        "_params",
+        "_a",
+        "_b",
+        "_min_slope",
+        "_threshold",
+        "_optimized",
+        "_cap",
+        "_t",
+        "_f",
+        "_buf",
+        "_inv_na",
+        "_inv_nb",
+        "_count",
+        "_t_last",
+        "_t_ref",
+        "_f_ref",
+        "_since_rebase",
+        "_blank_until",
+        "_a1",
+        "_a2",
+        "_af",
+        "_axy",
+        "_b1",
+        "_b2",
+        "_bf",
+        "_bxy",
+    )
+
+    def __init__(
+        self,
+        a: int = 5,
+        b: int = 40,
+        min_slope: float = 0.1,
+        threshold: float = 10.0,
+        optimized: bool = True,
+    ) -> None:
+        params = SlopeRatioParams(a=a, b=b, min_slope_n_s=min_slope, threshold=threshold, optimized=optimized)
+        self._params = params
+        self._a = params.a
+        self._b = params.b
+        self._min_slope = float(params.min_slope_n_s)
+        self._threshold = float(params.threshold)
+        self._optimized = bool(params.optimized)
+        # samples i-a-b-1 … i: the oldest one is still needed to leave the older window
+        self._cap = params.a + params.b + 2
+        self._inv_na = 1.0 / (params.a + 1)
+        self._inv_nb = 1.0 / (params.b + 1)
+        self.reset()
+
+    @classmethod
+    def from_params(cls, params: SlopeRatioParams) -> SlopeRatioDetector:
+        """A detector configured by a :class:`SlopeRatioParams`."""
+        return cls(params.a, params.b, params.min_slope_n_s, params.threshold, params.optimized)
+
+    @property
+    def params(self) -> SlopeRatioParams:
+        return self._params
+
+    @property
+    def samples_seen(self) -> int:
+        """Samples accepted since construction or the last :meth:`reset`."""
+        return self._count
+
+    def reset(self) -> None:
+        """Forget all samples (e.g. after a gap in the force stream)."""
+        cap = self._cap
+        self._t = [0.0] * cap
+        self._f = [0.0] * cap
+        #: centred (x, y, x², x·y) per slot, relative to the current reference
+        self._buf: list[tuple[float, float, float, float]] = [(0.0, 0.0, 0.0, 0.0)] * cap
+        self._count = 0
+        self._t_last = -math.inf
+        self._t_ref = 0.0
+        self._f_ref = 0.0
+        self._since_rebase = cap  # rebase on the first sample
+        self._blank_until = 0
+        self._a1 = self._a2 = self._af = self._axy = 0.0
+        self._b1 = self._b2 = self._bf = self._bxy = 0.0
+
+    def update(self, t_s: float, force_n: float) -> SlopeRatioResult:
+        """Add one sample and return the detector's output for it.
+
+        Parameters
+        ----------
+        t_s : float
+            Sample time in seconds; must be later than the previous sample's.
+        force_n : float
+            Force in newtons; must be finite.
+
+        Raises
+        ------
+        InvalidSampleError
+            Non-finite time or force, or time not after the previous sample.
+            The detector's state is left unchanged.
+        """
+        t = float(t_s)
+        f = float(force_n)
+        if not (math.isfinite(f) and math.isfinite(t)):
+            raise InvalidSampleError(f"sample at t = {t!r} s: non-finite value (t_s = {t!r}, force_n = {f!r})")
+        if not t > self._t_last:
+            raise InvalidSampleError(
+                f"sample at t = {t!r} s is not after the previous sample at {self._t_last!r} s"
+            )
+        i = self._count
+        a = self._a
+        cap = self._cap
+        slot = i % cap
+        self._t[slot] = t
+        self._f[slot] = f
+        self._t_last = t
+        self._count = i + 1
+        if self._since_rebase >= cap:
+            self._rebase(i)
+        else:
+            self._since_rebase += 1
+            x = t - self._t_ref
+            y = f - self._f_ref
+            xx = x * x
+            xy = x * y
+            buf = self._buf
+            buf[slot] = (x, y, xx, xy)
+            if i > a:
+                ox, oy, oxx, oxy = buf[(i - a - 1) % cap]
+                self._a1 += x - ox
+                self._a2 += xx - oxx
+                self._af += y - oy
+                self._axy += xy - oxy
+            else:
+                self._a1 += x
+                self._a2 += xx
+                self._af += y
+                self._axy += xy
+            if i >= a:
+                nx, ny, nxx, nxy = buf[(i - a) % cap]
+                if i > a + self._b:
+                    ox, oy, oxx, oxy = buf[(i - a - self._b - 1) % cap]
+                    self._b1 += nx - ox
+                    self._b2 += nxx - oxx
+                    self._bf += ny - oy
+                    self._bxy += nxy - oxy
+                else:
+                    self._b1 += nx
+                    self._b2 += nxx
+                    self._bf += ny
+                    self._bxy += nxy
+
+        if i < a:
+            return _result(t, _NAN, _NAN, _NAN, 0.0, False, False, False, i)
+        # Eq. 8 from the centred sums (inlined: this is the hot path)
+        s1 = self._a1
+        mean_x = s1 * self._inv_na
+        sxx = self._a2 - s1 * mean_x
+        k_anew = (self._axy - self._af * mean_x) / sxx if sxx > 0.0 else _NAN
+        b = self._b
+        if i < a + b:
+            return _result(t, k_anew, _NAN, _NAN, 0.0, False, False, False, i)
+        s1 = self._b1
+        mean_x = s1 * self._inv_nb
+        sxx = self._b2 - s1 * mean_x
+        k_ba = (self._bxy - self._bf * mean_x) / sxx if sxx > 0.0 else _NAN
+        if k_ba != 0.0:
+            kr = k_anew / k_ba
+        elif k_anew == 0.0 or k_anew != k_anew:
+            kr = _NAN
+        else:
+            kr = math.copysign(math.inf, k_anew)
+        blanked = False
+        if i < self._blank_until:
+            kr_opt = 0.0
+            blanked = True
+        elif k_ba != k_ba:  # degenerate window (cannot happen with increasing time)
+            kr_opt = 0.0
+        elif abs(k_ba) < self._min_slope or k_ba == 0.0:
+            kr_opt = 0.0
+            blanked = True
+            self._blank_until = i + b
+        elif k_ba * k_anew < 0.0 or kr != kr:
+            kr_opt = 0.0
+        else:
+            kr_opt = kr
+        level = kr_opt if self._optimized else kr
+        return _result(t, k_anew, k_ba, kr, kr_opt, level >= self._threshold, True, blanked, i)
+
+    def _rebase(self, i: int) -> None:
+        """Make sample ``i`` the reference and recompute both windows' sums exactly."""
+        a = self._a
+        b = self._b
+        cap = self._cap
+        slot = i % cap
+        t_ref = self._t_ref = self._t[slot]
+        f_ref = self._f_ref = self._f[slot]
+        self._since_rebase = 1
+        buf = self._buf
+        for j in range(max(0, i - a - b - 1), i + 1):
+            s = j % cap
+            x = self._t[s] - t_ref
+            y = self._f[s] - f_ref
+            buf[s] = (x, y, x * x, x * y)
+        self._a1, self._a2, self._af, self._axy = self._window_sums(max(0, i - a), i)
+        if i >= a:
+            self._b1, self._b2, self._bf, self._bxy = self._window_sums(max(0, i - a - b), i - a)
+        else:
+            self._b1 = self._b2 = self._bf = self._bxy = 0.0
+
+    def _window_sums(self, first: int, last: int) -> tuple[float, float, float, float]:
+        cap = self._cap
+        rows = [self._buf[j % cap] for j in range(first, last + 1)]
+        x, y, xx, xy = zip(*rows)
+        return math.fsum(x), math.fsum(xx), math.fsum(y), math.fsum(xy)
