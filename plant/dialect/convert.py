@@ -1,0 +1,308 @@
+"""Conversions between dialect messages and :mod:`plant.interface` values.
+
+The only place where wire fields meet in-process types: every node (the
+hardware link, the simulated rig's server, tlog readers) converts here.
+
+Time: ``t_s`` seconds <-> ``time_usec`` integer microseconds (rounded; the
+wire cannot carry negative times). Floats travel as float32, so values come
+back rounded to ~7 significant digits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from plant.dialect import load
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
+
+_U32 = 0xFFFFFFFF
+
+#: channels of a sample that carries only Fz (the paper's rig)
+FZ_ONLY = 4  # RIG_FT_CHANNEL_FZ
+
+
+class ConversionError(ValueError):
+    """A message decoded but holds values the interface types cannot represent."""
+
+
+@dataclass(frozen=True, slots=True)
+class SensorConfig:
+    """RIG_SENSOR_CONFIG: the force sensor's range, resolution and rate."""
+
+    sample_rate_hz: float
+    fz_range_n: float
+    fz_resolution_n: float
+    model: str = ""
+    fxy_range_n: float = 0.0
+    torque_range_nm: float = 0.0
+    filter_cutoff_hz: float = 0.0
+    channels: int = FZ_ONLY
+    sensor_id: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class AxisConfig:
+    """RIG_AXIS_CONFIG: the drive's limits; commands outside them are refused."""
+
+    pos_min_m: float
+    pos_max_m: float
+    vel_max_mps: float
+    accel_max_mps2: float
+    force_max_n: float
+    command_timeout_s: float
+    state_rate_hz: float
+    axis: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class RigStatus:
+    """RIG_STATUS: faults, command counters and link-security counters of the rig."""
+
+    t_s: float
+    faults: DriveFault
+    commands_accepted: int
+    commands_refused: int
+    command_timeouts: int
+    last_refused_seq: int
+    sig_unsigned_dropped: int
+    sig_bad_dropped: int
+    sig_replay_dropped: int
+    rx_errors: int
+    signing: bool
+
+
+def usec(t_s: float) -> int:
+    """Seconds -> wire microseconds (uint64)."""
+    if not math.isfinite(t_s) or t_s < 0.0:
+        raise ConversionError(f"time {t_s!r} s cannot go on the wire (needs a finite t_s >= 0)")
+    return round(t_s * 1e6)
+
+
+def _u32(value: int) -> int:
+    return int(value) & _U32
+
+
+def _mode(raw: int) -> AxisMode:
+    try:
+        return AxisMode(raw)
+    except ValueError:
+        raise ConversionError(f"unknown axis mode {raw}") from None
+
+
+def _text(raw: bytes | str) -> str:
+    if isinstance(raw, bytes):
+        return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
+    return raw.split("\0", 1)[0]
+
+
+# --- encode -----------------------------------------------------------------
+
+
+def axis_command_msg(cmd: AxisCommand, target_system: int = 0, target_component: int = 0, axis: int = 0) -> Any:
+    mav = load()
+    return mav.MAVLink_rig_axis_command_message(
+        time_usec=usec(cmd.t_s),
+        seq=_u32(cmd.seq),
+        setpoint=cmd.setpoint,
+        vel_limit_mps=cmd.vel_limit_mps,
+        force_limit_n=cmd.force_limit_n,
+        target_system=target_system,
+        target_component=target_component,
+        axis=axis,
+        mode=int(cmd.mode),
+    )
+
+
+def axis_state_msg(state: AxisState, command_seq: int = 0, axis: int = 0) -> Any:
+    mav = load()
+    return mav.MAVLink_rig_axis_state_message(
+        time_usec=usec(state.t_s),
+        pos_m=state.pos_m,
+        vel_mps=state.vel_mps,
+        drive_force_n=state.drive_force_n,
+        faults=_u32(state.faults),
+        command_seq=_u32(command_seq),
+        axis=axis,
+        mode=int(state.mode),
+    )
+
+
+def force_sample_msg(sample: ForceSample, sensor_id: int = 0) -> Any:
+    mav = load()
+    return mav.MAVLink_rig_force_sample_message(
+        time_usec=usec(sample.t_s),
+        seq=_u32(sample.seq),
+        fz_n=sample.force_n,
+        fx_n=0.0,
+        fy_n=0.0,
+        tx_nm=0.0,
+        ty_nm=0.0,
+        tz_nm=0.0,
+        flags=int(sample.flags) & 0xFFFF,
+        channels=FZ_ONLY,
+        sensor_id=sensor_id,
+    )
+
+
+def sensor_config_msg(cfg: SensorConfig) -> Any:
+    mav = load()
+    return mav.MAVLink_rig_sensor_config_message(
+        sample_rate_hz=cfg.sample_rate_hz,
+        fz_range_n=cfg.fz_range_n,
+        fz_resolution_n=cfg.fz_resolution_n,
+        fxy_range_n=cfg.fxy_range_n,
+        torque_range_nm=cfg.torque_range_nm,
+        filter_cutoff_hz=cfg.filter_cutoff_hz,
+        channels=cfg.channels,
+        sensor_id=cfg.sensor_id,
+        model=cfg.model.encode()[:24],
+    )
+
+
+def axis_config_msg(cfg: AxisConfig) -> Any:
+    mav = load()
+    return mav.MAVLink_rig_axis_config_message(
+        pos_min_m=cfg.pos_min_m,
+        pos_max_m=cfg.pos_max_m,
+        vel_max_mps=cfg.vel_max_mps,
+        accel_max_mps2=cfg.accel_max_mps2,
+        force_max_n=cfg.force_max_n,
+        state_rate_hz=cfg.state_rate_hz,
+        command_timeout_ms=min(0xFFFF, max(0, round(cfg.command_timeout_s * 1e3))),
+        axis=cfg.axis,
+    )
+
+
+def rig_status_msg(status: RigStatus) -> Any:
+    mav = load()
+    return mav.MAVLink_rig_status_message(
+        time_usec=usec(status.t_s),
+        faults=_u32(status.faults),
+        commands_accepted=_u32(status.commands_accepted),
+        commands_refused=_u32(status.commands_refused),
+        command_timeouts=_u32(status.command_timeouts),
+        last_refused_seq=_u32(status.last_refused_seq),
+        sig_unsigned_dropped=_u32(status.sig_unsigned_dropped),
+        sig_bad_dropped=_u32(status.sig_bad_dropped),
+        sig_replay_dropped=_u32(status.sig_replay_dropped),
+        rx_errors=_u32(status.rx_errors),
+        signing=int(status.signing),
+    )
+
+
+def encode(value: ForceSample | AxisState | AxisCommand | SensorConfig | AxisConfig | RigStatus) -> Any:
+    """Any interface value -> its dialect message (default addressing and axis 0)."""
+    if isinstance(value, ForceSample):
+        return force_sample_msg(value)
+    if isinstance(value, AxisState):
+        return axis_state_msg(value)
+    if isinstance(value, AxisCommand):
+        return axis_command_msg(value)
+    if isinstance(value, SensorConfig):
+        return sensor_config_msg(value)
+    if isinstance(value, AxisConfig):
+        return axis_config_msg(value)
+    if isinstance(value, RigStatus):
+        return rig_status_msg(value)
+    raise TypeError(f"no dialect message for {type(value).__name__}")
+
+
+# --- decode -----------------------------------------------------------------
+
+
+def to_axis_command(msg: Any) -> AxisCommand:
+    return AxisCommand(
+        t_s=msg.time_usec * 1e-6,
+        mode=_mode(msg.mode),
+        setpoint=float(msg.setpoint),
+        vel_limit_mps=float(msg.vel_limit_mps),
+        force_limit_n=float(msg.force_limit_n),
+        seq=int(msg.seq),
+    )
+
+
+def to_axis_state(msg: Any) -> AxisState:
+    return AxisState(
+        t_s=msg.time_usec * 1e-6,
+        pos_m=float(msg.pos_m),
+        vel_mps=float(msg.vel_mps),
+        drive_force_n=float(msg.drive_force_n),
+        mode=_mode(msg.mode),
+        faults=DriveFault(msg.faults),
+    )
+
+
+def to_force_sample(msg: Any) -> ForceSample:
+    return ForceSample(
+        t_s=msg.time_usec * 1e-6,
+        force_n=float(msg.fz_n) if msg.channels & FZ_ONLY else math.nan,
+        seq=int(msg.seq),
+        flags=SensorFlag(msg.flags),
+    )
+
+
+def to_sensor_config(msg: Any) -> SensorConfig:
+    return SensorConfig(
+        sample_rate_hz=float(msg.sample_rate_hz),
+        fz_range_n=float(msg.fz_range_n),
+        fz_resolution_n=float(msg.fz_resolution_n),
+        model=_text(msg.model),
+        fxy_range_n=float(msg.fxy_range_n),
+        torque_range_nm=float(msg.torque_range_nm),
+        filter_cutoff_hz=float(msg.filter_cutoff_hz),
+        channels=int(msg.channels),
+        sensor_id=int(msg.sensor_id),
+    )
+
+
+def to_axis_config(msg: Any) -> AxisConfig:
+    return AxisConfig(
+        pos_min_m=float(msg.pos_min_m),
+        pos_max_m=float(msg.pos_max_m),
+        vel_max_mps=float(msg.vel_max_mps),
+        accel_max_mps2=float(msg.accel_max_mps2),
+        force_max_n=float(msg.force_max_n),
+        command_timeout_s=msg.command_timeout_ms * 1e-3,
+        state_rate_hz=float(msg.state_rate_hz),
+        axis=int(msg.axis),
+    )
+
+
+def to_rig_status(msg: Any) -> RigStatus:
+    return RigStatus(
+        t_s=msg.time_usec * 1e-6,
+        faults=DriveFault(msg.faults),
+        commands_accepted=int(msg.commands_accepted),
+        commands_refused=int(msg.commands_refused),
+        command_timeouts=int(msg.command_timeouts),
+        last_refused_seq=int(msg.last_refused_seq),
+        sig_unsigned_dropped=int(msg.sig_unsigned_dropped),
+        sig_bad_dropped=int(msg.sig_bad_dropped),
+        sig_replay_dropped=int(msg.sig_replay_dropped),
+        rx_errors=int(msg.rx_errors),
+        signing=bool(msg.signing),
+    )
+
+
+_DECODERS = {
+    "RIG_AXIS_COMMAND": to_axis_command,
+    "RIG_AXIS_STATE": to_axis_state,
+    "RIG_FORCE_SAMPLE": to_force_sample,
+    "RIG_SENSOR_CONFIG": to_sensor_config,
+    "RIG_AXIS_CONFIG": to_axis_config,
+    "RIG_STATUS": to_rig_status,
+}
+
+
+def decode(msg: Any) -> ForceSample | AxisState | AxisCommand | SensorConfig | AxisConfig | RigStatus | None:
+    """A dialect message -> its interface value; ``None`` for other message types.
+
+    Raises
+    ------
+    ConversionError
+        The message holds a value the interface cannot represent (unknown mode).
+    """
+    decoder = _DECODERS.get(msg.get_type())
+    return decoder(msg) if decoder is not None else None

@@ -1,0 +1,156 @@
+<?xml version="1.0"?>
+<!--
+  fracture-teleop rig dialect: the wire form of plant/interface.py.
+
+  Message ids 48000-48099 are reserved for this project (a private range that no
+  dialect shipped with pymavlink 2.4.50 uses). common.xml (and through it
+  standard.xml and minimal.xml) is included so HEARTBEAT and STATUSTEXT are the
+  standard ones and ground-station tools can show them.
+
+  Units: SI throughout, also in the field names (_m, _mps, _n, _nm, _hz, _usec).
+  Sign convention (plant/interface.py): +x toward the proximal fragment;
+  fz_n is the paper's Fz (tissue tension +, bone contact -).
+
+  Python code is generated from this file by pymavlink's mavgen at first use
+  (plant/dialect/__init__.py); never edit or commit generated code.
+-->
+<mavlink>
+  <include>common.xml</include>
+  <version>1</version>
+  <dialect>48</dialect>
+  <enums>
+    <enum name="RIG_AXIS_MODE">
+      <description>Drive mode (plant.interface.AxisMode).</description>
+      <entry value="0" name="RIG_AXIS_MODE_DISABLED">
+        <description>Power stage off, brake engaged; no motion.</description>
+      </entry>
+      <entry value="1" name="RIG_AXIS_MODE_VELOCITY">
+        <description>Velocity servo: setpoint is a velocity in m/s.</description>
+      </entry>
+      <entry value="2" name="RIG_AXIS_MODE_POSITION">
+        <description>Position servo: setpoint is a position in m.</description>
+      </entry>
+    </enum>
+    <enum name="RIG_DRIVE_FAULT" bitmask="true">
+      <description>Drive fault bits (plant.interface.DriveFault).</description>
+      <entry value="1" name="RIG_DRIVE_FAULT_COMMAND_TIMEOUT">
+        <description>No valid command within the command timeout: decelerating within the drive's limit, then holding.</description>
+      </entry>
+      <entry value="2" name="RIG_DRIVE_FAULT_FORCE_LIMIT">
+        <description>Motor force saturated at its limit.</description>
+      </entry>
+      <entry value="4" name="RIG_DRIVE_FAULT_POSITION_LIMIT">
+        <description>At a hard or soft travel limit.</description>
+      </entry>
+      <entry value="8" name="RIG_DRIVE_FAULT_FOLLOWING_ERROR">
+        <description>The servo cannot follow the setpoint.</description>
+      </entry>
+      <entry value="16" name="RIG_DRIVE_FAULT_COMMAND_REFUSED">
+        <description>The last command was outside the drive's limits and was not executed.</description>
+      </entry>
+      <entry value="32" name="RIG_DRIVE_FAULT_ESTOP">
+        <description>Emergency-stop input active.</description>
+      </entry>
+      <entry value="64" name="RIG_DRIVE_FAULT_INTERNAL">
+        <description>Drive-internal failure.</description>
+      </entry>
+    </enum>
+    <enum name="RIG_SENSOR_FLAG" bitmask="true">
+      <description>Force-sample validity bits (plant.interface.SensorFlag).</description>
+      <entry value="1" name="RIG_SENSOR_FLAG_SATURATED">
+        <description>At least one channel at the end of its range (value clipped).</description>
+      </entry>
+      <entry value="2" name="RIG_SENSOR_FLAG_INVALID">
+        <description>The sensor reports the value as not trustworthy.</description>
+      </entry>
+      <entry value="4" name="RIG_SENSOR_FLAG_GAP_BEFORE">
+        <description>One or more samples before this one were lost at the sensor.</description>
+      </entry>
+    </enum>
+    <enum name="RIG_FT_CHANNEL" bitmask="true">
+      <description>Which force/torque channels of a sample are measured; the others are sent as 0.</description>
+      <entry value="1" name="RIG_FT_CHANNEL_FX"/>
+      <entry value="2" name="RIG_FT_CHANNEL_FY"/>
+      <entry value="4" name="RIG_FT_CHANNEL_FZ"/>
+      <entry value="8" name="RIG_FT_CHANNEL_TX"/>
+      <entry value="16" name="RIG_FT_CHANNEL_TY"/>
+      <entry value="32" name="RIG_FT_CHANNEL_TZ"/>
+    </enum>
+  </enums>
+  <messages>
+    <message id="48000" name="RIG_AXIS_COMMAND">
+      <description>Setpoint for one axis drive (plant.interface.AxisCommand). Must be signed when the rig has a signing key. The drive refuses (does not execute) a command outside its limits and reports it in RIG_STATUS and STATUSTEXT. Without a new valid command within RIG_AXIS_CONFIG.command_timeout_ms the drive decelerates within its limit and holds.</description>
+      <field type="uint64_t" name="time_usec" units="us">Sender's clock when the command was issued.</field>
+      <field type="uint32_t" name="seq">Per-sender command counter.</field>
+      <field type="float" name="setpoint">Velocity in m/s (mode VELOCITY) or position in m (mode POSITION), +x toward the proximal fragment; ignored when DISABLED.</field>
+      <field type="float" name="vel_limit_mps" units="m/s">Velocity magnitude limit for this command.</field>
+      <field type="float" name="force_limit_n" units="N">Drive force magnitude limit for this command.</field>
+      <field type="uint8_t" name="target_system">Rig system id (0: any).</field>
+      <field type="uint8_t" name="target_component">Rig component id (0: any).</field>
+      <field type="uint8_t" name="axis">Axis index, 0 for the single reduction axis.</field>
+      <field type="uint8_t" name="mode" enum="RIG_AXIS_MODE">Drive mode.</field>
+    </message>
+    <message id="48001" name="RIG_AXIS_STATE">
+      <description>Drive telemetry for one axis (plant.interface.AxisState).</description>
+      <field type="uint64_t" name="time_usec" units="us">Drive's clock.</field>
+      <field type="float" name="pos_m" units="m">Axis position, +x toward the proximal fragment, zero at encoder home.</field>
+      <field type="float" name="vel_mps" units="m/s">Axis velocity.</field>
+      <field type="float" name="drive_force_n" units="N">Force the motor applies (from current).</field>
+      <field type="uint32_t" name="faults" enum="RIG_DRIVE_FAULT" display="bitmask">Active drive faults.</field>
+      <field type="uint32_t" name="command_seq">seq of the last command the drive accepted.</field>
+      <field type="uint8_t" name="axis">Axis index.</field>
+      <field type="uint8_t" name="mode" enum="RIG_AXIS_MODE">Drive mode.</field>
+    </message>
+    <message id="48002" name="RIG_FORCE_SAMPLE">
+      <description>One force/torque sensor sample (plant.interface.ForceSample carries fz_n as force_n). Sent at RIG_SENSOR_CONFIG.sample_rate_hz.</description>
+      <field type="uint64_t" name="time_usec" units="us">Sensor's clock at sampling.</field>
+      <field type="uint32_t" name="seq">Sensor sample counter; a jump means lost samples.</field>
+      <field type="float" name="fz_n" units="N">Fz, along +x: tissue tension +, bone contact -.</field>
+      <field type="float" name="fx_n" units="N">Fx (0 unless channels has FX).</field>
+      <field type="float" name="fy_n" units="N">Fy (0 unless channels has FY).</field>
+      <field type="float" name="tx_nm" units="N.m">Torque about x (0 unless channels has TX).</field>
+      <field type="float" name="ty_nm" units="N.m">Torque about y (0 unless channels has TY).</field>
+      <field type="float" name="tz_nm" units="N.m">Torque about z (0 unless channels has TZ).</field>
+      <field type="uint16_t" name="flags" enum="RIG_SENSOR_FLAG" display="bitmask">Validity flags.</field>
+      <field type="uint8_t" name="channels" enum="RIG_FT_CHANNEL" display="bitmask">Measured channels.</field>
+      <field type="uint8_t" name="sensor_id">Sensor index.</field>
+    </message>
+    <message id="48003" name="RIG_SENSOR_CONFIG">
+      <description>Force sensor configuration, sent at 1 Hz.</description>
+      <field type="float" name="sample_rate_hz" units="Hz">Rate of RIG_FORCE_SAMPLE.</field>
+      <field type="float" name="fz_range_n" units="N">Fz measuring range (+/-).</field>
+      <field type="float" name="fz_resolution_n" units="N">Fz resolution (quantisation step).</field>
+      <field type="float" name="fxy_range_n" units="N">Fx/Fy measuring range (+/-), 0 if not measured.</field>
+      <field type="float" name="torque_range_nm" units="N.m">Torque measuring range (+/-), 0 if not measured.</field>
+      <field type="float" name="filter_cutoff_hz" units="Hz">Sensor low-pass cut-off, 0 if unfiltered.</field>
+      <field type="uint8_t" name="channels" enum="RIG_FT_CHANNEL" display="bitmask">Measured channels.</field>
+      <field type="uint8_t" name="sensor_id">Sensor index.</field>
+      <field type="char[24]" name="model">Sensor model, e.g. "ATI Nano17".</field>
+    </message>
+    <message id="48004" name="RIG_AXIS_CONFIG">
+      <description>Drive limits and timing, sent at 1 Hz. Commands outside these limits are refused.</description>
+      <field type="float" name="pos_min_m" units="m">Lower travel limit.</field>
+      <field type="float" name="pos_max_m" units="m">Upper travel limit.</field>
+      <field type="float" name="vel_max_mps" units="m/s">Largest velocity (and velocity limit) the drive accepts.</field>
+      <field type="float" name="accel_max_mps2" units="m/s/s">Deceleration used on command timeout and stops.</field>
+      <field type="float" name="force_max_n" units="N">Largest drive force (and force limit) the drive accepts.</field>
+      <field type="float" name="state_rate_hz" units="Hz">Rate of RIG_AXIS_STATE.</field>
+      <field type="uint16_t" name="command_timeout_ms" units="ms">Command timeout.</field>
+      <field type="uint8_t" name="axis">Axis index.</field>
+    </message>
+    <message id="48005" name="RIG_STATUS">
+      <description>Rig status, faults and link-security counters; sent at 2 Hz and at once after a refused command.</description>
+      <field type="uint64_t" name="time_usec" units="us">Rig's clock.</field>
+      <field type="uint32_t" name="faults" enum="RIG_DRIVE_FAULT" display="bitmask">Active faults of all axes.</field>
+      <field type="uint32_t" name="commands_accepted">Axis commands accepted since start.</field>
+      <field type="uint32_t" name="commands_refused">Axis commands refused as outside the limits.</field>
+      <field type="uint32_t" name="command_timeouts">Times the command timeout fired.</field>
+      <field type="uint32_t" name="last_refused_seq">seq of the last refused command.</field>
+      <field type="uint32_t" name="sig_unsigned_dropped">Frames dropped for lacking a signature (signing on).</field>
+      <field type="uint32_t" name="sig_bad_dropped">Frames dropped for a wrong signature (wrong key or altered).</field>
+      <field type="uint32_t" name="sig_replay_dropped">Frames dropped as replayed (signature timestamp not newer).</field>
+      <field type="uint32_t" name="rx_errors">Undecodable frames: bad CRC, truncated, junk, other dialects.</field>
+      <field type="uint8_t" name="signing">1 if the rig requires signed commands.</field>
+    </message>
+  </messages>
+</mavlink>
