@@ -26,6 +26,8 @@ PROG = "fracture-teleop"
 
 #: subcommand name -> module implementing HELP / add_arguments / run
 COMMANDS: dict[str, str] = {
+    "detect": "detection.cli_detect",
+    "sweep": "detection.cli_sweep",
 }
 
 

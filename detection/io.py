@@ -1,0 +1,212 @@
+"""Loading force curves from files (CSV, or a MAVLink ``.tlog`` of the rig).
+
+Every problem a user can cause raises :class:`teleop.errors.UserError` with a
+one-line message naming the file and, for CSV, the line and column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from detection.slope import FloatArray
+from teleop.errors import UserError
+
+#: accepted header names (case-insensitive), in order of preference
+TIME_COLUMNS = ("t", "time", "time_s", "t_s")
+FORCE_COLUMNS = ("force", "force_n", "fz")
+
+
+class ForceCurve(NamedTuple):
+    """A validated force record."""
+
+    t_s: FloatArray  #: seconds, strictly increasing
+    force_n: FloatArray  #: newtons, finite
+    source: str  #: where it came from (path), for messages
+
+
+def load_force_curve(
+    path: str | os.PathLike[str],
+    time_col: str | None = None,
+    force_col: str | None = None,
+    *,
+    min_samples: int = 2,
+    why: str = "",
+) -> ForceCurve:
+    """Read and validate a force curve.
+
+    Parameters
+    ----------
+    path : path-like
+        A CSV file with a header row (comma-separated; time column ``t``,
+        ``time``, ``time_s`` or ``t_s`` in seconds, force column ``force``,
+        ``force_n`` or ``fz`` in newtons, unless named explicitly), or a
+        ``.tlog`` recorded from the rig (read by :mod:`plant.tlog`).
+    time_col, force_col : str, optional
+        Column names to use instead of the defaults (CSV only).
+    min_samples : int
+        Fewer samples are an error (the detector needs a+b+1).
+    why : str
+        Why ``min_samples`` are needed, for the message (e.g. "a+b+1 with a=5, b=40").
+
+    Raises
+    ------
+    teleop.errors.UserError
+        Missing or unreadable file, no header or no data, unknown column,
+        non-numeric or non-finite cell, time not strictly increasing, too few
+        samples.
+    """
+    p = Path(path)
+    name = str(path)
+    if not p.exists():
+        raise UserError(f"{name}: no such file")
+    if p.is_dir():
+        raise UserError(f"{name}: is a directory, not a force curve file")
+    if p.suffix.lower() == ".tlog":
+        if time_col is not None or force_col is not None:
+            raise UserError(f"{name}: --time-col/--force-col apply to CSV files only, not to a .tlog")
+        t, f = _read_tlog(p, name)
+        rows = None
+    else:
+        t, f, rows = _read_csv(p, name, time_col, force_col)
+    validate_force_curve(t, f, name, min_samples=min_samples, rows=rows, why=why)
+    return ForceCurve(t, f, name)
+
+
+def validate_force_curve(
+    t_s: FloatArray,
+    force_n: FloatArray,
+    source: str,
+    *,
+    min_samples: int = 2,
+    rows: tuple[FloatArray, str, str, int, int] | None = None,
+    why: str = "",
+) -> None:
+    """Check finiteness, strictly increasing time and length; raise UserError.
+
+    ``rows`` (line numbers, time and force column names and their 1-based
+    positions) lets messages name the CSV line and column; otherwise they name
+    the sample index.
+    """
+
+    def where(index: int, which: str) -> str:
+        if rows is None:
+            return f"{source}: sample {index} ({which})"
+        lines, t_name, f_name, t_pos, f_pos = rows
+        col = f"column '{t_name}' ({t_pos})" if which == "time" else f"column '{f_name}' ({f_pos})"
+        return f"{source} line {int(lines[index])}, {col}"
+
+    for which, values in (("time", t_s), ("force", force_n)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            i = int(bad[0])
+            raise UserError(f"{where(i, which)}: value {values[i]!r} is not finite")
+    if t_s.size >= 2:
+        back = np.flatnonzero(np.diff(t_s) <= 0)
+        if back.size:
+            i = int(back[0]) + 1
+            raise UserError(
+                f"{where(i, 'time')}: time {t_s[i]!r} s is not after the previous sample's {t_s[i - 1]!r} s"
+                " (time must be strictly increasing)"
+            )
+    if t_s.size < min_samples:
+        reason = f" ({why})" if why else ""
+        raise UserError(f"{source}: {t_s.size} samples, at least {min_samples} needed{reason}")
+
+
+def _read_tlog(p: Path, name: str) -> tuple[FloatArray, FloatArray]:
+    try:
+        from plant.tlog import read_force_curve
+    except ImportError as exc:
+        raise UserError(f"{name}: .tlog support not available ({exc})") from None
+    try:
+        t, f = read_force_curve(p)
+    except UserError:
+        raise
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        raise UserError(f"{name}: cannot read force samples from the .tlog: {exc}") from None
+    return np.asarray(t, dtype=np.float64).ravel(), np.asarray(f, dtype=np.float64).ravel()
+
+
+def _pick(header: list[str], wanted: str | None, defaults: tuple[str, ...], what: str, name: str) -> int:
+    folded = [h.strip().lower() for h in header]
+    if wanted is not None:
+        key = wanted.strip().lower()
+        if key in folded:
+            return folded.index(key)
+        raise UserError(
+            f"{name} line 1: no {what} column '{wanted}' (columns: {', '.join(h.strip() for h in header)})"
+        )
+    for key in defaults:
+        if key in folded:
+            return folded.index(key)
+    raise UserError(
+        f"{name} line 1: no {what} column (looked for {', '.join(defaults)}; "
+        f"columns: {', '.join(h.strip() for h in header)}; name one with --{what}-col)"
+    )
+
+
+def _read_csv(
+    p: Path, name: str, time_col: str | None, force_col: str | None
+) -> tuple[FloatArray, FloatArray, tuple[FloatArray, str, str, int, int]]:
+    try:
+        handle = p.open(newline="", encoding="utf-8-sig")
+    except OSError as exc:
+        raise UserError(f"{name}: cannot open: {exc.strerror or exc}") from None
+    with handle:
+        reader = csv.reader(handle)
+        try:
+            header = next(reader, None)
+            while header is not None and not any(cell.strip() for cell in header):
+                header = next(reader, None)
+            if header is None:
+                raise UserError(f"{name}: empty file (expected a header row, e.g. 't,force')")
+            header_line = reader.line_num
+            ti = _pick(header, time_col, TIME_COLUMNS, "time", name)
+            fi = _pick(header, force_col, FORCE_COLUMNS, "force", name)
+            t_name, f_name = header[ti].strip(), header[fi].strip()
+            need = max(ti, fi) + 1
+            times: list[float] = []
+            forces: list[float] = []
+            lines: list[int] = []
+            for row in reader:
+                if not row or not any(cell.strip() for cell in row):
+                    continue  # blank line
+                line = reader.line_num
+                if len(row) < need:
+                    missing = t_name if len(row) <= ti else f_name
+                    raise UserError(
+                        f"{name} line {line}: {len(row)} cell(s), no value for column '{missing}' "
+                        f"({(ti if missing == t_name else fi) + 1})"
+                    )
+                times.append(_number(row[ti], name, line, t_name, ti))
+                forces.append(_number(row[fi], name, line, f_name, fi))
+                lines.append(line)
+        except csv.Error as exc:
+            raise UserError(f"{name} line {reader.line_num}: malformed CSV: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise UserError(f"{name}: not a UTF-8 text file ({exc.reason})") from None
+    if not times:
+        raise UserError(f"{name}: header only, no data rows after line {header_line}")
+    return (
+        np.asarray(times, dtype=np.float64),
+        np.asarray(forces, dtype=np.float64),
+        (np.asarray(lines), t_name, f_name, ti + 1, fi + 1),
+    )
+
+
+def _number(cell: str, name: str, line: int, column: str, index: int) -> float:
+    text = cell.strip()
+    try:
+        value = float(text)
+    except ValueError:
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        raise UserError(f"{name} line {line}, column '{column}' ({index + 1}): '{shown}' is not a number") from None
+    if not math.isfinite(value):
+        raise UserError(f"{name} line {line}, column '{column}' ({index + 1}): value '{text}' is not finite")
+    return value
