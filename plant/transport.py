@@ -20,6 +20,7 @@ of chunks: datagrams for UDP, byte runs for serial) and never waits.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import socket
 import time
@@ -109,6 +110,9 @@ def _udp_socket(host: str) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_DGRAM)
     sock.setblocking(False)
+    # room for bursts between two polls of a slow loop (the kernel may cap it lower)
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     return sock
 
 

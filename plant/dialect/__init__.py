@@ -140,6 +140,7 @@ def load() -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     sys.modules[MODULE_NAME] = module
     spec.loader.exec_module(module)
+    setattr(v20, DIALECT_NAME, module)  # mavutil.set_dialect looks it up as an attribute
     return module
 
 

@@ -1,0 +1,119 @@
+"""The generated dialect module matches fracture_rig.xml; conversions round-trip."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import pytest
+from pymavlink.generator.mavcrc import x25crc
+
+import plant.dialect as dialect
+from plant.dialect import convert
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
+
+_SIZES = {"uint64_t": 8, "int64_t": 8, "double": 8, "uint32_t": 4, "int32_t": 4, "float": 4,
+          "uint16_t": 2, "int16_t": 2, "uint8_t": 1, "int8_t": 1, "char": 1}
+
+
+def _xml_messages():
+    root = ET.parse(dialect.XML_PATH).getroot()
+    for m in root.iter("message"):
+        fields = []
+        for f in m.findall("field"):
+            base, _, rest = f.get("type").partition("[")
+            fields.append((f.get("name"), base, int(rest.rstrip("]")) if rest else 0, f.get("units")))
+        yield int(m.get("id")), m.get("name"), fields
+
+
+def _crc_extra(name, wire_fields):
+    """CRC_EXTRA per the MAVLink spec, computed independently of mavgen."""
+    crc = x25crc((name + " ").encode())
+    for fname, base, array_len, _ in wire_fields:
+        crc.accumulate_str(base + " ")
+        crc.accumulate_str(fname + " ")
+        if array_len:
+            crc.accumulate([array_len])
+    return (crc.crc & 0xFF) ^ (crc.crc >> 8)
+
+
+XML = list(_xml_messages())
+
+
+def test_every_rig_message_is_in_the_private_range_and_generated():
+    mav = dialect.load()
+    assert len(XML) == 6
+    for msg_id, name, _ in XML:
+        assert msg_id in dialect.MSG_ID_RANGE
+        assert mav.mavlink_map[msg_id].msgname == name
+
+
+@pytest.mark.parametrize(("msg_id", "name", "fields"), XML, ids=[n for _, n, _ in XML])
+def test_generated_class_matches_xml(msg_id, name, fields):
+    cls = dialect.load().mavlink_map[msg_id]
+    assert cls.id == msg_id
+    assert cls.fieldnames == [f[0] for f in fields]
+    assert cls.fieldtypes == [f[1] for f in fields]
+    # wire order: stable sort by element size, largest first (no extensions here)
+    wire = sorted(fields, key=lambda f: -_SIZES[f[1]])
+    assert cls.ordered_fieldnames == [f[0] for f in wire]
+    assert cls.crc_extra == _crc_extra(name, wire)
+    for fname, _, _, units in fields:
+        assert cls.fieldunits_by_name.get(fname) == units
+
+
+def test_standard_messages_come_from_common_xml():
+    mav = dialect.load()
+    assert mav.MAVLINK_MSG_ID_HEARTBEAT == 0 and mav.MAVLINK_MSG_ID_STATUSTEXT == 253
+
+
+def test_generation_into_a_fresh_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("FRACTURE_TELEOP_CACHE", str(tmp_path))
+    folder = dialect.generated_dir()
+    assert folder.parent == tmp_path / "mavlink"
+    assert folder.name.endswith(dialect.dialect_hash())
+    text = (folder / "fracture_rig.py").read_text()
+    assert "MAVLINK_MSG_ID_RIG_FORCE_SAMPLE = 48002" in text
+    assert dialect.generated_dir() == folder  # second call reuses it
+
+
+def _roundtrip(msg):
+    mav = dialect.load()
+    packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = mav.MAVLink(None)
+    return parser.parse_buffer(msg.pack(packer))[0]
+
+
+def test_force_sample_round_trip():
+    s = ForceSample(t_s=12.345678, force_n=-3.25, seq=2**32 - 1, flags=SensorFlag.SATURATED | SensorFlag.GAP_BEFORE)
+    back = convert.decode(_roundtrip(convert.encode(s)))
+    assert back == s
+
+
+def test_axis_state_and_command_round_trip_within_float32():
+    st = AxisState(1.5, 0.0123, -0.004, 7.5, AxisMode.POSITION, DriveFault.COMMAND_TIMEOUT | DriveFault.FORCE_LIMIT)
+    back = convert.decode(_roundtrip(convert.encode(st)))
+    assert back.mode is AxisMode.POSITION and back.faults == st.faults and back.t_s == st.t_s
+    assert math.isclose(back.pos_m, st.pos_m, rel_tol=1e-7) and math.isclose(back.vel_mps, st.vel_mps, rel_tol=1e-7)
+    cmd = AxisCommand(2.0, AxisMode.VELOCITY, 0.005, 0.009, 40.0, 17)
+    back = convert.decode(_roundtrip(convert.axis_command_msg(cmd, 1, 1)))
+    assert back.seq == 17 and back.mode is AxisMode.VELOCITY
+    assert math.isclose(back.setpoint, 0.005, rel_tol=1e-7)
+
+
+def test_config_and_status_round_trip():
+    cfg = convert.SensorConfig(100.0, 35.0, 1 / 160, model="ATI Nano17")
+    assert convert.decode(_roundtrip(convert.encode(cfg))).model == "ATI Nano17"
+    ax = convert.AxisConfig(-0.02, 0.02, 0.01, 0.1, 60.0, 0.1, 100.0)
+    assert convert.decode(_roundtrip(convert.encode(ax))).command_timeout_s == pytest.approx(0.1)
+    rs = convert.RigStatus(3.0, DriveFault.COMMAND_REFUSED, 5, 1, 2, 9, 3, 4, 5, 6, True)
+    assert convert.decode(_roundtrip(convert.encode(rs))) == rs
+
+
+def test_unknown_mode_is_a_conversion_error_and_negative_time_refused():
+    mav = dialect.load()
+    msg = mav.MAVLink_rig_axis_state_message(0, 0.0, 0.0, 0.0, 0, 0, 0, 9)
+    with pytest.raises(convert.ConversionError):
+        convert.decode(_roundtrip(msg))
+    with pytest.raises(convert.ConversionError):
+        convert.usec(-1.0)
