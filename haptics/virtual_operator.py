@@ -1,0 +1,361 @@
+"""A simulated hand on a simulated force-feedback joystick.
+
+It drives the demo, training sessions and tests, and presents the same
+:class:`~haptics.device.HapticDevice` interface as a real stick.
+
+Model
+-----
+The handle (tip position ``x``, m, + = push) is held by the hand, modelled as a
+spring-damper pulling toward the position the operator *intends*, ``x_d``::
+
+    m x'' = k_hand (x_d - x) - b x' - k_stick x + F_device + F_tremor
+
+``k_stick`` is the stick's centring spring, ``F_device`` the force the renderer
+displays (constant force plus the periodic cue), ``F_tremor`` physiological
+tremor (8-12 Hz). The rendered force therefore *deflects* the stick: a
+contact force pushing back lowers the operator's command, as with a real hand.
+The end stops are inelastic at +-``half_travel_m``.
+
+Intent profiles (``x_d`` over time, as a fraction of full deflection):
+
+- ``steady``: ramps to ``push_deflection`` over ``ramp_s`` and holds;
+- ``hurried``: ramps three times faster to 1.5x the push, grips twice as stiff,
+  and keeps pushing ``hurried_overrun_s`` after it has reacted to a cue;
+- ``irregular``: pushes of random length and level separated by pauses;
+- ``tremor``: ``steady`` plus a stronger tremor.
+
+Cue reaction: any vibration played on the stick is noticed; after a reaction
+time (``reaction_time_s`` +- ``reaction_sd_s``, drawn per cue from the seeded
+generator) the operator stops pushing (``x_d`` -> 0 with ``relax_tau_s``) and
+stays relaxed until no cue has been felt for ``cue_memory_s``. A vibration near
+``collision_frequency_hz`` is classified as the collision cue, anything else as
+an alert; both are logged with their times (:attr:`VirtualOperatorDevice.perceived`).
+
+Everything random is drawn once from ``seed`` into a :class:`OperatorPlan`, so
+:func:`step` is a pure function of (state, inputs, time).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
+from teleop.errors import ConfigError
+
+PROFILES = ("steady", "hurried", "irregular", "tremor")
+
+#: integration substep: the end stops and the hand's ~6 Hz mode need << 1 ms
+_SUBSTEP_S = 0.0005
+_N_REACTIONS = 256
+
+
+@dataclass(frozen=True, slots=True)
+class VirtualOperatorConfig:
+    """The simulated operator and stick (SI units; fractions are of full deflection)."""
+
+    profile: str = "steady"
+    push_deflection: float = 0.6
+    ramp_s: float = 1.0
+    start_s: float = 0.5  #: intent starts this long after the first read
+    enable_at_s: float = 0.2  #: deadman pressed (None-like: use math.inf to never press)
+    release_at_s: float = math.inf  #: deadman released
+    hand_mass_kg: float = 0.3
+    hand_damping_n_s_m: float = 8.0
+    hand_stiffness_n_m: float = 300.0
+    stick_stiffness_n_m: float = 100.0
+    half_travel_m: float = 0.03
+    max_force_n: float = 3.0
+    tremor_amplitude_n: float = 0.05
+    tremor_band_hz: tuple[float, float] = (8.0, 12.0)
+    reaction_time_s: float = 0.2
+    reaction_sd_s: float = 0.03
+    react_to_cues: bool = True
+    relax_tau_s: float = 0.08
+    cue_memory_s: float = 1.2
+    collision_frequency_hz: float = 100.0
+    hurried_overrun_s: float = 0.4
+    acknowledge_after_s: float = math.inf  #: press acknowledge this long after relaxing on a collision cue
+    acknowledge_hold_s: float = 0.3
+    axis_index: int = 1
+    axis_invert: bool = True  #: mimic a joystick: pushing forward reads negative
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {self.profile!r}")
+        if not (0.0 <= self.push_deflection <= 1.0):
+            raise ConfigError(f"push_deflection must be in [0, 1], got {self.push_deflection}")
+        positive = (
+            ("ramp_s", "s"), ("hand_mass_kg", "kg"), ("hand_damping_n_s_m", "N s/m"),
+            ("hand_stiffness_n_m", "N/m"), ("half_travel_m", "m"), ("max_force_n", "N"),
+            ("relax_tau_s", "s"), ("cue_memory_s", "s"), ("collision_frequency_hz", "Hz"),
+            ("acknowledge_hold_s", "s"),
+        )  # fmt: skip
+        for name, unit in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{name} must be > 0 {unit}, got {value}")
+        nonneg = (
+            ("stick_stiffness_n_m", "N/m"), ("tremor_amplitude_n", "N"), ("reaction_sd_s", "s"),
+            ("hurried_overrun_s", "s"), ("start_s", "s"),
+        )  # fmt: skip
+        for name, unit in nonneg:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"{name} must be >= 0 {unit}, got {value}")
+        lo, hi = self.tremor_band_hz
+        if not (0.0 < lo <= hi <= 50.0):
+            raise ConfigError(f"tremor_band_hz must be 0 < low <= high <= 50 Hz, got {self.tremor_band_hz}")
+        if not (0.05 <= self.reaction_time_s <= 2.0):
+            raise ConfigError(f"reaction_time_s must be in [0.05, 2] s, got {self.reaction_time_s}")
+        if self.enable_at_s < 0.0 or self.release_at_s < self.enable_at_s:
+            raise ConfigError("enable_at_s must be >= 0 s and release_at_s >= enable_at_s")
+        if not (self.acknowledge_after_s > 0.0):
+            raise ConfigError(f"acknowledge_after_s must be > 0 s (inf: never), got {self.acknowledge_after_s}")
+        if self.axis_index not in (0, 1):
+            raise ConfigError(f"axis_index must be 0 or 1 (the stick has two axes), got {self.axis_index}")
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorPlan:
+    """Everything random about one session, drawn once from the seed."""
+
+    tremor_hz: float
+    tremor_phase: float
+    reaction_times_s: tuple[float, ...]
+    #: irregular profile: (start_s, level) steps of the intent, sorted by time
+    schedule: tuple[tuple[float, float], ...]
+
+
+def make_plan(config: VirtualOperatorConfig, duration_s: float = 3600.0) -> OperatorPlan:
+    rng = np.random.default_rng(config.seed)
+    lo, hi = config.tremor_band_hz
+    tremor_hz = float(rng.uniform(lo, hi))
+    phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    reactions = rng.normal(config.reaction_time_s, config.reaction_sd_s, _N_REACTIONS)
+    # A human cannot react faster than ~0.1 s; the tail is capped at 2.5x the mean.
+    reactions = np.clip(reactions, 0.1, 2.5 * config.reaction_time_s)
+    schedule: list[tuple[float, float]] = []
+    if config.profile == "irregular":
+        t = 0.0
+        while t < duration_s and len(schedule) < 20000:
+            schedule.append((t, float(rng.uniform(0.5, 1.0)) * config.push_deflection))
+            t += float(rng.uniform(0.8, 2.0))
+            schedule.append((t, 0.0))
+            t += float(rng.uniform(0.3, 1.0))
+    return OperatorPlan(tremor_hz, phase, tuple(float(r) for r in reactions), tuple(schedule))
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorInputs:
+    """What the device displays to the hand."""
+
+    force_n: float = 0.0
+    effect: PeriodicEffect | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorState:
+    t_s: float = math.nan  #: time of the state (NaN before the first step)
+    t0_s: float = math.nan  #: session start (first step)
+    pos_m: float = 0.0
+    vel_mps: float = 0.0
+    target_m: float = 0.0  #: the hand's (filtered) intended position
+    cue_first_s: float = math.nan  #: current cue episode began
+    cue_last_s: float = math.nan  #: last time a vibration was felt
+    cue_kind: str = ""
+    react_at_s: float = math.nan
+    n_cues: int = 0
+    effect_since_s: float = math.nan  #: the effect now playing started
+
+
+def hand_updfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict[str, float]) -> np.ndarray:
+    """Hand + stick dynamics, python-control convention.
+
+    ``x = [pos_m, vel_mps]``, ``u = [hand_target_m, device_force_n]``; ``params``
+    holds ``mass``, ``damping``, ``k_hand``, ``k_stick`` (SI). End stops are not
+    part of this linear model.
+    """
+    pos, vel = float(x[0]), float(x[1])
+    acc = (
+        params["k_hand"] * (float(u[0]) - pos) - params["damping"] * vel - params["k_stick"] * pos + float(u[1])
+    ) / params["mass"]
+    return np.array([vel, acc])
+
+
+def hand_outfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict[str, float]) -> np.ndarray:
+    """Output: the stick tip position, m."""
+    return np.array([x[0]])
+
+
+def hand_params(config: VirtualOperatorConfig) -> dict[str, float]:
+    stiff = 2.0 if config.profile == "hurried" else 1.0
+    return {
+        "mass": config.hand_mass_kg,
+        "damping": config.hand_damping_n_s_m * math.sqrt(stiff),
+        "k_hand": config.hand_stiffness_n_m * stiff,
+        "k_stick": config.stick_stiffness_n_m,
+    }
+
+
+def _intent_fraction(config: VirtualOperatorConfig, plan: OperatorPlan, t_rel: float) -> float:
+    """Wanted deflection (fraction) ``t_rel`` after the intent starts, before any cue."""
+    if t_rel < 0.0:
+        return 0.0
+    if config.profile == "hurried":
+        return min(1.0, 1.5 * config.push_deflection) * min(1.0, t_rel / (config.ramp_s / 3.0))
+    if config.profile == "irregular":
+        level = 0.0
+        for start, value in plan.schedule:  # short schedule; bisect is not worth it here
+            if start > t_rel:
+                break
+            level = value
+        return level
+    return config.push_deflection * min(1.0, t_rel / config.ramp_s)
+
+
+def _is_collision(effect: PeriodicEffect, config: VirtualOperatorConfig) -> bool:
+    return abs(effect.frequency_hz - config.collision_frequency_hz) <= 0.25 * config.collision_frequency_hz
+
+
+def step(
+    state: OperatorState, inputs: OperatorInputs, t_s: float, config: VirtualOperatorConfig, plan: OperatorPlan
+) -> tuple[OperatorState, DeviceInput]:
+    """Advance the hand and stick to ``t_s`` under ``inputs``; return the stick reading."""
+    if math.isnan(state.t_s):
+        state = replace(state, t_s=t_s, t0_s=t_s)
+    t_rel = t_s - state.t0_s
+
+    # -- perception of cues -----------------------------------------------------
+    effect = inputs.effect
+    s = state
+    if effect is not None and effect.magnitude_n > 0.0:
+        new_episode = math.isnan(s.cue_last_s) or t_s - s.cue_last_s > config.cue_memory_s
+        kind = "collision" if _is_collision(effect, config) else "alert"
+        if new_episode:
+            reaction = plan.reaction_times_s[s.n_cues % len(plan.reaction_times_s)]
+            if config.profile == "hurried":
+                reaction += config.hurried_overrun_s
+            s = replace(s, cue_first_s=t_s, react_at_s=t_s + reaction, n_cues=s.n_cues + 1, cue_kind=kind)
+        elif kind == "collision" and s.cue_kind != "collision":
+            s = replace(s, cue_kind=kind)  # an alert episode turned into a collision
+        s = replace(s, cue_last_s=t_s)
+    cue_present = not math.isnan(s.cue_last_s) and t_s - s.cue_last_s <= config.cue_memory_s
+    reacting = config.react_to_cues and cue_present and t_s >= s.react_at_s
+
+    # -- intent -> hand target ----------------------------------------------------
+    wanted = 0.0 if reacting else _intent_fraction(config, plan, t_rel - config.start_s)
+    wanted_m = wanted * config.half_travel_m
+    params = hand_params(config)
+    dt_total = max(0.0, t_s - s.t_s)
+    n = max(1, math.ceil(dt_total / _SUBSTEP_S)) if dt_total > 0.0 else 0
+    h = dt_total / n if n else 0.0
+    pos, vel, target = s.pos_m, s.vel_mps, s.target_m
+    f_dev = clip_force(inputs.force_n, config.max_force_n)
+    amp = config.tremor_amplitude_n * (4.0 if config.profile == "tremor" else 1.0)
+    w_tremor = 2.0 * math.pi * plan.tremor_hz
+    relax = 1.0 - math.exp(-h / config.relax_tau_s) if n else 0.0
+    effect_t0 = s.effect_since_s if not math.isnan(s.effect_since_s) else s.t_s
+    for i in range(n):
+        t_sub = s.t_s + (i + 1) * h
+        target += relax * (wanted_m - target)
+        f = f_dev + amp * math.sin(w_tremor * (t_sub - state.t0_s) + plan.tremor_phase)
+        if effect is not None:
+            mag = min(effect.magnitude_n, config.max_force_n)
+            f += mag * math.sin(2.0 * math.pi * effect.frequency_hz * (t_sub - effect_t0))
+        acc = (params["k_hand"] * (target - pos) - params["damping"] * vel - params["k_stick"] * pos + f) / params["mass"]
+        vel += acc * h
+        pos += vel * h
+        if abs(pos) >= config.half_travel_m:
+            pos = math.copysign(config.half_travel_m, pos)
+            if vel * pos > 0.0:
+                vel = 0.0
+
+    # -- buttons ----------------------------------------------------------------
+    deadman = config.enable_at_s <= t_rel < config.release_at_s
+    ack = False
+    if reacting and s.cue_kind == "collision" and math.isfinite(config.acknowledge_after_s):
+        since = t_s - s.react_at_s - config.acknowledge_after_s
+        ack = 0.0 <= since < config.acknowledge_hold_s
+
+    new = replace(s, t_s=t_s, pos_m=pos, vel_mps=vel, target_m=target)
+    d = pos / config.half_travel_m
+    axis = -d if config.axis_invert else d
+    axes = (0.0, axis) if config.axis_index == 1 else (axis, 0.0)
+    return new, DeviceInput(t_s=t_s, axes=axes, buttons=(deadman, ack), connected=True)
+
+
+class VirtualOperatorDevice:
+    """The virtual operator as a :class:`~haptics.device.HapticDevice`.
+
+    Parameters
+    ----------
+    config
+        The operator and stick.
+    clock
+        Returns the current time in seconds; pass the simulation clock for
+        lockstep runs (default: ``time.monotonic``).
+    """
+
+    def __init__(self, config: VirtualOperatorConfig | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.config = config or VirtualOperatorConfig()
+        self.plan = make_plan(self.config)
+        self.state = OperatorState()
+        self._clock = clock
+        self._force_n = 0.0
+        self._effect: PeriodicEffect | None = None
+        self._closed = False
+        #: (time, "collision" | "alert") at each newly perceived cue episode
+        self.perceived: list[tuple[float, str]] = []
+        #: the force displayed now, N (after clipping)
+        self.last_force_n = 0.0
+
+    def read(self) -> DeviceInput:
+        t = self._clock()
+        before = (self.state.n_cues, self.state.cue_kind)
+        self.state, reading = step(self.state, OperatorInputs(self._force_n, self._effect), t, self.config, self.plan)
+        if (self.state.n_cues, self.state.cue_kind) != before:
+            self.perceived.append((t, self.state.cue_kind))
+        return reading
+
+    def command_force(self, force_n: float) -> None:
+        if not self._closed:
+            self._force_n = clip_force(force_n, self.config.max_force_n)
+            self.last_force_n = self._force_n
+
+    def play_effect(self, effect: PeriodicEffect) -> None:
+        if self._closed:
+            return
+        if self._effect is None:
+            self.state = replace(self.state, effect_since_s=self.state.t_s)
+        self._effect = effect
+
+    def stop_effect(self) -> None:
+        self._effect = None
+        self.state = replace(self.state, effect_since_s=math.nan)
+
+    @property
+    def effect(self) -> PeriodicEffect | None:
+        return self._effect
+
+    def capabilities(self) -> DeviceCapabilities:
+        return DeviceCapabilities(
+            name=f"virtual operator ({self.config.profile})",
+            max_force_n=self.config.max_force_n,
+            update_rate_hz=1000.0,
+            has_constant_force=True,
+            has_periodic=True,
+            has_rumble=False,
+            n_axes=2,
+            n_buttons=2,
+        )
+
+    def close(self) -> None:
+        self._force_n = 0.0
+        self._effect = None
+        self._closed = True
