@@ -203,6 +203,27 @@ def hand_params(config: VirtualOperatorConfig) -> dict[str, float]:
     }
 
 
+def _rk4(pos: float, vel: float, target: float, force: float, h: float, p: dict[str, float]) -> tuple[float, float]:
+    """One RK4 step of the hand-stick model with the inputs held (4th order: no drift at 0.5 ms)."""
+    k, b, m = p["k_hand"] + p["k_stick"], p["damping"], p["mass"]
+    drive = p["k_hand"] * target + force
+
+    def acc(x: float, v: float) -> float:
+        return (drive - k * x - b * v) / m
+
+    a1 = acc(pos, vel)
+    x2, v2 = pos + 0.5 * h * vel, vel + 0.5 * h * a1
+    a2 = acc(x2, v2)
+    x3, v3 = pos + 0.5 * h * v2, vel + 0.5 * h * a2
+    a3 = acc(x3, v3)
+    x4, v4 = pos + h * v3, vel + h * a3
+    a4 = acc(x4, v4)
+    return (
+        pos + h / 6.0 * (vel + 2.0 * v2 + 2.0 * v3 + v4),
+        vel + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+    )
+
+
 def _intent_fraction(config: VirtualOperatorConfig, plan: OperatorPlan, t_rel: float) -> float:
     """Wanted deflection (fraction) ``t_rel`` after the intent starts, before any cue."""
     if t_rel < 0.0:
@@ -262,15 +283,13 @@ def step(
     relax = 1.0 - math.exp(-h / config.relax_tau_s) if n else 0.0
     effect_t0 = s.effect_since_s if not math.isnan(s.effect_since_s) else s.t_s
     for i in range(n):
-        t_sub = s.t_s + (i + 1) * h
+        t_sub = s.t_s + i * h  # forcing held over the substep from its start
         target += relax * (wanted_m - target)
         f = f_dev + amp * math.sin(w_tremor * (t_sub - state.t0_s) + plan.tremor_phase)
         if effect is not None:
             mag = min(effect.magnitude_n, config.max_force_n)
             f += mag * math.sin(2.0 * math.pi * effect.frequency_hz * (t_sub - effect_t0))
-        acc = (params["k_hand"] * (target - pos) - params["damping"] * vel - params["k_stick"] * pos + f) / params["mass"]
-        vel += acc * h
-        pos += vel * h
+        pos, vel = _rk4(pos, vel, target, f, h, params)
         if abs(pos) >= config.half_travel_m:
             pos = math.copysign(config.half_travel_m, pos)
             if vel * pos > 0.0:
@@ -356,6 +375,6 @@ class VirtualOperatorDevice:
         )
 
     def close(self) -> None:
-        self._force_n = 0.0
+        self._force_n = self.last_force_n = 0.0
         self._effect = None
         self._closed = True
