@@ -16,9 +16,12 @@ Definitions (documented in ``docs/detection.md``)
   for an estimated collision time that is a little late.
 - **VTP**: the value of the highest peak in the target window (None if none).
 - **Interference peaks** (NIP = count, MIP = maximum, 0 if none): the peaks
-  before the target: before the start of the target peak's excursion above
-  ``level`` but not before the target window's start, or, without a target
-  peak, before the target window's start.
+  with index < ``cut``, where ``cut`` is the later of the target window's
+  start and the start of the target peak's excursion (the run of samples
+  > ``level`` that contains it); without a target peak, ``cut`` is the
+  window's start. So every peak before the target window counts, and so does
+  a separate excursion inside the window before the target's, but ripple on
+  the target's own rising flank does not.
 - **DI** (Eq. 12): ``(Σ peaks − Σ troughs) / max peak`` over the whole curve
   given; None when the curve has no peak. 1 means a single clean peak.
 """

@@ -108,8 +108,10 @@ def windowed_slopes(
     The samples are cut into blocks of ``_BLOCK`` window ends, each extended
     backwards by ``max(lengths) − 1`` samples and centred on its own middle
     sample; windowed sums are differences of cumulative sums within a block.
-    Cost is O(N) independent of the window lengths; relative error of the
-    slopes is ~1e-13 for any absolute time and force offset.
+    Cost is O(N) independent of the window lengths; the error of the slopes
+    is ~1e-12 of the curve's typical slope for any absolute time and force
+    offset. The standard deviations are computed from explicit residuals
+    (O(N·n)).
     """
     t = np.ascontiguousarray(t_s, dtype=np.float64)
     f = np.ascontiguousarray(force_n, dtype=np.float64)
@@ -151,12 +153,12 @@ def windowed_slopes(
                 lengths,
                 overlap,
                 [o[start * _BLOCK : stop * _BLOCK] for o in outputs],
-                [s[start * _BLOCK : stop * _BLOCK] for s in stds] if with_std else None,
             )
     for n, out in zip(lengths, outputs):
         out[: n - 1] = np.nan
     for n, out in zip(lengths, stds):
-        out[: n - 1] = np.nan
+        if size >= n:
+            _direct_std(t, f, n, out)
     return [(o, s) for o, s in zip(outputs, stds)] if with_std else outputs
 
 
@@ -166,7 +168,6 @@ def _slopes_of_blocks(
     lengths: list[int],
     overlap: int,
     outputs: list[FloatArray],
-    stds: list[FloatArray] | None,
 ) -> None:
     """Fill ``outputs`` (flat views, one per length) for a stack of blocks."""
     n_rows, width = rows_t.shape
@@ -176,8 +177,6 @@ def _slopes_of_blocks(
     # cumulative sums with a leading zero column: window sum = c[p+1] - c[p+1-n]
     sums = {}
     products = {"t": dt, "f": df, "tt": dt * dt, "tf": dt * df}
-    if stds is not None:
-        products["ff"] = df * df
     for key, values in products.items():
         c = np.empty((n_rows, width + 1))
         c[:, 0] = 0.0
@@ -195,8 +194,25 @@ def _slopes_of_blocks(
         sxy = s_tf - s_f * mean_t
         slope = sxy / sxx
         outputs[index][:] = slope.reshape(-1)[: outputs[index].size]
-        if stds is not None:
-            s_ff = sums["ff"][:, hi] - sums["ff"][:, lo]
-            syy = s_ff - s_f * (s_f / n)
-            sse = np.maximum(syy - slope * sxy, 0.0)
-            stds[index][:] = np.sqrt(sse / ((n - 2) * sxx)).reshape(-1)[: stds[index].size]
+
+
+def _direct_std(t: FloatArray, f: FloatArray, n: int, out: FloatArray) -> None:
+    """Eq. 9 per window from explicit residuals (O(N·n); diagnostics, not the hot path).
+
+    The sliding-sum form ``Σ(F−F̄)² − K·Sxy`` cancels badly when the fit is
+    good, which is exactly when Eq. 9 matters, so residuals are formed
+    explicitly in chunks of windows.
+    """
+    tw = np.lib.stride_tricks.sliding_window_view(t, n)
+    fw = np.lib.stride_tricks.sliding_window_view(f, n)
+    chunk = max(1, 65536 // n)
+    for start in range(0, tw.shape[0], chunk):
+        dt = tw[start : start + chunk]
+        dt = dt - dt.mean(axis=1, keepdims=True)
+        df = fw[start : start + chunk]
+        df = df - df.mean(axis=1, keepdims=True)
+        sxx = np.einsum("ij,ij->i", dt, dt)
+        slope = np.einsum("ij,ij->i", dt, df) / sxx
+        residual = df - slope[:, None] * dt
+        sse = np.einsum("ij,ij->i", residual, residual)
+        out[n - 1 + start : n - 1 + start + dt.shape[0]] = np.sqrt(sse / ((n - 2) * sxx))
