@@ -198,6 +198,7 @@ class UdpListener:
         self._outputs = tuple(outputs)
         self._peers: dict[tuple[str, int], float] = {}
         self._clock = clock
+        self.joined = 0  #: peers that appeared (or came back after going stale) so far
 
     @property
     def description(self) -> str:
@@ -219,10 +220,14 @@ class UdpListener:
 
     def _heard(self, addr: tuple[str, int]) -> None:
         addr = (addr[0], addr[1])
-        if addr not in self._peers and len(self._peers) >= self.max_peers:
-            oldest = min(self._peers, key=self._peers.__getitem__)
-            del self._peers[oldest]
-        self._peers[addr] = self._clock()
+        now = self._clock()
+        last = self._peers.get(addr)
+        if last is None or now - last > self.peer_timeout_s:
+            self.joined += 1
+            if last is None and len(self._peers) >= self.max_peers:
+                oldest = min(self._peers, key=self._peers.__getitem__)
+                del self._peers[oldest]
+        self._peers[addr] = now
 
     def send(self, data: bytes) -> int:
         failed = 0
