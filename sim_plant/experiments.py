@@ -1,0 +1,399 @@
+"""The paper's 19 single-factor experiments (Tables 1–4) and their protocol.
+
+Protocol (paper Sec. 3.3): the rig starts at contact (gap 0, contact force 0,
+tissue at its initial tension 0.8 N per strip); the drive pulls the distal
+fragment 4 mm away (−x) at the experiment's speed, dwells, and pushes it 5 mm
+back (+x) at the same speed, i.e. 1 mm of over-travel into the bone; the
+sensor records Fz at 100 Hz. The drive is commanded as a real slave would
+do it: POSITION commands with the speed as velocity limit, refreshed at
+100 Hz (well inside the 100 ms command timeout).
+
+Specimens: the paper used one porcine femur (and its tissue strips) per
+table. Each table therefore has its own K-wire fixation (free wire length,
+calibrated to Table 5, see docs/sim_plant.md) and its own history of
+stretching: strips soften with every earlier stretch cycle, which is the
+paper's explanation of the collision-area result (the larger areas were run
+first, on the fresher tissue).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.interface import AxisCommand, AxisMode, ForceSample
+from sim_plant.contact import BoneGeometry, contact_from_geometry
+from sim_plant.params import STRIP_MASS_KG, AxisParams, RigParams, SensorParams, TissueParams
+from sim_plant.rig import RigState, rig_initial_state, rig_step
+from teleop.errors import ConfigError, UserError
+
+FloatArray = NDArray[np.float64]
+
+#: protocol distances (paper Sec. 3.3)
+PULL_M = 0.004
+PUSH_M = 0.005
+#: dwell between pull and push, and holds before/after (not given by the paper)
+START_HOLD_S = 0.2
+DWELL_S = 0.0
+END_HOLD_S = 0.3
+#: how often the protocol re-sends its command (the slave's command rate)
+COMMAND_PERIOD_S = 0.01
+#: drive force limit requested by the protocol (N)
+PROTOCOL_FORCE_LIMIT_N = 120.0
+#: fitting window of Sec. 4.1 (points each side of the contact)
+FIT_POINTS = 20
+
+#: factor ranges accepted for custom experiments (the paper's ranges, widened ×2 where physical)
+MASS_RANGE_G = (6.0, 72.0)
+SPEED_RANGE_MM_S = (0.2, 20.0)
+
+#: Stiffness loss per earlier stretch cycle of a strip (calibrated: gives the
+#: paper's K2 ×5.6 for ×6 tissue mass in Table 1, docs/sim_plant.md).
+SOFTENING_PER_CYCLE = 0.025
+
+#: free K-wire length per specimen (femur = table), calibrated to Table 5's VTP
+SPECIMEN_KWIRE_FREE_LENGTH_M: dict[int, float] = {1: 0.0310, 2: 0.0356, 3: 0.0340, 4: 0.0395}
+
+
+@dataclass(frozen=True, slots=True)
+class ExperimentPreset:
+    """One experiment of Tables 1–4 (user-facing units in the names)."""
+
+    id: str
+    tissue_mass_g: float
+    collision_area_mm2: float
+    collision_angle_deg: float
+    speed_mm_s: float
+    specimen: int = 1  #: femur (= table) whose fixation and tissue are used
+    prior_cycles: tuple[int, ...] = ()  #: earlier stretch cycles per strip
+
+    def __post_init__(self) -> None:
+        check_factors(self.tissue_mass_g, self.collision_area_mm2, self.collision_angle_deg, self.speed_mm_s)
+        if self.specimen not in SPECIMEN_KWIRE_FREE_LENGTH_M:
+            raise ConfigError(f"specimen = {self.specimen!r}: must be one of {sorted(SPECIMEN_KWIRE_FREE_LENGTH_M)}")
+
+    @property
+    def table(self) -> int:
+        return int(self.id.split(".")[0]) if "." in self.id else 0
+
+    @property
+    def n_strips(self) -> int:
+        return int(round(self.tissue_mass_g / (STRIP_MASS_KG * 1e3)))
+
+    @property
+    def speed_mps(self) -> float:
+        return self.speed_mm_s * 1e-3
+
+    def factors(self) -> dict[str, float]:
+        return {"tissue_mass_g": self.tissue_mass_g, "collision_area_mm2": self.collision_area_mm2,
+                "collision_angle_deg": self.collision_angle_deg, "speed_mm_s": self.speed_mm_s}
+
+
+def check_factors(mass_g: float, area_mm2: float, angle_deg: float, speed_mm_s: float) -> None:
+    """Raise ConfigError naming the factor and its unit when out of range."""
+    def num(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    lo, hi = MASS_RANGE_G
+    if not num(mass_g) or not lo <= mass_g <= hi:
+        raise ConfigError(f"tissue_mass_g = {mass_g!r} g: must be {lo:g} … {hi:g}")
+    strips = mass_g / (STRIP_MASS_KG * 1e3)
+    if abs(strips - round(strips)) > 1e-6:
+        raise ConfigError(f"tissue_mass_g = {mass_g!r} g: must be a multiple of 6 g (one strip)")
+    if not num(area_mm2) or not 6.0 <= area_mm2 <= 96.0:
+        raise ConfigError(f"collision_area_mm2 = {area_mm2!r} mm²: must be 6 … 96")
+    if not num(angle_deg) or not 10.0 <= angle_deg <= 90.0:
+        raise ConfigError(f"collision_angle_deg = {angle_deg!r} degrees: must be 10 … 90")
+    lo, hi = SPEED_RANGE_MM_S
+    if not num(speed_mm_s) or not lo <= speed_mm_s <= hi:
+        raise ConfigError(f"speed_mm_s = {speed_mm_s!r} mm/s: must be {lo:g} … {hi:g}")
+
+
+def _table_presets() -> dict[str, ExperimentPreset]:
+    presets: dict[str, ExperimentPreset] = {}
+    # Table 1: tissue mass 6 … 36 g. Strips are added one per experiment, so
+    # strip i (0-based) has been stretched (k − 1 − i) times before experiment k.
+    for k, mass in enumerate((6, 12, 18, 24, 30, 36), start=1):
+        cycles = tuple(k - 1 - i for i in range(mass // 6))
+        presets[f"1.{k}"] = ExperimentPreset(f"1.{k}", mass, 12, 90, 1, specimen=1, prior_cycles=cycles)
+    # Table 2: area 12 … 48 mm², run from the largest area down (Sec. 4.1).
+    for k, area in enumerate((12, 24, 36, 48), start=1):
+        presets[f"2.{k}"] = ExperimentPreset(f"2.{k}", 24, area, 90, 1, specimen=2, prior_cycles=(4 - k,) * 4)
+    # Table 3: angle 30 … 90°, Table 4: speed 1 … 9 mm/s, run in order.
+    for k, angle in enumerate((30, 50, 70, 90), start=1):
+        presets[f"3.{k}"] = ExperimentPreset(f"3.{k}", 24, 12, angle, 1, specimen=3, prior_cycles=(k - 1,) * 4)
+    for k, speed in enumerate((1, 3, 5, 7, 9), start=1):
+        presets[f"4.{k}"] = ExperimentPreset(f"4.{k}", 24, 12, 90, speed, specimen=4, prior_cycles=(k - 1,) * 4)
+    return presets
+
+
+#: the 19 experiments of Tables 1–4, by id ("1.1" … "4.5")
+PAPER_EXPERIMENTS: dict[str, ExperimentPreset] = _table_presets()
+
+#: Table 5 of the paper: id -> (NIP, MIP, VTP) before and after optimisation (a = b = 20)
+PAPER_TABLE5: dict[str, tuple[tuple[int, float, float], tuple[int, float, float]]] = {
+    "1.1": ((7, 1883.0, 220.7), (0, 0.0, 220.7)),
+    "1.3": ((4, 53.0, 69.3), (0, 0.0, 69.3)),
+    "1.5": ((1, 20.96, 46.2), (1, 6.1, 46.2)),
+    "2.1": ((1, 54.29, 37.78), (0, 0.0, 37.8)),
+    "2.3": ((2, 66.52, 41.77), (0, 0.0, 41.8)),
+    "3.1": ((2, 196.3, 15.42), (0, 0.0, 15.4)),
+    "3.3": ((1, 53.91, 37.19), (0, 0.0, 37.2)),
+    "4.1": ((1, 60.21, 23.16), (0, 0.0, 23.16)),
+    "4.3": ((1, 1867.0, 21.97), (0, 0.0, 22.0)),
+    "4.5": ((1, 235.6, 14.16), (0, 0.0, 14.16)),
+}
+
+
+def get_preset(preset: ExperimentPreset | str) -> ExperimentPreset:
+    """A preset by id; a bad id raises UserError listing the valid ones."""
+    if isinstance(preset, ExperimentPreset):
+        return preset
+    key = str(preset).strip()
+    try:
+        return PAPER_EXPERIMENTS[key]
+    except KeyError:
+        raise UserError(f"unknown experiment {key!r}: expected one of 1.1 … 1.6, 2.1 … 2.4, 3.1 … 3.4, "
+                        "4.1 … 4.5") from None
+
+
+def rig_params_for(preset: ExperimentPreset | str, *, tissue: TissueParams | None = None,
+                   contact: Any = None, axis: AxisParams | None = None, sensor: SensorParams | None = None,
+                   geometry: BoneGeometry | None = None) -> RigParams:
+    """Rig parameters of an experiment (contact at x = 0, the start position)."""
+    p = get_preset(preset)
+    if tissue is None:
+        tissue = TissueParams(n_strips=p.n_strips, softening_per_cycle=SOFTENING_PER_CYCLE,
+                              prior_cycles=p.prior_cycles)
+    if contact is None:
+        geom = geometry or BoneGeometry(kwire_free_length_m=SPECIMEN_KWIRE_FREE_LENGTH_M[p.specimen])
+        contact = contact_from_geometry(p.collision_area_mm2, p.collision_angle_deg, geom)
+    return RigParams(tissue=tissue, contact=contact, axis=axis or AxisParams(), sensor=sensor or SensorParams())
+
+
+@dataclass(frozen=True, slots=True)
+class ProtocolRecord:
+    """One simulated force curve."""
+
+    preset: ExperimentPreset
+    seed: int
+    t_s: FloatArray  #: sensor timestamps of the delivered samples (s)
+    force_n: FloatArray  #: Fz (N)
+    saturated: NDArray[np.bool_]
+    contact_time_s: float  #: true first contact (s, sim clock)
+    push_start_s: float  #: when the push toward the proximal fragment was commanded
+    push_end_s: float  #: when the axis reached the end of the push (reference)
+    pos_m: FloatArray = field(default_factory=lambda: np.zeros(0))  #: encoder position at each sample
+    params: RigParams | None = None
+
+    @property
+    def contact_index(self) -> int:
+        """Index of the first sample at or after the true contact."""
+        return int(np.searchsorted(self.t_s, self.contact_time_s - 1e-12))
+
+    def to_csv(self, path: str) -> None:
+        """Write ``t,force`` (s, N): the format ``fracture-teleop detect`` reads."""
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write("t,force\n")
+            for t, f in zip(self.t_s, self.force_n):
+                fh.write(f"{t:.6f},{f:.6f}\n")
+
+
+Commander = Callable[[float, RigState], AxisCommand | None]
+
+
+def simulate(params: RigParams, commander: Commander, duration_s: float, seed: int = 0,
+             command_period_s: float = COMMAND_PERIOD_S, start_pos_m: float | None = None,
+             stop: Callable[[float, RigState], bool] | None = None
+             ) -> tuple[RigState, list[ForceSample], list[tuple[float, float]]]:
+    """Lockstep loop: every ``command_period_s`` ask ``commander`` and advance the rig.
+
+    Returns the final state, the delivered force samples and (t, encoder
+    position) pairs at the command rate.
+    """
+    state = rig_initial_state(params, seed, start_pos_m)
+    samples: list[ForceSample] = []
+    positions: list[tuple[float, float]] = []
+    n = int(math.ceil(duration_s / command_period_s))
+    for k in range(n + 1):
+        t = k * command_period_s
+        cmd = commander(t, state)
+        state, out = rig_step(state, cmd, t + command_period_s, params)
+        for o in out:
+            if isinstance(o, ForceSample):
+                samples.append(o)
+        positions.append((state.t_s, state.x_meas))
+        if stop is not None and stop(state.t_s, state):
+            break
+    return state, samples, positions
+
+
+class _PaperProtocol:
+    """Pull 4 mm, dwell, push 5 mm, at constant speed (POSITION commands)."""
+
+    def __init__(self, speed_mps: float, force_limit_n: float = PROTOCOL_FORCE_LIMIT_N,
+                 start_m: float = 0.0) -> None:
+        self.v = speed_mps
+        self.flim = force_limit_n
+        self.start = start_m
+        self.phase = 0
+        self.seq = 0
+        self.t_phase = 0.0
+        self.push_start = math.nan
+        self.push_end = math.nan
+        self.contact = math.nan  #: first closing of the gap during the push
+
+    def _watch(self, state: RigState) -> None:
+        onset = state.contact_onset_s
+        if self.phase >= 3 and self.contact != self.contact and onset >= self.push_start:
+            self.contact = onset
+
+    def __call__(self, t: float, state: RigState) -> AxisCommand:
+        self._watch(state)
+        if self.phase == 0 and t >= START_HOLD_S:
+            self.phase, self.t_phase = 1, t
+        elif self.phase == 1 and state.x_ref == self.start - PULL_M and state.v_ref == 0.0:
+            self.phase, self.t_phase = 2, t
+        elif self.phase == 2 and t >= self.t_phase + DWELL_S:
+            self.phase, self.t_phase, self.push_start = 3, t, t
+        elif self.phase == 3 and state.x_ref == self.start - PULL_M + PUSH_M and state.v_ref == 0.0:
+            self.phase, self.t_phase, self.push_end = 4, t, t
+        target = {0: self.start, 1: self.start - PULL_M, 2: self.start - PULL_M}.get(
+            self.phase, self.start - PULL_M + PUSH_M)
+        self.seq += 1
+        return AxisCommand(t, AxisMode.POSITION, target, self.v, self.flim, self.seq)
+
+    def done(self, t: float, state: RigState) -> bool:
+        self._watch(state)
+        return self.phase == 4 and t >= self.t_phase + END_HOLD_S
+
+
+def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: float = 100.0,
+                 params: RigParams | None = None, include_pull: bool = False) -> ProtocolRecord:
+    """Simulate one experiment of the paper and return its force curve.
+
+    Parameters
+    ----------
+    preset : ExperimentPreset or str
+        The experiment ("1.1" … "4.5") or a custom preset.
+    seed : int
+        Tissue variability and sensor noise.
+    sensor_rate_hz : float
+        Sensor sample rate (the paper: 100 Hz).
+    params : RigParams, optional
+        Full override of the rig (default: :func:`rig_params_for`).
+    include_pull : bool
+        Keep the samples of the pull (and the start hold) in the record. The
+        paper recorded the force from the end of the pull on (Sec. 3.3), which
+        is the default.
+    """
+    p = get_preset(preset)
+    if params is None:
+        params = rig_params_for(p)
+    if params.sensor.rate_hz != sensor_rate_hz:
+        params = replace(params, sensor=replace(params.sensor, rate_hz=float(sensor_rate_hz)))
+    proto = _PaperProtocol(p.speed_mps, start_m=params.contact.contact_pos_m)
+    travel = (PULL_M + PUSH_M) / p.speed_mps
+    duration = START_HOLD_S + travel + DWELL_S + END_HOLD_S + 2.0
+    state, samples, positions = simulate(params, proto, duration, seed, stop=proto.done)
+    if not include_pull:
+        samples = [s for s in samples if s.t_s >= proto.push_start - 1e-9]
+    t = np.array([s.t_s for s in samples])
+    f = np.array([s.force_n for s in samples])
+    sat = np.array([s.saturated for s in samples], dtype=bool)
+    pt = np.array([q[0] for q in positions])
+    px = np.array([q[1] for q in positions])
+    pos = np.interp(t, pt, px) if len(pt) else np.zeros_like(t)
+    return ProtocolRecord(p, int(seed), t, f, sat, proto.contact, proto.push_start, proto.push_end, pos, params)
+
+
+# analysis ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class SlopeFit:
+    """Sec. 4.1: slopes fitted on ``FIT_POINTS`` samples either side of the contact."""
+
+    k1_n_s: float  #: after contact (N/s; negative: the force falls)
+    k2_n_s: float  #: before contact (N/s; negative)
+    kr: float  #: K1 / K2
+
+    def to_json_dict(self) -> dict[str, float]:
+        return {"k1": self.k1_n_s, "k2": self.k2_n_s, "kr": self.kr}
+
+
+def fit_contact_slopes(t_s: Sequence[float] | FloatArray, force_n: Sequence[float] | FloatArray,
+                       contact_time_s: float, n_points: int = FIT_POINTS, motion_end_s: float = math.inf
+                       ) -> SlopeFit:
+    """K2 on the ``n_points`` samples before ``contact_time_s``, K1 on the ``n_points`` from it on.
+
+    ``motion_end_s``: end of the push. K1 is fitted only on samples while the
+    fragment still moves (at least 5): at 7–9 mm/s the 1 mm over-travel lasts
+    fewer than 20 samples at 100 Hz, and a window reaching into the hold
+    would measure the stop, not the contact stiffness (docs/sim_plant.md).
+    """
+    t = np.asarray(t_s, dtype=float)
+    f = np.asarray(force_n, dtype=float)
+    i = int(np.searchsorted(t, contact_time_s - 1e-12))
+    if i < n_points or i + n_points > len(t):
+        raise UserError(f"contact at {contact_time_s:.3f} s leaves fewer than {n_points} samples on one side")
+    n_after = n_points
+    if math.isfinite(motion_end_s):
+        moving = int(np.searchsorted(t, motion_end_s + 1e-12)) - i
+        n_after = max(5, min(n_points, moving))
+    before = slice(i - n_points, i)
+    after = slice(i, i + n_after)
+    k2 = float(np.polyfit(t[before] - t[i], f[before], 1)[0])
+    k1 = float(np.polyfit(t[after] - t[i], f[after], 1)[0])
+    return SlopeFit(k1, k2, k1 / k2 if k2 != 0.0 else math.inf)
+
+
+def irregular_motion_record(seed: int = 0, sensor_rate_hz: float = 100.0,
+                            base: ExperimentPreset | str = "1.4") -> ProtocolRecord:
+    """Fig. 12: experiment 1.4 with an irregular approach before the collision.
+
+    The push of the protocol is replaced by a hand-like approach: bursts of
+    motion at 0.5–2 mm/s separated by pauses (where the force curve is flat
+    and the raw ratio KR of Eq. 10 spikes), then a steady push into the bone.
+    """
+    p = get_preset(base)
+    params = rig_params_for(p)
+    if params.sensor.rate_hz != sensor_rate_hz:
+        params = replace(params, sensor=replace(params.sensor, rate_hz=float(sensor_rate_hz)))
+    # (duration s, velocity mm/s) of the approach from −4 mm; ends 1 mm past contact
+    script = [(0.8, 1.0), (0.6, 0.0), (0.5, 2.0), (0.4, 0.0), (1.0, 0.5), (0.7, 0.0), (0.6, 1.5), (0.5, 0.0),
+              (0.3, -0.5), (0.4, 0.0)]
+    done = sum(d * v for d, v in script)  # mm covered by the bursts
+    final_mm = PUSH_M * 1e3 - done
+    t_pull = START_HOLD_S + PULL_M / p.speed_mps + 0.2
+    seq = [0]
+
+    def commander(t: float, state: RigState) -> AxisCommand:
+        seq[0] += 1
+        if t < START_HOLD_S:
+            return AxisCommand(t, AxisMode.POSITION, 0.0, p.speed_mps, PROTOCOL_FORCE_LIMIT_N, seq[0])
+        if t < t_pull + DWELL_S:
+            return AxisCommand(t, AxisMode.POSITION, -PULL_M, p.speed_mps, PROTOCOL_FORCE_LIMIT_N, seq[0])
+        tau = t - t_pull - DWELL_S
+        for d, v in script:
+            if tau < d:
+                return AxisCommand(t, AxisMode.VELOCITY, v * 1e-3, 0.01, PROTOCOL_FORCE_LIMIT_N, seq[0])
+            tau -= d
+        return AxisCommand(t, AxisMode.POSITION, -PULL_M + PUSH_M, 1e-3, PROTOCOL_FORCE_LIMIT_N, seq[0])
+
+    push_start = t_pull + DWELL_S
+    duration = push_start + sum(d for d, _ in script) + final_mm / 1.0 + END_HOLD_S + 0.5
+    state, samples, positions = simulate(params, commander, duration, seed)
+    t = np.array([s.t_s for s in samples])
+    f = np.array([s.force_n for s in samples])
+    sat = np.array([s.saturated for s in samples], dtype=bool)
+    pt = np.array([q[0] for q in positions])
+    px = np.array([q[1] for q in positions])
+    preset = replace(p, id="irregular")
+    return ProtocolRecord(preset, int(seed), t, f, sat, state.contact_time_s, push_start, math.nan,
+                          np.interp(t, pt, px), params)

@@ -1,0 +1,465 @@
+"""The simulated rig: tissue + contact + axis + sensor, stepped deterministically.
+
+``rig_step(state, command, t_s, params)`` is the pure core: it advances the
+physics to ``t_s`` and returns the telemetry the rig emits on the way, exactly
+what the real rig sends (:class:`plant.interface.ForceSample`,
+:class:`plant.interface.AxisState`). :class:`SimRig` is a thin stateful
+wrapper.
+
+Time base
+---------
+Physics advances in ticks of the drive's servo period (``AxisParams.servo_rate_hz``,
+2 kHz by default); the state's time is always a whole number of ticks and a
+call to a ``t_s`` between ticks stops at the last tick not after it. A new
+command takes effect at the first tick of the call. Within a tick the motor
+force is held (the drive's ZOH); the carriage mass is integrated by
+symplectic Euler with Karnopp stick-slip friction, in
+``AxisParams.contact_substeps`` sub-steps while the stiff contact is closed or
+about to close; the viscoelastic states are advanced *exactly* for the
+position ramp of each sub-step, and contact onset is located inside the
+sub-step, so an ideal constant-speed run matches Eq. 2 and Eq. 5 to rounding.
+
+Telemetry
+---------
+- ForceSample k is taken at ``k / sensor.rate_hz`` (sensor clock = sim clock),
+  delivered ``sensor.latency_s`` later; a dropped sample is never delivered
+  and the next one carries ``SensorFlag.GAP_BEFORE``.
+- AxisState at ``axis.state_rate_hz`` (1 kHz default): encoder position, the
+  drive's velocity estimate, motor force, mode and faults.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
+from sim_plant import axis as ax
+from sim_plant import sensor as sn
+from sim_plant.params import AxisParams, ContactParams, RigParams, SensorParams, TissueParams
+from sim_plant.tissue import TissueSpecimen, make_specimen, step_coefficients
+
+__all__ = [
+    "AxisParams", "ContactParams", "RigParams", "RigState", "RigTruth", "SensorParams", "SimRig",
+    "TissueParams", "rig_initial_state", "rig_step",
+]
+
+_EPS_T = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class RigState:
+    """Everything the rig remembers between steps (immutable)."""
+
+    tick: int
+    seed: int
+    specimen: TissueSpecimen
+    # mechanics
+    pos_m: float
+    vel_mps: float
+    accel_mps2: float
+    strip_s: tuple[float, ...]
+    contact_d: float
+    tissue_force_n: float
+    contact_force_n: float
+    contact_time_s: float  #: first contact ever (NaN before)
+    contact_onset_s: float  #: most recent closing of the gap (NaN before)
+    # drive
+    mode: AxisMode
+    setpoint: float
+    vel_limit_mps: float
+    force_limit_n: float
+    last_command_s: float
+    last_command_seq: int
+    faults: DriveFault
+    holding: bool  #: stop-and-hold after a timeout / following error
+    x_ref: float
+    v_ref: float
+    integ: float
+    x_meas: float
+    v_est: float
+    motor_force_n: float
+    # sensor
+    sensor_bias_n: float
+    sensor_drift_n: float
+    next_sample: int
+    sample_seq: int
+    gap_pending: bool
+    pending: tuple[tuple[float, ForceSample], ...]  #: (delivery time, sample), in order
+    next_state_report: int
+    t_s: float = 0.0  #: = tick / servo_rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class RigTruth:
+    """Ground truth for tests and metrics (not available on a real rig)."""
+
+    t_s: float
+    pos_m: float
+    vel_mps: float
+    contact_gap_m: float  #: > 0 open, <= 0 closed
+    contact_force_n: float  #: push of the contact on the fragment, >= 0
+    tissue_force_n: float  #: tissue tension, >= 0
+    sensor_force_n: float  #: noise-free Fz at the sensor
+    in_contact: bool
+    contact_time_s: float  #: first contact (NaN before)
+
+
+def rig_initial_state(params: RigParams, seed: int = 0, start_pos_m: float | None = None) -> RigState:
+    """The rig at rest at ``start_pos_m`` (default: at contact, gap 0), drive DISABLED.
+
+    The tissue strips are drawn from ``seed`` and rest at their initial tension.
+    """
+    seed = int(seed)
+    pos = params.contact.contact_pos_m if start_pos_m is None else float(start_pos_m)
+    if not params.axis.travel_min_m <= pos <= params.axis.travel_max_m:
+        from teleop.errors import ConfigError
+
+        raise ConfigError(f"start_pos_m = {pos:g} m: outside the axis travel")
+    spec = make_specimen(params.tissue, seed, start_pos_m=pos)
+    res = params.axis.encoder_resolution_m
+    x_meas = round(pos / res) * res if res > 0 else pos
+    ft = sum(ks * (e - pos - s) for ks, e, s in zip(spec.k_series, spec.e_offset, spec.s0))
+    return RigState(
+        tick=0, seed=seed, specimen=spec, pos_m=pos, vel_mps=0.0, accel_mps2=0.0, strip_s=spec.s0,
+        contact_d=0.0, tissue_force_n=ft, contact_force_n=0.0, contact_time_s=math.nan, contact_onset_s=math.nan,
+        mode=AxisMode.DISABLED, setpoint=0.0, vel_limit_mps=0.0, force_limit_n=0.0,
+        last_command_s=-math.inf, last_command_seq=-1, faults=DriveFault.NONE, holding=False,
+        x_ref=x_meas, v_ref=0.0, integ=0.0, x_meas=x_meas, v_est=0.0, motor_force_n=0.0,
+        sensor_bias_n=sn.sensor_bias_n(params.sensor, seed), sensor_drift_n=0.0, next_sample=0,
+        sample_seq=0, gap_pending=False, pending=(), next_state_report=0,
+    )
+
+
+def rig_time_s(state: RigState, params: RigParams) -> float:
+    return state.tick / params.axis.servo_rate_hz
+
+
+def _accept(state: RigState, cmd: AxisCommand, t_s: float, params: RigParams) -> RigState:
+    reason = ax.check_command(cmd, params.axis)
+    if reason is not None:
+        return replace(state, faults=state.faults | DriveFault.COMMAND_REFUSED)
+    faults = state.faults & ~(DriveFault.COMMAND_REFUSED | DriveFault.COMMAND_TIMEOUT)
+    mode = AxisMode(cmd.mode)
+    holding = False
+    x_ref, v_ref, integ = state.x_ref, state.v_ref, state.integ
+    if faults & DriveFault.FOLLOWING_ERROR:
+        if mode == AxisMode.DISABLED:  # disabling resets a latched following error (fault reset)
+            faults &= ~DriveFault.FOLLOWING_ERROR
+        else:
+            return replace(state, faults=faults | DriveFault.COMMAND_REFUSED)
+    if state.mode == AxisMode.DISABLED and mode != AxisMode.DISABLED:
+        # bumpless enable: start the reference where the axis is
+        x_ref, v_ref, integ = state.x_meas, 0.0, 0.0
+    return replace(state, mode=mode, setpoint=float(cmd.setpoint), vel_limit_mps=float(cmd.vel_limit_mps),
+                   force_limit_n=float(cmd.force_limit_n), last_command_s=t_s, last_command_seq=cmd.seq,
+                   faults=faults, holding=holding, x_ref=x_ref, v_ref=v_ref, integ=integ)
+
+
+def rig_step(state: RigState, command: AxisCommand | None, t_s: float, params: RigParams
+             ) -> tuple[RigState, list[ForceSample | AxisState]]:
+    """Advance the rig to ``t_s`` (s) and return its telemetry up to then.
+
+    Parameters
+    ----------
+    state : RigState
+    command : AxisCommand or None
+        A newly received command (applied from the current tick), or None to
+        keep executing the last valid one. Refused commands set
+        ``DriveFault.COMMAND_REFUSED`` and change nothing else.
+    t_s : float
+        Target time (s, sim clock); earlier than the state's time: no-op.
+    params : RigParams
+
+    Returns
+    -------
+    (RigState, list)
+        The new state and the ForceSample / AxisState values emitted in
+        ``(previous t, t_s]``, in time order.
+    """
+    ap, sp, cp = params.axis, params.sensor, params.contact
+    period = 1.0 / ap.servo_rate_hz
+    t_now = state.tick * period
+    if command is not None:
+        state = _accept(state, command, t_now, params)
+    n_ticks = int(math.floor((t_s - t_now) / period + 1e-7))
+    out: list[ForceSample | AxisState] = []
+    if n_ticks <= 0:
+        return _deliver(state, t_s, out)
+    return _run(state, n_ticks, t_s, params, out)
+
+
+def _deliver(state: RigState, t_s: float, out: list) -> tuple[RigState, list]:
+    if state.pending and state.pending[0][0] <= t_s + _EPS_T:
+        keep = []
+        for emit, s in state.pending:
+            if emit <= t_s + _EPS_T:
+                out.append(s)
+            else:
+                keep.append((emit, s))
+        state = replace(state, pending=tuple(keep))
+    return state, out
+
+
+def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: list
+         ) -> tuple[RigState, list]:
+    ap, sp, cp, tp = params.axis, params.sensor, params.contact, params.tissue
+    period = 1.0 / ap.servo_rate_hz
+    spec = state.specimen
+    seed = state.seed
+    n_sub_contact = ap.contact_substeps
+    mass = ap.mass_kg
+    m_payload = ap.payload_mass_kg
+    gains = ap.gains()
+    res = ap.encoder_resolution_m
+    alpha = math.exp(-2.0 * math.pi * ap.vel_filter_hz * period)
+    b_visc = ap.viscous_n_s_per_m
+    timeout = ap.command_timeout_s
+    kinematic = ap.kinematic
+    ks_list = spec.k_series
+    off_list = spec.e_offset
+    n_strips = spec.n
+    coef_full = [step_coefficients(ks, kk, eta, period) for ks, kk, eta in zip(spec.k_series, spec.k_kelvin, spec.eta)]
+    h_sub = period / n_sub_contact
+    coef_sub = [step_coefficients(ks, kk, eta, h_sub) for ks, kk, eta in zip(spec.k_series, spec.k_kelvin, spec.eta)]
+    ke, kk_c, eta_c, xc = cp.k_elastic_n_per_m, cp.k_kelvin_n_per_m, cp.eta_n_s_per_m, cp.contact_pos_m
+    cc_full = step_coefficients(ke, kk_c, eta_c, period)
+    cc_sub = step_coefficients(ke, kk_c, eta_c, h_sub)
+    decay_full = math.exp(-kk_c / eta_c * period)
+    decay_sub = math.exp(-kk_c / eta_c * h_sub)
+    sensor_rate = sp.rate_hz
+    state_rate = ap.state_rate_hz
+
+    # unpack the state into locals (the loop is the hot path)
+    tick = state.tick
+    x, v, acc = state.pos_m, state.vel_mps, state.accel_mps2
+    s_list = list(state.strip_s)
+    d_c = state.contact_d
+    f_t, f_c = state.tissue_force_n, state.contact_force_n
+    t_contact = state.contact_time_s
+    t_onset = state.contact_onset_s
+    mode_enum = state.mode
+    mode = int(mode_enum)
+    DISABLED, VELOCITY = int(AxisMode.DISABLED), int(AxisMode.VELOCITY)
+    F_TIMEOUT, F_LIMIT, F_FORCE, F_FOLLOW = (int(DriveFault.COMMAND_TIMEOUT), int(DriveFault.POSITION_LIMIT),
+                                             int(DriveFault.FORCE_LIMIT), int(DriveFault.FOLLOWING_ERROR))
+    GAP_BEFORE = SensorFlag.GAP_BEFORE
+    setpoint, vel_limit, force_limit = state.setpoint, state.vel_limit_mps, state.force_limit_n
+    last_cmd = state.last_command_s
+    faults = int(state.faults)
+    holding = state.holding
+    x_ref, v_ref, integ = state.x_ref, state.v_ref, state.integ
+    x_meas, v_est, f_m = state.x_meas, state.v_est, state.motor_force_n
+    drift = state.sensor_drift_n
+    bias = state.sensor_bias_n
+    k_sample = state.next_sample
+    seq = state.sample_seq
+    gap = state.gap_pending
+    pending = list(state.pending)
+    k_report = state.next_state_report
+    f_sensor_prev = f_t - f_c - m_payload * acc
+    fe_limit = ap.following_error_limit_m
+    f_lim = min(force_limit, ap.motor_force_limit_n)
+    fault_enums: dict[int, DriveFault] = {}
+    next_ts = k_sample / sensor_rate
+    next_tr = k_report / state_rate
+
+    for _ in range(n_ticks):
+        t0 = tick * period
+        t1 = t0 + period
+        # --- drive: watchdog, reference, servo law (computed at t0, held over the tick)
+        if mode != DISABLED and not holding and t0 - last_cmd > timeout + _EPS_T:
+            holding = True
+            faults |= F_TIMEOUT
+        faults &= ~(F_LIMIT | F_FORCE)
+        if mode == DISABLED:
+            x_ref, v_ref, integ, f_m = x_meas, 0.0, 0.0, 0.0
+        else:
+            if holding:
+                x_ref, v_ref = ax.stop_profile_step(x_ref, v_ref, ap, period)
+            elif mode == VELOCITY:
+                target = max(-vel_limit, min(vel_limit, setpoint))
+                x_ref, v_ref, at_lim = ax.velocity_profile_step(x_ref, v_ref, target, ap, period)
+                if at_lim:
+                    faults |= F_LIMIT
+            else:
+                x_ref, v_ref = ax.position_profile_step(x_ref, v_ref, setpoint, vel_limit, ap, period)
+            if not kinematic and abs(x_ref - x_meas) > fe_limit:
+                faults |= F_FOLLOW
+                holding = True
+                x_ref, v_ref = x_meas, v_est
+            if kinematic:
+                f_m = 0.0
+            else:
+                f_m, integ, sat = ax.servo_force(x_ref, v_ref, x_meas, v_est, integ, gains, f_lim, period)
+                if sat:
+                    faults |= F_FORCE
+        # --- mechanics over the tick
+        near = f_c > 0.0 or d_c > 0.0 or (xc - x) < abs(v) * 2.0 * period + 1e-6
+        if kinematic:
+            near = near or (xc - x) < abs(x_ref - x) * 2.0 + 1e-9
+        n_sub = n_sub_contact if near else 1
+        h = h_sub if near else period
+        coefs = coef_sub if near else coef_full
+        cc = cc_sub if near else cc_full
+        decay = decay_sub if near else decay_full
+        x_start = x
+        disabled = mode == DISABLED
+        f_static = ap.static_friction_n + (ap.brake_force_n if disabled else 0.0)
+        f_coul = ap.coulomb_n + (ap.brake_force_n if disabled else 0.0)
+        for j in range(n_sub):
+            x0, v0 = x, v
+            if kinematic:
+                frac = (j + 1) / n_sub
+                x1 = x_start + (x_ref - x_start) * frac
+                v1 = (x1 - x0) / h
+                a1 = 0.0
+            else:
+                f_drive = f_m + f_t - f_c - b_visc * v0
+                if v0 == 0.0 and abs(f_drive) <= f_static:
+                    v1 = 0.0
+                else:
+                    sgn = (1.0 if v0 > 0.0 else -1.0) if v0 != 0.0 else (1.0 if f_drive > 0.0 else -1.0)
+                    v1 = v0 + (f_drive - sgn * f_coul) / mass * h
+                    if v0 != 0.0 and v1 * v0 < 0.0:
+                        v1 = 0.0
+                x1 = x0 + v1 * h
+                a1 = (v1 - v0) / h
+            # tissue: exact for the ramp x0 -> x1
+            ft_new = 0.0
+            for i in range(n_strips):
+                e0 = off_list[i] - x0
+                e1 = off_list[i] - x1
+                phi, c0, c1 = coefs[i]
+                si = phi * s_list[i] + c0 * e0 + c1 * (e1 - e0)
+                s_list[i] = si
+                fi = ks_list[i] * (e1 - si)
+                if fi > 0.0:
+                    ft_new += fi
+            # contact: unilateral three-element chain, onset located in the sub-step
+            p0 = x0 - xc
+            p1 = x1 - xc
+            q0 = (p0 if p0 > 0.0 else 0.0) - d_c
+            if q0 > 0.0 or (f_c > 0.0 and p1 > d_c):
+                phi, c0, c1 = cc
+                d_c = phi * d_c + c0 * p0 + c1 * (p1 - p0)
+            elif p1 > d_c:
+                # gap closes inside the sub-step at fraction r (x linear in the sub-step)
+                r = (d_c - p0) / (p1 - p0) if p1 != p0 else 0.0
+                r = min(max(r, 0.0), 1.0)
+                if r > 0.0:
+                    d_c *= math.exp(-kk_c / eta_c * h * r)
+                hr = h * (1.0 - r)
+                if hr > 0.0:
+                    pr = p0 + (p1 - p0) * r
+                    phi, c0, c1 = step_coefficients(ke, kk_c, eta_c, hr)
+                    d_c = phi * d_c + c0 * pr + c1 * (p1 - pr)
+                t_onset = t0 + (j + r) * h
+                if t_contact != t_contact:  # NaN: first contact
+                    t_contact = t_onset
+            elif d_c > 0.0:
+                d_c *= decay
+                if d_c < 1e-15:  # fully recovered: stop sub-stepping
+                    d_c = 0.0
+            q1 = (p1 if p1 > 0.0 else 0.0) - d_c
+            fc_new = ke * q1 if q1 > 0.0 else 0.0
+            x, v, acc, f_t, f_c = x1, v1, a1, ft_new, fc_new
+        # --- encoder and the drive's velocity estimate
+        xm_new = round(x / res) * res if res > 0.0 else x
+        if kinematic:
+            v_est = v
+        else:
+            v_est = alpha * v_est + (1.0 - alpha) * (xm_new - x_meas) / period
+        x_meas = xm_new
+        tick += 1
+        # --- sensor samples in (t0, t1]
+        f_sensor = f_t - f_c - m_payload * acc
+        while next_ts <= t1 + _EPS_T:
+            ts = next_ts
+            if ts > t1 + _EPS_T:
+                break
+            if ts > t0 + _EPS_T or k_sample == 0:
+                w = (ts - t0) / period
+                if w > 1.0 - 1e-9:
+                    ftrue = f_sensor
+                elif w <= 0.0:
+                    ftrue = f_sensor_prev
+                else:
+                    ftrue = f_sensor_prev + (f_sensor - f_sensor_prev) * w
+                if k_sample > 0:
+                    drift += sn.drift_increment_n(sp, seed, k_sample)
+                if sn.dropped(sp, seed, k_sample):
+                    gap = True
+                else:
+                    val, flags = sn.measure(sp, seed, k_sample, ftrue, bias, drift)
+                    if gap:
+                        flags |= GAP_BEFORE
+                        gap = False
+                    pending.append((ts + sp.latency_s, ForceSample(ts, val, seq, flags)))
+                    seq += 1
+            k_sample += 1
+            next_ts = k_sample / sensor_rate
+        f_sensor_prev = f_sensor
+        # --- drive telemetry
+        while next_tr <= t1 + _EPS_T:
+            fe = fault_enums.get(faults)
+            if fe is None:
+                fe = fault_enums[faults] = DriveFault(faults)
+            out.append((next_tr, AxisState(next_tr, x_meas, v_est, f_m, mode_enum, fe)))
+            k_report += 1
+            next_tr = k_report / state_rate
+        while pending and pending[0][0] <= t1 + _EPS_T:
+            out.append(pending.pop(0))
+
+    new = replace(
+        state, tick=tick, pos_m=x, vel_mps=v, accel_mps2=acc, strip_s=tuple(s_list), contact_d=d_c,
+        tissue_force_n=f_t, contact_force_n=f_c, contact_time_s=t_contact, contact_onset_s=t_onset, mode=mode_enum, faults=DriveFault(faults),
+        holding=holding, x_ref=x_ref, v_ref=v_ref, integ=integ, x_meas=x_meas, v_est=v_est, motor_force_n=f_m,
+        sensor_drift_n=drift, next_sample=k_sample, sample_seq=seq, gap_pending=gap, pending=tuple(pending),
+        next_state_report=k_report, t_s=tick * period,
+    )
+    out.sort(key=lambda item: item[0])
+    return _deliver(new, t_end, [item[1] for item in out])
+
+
+def rig_truth(state: RigState, params: RigParams) -> RigTruth:
+    """Ground truth of a state."""
+    gap = params.contact.contact_pos_m - state.pos_m
+    return RigTruth(
+        t_s=state.tick / params.axis.servo_rate_hz, pos_m=state.pos_m, vel_mps=state.vel_mps, contact_gap_m=gap,
+        contact_force_n=state.contact_force_n, tissue_force_n=state.tissue_force_n,
+        sensor_force_n=state.tissue_force_n - state.contact_force_n - params.axis.payload_mass_kg * state.accel_mps2,
+        in_contact=state.contact_force_n > 0.0, contact_time_s=state.contact_time_s,
+    )
+
+
+@dataclass
+class SimRig:
+    """Stateful wrapper over :func:`rig_step` (filterpy style).
+
+    Examples
+    --------
+    >>> rig = SimRig(RigParams(), seed=0)
+    >>> out = rig.advance(0.5)       # 0.5 s of a DISABLED drive: telemetry only
+    """
+
+    params: RigParams = field(default_factory=RigParams)
+    seed: int = 0
+    start_pos_m: float | None = None
+    state: RigState = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.state = rig_initial_state(self.params, self.seed, self.start_pos_m)
+
+    @property
+    def t_s(self) -> float:
+        return self.state.tick / self.params.axis.servo_rate_hz
+
+    def advance(self, t_s: float, command: AxisCommand | None = None) -> list[ForceSample | AxisState]:
+        """Apply ``command`` (if any) now and run to ``t_s``; returns the telemetry emitted."""
+        self.state, out = rig_step(self.state, command, t_s, self.params)
+        return out
+
+    @property
+    def truth(self) -> RigTruth:
+        return rig_truth(self.state, self.params)
