@@ -4,8 +4,11 @@ Within the newest ``window_s`` of samples the force is either one line
 (H0), or a continuous line with an extra ramp starting at an unknown sample
 ``k`` (H1: ``F = alpha + beta t + gamma (t - t_k)_+``), with white Gaussian
 noise of known ``sigma``. Bone contact is a steeper fall, so only
-``gamma <= -min_slope_change`` counts. The score is the largest log-likelihood
-ratio over the admissible change points,
+``gamma <= -min_slope_change`` counts, and only where the force then falls at
+least ``min_post_slope`` N/s (``beta + gamma <= -min_post_slope``): stopping
+after a pull is also a downward slope change, but the force does not then
+fall steeply. The score is the largest log-likelihood ratio over the
+admissible change points,
 
     max_k  max_{gamma <= -g_min}  (2 gamma u_k - gamma^2 v_k) / (2 sigma^2),
 
@@ -30,13 +33,22 @@ from teleop.errors import ConfigError
 #: default window: 0.3 s
 DEFAULT_WINDOW_S = 0.3
 #: default smallest slope change that counts as contact, N/s (more negative)
-DEFAULT_MIN_SLOPE_CHANGE = 2.0
+DEFAULT_MIN_SLOPE_CHANGE = 3.0
+#: default smallest falling rate after the change, N/s. The paper's bench
+#: shows contact slopes of about 10-75 N/s (Fig. 10, 20-point fits) and tissue
+#: slopes up to about 9 N/s at 9 mm/s.
+DEFAULT_MIN_POST_SLOPE = 5.0
 #: samples required on each side of a candidate change point
 DEFAULT_MIN_SEGMENT = 3
 
 
 def _glr(
-    t: NDArray[np.float64], f: NDArray[np.float64], sigma: float, g_min: float, m: int
+    t: NDArray[np.float64],
+    f: NDArray[np.float64],
+    sigma: float,
+    g_min: float,
+    m: int,
+    post_min: float = DEFAULT_MIN_POST_SLOPE,
 ) -> NDArray[np.float64]:
     """GLR statistic of each row of windows ``t``, ``f`` (shape ``(R, N)``)."""
     n = t.shape[-1]
@@ -64,8 +76,13 @@ def _glr(
         gamma = u / v
         free = u * u / v
     bound = -2.0 * g_min * u - g_min * g_min * v
-    llr = np.where(gamma <= -g_min, free, bound) / (2.0 * sigma * sigma)
-    llr = np.where(v > 0, llr, -np.inf)
+    free_ok = gamma <= -g_min
+    llr = np.where(free_ok, free, bound) / (2.0 * sigma * sigma)
+    # slope after the change under H1 (partitioned regression: the line's
+    # slope absorbs -gamma * ht/stt of the hinge)
+    g_used = np.where(free_ok, gamma, -g_min)
+    post = slope - g_used * ht / stt_all + g_used
+    llr = np.where((v > 0) & (post <= -post_min), llr, -np.inf)
     return llr.max(axis=-1)
 
 
@@ -78,8 +95,12 @@ class RampGlrDetector(WindowedStream):
         sigma_n: float,
         min_slope_change: float = DEFAULT_MIN_SLOPE_CHANGE,
         min_segment: int = DEFAULT_MIN_SEGMENT,
+        min_post_slope: float = DEFAULT_MIN_POST_SLOPE,
     ) -> None:
         super().__init__(n)
+        if not (math.isfinite(min_post_slope) and min_post_slope >= 0):
+            raise ConfigError(f"min_post_slope must be >= 0 N/s, got {min_post_slope!r}")
+        self._post = float(min_post_slope)
         if not (math.isfinite(sigma_n) and sigma_n > 0):
             raise ConfigError(f"sigma_n must be > 0 N, got {sigma_n!r}")
         if not (math.isfinite(min_slope_change) and min_slope_change >= 0):
@@ -94,7 +115,7 @@ class RampGlrDetector(WindowedStream):
         if not self._push(t_s, force_n):
             return math.nan
         t, f = self._window()
-        return float(_glr(t[None, :], f[None, :], self._sigma, self._g_min, self._m)[0])
+        return float(_glr(t[None, :], f[None, :], self._sigma, self._g_min, self._m, self._post)[0])
 
     def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
         t, f = as_float_arrays(t_s, force_n)
@@ -107,7 +128,9 @@ class RampGlrDetector(WindowedStream):
         step = chunk_rows(n * 8)
         for lo in range(0, tw.shape[0], step):
             hi = min(lo + step, tw.shape[0])
-            out[n - 1 + lo : n - 1 + hi] = _glr(tw[lo:hi], fw[lo:hi], self._sigma, self._g_min, self._m)
+            out[n - 1 + lo : n - 1 + hi] = _glr(
+                tw[lo:hi], fw[lo:hi], self._sigma, self._g_min, self._m, self._post
+            )
         return out
 
 

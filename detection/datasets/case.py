@@ -41,6 +41,10 @@ class Case:
     noise_sigma_n : float
         Sensor noise standard deviation including quantisation (N): what an
         engineer would configure for a model-based detector.
+    sensor : str
+        The sensor configuration (rate and noise) as a label. Thresholds are
+        calibrated per sensor configuration, as an installer would for the
+        sensor actually fitted.
     tags : mapping
         Descriptive factors (experiment id, speed, noise level, fault kind...).
     """
@@ -54,6 +58,7 @@ class Case:
     contact_time_s: float | None
     sample_rate_hz: float
     noise_sigma_n: float
+    sensor: str = "default"
     tags: Mapping[str, str | float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

@@ -50,11 +50,15 @@ class MotionProfile:
         teleoperation master scales it down, a direct joystick does not.
     tremor_freq_hz : float
         Tremor frequency (Hz, > 0).
+    tremor_from_s : float
+        Tremor starts at this time (s, >= 0), e.g. once the fragments are
+        apart, so that it cannot touch the bone during the first pull.
     """
 
     segments: tuple[Segment, ...]
     tremor_amplitude_m: float = 0.0
     tremor_freq_hz: float = 10.0
+    tremor_from_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.segments:
@@ -63,11 +67,25 @@ class MotionProfile:
             raise ConfigError(f"tremor_amplitude_m must be >= 0 m, got {self.tremor_amplitude_m!r}")
         if not (math.isfinite(self.tremor_freq_hz) and self.tremor_freq_hz > 0):
             raise ConfigError(f"tremor_freq_hz must be > 0 Hz, got {self.tremor_freq_hz!r}")
+        if not (math.isfinite(self.tremor_from_s) and self.tremor_from_s >= 0):
+            raise ConfigError(f"tremor_from_s must be >= 0 s, got {self.tremor_from_s!r}")
 
     @staticmethod
     def of(pairs: Sequence[tuple[float, float]], **kw: float) -> MotionProfile:
         """From ``(duration_s, vel_mps)`` pairs."""
         return MotionProfile(tuple(Segment(d, v) for d, v in pairs), **kw)
+
+    @property
+    def has_tremor(self) -> bool:
+        return self.tremor_amplitude_m > 0.0
+
+    def segment_ends_s(self) -> NDArray[np.float64]:
+        """End time of each segment (s)."""
+        return np.cumsum([s.duration_s for s in self.segments])
+
+    def segment_end_positions_m(self) -> NDArray[np.float64]:
+        """Commanded displacement at the end of each segment (m), without tremor."""
+        return np.cumsum([s.duration_s * s.vel_mps for s in self.segments])
 
     @property
     def duration_s(self) -> float:
@@ -83,7 +101,8 @@ class MotionProfile:
         v = vels[idx]
         if self.tremor_amplitude_m:
             w = 2.0 * math.pi * self.tremor_freq_hz
-            v = v + self.tremor_amplitude_m * w * np.cos(w * t)
+            tt = np.clip(t - self.tremor_from_s, 0.0, None)
+            v = v + np.where(t >= self.tremor_from_s, self.tremor_amplitude_m * w * np.cos(w * tt), 0.0)
         return v
 
     def position(self, t_s: ArrayLike) -> NDArray[np.float64]:
@@ -96,5 +115,6 @@ class MotionProfile:
         x = seg_pos[idx] + vels[idx] * (t - starts[idx])
         if self.tremor_amplitude_m:
             w = 2.0 * math.pi * self.tremor_freq_hz
-            x = x + self.tremor_amplitude_m * np.sin(w * t)
+            tt = np.clip(t - self.tremor_from_s, 0.0, None)
+            x = x + self.tremor_amplitude_m * np.sin(w * tt)
         return x

@@ -32,6 +32,9 @@ GAP_M = 4.0 * MM
 TISSUE_ONLY_MARGIN_M = 0.5 * MM
 #: recorded time after the true contact
 POST_CONTACT_S = 1.0
+#: hold before the first pull (drive enabled, at rest) and dwell after it (paper protocol)
+START_HOLD_S = 0.2
+DWELL_S = 1.0
 
 #: the paper's 19 experiments (Tables 1-4), preset ids of sim_plant.experiments
 PAPER_IDS = tuple(
@@ -48,22 +51,27 @@ NOISE_LEVELS_N = (0.005, 0.01, 0.02, 0.05, 0.1)
 MotionFn = Callable[[float, np.random.Generator], MotionProfile]
 
 
+def _pull(v: float) -> list[tuple[float, float]]:
+    """Hold, pull the fragment 4 mm away from contact, dwell (paper Sec. 3.3)."""
+    return [(START_HOLD_S, 0.0), (GAP_M / v, -v), (DWELL_S, 0.0)]
+
+
 def _protocol(v: float, rng: np.random.Generator) -> MotionProfile:
     """Paper protocol: pull 4 mm, push back and keep pushing through contact."""
-    return MotionProfile.of([(GAP_M / v, -v), (GAP_M / v, v)])
+    return MotionProfile.of([*_pull(v), (GAP_M / v, v)])
 
 
 def _after_pause(gap_mm: float, pause_s: float) -> MotionFn:
     def make(v: float, rng: np.random.Generator) -> MotionProfile:
         approach = GAP_M - gap_mm * MM
-        return MotionProfile.of([(GAP_M / v, -v), (approach / v, v), (pause_s, 0.0), (gap_mm * MM / v, v)])
+        return MotionProfile.of([*_pull(v), (approach / v, v), (pause_s, 0.0), (gap_mm * MM / v, v)])
 
     return make
 
 
 def _irregular(v: float, rng: np.random.Generator) -> MotionProfile:
     """Fig. 12: irregular pushing with pauses and speed changes before contact."""
-    pairs: list[tuple[float, float]] = [(GAP_M / v, -v)]
+    pairs: list[tuple[float, float]] = _pull(v)
     left = GAP_M
     while left > 0.6 * MM:
         step = float(rng.uniform(0.3, 0.9)) * MM
@@ -78,7 +86,7 @@ def _irregular(v: float, rng: np.random.Generator) -> MotionProfile:
 def _speed_change(v: float, rng: np.random.Generator) -> MotionProfile:
     """Push slowly, speed up threefold, slow down again, reach contact."""
     return MotionProfile.of(
-        [(GAP_M / v, -v), (1.5 * MM / v, v), (1.5 * MM / (3 * v), 3 * v), (1.0 * MM / v, v)]
+        [*_pull(v), (1.5 * MM / v, v), (1.5 * MM / (3 * v), 3 * v), (1.0 * MM / v, v)]
     )
 
 
@@ -86,7 +94,7 @@ def _reversal(v: float, rng: np.random.Generator) -> MotionProfile:
     """Push, back off, push again, back off a little, then reach contact."""
     return MotionProfile.of(
         [
-            (GAP_M / v, -v),
+            *_pull(v),
             (2.0 * MM / v, v),
             (1.0 * MM / v, -v),
             (2.0 * MM / v, v),
@@ -98,7 +106,13 @@ def _reversal(v: float, rng: np.random.Generator) -> MotionProfile:
 
 def _tremor(amplitude_mm: float, freq_hz: float) -> MotionFn:
     def make(v: float, rng: np.random.Generator) -> MotionProfile:
-        return MotionProfile.of([(GAP_M / v, -v), (GAP_M / v, v)], tremor_amplitude_m=amplitude_mm * MM, tremor_freq_hz=freq_hz)
+        pull = _pull(v)
+        return MotionProfile.of(
+            [*pull, (GAP_M / v, v)],
+            tremor_amplitude_m=amplitude_mm * MM,
+            tremor_freq_hz=freq_hz,
+            tremor_from_s=sum(d for d, _ in pull),
+        )
 
     return make
 
@@ -107,8 +121,8 @@ def _tissue_session(duration_s: float, creep: bool = False) -> MotionFn:
     """Random moves inside the gap: stops, restarts, retractions (or slow creep)."""
 
     def make(v: float, rng: np.random.Generator) -> MotionProfile:
-        pairs: list[tuple[float, float]] = [(GAP_M / v, -v)]
-        pos, t = -GAP_M, GAP_M / v
+        pairs: list[tuple[float, float]] = _pull(v)
+        pos, t = -GAP_M, sum(d for d, _ in pairs)
         lo, hi = -GAP_M + 0.2 * MM, -TISSUE_ONLY_MARGIN_M
         while t < duration_s:
             if creep:

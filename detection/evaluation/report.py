@@ -36,7 +36,9 @@ def _rate(s: Summary) -> str:
     return f"{s.n_detected}/{s.n_contacts}"
 
 
-def _thr(x: float) -> str:
+def _thr(x: float | tuple[float, ...]) -> str:
+    if isinstance(x, tuple):
+        return _thr(x[0]) if len(x) == 1 else "per sensor"
     return f"{x:.3g}"
 
 
@@ -48,7 +50,8 @@ def rows(result: EvaluationResult) -> list[dict[str, Any]]:
             s = d.test if g == ALL else d.by_group.get(g)
             if s is None:
                 continue
-            out.append({"detector": d.key, "label": d.label, "group": g, "threshold": d.choice.threshold, **summary_dict(s)})
+            thr = list(d.group_thresholds.get(g, ())) if g != ALL else sorted({c.threshold for c in d.cases})
+            out.append({"detector": d.key, "label": d.label, "group": g, "thresholds": thr, **summary_dict(s)})
     return out
 
 
@@ -73,18 +76,18 @@ def summary_dict(s: Summary) -> dict[str, Any]:
 
 
 HEADER = (
-    f"{'detector':<14} {'group':<22} {'thr':>7} {'detected':>9} {'clean':>6} {'FA':>4} {'FA/h':>7}"
+    f"{'detector':<14} {'group':<22} {'threshold':>10} {'detected':>9} {'clean':>6} {'FA':>4} {'FA/h':>7}"
     f" {'delay ms p50/p95/max':>21} {'samples p50/p95/max':>20}"
 )
 
 
-def _line(key: str, group: str, thr: float, s: Summary) -> str:
+def _line(key: str, group: str, thr: float | tuple[float, ...], s: Summary) -> str:
     d = s.delay
     ms = f"{_num(d.median_ms)}/{_num(d.p95_ms)}/{_num(d.max_ms)}"
     sm = f"{_num(d.median_samples)}/{_num(d.p95_samples)}/{_num(d.max_samples)}"
     clean = "-" if s.n_contacts == 0 else f"{s.n_clean_detected}"
     return (
-        f"{key:<14} {group[:22]:<22} {_thr(thr):>7} {_rate(s):>9} {clean:>6} {s.false_alarms:>4}"
+        f"{key:<14} {group[:22]:<22} {_thr(thr):>10} {_rate(s):>9} {clean:>6} {s.false_alarms:>4}"
         f" {_num(s.false_alarms_per_h, '{:.1f}'):>7} {ms:>21} {sm:>20}"
     )
 
@@ -94,15 +97,15 @@ def text_table(result: EvaluationResult) -> str:
     lines = [
         f"suite {result.suite}: {result.n_calibration} calibration + {result.n_test} test cases, "
         f"{result.test_non_collision_h * 60:.1f} min of non-collision operation scored; thresholds "
-        f"from calibration (target <= {result.config.fa_target_per_h:g} false alarms/h), "
+        f"from calibration per sensor (target <= {result.config.fa_target_per_h:g} false alarms/h), "
         f"max delay {result.config.policy.max_delay_s:g} s",
         HEADER,
     ]
     for d in result.detectors:
         for g in result.groups:
             if g in d.by_group:
-                lines.append(_line(d.key, g, d.choice.threshold, d.by_group[g]))
-        lines.append(_line(d.key, ALL, d.choice.threshold, d.test))
+                lines.append(_line(d.key, g, d.group_thresholds[g], d.by_group[g]))
+        lines.append(_line(d.key, ALL, tuple(sorted({c.threshold for c in d.cases})), d.test))
         if d.published_test is not None and d.published_threshold is not None:
             lines.append(_line(d.key, "all @ paper thr", d.published_threshold, d.published_test))
     if result.hindsight is not None:
@@ -110,7 +113,7 @@ def text_table(result: EvaluationResult) -> str:
         ms = f"{_num(h.median_ms)}/{_num(h.p95_ms)}/{_num(h.max_ms)}"
         sm = f"{_num(h.median_samples)}/{_num(h.p95_samples)}/{_num(h.max_samples)}"
         lines.append(
-            f"{'hindsight':<14} {ALL:<22} {'-':>7} {'offline':>9} {'-':>6} {'-':>4} {'-':>7}"
+            f"{'hindsight':<14} {ALL:<22} {'-':>10} {'offline':>9} {'-':>6} {'-':>4} {'-':>7}"
             f" {ms:>21} {sm:>20}  (|location error|, not a detector)"
         )
     return "\n".join(lines)
@@ -146,9 +149,14 @@ def to_json(result: EvaluationResult) -> dict[str, Any]:
                 "label": d.label,
                 "description": d.description,
                 "score_unit": d.score_unit,
-                "threshold": d.choice.threshold,
-                "threshold_met_fa_target": d.choice.met_target,
-                "calibration": summary_dict(d.choice.calibration),
+                "calibration": {
+                    sensor: {
+                        "threshold": ch.threshold,
+                        "met_fa_target": ch.met_target,
+                        "summary": summary_dict(ch.calibration),
+                    }
+                    for sensor, ch in d.choices.items()
+                },
                 "test": summary_dict(d.test),
                 "by_group": {g: summary_dict(s) for g, s in d.by_group.items()},
                 "published_threshold": d.published_threshold,
@@ -158,6 +166,8 @@ def to_json(result: EvaluationResult) -> dict[str, Any]:
                     {
                         "case": c.case,
                         "group": c.group,
+                        "sensor": c.sensor,
+                        "threshold": c.threshold,
                         "has_contact": c.has_contact,
                         "detected": c.detected,
                         "delay_samples": c.delay_samples,
@@ -168,6 +178,7 @@ def to_json(result: EvaluationResult) -> dict[str, Any]:
                     for c in d.cases
                 ],
                 "sweep": _sweep_dict(d.sweep),
+                "sweep_sensor": d.sweep_sensor,
                 "compute_s": d.compute_s,
             }
         )
@@ -215,12 +226,12 @@ def _plot_sweeps(result: EvaluationResult, path: Path) -> None:
         fa = np.nan_to_num(s.false_alarms_per_h, nan=0.0)
         (line,) = ax1.plot(fa, s.median_delay_ms, ".-", label=d.label, alpha=0.8)
         ax2.plot(fa, s.detection_rate, ".-", color=line.get_color(), alpha=0.8)
-        k = int(np.argmin(np.abs(s.thresholds - d.choice.threshold)))
+        k = int(np.argmin(np.abs(s.thresholds - d.choices[d.sweep_sensor].threshold)))
         ax1.plot(fa[k], s.median_delay_ms[k], "o", ms=9, mfc="none", color=line.get_color())
         ax2.plot(fa[k], s.detection_rate[k], "o", ms=9, mfc="none", color=line.get_color())
     for ax in (ax1, ax2):
         ax.set_xscale("symlog", linthresh=1.0)
-        ax.set_xlabel("false alarms per hour of non-collision operation (test split)")
+        ax.set_xlabel(f"false alarms per hour of non-collision operation (test split, {result.detectors[0].sweep_sensor})")
         ax.grid(True, alpha=0.3)
     ax1.set_ylabel("median detection delay (ms, detected contacts)")
     ax1.set_yscale("log")
@@ -328,14 +339,19 @@ def _md_table(result: EvaluationResult, published: bool = False) -> list[str]:
     for d in result.detectors:
         if published and d.published_test is None:
             continue
-        thr = d.published_threshold if published else d.choice.threshold
         groups = d.published_by_group if published else d.by_group
         total = d.published_test if published else d.test
-        assert thr is not None and total is not None
+        assert total is not None
         for g in (*result.groups, ALL):
             s = total if g == ALL else groups.get(g)
             if s is None:
                 continue
+            if published:
+                thr: float | tuple[float, ...] = float(d.published_threshold or 0.0)
+            elif g == ALL:
+                thr = tuple(sorted({c.threshold for c in d.cases}))
+            else:
+                thr = d.group_thresholds[g]
             dl = s.delay
             clean = "-" if s.n_contacts == 0 else str(s.n_clean_detected)
             out.append(
@@ -360,8 +376,9 @@ def write_markdown(result: EvaluationResult, out_dir: Path, plots: bool = True) 
         "Rules: an alarm is a rising edge of score >= threshold (refractory "
         f"{cfg.policy.refractory_s:g} s); an alarm before the true contact is a false alarm; the first alarm "
         f"within {cfg.policy.max_delay_s:g} s after contact is the detection. Each detector's threshold is chosen on "
-        f"the calibration split (false alarms <= {cfg.fa_target_per_h:g}/h, then highest detection rate, then "
-        "shortest delay) and applied unchanged to the test split, which is what every number below describes. "
+        f"the calibration split, per sensor configuration (false alarms <= {cfg.fa_target_per_h:g}/h, then highest "
+        "detection rate, then shortest delay), and applied unchanged to the test split, which is what every number "
+        "below describes. "
         "*clean* = detected with no earlier false alarm in the same recording.",
         "",
         "## Comparison at the calibrated thresholds",

@@ -4,7 +4,9 @@ Pure computation over a list of :class:`~detection.datasets.case.Case`:
 generating the cases (the simulated rig) and writing reports are elsewhere.
 Each detector runs once per case (its offline ``score_curve``, equal to its
 streaming ``update``); thresholds are chosen on the calibration cases only,
-then applied unchanged to the test cases.
+separately for each sensor configuration (rate, noise) -- what an installer
+tunes for the sensor actually fitted -- then applied unchanged to the test
+cases of that configuration.
 """
 
 from __future__ import annotations
@@ -71,6 +73,8 @@ class CaseResult:
 
     case: str
     group: str
+    sensor: str
+    threshold: float
     has_contact: bool
     detected: bool
     delay_samples: int | None
@@ -87,11 +91,13 @@ class DetectorResult:
     label: str
     description: str
     score_unit: str
-    choice: ThresholdChoice
+    choices: dict[str, ThresholdChoice]  #: per sensor configuration
     test: Summary
     by_group: dict[str, Summary]
+    group_thresholds: dict[str, tuple[float, ...]]  #: thresholds used in each group
     cases: tuple[CaseResult, ...]
-    sweep: SweepResult
+    sweep: SweepResult  #: test split of ``sweep_sensor``
+    sweep_sensor: str
     published_threshold: float | None = None
     published_test: Summary | None = None
     published_by_group: dict[str, Summary] = field(default_factory=dict)
@@ -123,6 +129,15 @@ class EvaluationResult:
     hindsight: HindsightResult | None
     closed_loop: dict[str, object] | None
     elapsed_s: float
+
+
+def reference_sensor(cases: Sequence[Case]) -> str:
+    """The sensor configuration with the most non-collision time (it carries the sweeps)."""
+    time_by: dict[str, float] = {}
+    for c in cases:
+        end = c.t_s[-1] if c.contact_time_s is None else c.contact_time_s
+        time_by[c.sensor] = time_by.get(c.sensor, 0.0) + float(end - c.t_s[0])
+    return max(time_by, key=lambda k: time_by[k])
 
 
 def context_for(case: Case) -> SensorContext:
@@ -159,14 +174,26 @@ def evaluate_detector(
     test_scores = score_all(spec, test)
     compute_s = time.perf_counter() - t0
     policy = config.policy
-    cal_recs = [(c.t_s, s, c.contact_time_s) for c, s in zip(cal, cal_scores)]
-    test_recs = [(c.t_s, s, c.contact_time_s) for c, s in zip(test, test_scores)]
-    choice = choose_threshold(cal_recs, policy, config.fa_target_per_h)
-    outs = _outcomes(test, test_scores, choice.threshold, policy)
+    choices: dict[str, ThresholdChoice] = {}
+    for sensor in dict.fromkeys(c.sensor for c in test):
+        recs = [(c.t_s, s, c.contact_time_s) for c, s in zip(cal, cal_scores) if c.sensor == sensor]
+        if not recs:
+            raise ConfigError(f"no calibration case for sensor configuration {sensor!r}")
+        choices[sensor] = choose_threshold(recs, policy, config.fa_target_per_h)
+    thresholds = [choices[c.sensor].threshold for c in test]
+    outs = [
+        score_case(c.t_s, alarm_indices(c.t_s, s, th, policy.refractory_s), c.contact_time_s, policy)
+        for c, s, th in zip(test, test_scores, thresholds)
+    ]
+    group_thresholds: dict[str, tuple[float, ...]] = {}
+    for c, th in zip(test, thresholds):
+        group_thresholds[c.group] = tuple(sorted(set(group_thresholds.get(c.group, ())) | {th}))
     cases = tuple(
         CaseResult(
             case=c.name,
             group=c.group,
+            sensor=c.sensor,
+            threshold=th,
             has_contact=o.has_contact,
             detected=o.detected,
             delay_samples=o.delay_samples,
@@ -174,9 +201,12 @@ def evaluate_detector(
             false_alarms=o.false_alarms,
             peak_score=float(np.nanmax(s)) if np.any(np.isfinite(s)) else math.nan,
         )
-        for c, o, s in zip(test, outs, test_scores)
+        for c, o, s, th in zip(test, outs, test_scores, thresholds)
     )
-    grid = np.union1d(sweep_grid(test_recs, policy, spec.log_scale, config.sweep_points), [choice.threshold])
+    sweep_sensor = reference_sensor(test)
+    test_recs = [(c.t_s, s, c.contact_time_s) for c, s in zip(test, test_scores) if c.sensor == sweep_sensor]
+    grid = sweep_grid(test_recs, policy, spec.log_scale, config.sweep_points)
+    grid = np.union1d(grid, [choices[sweep_sensor].threshold])
     sweep = threshold_sweep(test_recs, grid, policy)
     published_test = None
     published_by_group: dict[str, Summary] = {}
@@ -189,11 +219,13 @@ def evaluate_detector(
         label=spec.label,
         description=spec.description,
         score_unit=spec.score_unit,
-        choice=choice,
+        choices=choices,
         test=summarize(outs),
         by_group=_by_group(test, outs),
+        group_thresholds=group_thresholds,
         cases=cases,
         sweep=sweep,
+        sweep_sensor=sweep_sensor,
         published_threshold=spec.published_threshold,
         published_test=published_test,
         published_by_group=published_by_group,

@@ -1,0 +1,168 @@
+"""Turn a scenario and a seed into a recording, with the simulated rig.
+
+The only module of the suite that touches :mod:`sim_plant`. The rig is set up
+from the scenario's paper experiment (``sim_plant.experiments.rig_params_for``),
+its sensor is replaced by the scenario's (rate, noise), and the lockstep loop
+(``sim_plant.experiments.simulate``) drives it with the scenario's motion the
+way a slave would: POSITION commands to the end of each segment with the
+segment's speed as velocity limit, refreshed every 10 ms, or VELOCITY
+commands when the motion carries tremor. Ground truth (the first closing of
+the gap after the first pull) comes from the rig's state. Sensor faults are
+injected afterwards, before the contact only.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from detection.datasets.case import Case
+from detection.datasets.faults import apply_faults
+from detection.datasets.motion import MotionProfile
+from detection.datasets.scenarios import POST_CONTACT_S, Scenario, SuiteSpec
+
+#: force limit the scripted operator's slave requests from the drive (N), as the paper's protocol
+FORCE_LIMIT_N = 120.0
+#: how far past the last segment's end a final push aims (m): "keep pushing"
+PUSH_ON_M = 0.02
+#: a scenario that should reach contact but has not after this much extra time is a bug
+CONTACT_TIMEOUT_S = 5.0
+
+Progress = Callable[[str], None]
+
+
+def sensor_label(rate_hz: float, noise_std_n: float) -> str:
+    """Label of a sensor configuration, e.g. ``"100 Hz, noise 0.003 N"``."""
+    return f"{rate_hz:g} Hz, noise {noise_std_n:g} N"
+
+
+def case_seed(scenario_name: str, seed: int) -> int:
+    """A stable 32-bit seed from the scenario name and the split seed."""
+    return zlib.crc32(f"{scenario_name}|{seed}".encode()) & 0x7FFFFFFF
+
+
+class _Operator:
+    """Commands the drive along a motion profile (the scripted operator + slave)."""
+
+    def __init__(self, motion: MotionProfile, start_m: float, armed_after_s: float) -> None:
+        self.motion = motion
+        self.ends = motion.segment_ends_s()
+        self.targets = start_m + motion.segment_end_positions_m()
+        self.speeds = [abs(s.vel_mps) for s in motion.segments]
+        self.armed_after = armed_after_s
+        self.contact_s = math.nan
+        self.seq = 0
+
+    def watch(self, state) -> None:  # noqa: ANN001 - sim_plant.rig.RigState
+        onset = state.contact_onset_s
+        if self.contact_s != self.contact_s and onset == onset and onset >= self.armed_after:
+            self.contact_s = float(onset)
+
+    def __call__(self, t: float, state):  # noqa: ANN001, ANN204 - RigState -> AxisCommand
+        from plant.interface import AxisCommand, AxisMode
+
+        self.watch(state)
+        self.seq += 1
+        m = self.motion
+        if m.has_tremor and t >= m.tremor_from_s:
+            v = float(m.velocity(t))
+            return AxisCommand(t, AxisMode.VELOCITY, v, 0.04, FORCE_LIMIT_N, self.seq)
+        k = int(np.searchsorted(self.ends, t, side="right"))
+        last = len(self.ends) - 1
+        if k >= last:
+            k = last
+            direction = math.copysign(1.0, m.segments[last].vel_mps) if m.segments[last].vel_mps else 0.0
+            target = float(self.targets[last]) + direction * PUSH_ON_M
+        else:
+            target = float(self.targets[k])
+        speed = self.speeds[k] or max(self.speeds) or 1e-3
+        return AxisCommand(t, AxisMode.POSITION, target, speed, FORCE_LIMIT_N, self.seq)
+
+
+def generate(scenario: Scenario, split: str, seed: int) -> Case:
+    """Simulate one case of ``scenario`` (deterministic for ``seed``)."""
+    from sim_plant.experiments import get_preset, rig_params_for, simulate
+    from plant.interface import ForceSample
+
+    preset = get_preset(scenario.experiment)
+    cseed = case_seed(scenario.name, seed)
+    rng = np.random.default_rng(cseed)
+    params = rig_params_for(preset)
+    sensor = replace(params.sensor, rate_hz=float(scenario.rate_hz))
+    if scenario.noise_sigma_n is not None:
+        sensor = replace(sensor, noise_std_n=float(scenario.noise_sigma_n))
+    params = replace(params, sensor=sensor)
+    motion = scenario.motion(preset.speed_mps, rng)
+    # armed once the first pull is under way: the start position *is* contact
+    armed = float(motion.segment_ends_s()[0]) + 1e-3
+    op = _Operator(motion, params.contact.contact_pos_m, armed)
+    if scenario.contact:
+        limit = motion.duration_s + CONTACT_TIMEOUT_S
+
+        def stop(t: float, state) -> bool:  # noqa: ANN001
+            op.watch(state)
+            return op.contact_s == op.contact_s and t >= op.contact_s + POST_CONTACT_S
+
+        duration = limit + POST_CONTACT_S
+    else:
+        duration = float(scenario.duration_s or motion.duration_s)
+
+        def stop(t: float, state) -> bool:  # noqa: ANN001
+            op.watch(state)
+            return False
+
+    _, samples, _ = simulate(params, op, duration, cseed, stop=stop)
+    forces = [s for s in samples if isinstance(s, ForceSample)]
+    t = np.array([s.t_s for s in forces])
+    f = np.array([s.force_n for s in forces])
+    contact: float | None = op.contact_s if op.contact_s == op.contact_s else None
+    if scenario.contact and contact is None:
+        raise RuntimeError(f"{scenario.name} seed {seed}: the motion never reached the bone")
+    if not scenario.contact and contact is not None:
+        raise RuntimeError(f"{scenario.name} seed {seed}: a tissue-only session touched the bone at {contact:.3f} s")
+    if contact is not None:
+        keep = t <= contact + POST_CONTACT_S
+        t, f = t[keep], f[keep]
+    t, f = apply_faults(t, f, scenario.faults, rng, clean_until_s=contact)
+    sigma = math.sqrt(sensor.noise_std_n**2 + sensor.resolution_n**2 / 12.0)
+    tags: dict[str, str | float] = {
+        "experiment": preset.id,
+        "speed_mm_s": preset.speed_mm_s,
+        "rate_hz": float(scenario.rate_hz),
+        "noise_sigma_n": sensor.noise_std_n,
+    }
+    if scenario.faults.any:
+        tags["faults"] = repr(scenario.faults)
+    return Case(
+        name=f"{scenario.name}/seed-{seed}",
+        group=scenario.group,
+        split=split,
+        seed=seed,
+        t_s=t,
+        force_n=f,
+        contact_time_s=contact,
+        sample_rate_hz=float(scenario.rate_hz),
+        noise_sigma_n=sigma,
+        sensor=sensor_label(scenario.rate_hz, sensor.noise_std_n),
+        tags=tags,
+    )
+
+
+def generate_suite(spec: SuiteSpec, progress: Progress | None = None) -> list[Case]:
+    """Every case of a suite, in a stable order."""
+    items = spec.items()
+    cases = []
+    for n, (sc, split, seed) in enumerate(items, 1):
+        if progress:
+            progress(f"[{n}/{len(items)}] simulating {sc.name} ({split}, seed {seed})")
+        cases.append(generate(sc, split, seed))
+    return cases
+
+
+def generate_many(items: Sequence[tuple[Scenario, str, int]]) -> list[Case]:
+    """Cases of explicit (scenario, split, seed) triples."""
+    return [generate(sc, split, seed) for sc, split, seed in items]
