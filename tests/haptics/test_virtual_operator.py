@@ -193,10 +193,10 @@ def test_hand_model_matches_python_control_simulation() -> None:
     cfg = VirtualOperatorConfig(profile="steady", tremor_amplitude_n=0.0, start_s=0.0, ramp_s=1e-6, relax_tau_s=1e-6)
     params = hand_params(cfg)
     sys = control.nlsys(hand_updfcn, hand_outfcn, states=2, inputs=2, outputs=1, params=params)
-    t = np.arange(0.0, 1.0, 0.001)
+    t = np.arange(0.0, 0.5, 0.001)
     target = 0.6 * cfg.half_travel_m
     u = np.vstack([np.full_like(t, target), np.full_like(t, -1.0)])
-    resp = control.input_output_response(sys, t, u, X0=[0.0, 0.0], solve_ivp_kwargs={"max_step": 0.001})
+    resp = control.input_output_response(sys, t, u, X0=[0.0, 0.0], solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-12})
     dev, clock = make(profile="steady", start_s=0.0, ramp_s=1e-6, relax_tau_s=1e-6)
     dev.command_force(-1.0)
     clock.t = 0.0
@@ -205,7 +205,7 @@ def test_hand_model_matches_python_control_simulation() -> None:
     for ti in t[1:]:
         clock.t = float(ti)
         ours.append(-dev.read().axes[1] * cfg.half_travel_m)
-    np.testing.assert_allclose(np.array(ours), np.asarray(resp.outputs).ravel()[1:], atol=2e-5)
+    np.testing.assert_allclose(np.array(ours), np.asarray(resp.outputs).ravel()[1:], atol=1e-6)  # 1 um
 
 
 @pytest.mark.parametrize(
