@@ -1,0 +1,76 @@
+"""Turn :class:`~teleop.transport_options.TransportOptions` into a zenoh session."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import zenoh
+
+from teleop.errors import UserError
+from teleop.transport_options import TransportOptions
+
+
+_RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
+
+
+def zenoh_config(options: TransportOptions) -> zenoh.Config:
+    """The zenoh configuration for a node.
+
+    The ``--config`` file (JSON5) is the base; the explicit options override
+    it. Unless the file sets them itself, the lease is set low (a frozen peer
+    leaves liveliness in about a second) and connection retries start at
+    100 ms (a node may start before its peer listens).
+
+    Raises
+    ------
+    UserError
+        The config file cannot be parsed, or zenoh rejects a value.
+    """
+    try:
+        if options.config_file is not None:
+            cfg = zenoh.Config.from_file(str(options.config_file))
+        else:
+            cfg = zenoh.Config()
+        if options.mode is not None or options.config_file is None:
+            cfg.insert_json5("mode", json.dumps(options.effective_mode))
+        if options.connect:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
+        if options.listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
+        if options.config_file is None or not options.multicast_scouting:
+            cfg.insert_json5("scouting/multicast/enabled", json.dumps(options.multicast_scouting))
+        if options.config_file is None or _unset(cfg, "transport/link/tx/lease"):
+            cfg.insert_json5("transport/link/tx/lease", str(options.lease_ms))
+        if options.config_file is None or _unset(cfg, "connect/retry"):
+            # zenoh's default first retry is 1 s: too slow for a node that
+            # starts a moment before its peer or reconnects after a restart.
+            cfg.insert_json5("connect/retry", _RETRY)
+    except zenoh.ZError as exc:
+        where = f" in {options.config_file}" if options.config_file else ""
+        raise UserError(f"zenoh configuration{where}: {exc}") from None
+    return cfg
+
+
+def _unset(cfg: zenoh.Config, key: str) -> bool:
+    try:
+        return cfg.get_json(key) is None
+    except zenoh.ZError:
+        return True
+
+
+def open_session(options: TransportOptions) -> zenoh.Session:
+    """Open a zenoh session for ``options``; a bad endpoint is a :class:`UserError`."""
+    cfg = zenoh_config(options)
+    try:
+        return zenoh.open(cfg)
+    except zenoh.ZError as exc:
+        eps = ", ".join([*(f"listen {e}" for e in options.listen), *(f"connect {e}" for e in options.connect)])
+        raise UserError(f"cannot open the zenoh session ({eps or 'default endpoints'}): {exc}") from None
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """A ``tcp/HOST:PORT`` endpoint on a port that is free right now (tests, demo)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return f"tcp/{host}:{s.getsockname()[1]}"
