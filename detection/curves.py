@@ -79,11 +79,13 @@ def check_curve(t_s: ArrayLike, force_n: ArrayLike, min_samples: int = 0) -> tup
     for name, values in (("t_s", t), ("force_n", f)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            raise InvalidSampleError(f"sample {bad[0]}: {name} = {values[bad[0]]} is not finite")
+            raise InvalidSampleError(f"sample {bad[0]}: {name} = {float(values[bad[0]])!r} is not finite")
     step = np.flatnonzero(np.diff(t) <= 0)
     if step.size:
         i = int(step[0]) + 1
-        raise InvalidSampleError(f"sample {i}: time {t[i]!r} s is not after the previous sample's {t[i - 1]!r} s")
+        raise InvalidSampleError(
+            f"sample {i}: time {float(t[i])!r} s is not after the previous sample's {float(t[i - 1])!r} s"
+        )
     if t.size < min_samples:
         raise InvalidSampleError(f"{t.size} samples, at least {min_samples} needed")
     return t, f

@@ -105,13 +105,13 @@ def validate_force_curve(
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             i = int(bad[0])
-            raise UserError(f"{where(i, which)}: value {values[i]!r} is not finite")
+            raise UserError(f"{where(i, which)}: value {float(values[i])!r} is not finite")
     if t_s.size >= 2:
         back = np.flatnonzero(np.diff(t_s) <= 0)
         if back.size:
             i = int(back[0]) + 1
             raise UserError(
-                f"{where(i, 'time')}: time {t_s[i]!r} s is not after the previous sample's {t_s[i - 1]!r} s"
+                f"{where(i, 'time')}: time {float(t_s[i])!r} s is not after the previous sample's {float(t_s[i - 1])!r} s"
                 " (time must be strictly increasing)"
             )
     if t_s.size < min_samples:
