@@ -54,7 +54,7 @@ def zenoh_config(options: TransportOptions) -> zenoh.Config:
 
 def _unset(cfg: zenoh.Config, key: str) -> bool:
     try:
-        return cfg.get_json(key) is None
+        return json.loads(cfg.get_json(key)) is None
     except zenoh.ZError:
         return True
 

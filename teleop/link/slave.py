@@ -155,8 +155,11 @@ class SlaveLink(LinkBase):
             if self._on_master_lost is not None:
                 self._on_master_lost(lost)
 
-    def _clear_master(self) -> None:
-        self._heartbeat.reset()
+    def _clear_master(self, *, new_claim: bool = False) -> None:
+        # The last heartbeat stays visible (its age keeps growing for the
+        # watchdog) until a new claim starts a new sequence.
+        if new_claim:
+            self._heartbeat.reset()
         self._command, self._command_rx = None, math.nan
 
     def _on_claim_query(self, query: zenoh.Query) -> None:
@@ -176,7 +179,7 @@ class SlaveLink(LinkBase):
                 before = self._arbiter.holder
                 decision = self._arbiter.request(req.master_id, local_clock(), secrets.randbits(63) or 1)
                 if decision.granted and before != req.master_id:
-                    self._clear_master()
+                    self._clear_master(new_claim=True)
             self.claim_replies += 1
             seq = self.claim_replies
         reply = ClaimReply(wire_clock(), seq, decision.granted, decision.token, decision.holder, decision.reason)
