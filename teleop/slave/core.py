@@ -1,0 +1,484 @@
+"""The slave core: admittance, estimator, detector, clamp and supervisor in one step.
+
+:class:`SlaveCore` is deterministic and does no I/O: the caller passes the
+time, the newest operator command and heartbeat, and the rig telemetry that
+arrived since the last call; it returns the axis command to send and the
+messages to publish. The lockstep session, the real-time ``slave`` process
+and the zenoh node all drive this same object.
+
+One control period, in order:
+
+1. operator inputs (command, heartbeat, deadman/acknowledge edges);
+2. telemetry, oldest first: each force sample is validated, fused by the
+   Kalman estimator, run through the detector — a detection latches the clamp
+   *in this period*, before the setpoint is computed — and checked against the
+   force limit; axis states are validated and their drive faults mapped;
+3. watchdogs (heartbeat, command, force and axis-state ages) and soft limits;
+4. the state machine (docs/safety.md);
+5. the setpoint: admittance → bounds (clamp, HOLD relief, warm-up) →
+   soft limits → rate limits (:mod:`teleop.slave.limits`);
+6. outputs: axis command, feedback (at ``feedback_rate_hz``), collision
+   events, status (on change and at ``status_rate_hz``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
+from teleop.messages import (
+    CollisionEvent,
+    Feedback,
+    Heartbeat,
+    OperatorCommand,
+    SafetyState,
+    SafetyStatus,
+)
+from teleop.slave.admittance import Admittance
+from teleop.slave.clamp import CollisionClamp
+from teleop.slave.config import SlaveConfig
+from teleop.slave.estimator import ForceEstimator
+from teleop.slave.faults import FAULTS, Fault, Reaction
+from teleop.slave.limits import shape_velocity
+
+__all__ = ["Detector", "SlaveCore", "SlaveOutput"]
+
+_INF = math.inf
+_PLANT_FAULT_BITS = DriveFault.ESTOP | DriveFault.FOLLOWING_ERROR | DriveFault.COMMAND_REFUSED | DriveFault.INTERNAL
+_DRIVE_LIMIT_BITS = DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT | DriveFault.COMMAND_TIMEOUT
+_BAD_SAMPLE = SensorFlag.INVALID
+
+
+class Detector(Protocol):
+    """What the core needs from a collision detector (``detection.SlopeRatioDetector``)."""
+
+    def update(self, t_s: float, force_n: float) -> Any: ...
+
+    def reset(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SlaveOutput:
+    """What one control period produced."""
+
+    command: AxisCommand
+    feedback: Feedback | None
+    events: tuple[CollisionEvent, ...]
+    status: SafetyStatus | None
+
+
+class SlaveCore:
+    """The slave's control and safety logic for one axis.
+
+    Parameters
+    ----------
+    config
+        A validated :class:`SlaveConfig`. Whether it lies in the proven
+        stable region is checked by the caller with
+        :func:`teleop.slave.stability.require_stable` (it needs the rig's model).
+    detector
+        ``"paper"`` (default): the slope-ratio detector with ``config.detector``;
+        ``None``: no collision detection (contrast runs only — the status says
+        so); or any object with ``update(t_s, force_n)`` / ``reset()``
+        returning results with ``kr_opt``, ``collision`` and ``ready``.
+    """
+
+    def __init__(self, config: SlaveConfig, detector: str | Detector | None = "paper") -> None:
+        self.config = config
+        if detector == "paper":
+            from detection import SlopeRatioDetector
+
+            self.detector: Detector | None = SlopeRatioDetector.from_params(config.detector)
+        elif isinstance(detector, str):
+            from teleop.errors import ConfigError
+
+            raise ConfigError(f"detector = {detector!r}: must be 'paper' or None")
+        else:
+            self.detector = detector
+        self._T = config.control_period_s
+        self._adm = Admittance(config.admittance, self._T)
+        self._est = ForceEstimator(config.estimator)
+        self.clamp = CollisionClamp(config.clamp)
+        self._feedback_every = max(1, round(config.control_rate_hz / config.feedback_rate_hz))
+        self._status_period_s = 1.0 / config.status_rate_hz
+        self.state = SafetyState.DISABLED
+        self._init_runtime()
+
+    # ------------------------------------------------------------------ state
+
+    def _init_runtime(self) -> None:
+        self.t_s = -_INF
+        self.armed = self.detector is None  # detector has enough history to decide
+        self.kr_opt = 0.0
+        self.v_setpoint = 0.0
+        self.tare_n = math.nan
+        self.faults: set[Fault] = set()  # live conditions
+        self.latched: set[Fault] = set()  # events, until re-enable/reset
+        self.detections: list[CollisionEvent] = []
+        self.clamp_applied_t_s = math.nan  # first period whose setpoint obeyed the latest clamp
+        self._clamp_pending = False
+        self._step = 0
+        self._cmd: OperatorCommand | None = None
+        self._cmd_rx = -_INF
+        self._hb_seq = -1
+        self._hb_rx = -_INF
+        self._deadman_prev = False
+        self._ack_prev = False
+        self._force_rx = -_INF
+        self._force_t = -_INF
+        self._force_seq = -1
+        self.force_n = math.nan  # newest usable sample
+        self._axis: AxisState | None = None
+        self._axis_rx = -_INF
+        self._need_tare = True
+        self._hold_pos: float | None = None
+        self._standstill_since = math.nan
+        self._seq_cmd = self._seq_fb = self._seq_ev = self._seq_st = 0
+        self._last_status: tuple[SafetyState, tuple[str, ...]] | None = None
+        self._last_status_t = -_INF
+        self.detail = ""
+
+    def reset(self, t_s: float) -> bool:
+        """Leave FAULT (an explicit service action): back to DISABLED if no FAULT condition persists.
+
+        Returns True if the core is DISABLED afterwards.
+        """
+        live_fault = {f for f in self.faults if FAULTS[f].reaction is Reaction.FAULT}
+        if live_fault:
+            self.detail = f"reset refused: {', '.join(sorted(f.value for f in live_fault))} still active"
+            return False
+        self.latched.clear()
+        self.state = SafetyState.DISABLED
+        self.v_setpoint = 0.0
+        self._hold_pos = None
+        if self.detector is not None:
+            self.detector.reset()
+            self.armed = False
+        self.detail = "reset"
+        return True
+
+    @property
+    def active_faults(self) -> tuple[str, ...]:
+        return tuple(sorted(f.value for f in self.faults | self.latched))
+
+    @property
+    def pos_m(self) -> float:
+        return self._axis.pos_m if self._axis is not None else math.nan
+
+    @property
+    def force_estimate_n(self) -> float:
+        horizon = (self.t_s - self._force_rx) + self.config.sensor_latency_s
+        return self._est.predict(min(horizon, self.config.force_stale_s))
+
+    # ------------------------------------------------------------------- step
+
+    def step(
+        self,
+        t_s: float,
+        operator: OperatorCommand | None,
+        heartbeat: Heartbeat | None,
+        telemetry: Iterable[Received],
+    ) -> SlaveOutput:
+        """Run one control period at time ``t_s`` (the slave's clock, seconds)."""
+        cfg = self.config
+        events: list[CollisionEvent] = []
+        if not t_s > self.t_s:
+            self.latched.add(Fault.CLOCK_ERROR)
+        else:
+            self.t_s = t_s
+        t = self.t_s
+
+        # 1. operator inputs
+        if heartbeat is not None and (heartbeat.seq > self._hb_seq or t - self._hb_rx > cfg.watchdog.heartbeat_timeout_s):
+            self._hb_seq = heartbeat.seq
+            self._hb_rx = t
+        if operator is not None and (
+            self._cmd is None or operator.seq > self._cmd.seq or t - self._cmd_rx > cfg.watchdog.command_timeout_s
+        ):
+            if math.isfinite(operator.force_cmd_n):
+                self._cmd = operator
+                self._cmd_rx = t
+            else:
+                self.latched.add(Fault.COMMAND_INVALID)
+        cmd = self._cmd
+        cmd_fresh = cmd is not None and t - self._cmd_rx <= cfg.watchdog.command_timeout_s
+        deadman = cmd_fresh and cmd.deadman  # type: ignore[union-attr]
+        deadman_edge = deadman and not self._deadman_prev
+        self._deadman_prev = deadman
+        ack = cmd_fresh and cmd.acknowledge  # type: ignore[union-attr]
+        ack_edge = ack and not self._ack_prev
+        self._ack_prev = ack
+
+        # 2. telemetry
+        for rec in telemetry:
+            value = rec.value
+            if isinstance(value, ForceSample):
+                self._on_force(rec.rx_s, value, events)
+            elif isinstance(value, AxisState):
+                self._on_axis(rec.rx_s, value)
+
+        # 3. watchdogs and limits
+        faults = self.faults
+        self._set(Fault.HEARTBEAT_LOST, t - self._hb_rx > cfg.watchdog.heartbeat_timeout_s)
+        self._set(Fault.COMMAND_LOST, not cmd_fresh)
+        self._set(Fault.DEADMAN_RELEASED, cmd_fresh and not deadman)
+        self._set(Fault.FORCE_STALE, t - self._force_rx > cfg.force_stale_s)
+        self._set(Fault.PLANT_LINK_LOST, t - self._axis_rx > cfg.watchdog.axis_state_timeout_s)
+        pos = self.pos_m
+        lim = cfg.limits
+        if math.isfinite(pos):
+            self._set(
+                Fault.POSITION_LIMIT,
+                pos > lim.pos_max_m + lim.pos_limit_tolerance_m or pos < lim.pos_min_m - lim.pos_limit_tolerance_m,
+            )
+        if self._axis is not None:
+            bits = self._axis.faults
+            if bits & _PLANT_FAULT_BITS:
+                self.latched.add(Fault.PLANT_FAULT)
+            drive_limit = bits & (_DRIVE_LIMIT_BITS if self.state != SafetyState.DISABLED
+                                  else DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT)
+            self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
+
+        active = faults | self.latched
+        pushing = cmd_fresh and deadman and cmd.force_cmd_n > cfg.neutral_band_n  # type: ignore[union-attr]
+
+        # clamp release: a deliberate operator action, then re-arm the detector
+        if self.clamp.engaged and self.state != SafetyState.DISABLED:
+            reason = self.clamp.should_release(pos, ack_edge, pushing)
+            if reason:
+                self.clamp.release(reason)
+                if self.detector is not None:
+                    self.detector.reset()
+                    self.armed = False
+                self.detail = f"clamp released by {reason}; detector re-armed"
+
+        # 4. state machine
+        prev_state = self.state
+        self._transition(t, active, deadman_edge)
+
+        # 5. setpoint
+        command = self._setpoint(t, cmd if cmd_fresh and deadman else None, active, prev_state)
+
+        # 6. outputs
+        self._step += 1
+        feedback = None
+        if self._step % self._feedback_every == 0:
+            self._seq_fb += 1
+            feedback = Feedback(
+                t_s=t,
+                seq=self._seq_fb,
+                force_n=self.force_estimate_n,
+                pos_m=pos,
+                vel_mps=self._axis.vel_mps if self._axis is not None else math.nan,
+                kr_opt=self.kr_opt,
+                state=self.state,
+            )
+        status = None
+        key = (self.state, self.active_faults)
+        if key != self._last_status or t - self._last_status_t >= self._status_period_s:
+            self._last_status = key
+            self._last_status_t = t
+            self._seq_st += 1
+            status = SafetyStatus(t_s=t, seq=self._seq_st, state=self.state, faults=key[1], detail=self._detail())
+        return SlaveOutput(command, feedback, tuple(events), status)
+
+    # ------------------------------------------------------------- telemetry
+
+    def _set(self, fault: Fault, on: bool) -> None:
+        if on:
+            self.faults.add(fault)
+        else:
+            self.faults.discard(fault)
+
+    def _on_force(self, rx_s: float, s: ForceSample, events: list[CollisionEvent]) -> None:
+        cfg = self.config
+        f = s.force_n
+        if not math.isfinite(f) or s.flags & _BAD_SAMPLE or not math.isfinite(s.t_s):
+            self.latched.add(Fault.FORCE_INVALID)
+            return
+        if s.t_s <= self._force_t or s.seq <= self._force_seq:
+            self.latched.add(Fault.FORCE_OUT_OF_ORDER)
+            return
+        self._force_t = s.t_s
+        self._force_seq = s.seq
+        self._force_rx = rx_s
+        self.force_n = f
+        lim = cfg.limits
+        if abs(f) > lim.force_limit_n:
+            self.faults.add(Fault.FORCE_LIMIT)
+        elif abs(f) < lim.force_limit_n - lim.force_limit_hysteresis_n:
+            self.faults.discard(Fault.FORCE_LIMIT)
+        if s.flags & SensorFlag.SATURATED:
+            # a clipped value would bend both slopes: keep it out of the estimator and detector
+            self.faults.add(Fault.FORCE_SATURATED)
+            return
+        self.faults.discard(Fault.FORCE_SATURATED)
+        self._est.update(s.t_s, f)
+        if self.detector is None:
+            return
+        try:
+            r = self.detector.update(s.t_s, f)
+        except Exception as exc:  # noqa: BLE001 - any detector failure leaves the axis unguarded
+            self.latched.add(Fault.DETECTOR_ERROR)
+            self.detail = f"detector error: {type(exc).__name__}: {exc}"
+            self.detector.reset()
+            self.armed = False
+            return
+        self.kr_opt = float(r.kr_opt)
+        self.armed = bool(r.ready)
+        if r.collision and self.clamp.engage(self.t_s, self.pos_m, f, self.kr_opt):
+            self._seq_ev += 1
+            ev = CollisionEvent(t_s=self.t_s, seq=self._seq_ev, kr_opt=self.kr_opt, force_n=f, pos_m=self.pos_m)
+            events.append(ev)
+            self.detections.append(ev)
+            self._clamp_pending = True
+            self.detail = f"collision: KR_opt {self.kr_opt:.1f} at {f:.2f} N"
+
+    def _on_axis(self, rx_s: float, a: AxisState) -> None:
+        if not (math.isfinite(a.pos_m) and math.isfinite(a.vel_mps) and math.isfinite(a.t_s)):
+            self.latched.add(Fault.AXIS_STATE_INVALID)
+            return
+        if self._axis is not None and a.t_s <= self._axis.t_s:
+            return  # an older or repeated state: the newer one already counts
+        self._axis = a
+        self._axis_rx = rx_s
+
+    # ---------------------------------------------------------- state machine
+
+    def _transition(self, t: float, active: set[Fault], deadman_edge: bool) -> None:
+        S = SafetyState
+        if any(FAULTS[f].reaction is Reaction.FAULT for f in active):
+            if self.state != S.FAULT:
+                self.state = S.FAULT
+                self._standstill_since = math.nan
+            return
+        if self.state == S.FAULT:
+            return  # only reset() leaves FAULT
+        clamped = S.COLLISION_CLAMPED if self.clamp.engaged else S.FOLLOWING
+        if self.state == S.DISABLED:
+            ready = math.isfinite(self.force_estimate_n) and self._axis is not None
+            if deadman_edge and not active and ready:
+                self._enter_motion(clamped)
+                self.detail = "enabled"
+            return
+        if self.state in (S.FOLLOWING, S.COLLISION_CLAMPED):
+            if active:
+                self.state = S.HOLD
+            else:
+                self.state = clamped
+            return
+        # HOLD: leave only on a fresh deadman press with every condition gone
+        if deadman_edge:
+            conditions = {f for f in self.faults if f is not Fault.DEADMAN_RELEASED}
+            if not conditions:
+                self.latched.clear()
+                self._enter_motion(clamped)
+                self.detail = "resumed"
+
+    def _enter_motion(self, state: SafetyState) -> None:
+        self.state = state
+        self._need_tare = True
+
+    # --------------------------------------------------------------- setpoint
+
+    def _bounds(self, active: set[Fault]) -> tuple[float, float]:
+        """(lower, upper) velocity bounds from the state (before speed and soft limits)."""
+        S = SafetyState
+        st = self.state
+        if st in (S.DISABLED, S.FAULT):
+            return 0.0, 0.0
+        lower, upper = -_INF, _INF
+        if st == S.HOLD:
+            for f in active:
+                relief = FAULTS[f].relief
+                if relief == "none":
+                    return 0.0, 0.0
+                if relief == "away":
+                    upper = 0.0
+                elif relief == "relieve":
+                    if self.force_n < 0.0:
+                        upper = 0.0  # compression: only away from the proximal fragment
+                    else:
+                        lower = 0.0
+                elif relief == "inward":
+                    pos = self.pos_m
+                    if pos > self.config.limits.pos_max_m:
+                        upper = 0.0
+                    elif pos < self.config.limits.pos_min_m:
+                        lower = 0.0
+        if self.clamp.engaged:
+            upper = min(upper, self.clamp.upper_bound_mps())
+        if not self.armed:
+            upper = min(upper, self.config.clamp.unarmed_speed_mps)
+        return lower, upper
+
+    def _setpoint(self, t: float, cmd: OperatorCommand | None, active: set[Fault], prev_state: SafetyState) -> AxisCommand:
+        cfg = self.config
+        S = SafetyState
+        lim = cfg.limits
+        pos = self.pos_m
+        self._seq_cmd += 1
+        if self.state == S.DISABLED:
+            self.v_setpoint = 0.0
+            self._hold_pos = None
+            return AxisCommand(t, AxisMode.DISABLED, 0.0, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
+
+        lower, upper = self._bounds(active)
+        adm = self._adm
+        moving_allowed = upper > 0.0 or lower < 0.0
+        f_cmd = cmd.force_cmd_n if (cmd is not None and moving_allowed) else 0.0
+        if abs(f_cmd) <= cfg.neutral_band_n:
+            # operator neutral: stop and hold; the environment never moves the axis on its own
+            free = adm.alpha * adm.v
+            self._need_tare = True
+        else:
+            f_hat = self.force_estimate_n
+            if self._need_tare:
+                # tare at the start of each motion: the tissue pretension (and sensor bias)
+                # at the resting position is not a command
+                self.tare_n = f_hat
+                adm.reset(self.v_setpoint)
+                self._need_tare = False
+            f_load = self.tare_n - f_hat
+            free = adm.free_velocity(f_cmd - f_load)
+        if not math.isfinite(pos):
+            pos = 0.5 * (lim.pos_min_m + lim.pos_max_m)
+        v = shape_velocity(free, self.v_setpoint, pos, upper, lower, lim, self._T)
+        adm.commit(v)
+        self.v_setpoint = v
+        if self._clamp_pending and self.clamp.engaged:
+            self.clamp_applied_t_s = t
+            self._clamp_pending = False
+
+        # hold in position mode once stopped, so nothing (tissue, bias) can creep the axis
+        axis = self._axis
+        stopped = v == 0.0 and axis is not None and abs(axis.vel_mps) <= cfg.watchdog.standstill_speed_mps
+        if v != 0.0:
+            self._hold_pos = None
+            self._standstill_since = math.nan
+        elif stopped and self._hold_pos is None:
+            self._hold_pos = axis.pos_m  # type: ignore[union-attr]
+            self._standstill_since = t
+        if self.state == S.FAULT and self._hold_pos is not None and (
+            t - self._standstill_since >= cfg.watchdog.fault_disable_after_s
+        ):
+            return AxisCommand(t, AxisMode.DISABLED, 0.0, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
+        if self._hold_pos is not None and cfg.hold_mode == "position":
+            return AxisCommand(t, AxisMode.POSITION, self._hold_pos, lim.max_speed_mps, lim.drive_force_limit_n,
+                               self._seq_cmd)
+        return AxisCommand(t, AxisMode.VELOCITY, v, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
+
+    def _detail(self) -> str:
+        parts = []
+        if self.detector is None:
+            parts.append("collision detection DISABLED")
+        elif not self.armed:
+            parts.append("detector warming up: +x blocked")
+        if self.clamp.engaged:
+            parts.append(f"clamped at {self.clamp.latch.pos_m * 1e3:.2f} mm")  # type: ignore[union-attr]
+        if self.detail:
+            parts.append(self.detail)
+        return "; ".join(parts)
