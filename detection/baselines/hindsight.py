@@ -42,8 +42,8 @@ class HindsightBound:
         about this many are tried, which bounds the cost at 1 kHz.
     """
 
-    before_s: float = 1.0
-    after_s: float = 0.5
+    before_s: float = 0.3
+    after_s: float = 0.3
     min_size: int = 3
     max_points: int = 600
 

@@ -2,8 +2,8 @@
 
 The only module of the suite that touches :mod:`sim_plant`. The rig is set up
 from the scenario's paper experiment (``sim_plant.experiments.rig_params_for``),
-its sensor is replaced by the scenario's (rate, noise), and the lockstep loop
-(``sim_plant.experiments.simulate``) drives it with the scenario's motion the
+its sensor is replaced by the scenario's (rate, noise), and a lockstep loop
+over :class:`sim_plant.rig.SimRig` drives it with the scenario's motion the
 way a slave would: POSITION commands to the end of each segment with the
 segment's speed as velocity limit, refreshed every 10 ms, or VELOCITY
 commands when the motion carries tremor. Ground truth (the first closing of
@@ -31,6 +31,8 @@ FORCE_LIMIT_N = 120.0
 PUSH_ON_M = 0.02
 #: a scenario that should reach contact but has not after this much extra time is a bug
 CONTACT_TIMEOUT_S = 5.0
+#: the scripted slave's command period (s): 100 Hz, well inside the drive's 100 ms timeout
+COMMAND_PERIOD_S = 0.01
 
 Progress = Callable[[str], None]
 
@@ -85,8 +87,8 @@ class _Operator:
 
 def generate(scenario: Scenario, split: str, seed: int) -> Case:
     """Simulate one case of ``scenario`` (deterministic for ``seed``)."""
-    from sim_plant.experiments import get_preset, rig_params_for, simulate
     from plant.interface import ForceSample
+    from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(scenario.experiment)
     cseed = case_seed(scenario.name, seed)
@@ -100,23 +102,21 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     # armed once the first pull is under way: the start position *is* contact
     armed = float(motion.segment_ends_s()[0]) + 1e-3
     op = _Operator(motion, params.contact.contact_pos_m, armed)
+    from sim_plant.rig import SimRig
+
     if scenario.contact:
-        limit = motion.duration_s + CONTACT_TIMEOUT_S
-
-        def stop(t: float, state) -> bool:  # noqa: ANN001
-            op.watch(state)
-            return op.contact_s == op.contact_s and t >= op.contact_s + POST_CONTACT_S
-
-        duration = limit + POST_CONTACT_S
+        duration = motion.duration_s + CONTACT_TIMEOUT_S + POST_CONTACT_S
     else:
         duration = float(scenario.duration_s or motion.duration_s)
-
-        def stop(t: float, state) -> bool:  # noqa: ANN001
-            op.watch(state)
-            return False
-
-    _, samples, _ = simulate(params, op, duration, cseed, stop=stop)
-    forces = [s for s in samples if isinstance(s, ForceSample)]
+    rig = SimRig(params, seed=cseed)
+    forces: list[ForceSample] = []
+    for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1):
+        t_cmd = k * COMMAND_PERIOD_S
+        cmd = op(t_cmd, rig.state)
+        forces += [o for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd) if isinstance(o, ForceSample)]
+        op.watch(rig.state)
+        if scenario.contact and op.contact_s == op.contact_s and rig.t_s >= op.contact_s + POST_CONTACT_S:
+            break
     t = np.array([s.t_s for s in forces])
     f = np.array([s.force_n for s in forces])
     contact: float | None = op.contact_s if op.contact_s == op.contact_s else None

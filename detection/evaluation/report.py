@@ -393,7 +393,7 @@ def write_markdown(result: EvaluationResult, out_dir: Path, plots: bool = True) 
         lines += [
             "## Offline hindsight bound",
             "",
-            f"{h.label}: told that one kink lies within 1 s before / 0.5 s after the contact, it locates it with "
+            f"{h.label}: told that one kink lies within 0.3 s of the contact, it locates it with "
             f"|error| median {_num(h.overall.median_ms)} ms, p95 {_num(h.overall.p95_ms)} ms, max "
             f"{_num(h.overall.max_ms)} ms ({_num(h.overall.median_samples)} / {_num(h.overall.p95_samples)} / "
             f"{_num(h.overall.max_samples)} samples) over {h.overall.n} contacts.",

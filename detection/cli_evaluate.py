@@ -1,0 +1,135 @@
+"""``fracture-teleop evaluate``: the paper's detector against baselines, measured.
+
+Generates the scenario suite with the simulated rig (deterministic seeds),
+runs every detector, calibrates each threshold on the calibration split per
+sensor configuration, scores the test split and prints one table row per
+detector and condition group. ``--out DIR`` writes ``report.md`` with the
+figures and ``results.json``. Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+from teleop.errors import UserError
+
+HELP = "compare the slope-ratio detector with baselines on a simulated scenario suite (table, report, plots)"
+
+#: kept in sync with detection.baselines.DETECTORS (checked by a test) so --help imports nothing heavy
+DETECTOR_KEYS = (
+    "kropt-5-40",
+    "kropt-20-20",
+    "kr-5-40",
+    "kropt-time",
+    "force-level",
+    "window-slope",
+    "cusum",
+    "glr",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--suite",
+        choices=("quick", "full"),
+        default="quick",
+        help="quick: a few cases for CI (under a minute); full: every scenario (minutes)",
+    )
+    parser.add_argument(
+        "--detectors",
+        nargs="+",
+        metavar="KEY",
+        help=f"detectors to compare, space- or comma-separated (default all: {', '.join(DETECTOR_KEYS)})",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--out", metavar="DIR", help="write report.md, its figures and results.json into DIR")
+    parser.add_argument(
+        "--fa-target-per-h",
+        type=float,
+        default=1.0,
+        metavar="N",
+        help="calibration target: false alarms per hour of non-collision operation (default 1)",
+    )
+    parser.add_argument(
+        "--max-delay-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="latest alarm after contact that counts as a detection, s (default 1)",
+    )
+    parser.add_argument(
+        "--refractory-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="crossings within this time after an alarm are the same alarm, s (default 1)",
+    )
+    parser.add_argument("--no-hindsight", action="store_true", help="skip the offline hindsight bound (ruptures)")
+    parser.add_argument("--no-plots", action="store_true", help="write the report without figures")
+
+
+def _detector_keys(values: list[str] | None) -> list[str]:
+    if not values:
+        return list(DETECTOR_KEYS)
+    keys = [k.strip() for v in values for k in v.split(",") if k.strip()]
+    unknown = [k for k in keys if k not in DETECTOR_KEYS]
+    if unknown:
+        raise UserError(f"--detectors: unknown {', '.join(unknown)}; known: {', '.join(DETECTOR_KEYS)}")
+    return list(dict.fromkeys(keys))
+
+
+def _positive(value: float, option: str, unit: str, allow_zero: bool = False) -> float:
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise UserError(f"{option} {value:g} {unit}: must be {'>= 0' if allow_zero else '> 0'}")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    keys = _detector_keys(args.detectors)
+    fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
+    max_delay = _positive(args.max_delay_s, "--max-delay-s", "s")
+    refractory = _positive(args.refractory_s, "--refractory-s", "s", allow_zero=True)
+
+    from pathlib import Path
+
+    from detection.datasets import suite
+    from detection.datasets.generate import generate_suite
+    from detection.evaluation import EvalConfig, evaluate
+    from detection.evaluation.closed_loop import closed_loop_results
+    from detection.evaluation.report import text_table, to_json, write_markdown
+    from detection.metrics import AlarmPolicy
+
+    out_dir = Path(args.out) if args.out else None
+    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--out {args.out}: exists and is not a directory")
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    spec = suite(args.suite)
+    cases = generate_suite(spec, progress)
+    config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
+    closed = closed_loop_results(args.suite, progress)
+    result = evaluate(
+        cases,
+        keys,
+        config,
+        suite_name=args.suite,
+        hindsight=not args.no_hindsight,
+        progress=progress,
+        closed_loop=closed,
+    )
+    if out_dir is not None:
+        path = write_markdown(result, out_dir, plots=not args.no_plots)
+        progress(f"report written to {path}")
+    if args.json:
+        print(json.dumps(to_json(result), indent=1))
+    else:
+        print(text_table(result))
+    progress("done")
+    return 0

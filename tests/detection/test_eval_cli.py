@@ -1,0 +1,57 @@
+"""``fracture-teleop evaluate``: the quick suite end to end, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from detection import cli_evaluate
+from detection.baselines import DETECTORS
+from teleop.cli import main
+
+
+def test_detector_keys_of_the_cli_match_the_registry():
+    assert tuple(DETECTORS) == cli_evaluate.DETECTOR_KEYS
+
+
+def test_quick_suite_runs_end_to_end(tmp_path, capsys):
+    out = tmp_path / "report"
+    assert main(["evaluate", "--suite", "quick", "--json", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    assert data["suite"] == "quick"
+    assert [d["key"] for d in data["detectors"]] == list(DETECTORS)
+    groups = set(data["groups"])
+    assert {"paper 100 Hz", "1 kHz", "contact after pause", "tissue only"} <= groups
+    for d in data["detectors"]:
+        assert d["test"]["n_contacts"] > 0 and d["test"]["non_collision_h"] > 0
+        assert all(v["threshold"] is not None for v in d["calibration"].values())
+    assert data["closed_loop"]["available"] in (True, False)
+    assert "simulating" in captured.err and "scoring" in captured.err  # progress on stderr
+    assert (out / "report.md").is_file() and (out / "delay_vs_false_alarms.png").is_file()
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["--detectors", "kropt-5-40,bogus"], "unknown bogus"),
+        (["--max-delay-s", "0"], "--max-delay-s"),
+        (["--fa-target-per-h", "-1"], "--fa-target-per-h"),
+        (["--suite", "huge"], "invalid choice"),
+    ],
+)
+def test_bad_options_are_one_line_exit_2(argv, needle, capsys):
+    with pytest.raises(SystemExit) if argv[0] == "--suite" else _no_raise():
+        status = main(["evaluate", *argv])
+        assert status == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+
+
+class _no_raise:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> bool:
+        return False
