@@ -117,6 +117,7 @@ class PlantLink:
         self.rig_system_status: int | None = None  #: MAV_STATE of the rig's last HEARTBEAT
         self.status_texts: deque[StatusText] = deque(maxlen=keep_status_texts)
         self.ignored_rig_force_samples = 0
+        self._chunks: dict[tuple[int, int, int], list[bytes]] = {}
         self._closed = False
 
     @classmethod
@@ -232,6 +233,23 @@ class PlantLink:
             )
         )
 
+    def _status_text(self, rx_s: float, msg: Any) -> None:
+        """Collect STATUSTEXT, joining the 50-byte chunks of a longer text (same nonzero id)."""
+        raw = msg.text.encode("utf-8", "surrogateescape") if isinstance(msg.text, str) else bytes(msg.text)
+        chunk_id = int(getattr(msg, "id", 0))
+        if chunk_id == 0:
+            self.status_texts.append(StatusText(rx_s, int(msg.severity), raw.decode("utf-8", "replace")))
+            return
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), chunk_id)
+        parts = self._chunks.setdefault(key, [])
+        parts.append(raw)
+        if len(raw) < 50 or len(parts) >= 8:  # a short (NUL-terminated) chunk ends the text
+            del self._chunks[key]
+            text = b"".join(parts).decode("utf-8", "replace")
+            self.status_texts.append(StatusText(rx_s, int(msg.severity), text))
+        if len(self._chunks) > 16:  # senders that never finish their texts
+            self._chunks.pop(next(iter(self._chunks)))
+
     def _handle(self, rx_s: float, msg: Any) -> Received | None:
         kind = msg.get_type()
         if kind == "RIG_FORCE_SAMPLE":
@@ -253,8 +271,7 @@ class PlantLink:
         elif kind == "RIG_AXIS_CONFIG":
             self.axis_config = to_axis_config(msg)
         elif kind == "STATUSTEXT":
-            text = msg.text if isinstance(msg.text, str) else msg.text.decode("utf-8", "replace")
-            self.status_texts.append(StatusText(rx_s, int(msg.severity), text))
+            self._status_text(rx_s, msg)
         elif kind == "HEARTBEAT" and (msg.get_srcSystem(), msg.get_srcComponent()) == self._target:
             self.last_heartbeat_rx_s = rx_s
             self.rig_system_status = int(msg.system_status)

@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "detect": "detection.cli_detect",
     "sweep": "detection.cli_sweep",
     "evaluate": "detection.cli_evaluate",
+    "sim-plant": "sim_plant.cli_sim_plant",
 }
 
 

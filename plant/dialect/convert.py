@@ -4,13 +4,14 @@ The only place where wire fields meet in-process types: every node (the
 hardware link, the simulated rig's server, tlog readers) converts here.
 
 Time: ``t_s`` seconds <-> ``time_usec`` integer microseconds (rounded; the
-wire cannot carry negative times). Floats travel as float32, so values come
-back rounded to ~7 significant digits.
+wire cannot carry negative times). Floats travel as float32 and come back as
+the shortest decimal with the same float32 value (0.05 stays 0.05).
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +79,26 @@ def usec(t_s: float) -> int:
     if not math.isfinite(t_s) or t_s < 0.0:
         raise ConversionError(f"time {t_s!r} s cannot go on the wire (needs a finite t_s >= 0)")
     return round(t_s * 1e6)
+
+
+_F32 = struct.Struct("<f")
+
+
+def _f(x: float) -> float:
+    """A float32 off the wire as the shortest decimal that is the same float32.
+
+    Without this, 0.05 sent as a limit comes back as 0.0500000007 and a drive
+    comparing in double precision refuses a command at exactly its limit.
+    """
+    x = float(x)
+    if not math.isfinite(x):
+        return x
+    packed = _F32.pack(x)
+    for digits in (7, 8):
+        y = float(f"{x:.{digits}g}")
+        if _F32.pack(y) == packed:
+            return y
+    return x
 
 
 def _u32(value: int) -> int:
@@ -216,9 +237,9 @@ def to_axis_command(msg: Any) -> AxisCommand:
     return AxisCommand(
         t_s=msg.time_usec * 1e-6,
         mode=_mode(msg.mode),
-        setpoint=float(msg.setpoint),
-        vel_limit_mps=float(msg.vel_limit_mps),
-        force_limit_n=float(msg.force_limit_n),
+        setpoint=_f(msg.setpoint),
+        vel_limit_mps=_f(msg.vel_limit_mps),
+        force_limit_n=_f(msg.force_limit_n),
         seq=int(msg.seq),
     )
 
@@ -226,9 +247,9 @@ def to_axis_command(msg: Any) -> AxisCommand:
 def to_axis_state(msg: Any) -> AxisState:
     return AxisState(
         t_s=msg.time_usec * 1e-6,
-        pos_m=float(msg.pos_m),
-        vel_mps=float(msg.vel_mps),
-        drive_force_n=float(msg.drive_force_n),
+        pos_m=_f(msg.pos_m),
+        vel_mps=_f(msg.vel_mps),
+        drive_force_n=_f(msg.drive_force_n),
         mode=_mode(msg.mode),
         faults=DriveFault(msg.faults),
     )
@@ -237,7 +258,7 @@ def to_axis_state(msg: Any) -> AxisState:
 def to_force_sample(msg: Any) -> ForceSample:
     return ForceSample(
         t_s=msg.time_usec * 1e-6,
-        force_n=float(msg.fz_n) if msg.channels & FZ_ONLY else math.nan,
+        force_n=_f(msg.fz_n) if msg.channels & FZ_ONLY else math.nan,
         seq=int(msg.seq),
         flags=SensorFlag(msg.flags),
     )
@@ -245,13 +266,13 @@ def to_force_sample(msg: Any) -> ForceSample:
 
 def to_sensor_config(msg: Any) -> SensorConfig:
     return SensorConfig(
-        sample_rate_hz=float(msg.sample_rate_hz),
-        fz_range_n=float(msg.fz_range_n),
-        fz_resolution_n=float(msg.fz_resolution_n),
+        sample_rate_hz=_f(msg.sample_rate_hz),
+        fz_range_n=_f(msg.fz_range_n),
+        fz_resolution_n=_f(msg.fz_resolution_n),
         model=_text(msg.model),
-        fxy_range_n=float(msg.fxy_range_n),
-        torque_range_nm=float(msg.torque_range_nm),
-        filter_cutoff_hz=float(msg.filter_cutoff_hz),
+        fxy_range_n=_f(msg.fxy_range_n),
+        torque_range_nm=_f(msg.torque_range_nm),
+        filter_cutoff_hz=_f(msg.filter_cutoff_hz),
         channels=int(msg.channels),
         sensor_id=int(msg.sensor_id),
     )
@@ -259,13 +280,13 @@ def to_sensor_config(msg: Any) -> SensorConfig:
 
 def to_axis_config(msg: Any) -> AxisConfig:
     return AxisConfig(
-        pos_min_m=float(msg.pos_min_m),
-        pos_max_m=float(msg.pos_max_m),
-        vel_max_mps=float(msg.vel_max_mps),
-        accel_max_mps2=float(msg.accel_max_mps2),
-        force_max_n=float(msg.force_max_n),
+        pos_min_m=_f(msg.pos_min_m),
+        pos_max_m=_f(msg.pos_max_m),
+        vel_max_mps=_f(msg.vel_max_mps),
+        accel_max_mps2=_f(msg.accel_max_mps2),
+        force_max_n=_f(msg.force_max_n),
         command_timeout_s=msg.command_timeout_ms * 1e-3,
-        state_rate_hz=float(msg.state_rate_hz),
+        state_rate_hz=_f(msg.state_rate_hz),
         axis=int(msg.axis),
     )
 

@@ -61,7 +61,7 @@ def test_netft_samples_become_force_samples_with_sign_flags_and_gaps():
     src = _source(rdt, sign=-1.0, saturation_n=35.0)
     try:
         got = []
-        assert wait_for(lambda: (got.extend(src.poll()), len(got) >= 5)[1])
+        assert wait_for(lambda: (got.extend(src.poll()), len(got) >= 5)[1], timeout_s=5.0)
     finally:
         src.close()
         rdt.close()
@@ -77,10 +77,12 @@ def test_netft_samples_become_force_samples_with_sign_flags_and_gaps():
 def test_plant_link_takes_force_from_the_netft_and_counts_its_gaps(fake_rig):
     rdt = FakeRdt([0.1 * i for i in range(20)], skip={5, 6})
     rig = fake_rig()
-    with PlantLink.open(url_of(rig), force_source=_source(rdt)) as link:
-        got = []
-        assert wait_for(lambda: (got.extend(link.poll()), len(got) >= 18)[1])
-        assert link.health().force_gaps == 2
-    rdt.close()
+    try:
+        with PlantLink.open(url_of(rig), force_source=_source(rdt)) as link:
+            got = []
+            assert wait_for(lambda: (got.extend(link.poll()), len(got) >= 18)[1], timeout_s=5.0)
+            assert link.health().force_gaps == 2
+    finally:
+        rdt.close()
     gap_flagged = [r.value.seq for r in got if r.value.flags & SensorFlag.GAP_BEFORE]
     assert gap_flagged == [8]

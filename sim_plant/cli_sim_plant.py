@@ -1,0 +1,119 @@
+"""``fracture-teleop sim-plant``: run the simulated rig as a MAVLink 2 server.
+
+The slave connects to it exactly as to the real rig
+(``PlantLink.open("udp:127.0.0.1:14560")``); see docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from typing import Any
+
+HELP = "run the simulated rig as a MAVLink 2 server that stands in for the real rig (like SITL)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--listen", default="udp:127.0.0.1:14560", metavar="URL",
+                        help="where the rig listens: udp:HOST:PORT (default %(default)s) or serial:DEVICE:BAUD")
+    parser.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT",
+                        help="also send all telemetry here (monitors, recorders); repeatable")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--experiment", metavar="ID", help="rig of one of the paper's experiments, 1.1 … 4.5")
+    which.add_argument("--scenario", metavar="NAME", help="rig of a named scenario of sim_plant.scenarios")
+    parser.add_argument("--speedup", type=float, default=1.0, metavar="X",
+                        help="run the rig X times faster than real time (default 1)")
+    parser.add_argument("--sensor-rate", type=float, default=None, metavar="HZ",
+                        help="force sample rate (default: the rig's, 100 Hz)")
+    parser.add_argument("--state-rate", type=float, default=None, metavar="HZ",
+                        help="RIG_AXIS_STATE rate (default: the drive's, 1000 Hz)")
+    parser.add_argument("--seed", type=int, default=0, help="tissue variability and sensor noise seed")
+    parser.add_argument("--start-pos-mm", type=float, default=None, metavar="MM",
+                        help="initial axis position (default: at contact)")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="32-byte key file (mode 0600): require signed commands, sign telemetry")
+    parser.add_argument("--record", metavar="FILE.tlog", help="record all traffic to a .tlog")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds of wall time (default: run until SIGINT/SIGTERM)")
+    parser.add_argument("--quiet", action="store_true", help="no event lines on stderr")
+
+
+def _rig_params(args: argparse.Namespace) -> Any:
+    from dataclasses import replace
+
+    from sim_plant.params import RigParams
+    from teleop.errors import UserError
+
+    if args.experiment is not None:
+        params = RigParams.from_experiment(args.experiment)
+    elif args.scenario is not None:
+        try:
+            from sim_plant import scenarios  # type: ignore[attr-defined]
+        except ImportError:
+            raise UserError("--scenario: sim_plant.scenarios is not available in this build") from None
+        params = scenarios.rig_params(args.scenario)
+    else:
+        params = RigParams()
+    if args.sensor_rate is not None:
+        params = replace(params, sensor=replace(params.sensor, rate_hz=float(args.sensor_rate)))
+    if args.state_rate is not None:
+        params = replace(params, axis=replace(params.axis, state_rate_hz=float(args.state_rate)))
+    return params
+
+
+def run(args: argparse.Namespace) -> int:
+    from plant.dialect import RIG_COMPONENT_ID, RIG_SYSTEM_ID
+    from plant.endpoint import MavEndpoint
+    from plant.signing import load_key
+    from plant.tlog import TlogWriter
+    from plant.transport import open_transport
+    from sim_plant.rig import SimRig
+    from sim_plant.server import ServerConfig, SimPlantServer
+
+    config = ServerConfig(speedup=args.speedup)
+    params = _rig_params(args)
+    start = None if args.start_pos_mm is None else args.start_pos_mm * 1e-3
+    rig = SimRig(params, seed=args.seed, start_pos_m=start)
+    key = load_key(args.signing_key) if args.signing_key else None
+    transport = open_transport(args.listen, udp_means="udpin", outputs=tuple(args.out))
+    try:
+        tlog = TlogWriter(args.record) if args.record else None
+    except BaseException:
+        transport.close()
+        raise
+    endpoint = MavEndpoint(
+        transport, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID, key=key, tlog=tlog
+    )
+
+    def log(line: str) -> None:
+        if not args.quiet:
+            print(f"sim-plant: {line}", file=sys.stderr, flush=True)
+
+    server = SimPlantServer(rig, endpoint, config, log=log)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    what = f"experiment {args.experiment}" if args.experiment else (args.scenario or "default rig")
+    log(
+        f"{what} on {transport.description}; sensor {params.sensor.rate_hz:g} Hz, axis state "
+        f"{params.axis.state_rate_hz:g} Hz, speedup {config.speedup:g}x, signing {'on' if key else 'off'}"
+        + (f", recording {args.record}" if args.record else "")
+    )
+    try:
+        server.run(stop, duration_s=args.duration)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        server.close()
+    c = endpoint.counters
+    log(
+        f"stopped at rig t = {rig.t_s:.3f} s: {server.commands_accepted} commands accepted, "
+        f"{server.commands_refused} refused, {server.command_timeouts} timeouts, {c.errors} bad frames, "
+        f"{server.overruns} overruns"
+    )
+    return 0
