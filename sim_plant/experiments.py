@@ -57,7 +57,7 @@ SPEED_RANGE_MM_S = (0.2, 20.0)
 SOFTENING_PER_CYCLE = 0.025
 
 #: free K-wire length per specimen (femur = table), calibrated to Table 5's VTP
-SPECIMEN_KWIRE_FREE_LENGTH_M: dict[int, float] = {1: 0.0310, 2: 0.0356, 3: 0.0340, 4: 0.0395}
+SPECIMEN_KWIRE_FREE_LENGTH_M: dict[int, float] = {1: 0.0310, 2: 0.0356, 3: 0.0340, 4: 0.0385}
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,15 +210,17 @@ Commander = Callable[[float, RigState], AxisCommand | None]
 def simulate(params: RigParams, commander: Commander, duration_s: float, seed: int = 0,
              command_period_s: float = COMMAND_PERIOD_S, start_pos_m: float | None = None,
              stop: Callable[[float, RigState], bool] | None = None
-             ) -> tuple[RigState, list[ForceSample], list[tuple[float, float]]]:
+             ) -> tuple[RigState, list[ForceSample], list[tuple[float, float]], list[float]]:
     """Lockstep loop: every ``command_period_s`` ask ``commander`` and advance the rig.
 
-    Returns the final state, the delivered force samples and (t, encoder
-    position) pairs at the command rate.
+    Returns the final state, the delivered force samples, (t, encoder
+    position) pairs at the command rate and the times at which the contact
+    gap closed (every onset, in order).
     """
     state = rig_initial_state(params, seed, start_pos_m)
     samples: list[ForceSample] = []
     positions: list[tuple[float, float]] = []
+    onsets: list[float] = []
     n = int(math.ceil(duration_s / command_period_s))
     for k in range(n + 1):
         t = k * command_period_s
@@ -228,9 +230,16 @@ def simulate(params: RigParams, commander: Commander, duration_s: float, seed: i
             if isinstance(o, ForceSample):
                 samples.append(o)
         positions.append((state.t_s, state.x_meas))
+        onset = state.contact_onset_s
+        if onset == onset and (not onsets or onset != onsets[-1]):
+            onsets.append(onset)
         if stop is not None and stop(state.t_s, state):
             break
-    return state, samples, positions
+    return state, samples, positions, onsets
+
+
+def _first_after(times: list[float], t0: float) -> float:
+    return next((t for t in times if t >= t0), math.nan)
 
 
 class _PaperProtocol:
@@ -246,15 +255,8 @@ class _PaperProtocol:
         self.t_phase = 0.0
         self.push_start = math.nan
         self.push_end = math.nan
-        self.contact = math.nan  #: first closing of the gap during the push
-
-    def _watch(self, state: RigState) -> None:
-        onset = state.contact_onset_s
-        if self.phase >= 3 and self.contact != self.contact and onset >= self.push_start:
-            self.contact = onset
 
     def __call__(self, t: float, state: RigState) -> AxisCommand:
-        self._watch(state)
         if self.phase == 0 and t >= START_HOLD_S:
             self.phase, self.t_phase = 1, t
         elif self.phase == 1 and state.x_ref == self.start - PULL_M and state.v_ref == 0.0:
@@ -269,7 +271,6 @@ class _PaperProtocol:
         return AxisCommand(t, AxisMode.POSITION, target, self.v, self.flim, self.seq)
 
     def done(self, t: float, state: RigState) -> bool:
-        self._watch(state)
         return self.phase == 4 and t >= self.t_phase + END_HOLD_S
 
 
@@ -300,7 +301,7 @@ def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: 
     proto = _PaperProtocol(p.speed_mps, start_m=params.contact.contact_pos_m)
     travel = (PULL_M + PUSH_M) / p.speed_mps
     duration = START_HOLD_S + travel + DWELL_S + END_HOLD_S + 2.0
-    state, samples, positions = simulate(params, proto, duration, seed, stop=proto.done)
+    state, samples, positions, onsets = simulate(params, proto, duration, seed, stop=proto.done)
     if not include_pull:
         samples = [s for s in samples if s.t_s >= proto.push_start - 1e-9]
     t = np.array([s.t_s for s in samples])
@@ -309,7 +310,8 @@ def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: 
     pt = np.array([q[0] for q in positions])
     px = np.array([q[1] for q in positions])
     pos = np.interp(t, pt, px) if len(pt) else np.zeros_like(t)
-    return ProtocolRecord(p, int(seed), t, f, sat, proto.contact, proto.push_start, proto.push_end, pos, params)
+    return ProtocolRecord(p, int(seed), t, f, sat, _first_after(onsets, proto.push_start), proto.push_start,
+                          proto.push_end, pos, params)
 
 
 # analysis ---------------------------------------------------------------------
@@ -388,12 +390,13 @@ def irregular_motion_record(seed: int = 0, sensor_rate_hz: float = 100.0,
 
     push_start = t_pull + DWELL_S
     duration = push_start + sum(d for d, _ in script) + final_mm / 1.0 + END_HOLD_S + 0.5
-    state, samples, positions = simulate(params, commander, duration, seed)
+    state, samples, positions, onsets = simulate(params, commander, duration, seed)
+    samples = [s for s in samples if s.t_s >= push_start - 1e-9]
     t = np.array([s.t_s for s in samples])
     f = np.array([s.force_n for s in samples])
     sat = np.array([s.saturated for s in samples], dtype=bool)
     pt = np.array([q[0] for q in positions])
     px = np.array([q[1] for q in positions])
     preset = replace(p, id="irregular")
-    return ProtocolRecord(preset, int(seed), t, f, sat, state.contact_time_s, push_start, math.nan,
+    return ProtocolRecord(preset, int(seed), t, f, sat, _first_after(onsets, push_start), push_start, math.nan,
                           np.interp(t, pt, px), params)

@@ -68,7 +68,7 @@ class TissueParams:
     n_strips: int = 1
     k_series_n_per_m: float = 300.0
     k_kelvin_n_per_m: float = 300.0
-    eta_n_s_per_m: float = 300.0
+    eta_n_s_per_m: float = 240.0
     initial_tension_n: float = STRIP_TENSION_N
     variability_cv: float = 0.08
     softening_per_cycle: float = 0.0

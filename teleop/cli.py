@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "detection.cli_sweep",
     "evaluate": "detection.cli_evaluate",
     "sim-plant": "sim_plant.cli_sim_plant",
+    "experiments": "sim_plant.cli_experiments",
 }
 
 
