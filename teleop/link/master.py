@@ -8,6 +8,7 @@ start the collision cue on the device at once.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -147,6 +148,12 @@ class MasterLink(LinkBase):
         return self.publish(  # type: ignore[return-value]
             OperatorCommand(0.0, 0, force_cmd_n, deadman, acknowledge, self.token)
         )
+
+    def send(self, command: OperatorCommand) -> OperatorCommand:
+        """Publish a command built elsewhere (e.g. the renderer's), with this claim's token."""
+        if command.token != self.token:
+            command = dataclasses.replace(command, token=self.token)
+        return self.publish(command)  # type: ignore[return-value]
 
     # -- receiving -------------------------------------------------------
     @property

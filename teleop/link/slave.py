@@ -42,6 +42,7 @@ class MasterInputs:
     command_rx_s: float  #: NaN without a command
     heartbeat: HeartbeatView
     master_alive: bool  #: the holder's liveliness token is present
+    last_heartbeat: Heartbeat | None = None  #: the holder's newest heartbeat (for the slave core)
 
     def heartbeat_age_s(self, now_s: float) -> float:
         return self.heartbeat.age_s(now_s)
@@ -80,6 +81,7 @@ class SlaveLink(LinkBase):
         self._heartbeat = HeartbeatMonitor()
         self._command: OperatorCommand | None = None
         self._command_rx = math.nan
+        self._last_beat: Heartbeat | None = None
         self._alive_masters: set[str] = set()
         self._on_claim = on_claim
         self._on_master_lost = on_master_lost
@@ -111,6 +113,7 @@ class SlaveLink(LinkBase):
                 command_rx_s=self._command_rx,
                 heartbeat=self._heartbeat.view,
                 master_alive=bool(holder) and holder in self._alive_masters,
+                last_heartbeat=self._last_beat,
             )
 
     @property
@@ -137,8 +140,8 @@ class SlaveLink(LinkBase):
             return
         self._observe("heartbeat_master", beat, rx_wire)
         with self._lock:
-            if beat.node_id == self._arbiter.holder:
-                self._heartbeat.observe(beat, rx_local)
+            if beat.node_id == self._arbiter.holder and self._heartbeat.observe(beat, rx_local):
+                self._last_beat = beat
 
     def _on_master_liveliness(self, node: str, alive: bool) -> None:
         lost = ""
@@ -160,6 +163,7 @@ class SlaveLink(LinkBase):
         # watchdog) until a new claim starts a new sequence.
         if new_claim:
             self._heartbeat.reset()
+            self._last_beat = None
         self._command, self._command_rx = None, math.nan
 
     def _on_claim_query(self, query: zenoh.Query) -> None:

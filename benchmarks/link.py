@@ -1,0 +1,156 @@
+"""Link latency across processes on loopback, and the master's 1 kHz loop timing.
+
+    python benchmarks/link.py [--events 2000] [--rate-hz 500]
+
+Prints:
+
+1. event-to-callback: a slave process publishes CollisionEvents; the master
+   process's zenoh callback stamps their arrival (one host, one wall clock:
+   one-way latency). Target p99 <= 2 ms.
+2. event-to-cue: the same events through the master's real render loop
+   (``haptics.MasterHaptics`` on the virtual operator at 1 kHz): from the
+   slave's send stamp to the device's ``play_effect`` call.
+3. the master loop period at 1 kHz (p50/p99/max, p99 error, overruns) while
+   it runs under (2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import sys
+import threading
+import time
+
+import numpy as np
+
+
+def _slave(endpoint: str, rig: str, n: int, rate_hz: float, start: mp.Event) -> None:
+    from teleop.link import SlaveLink
+    from teleop.messages import CollisionEvent, Feedback, SafetyState
+    from teleop.transport_options import TransportOptions
+
+    link = SlaveLink(TransportOptions(rig_id=rig, listen=(endpoint,)), "bench-slave")
+    try:
+        start.wait(30.0)
+        period = 1.0 / rate_hz
+        nxt = time.monotonic()
+        for i in range(n):
+            link.publish(CollisionEvent(0.0, 0, 12.0, -2.0, 0.001 * i))
+            link.publish(Feedback(0.0, 0, -2.0, 0.0, 0.0, 12.0, SafetyState.COLLISION_CLAMPED))
+            if i % 2 == 0:
+                link.send_heartbeat()
+            nxt += period
+            time.sleep(max(0.0, nxt - time.monotonic()))
+        time.sleep(0.2)
+    finally:
+        link.close()
+
+
+def _pct(samples_s: np.ndarray) -> str:
+    ms = np.asarray(samples_s) * 1e3
+    p50, p99 = np.percentile(ms, [50, 99])
+    return f"n={ms.size}  p50={p50:.3f} ms  p99={p99:.3f} ms  max={ms.max():.3f} ms"
+
+
+def _event_to_callback(n: int, rate_hz: float) -> None:
+    from teleop.link import MasterLink, free_tcp_endpoint, wire_clock
+    from teleop.transport_options import TransportOptions
+
+    ctx = mp.get_context("spawn")
+    endpoint, rig = free_tcp_endpoint(), "bench1"
+    lat: list[float] = []
+    done = threading.Event()
+
+    def on_event(ev, _rx):  # noqa: ANN001
+        lat.append(wire_clock() - ev.t_s)
+        if len(lat) >= n:
+            done.set()
+
+    start = ctx.Event()
+    proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start), daemon=True)
+    proc.start()
+    link = MasterLink(TransportOptions(rig_id=rig, connect=(endpoint,)), "bench-master", on_event=on_event)
+    try:
+        link.wait_for_slave(10.0)
+        time.sleep(0.2)
+        start.set()
+        done.wait(n / rate_hz + 10.0)
+    finally:
+        link.close()
+        proc.join(5.0)
+    print(f"event -> master callback (across processes): {_pct(np.array(lat))}")
+
+
+def _event_to_cue(n: int, rate_hz: float) -> None:
+    from haptics.master import MasterHaptics
+    from haptics.open import open_device
+    from teleop.link import MasterLink, Ticker, free_tcp_endpoint, wire_clock
+    from teleop.transport_options import TransportOptions
+
+    ctx = mp.get_context("spawn")
+    endpoint, rig = free_tcp_endpoint(), "bench2"
+    device = open_device("virtual")
+    played: list[float] = []
+    pending: list = []
+    lock = threading.Lock()
+    haptics = MasterHaptics(device)
+
+    def on_event(ev, _rx):  # noqa: ANN001
+        with lock:
+            pending.append(ev)
+
+    start = ctx.Event()
+    proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start), daemon=True)
+    proc.start()
+    link = MasterLink(TransportOptions(rig_id=rig, connect=(endpoint,)), "bench-master2", on_event=on_event)
+    ticker = Ticker(0.001)
+    try:
+        link.wait_for_slave(10.0)
+        time.sleep(0.2)
+        start.set()
+        ticker.start()
+        deadline = time.monotonic() + n / rate_hz + 3.0
+        while time.monotonic() < deadline and len(played) < n:
+            now = ticker.wait()
+            with lock:
+                events, pending[:] = list(pending), []
+            fb = link.latest_feedback()
+            out = haptics.step(now, feedback=fb[0] if fb else None, collision=events[-1] if events else None)
+            if events:
+                # step() has commanded this event's cue to the device
+                played.append(wire_clock() - events[-1].t_s)
+            link.send(out.command)
+    finally:
+        link.close()
+        haptics.close()
+        proc.join(5.0)
+    print(f"event -> cue commanded to the device (1 kHz render loop): {_pct(np.array(played))}")
+    s = ticker.stats()
+    print(
+        f"master render loop at 1 kHz: ticks={s.ticks} p50={s.period_p50_ms:.3f} ms p99={s.period_p99_ms:.3f} ms "
+        f"max={s.period_max_ms:.3f} ms  |period-1ms| p99={s.error_p99_ms:.3f} ms  overruns={s.overruns}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--events", type=int, default=2000)
+    parser.add_argument("--rate-hz", type=float, default=500.0, help="events per second")
+    args = parser.parse_args(argv)
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} ({os.cpu_count()} CPUs)")
+    if args.events < 1000:
+        print("note: fewer than 1000 events make p99 a rough estimate", file=sys.stderr)
+    _event_to_callback(args.events, args.rate_hz)
+    try:
+        import haptics.master  # noqa: F401
+    except ImportError as exc:
+        print(f"event -> cue: skipped ({exc})")
+        return 0
+    _event_to_cue(args.events, args.rate_hz)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
