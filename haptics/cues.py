@@ -62,8 +62,7 @@ class CueConfig:
     #: a collision event without a clamp state keeps the cue this long (events
     #: and feedback travel separately: the state may arrive a little later)
     collision_event_grace_s: float = 0.5
-    wall_stiffness_n_m: float = 400.0
-    wall_rise_s: float = 0.02
+    wall_stiffness_n_m: float = 1500.0
     alert_frequency_hz: float = 50.0
     hold_pattern_s: tuple[float, ...] = (0.15, 0.85)
     hold_level: float = 0.4
@@ -93,8 +92,6 @@ class CueConfig:
             raise ConfigError(f"collision_event_grace_s must be in [0, 5] s, got {self.collision_event_grace_s}")
         if not (0.0 <= self.wall_stiffness_n_m <= 1e5):
             raise ConfigError(f"wall_stiffness_n_m must be in [0, 1e5] N/m, got {self.wall_stiffness_n_m}")
-        if not (0.0 <= self.wall_rise_s <= 1.0):
-            raise ConfigError(f"wall_rise_s must be in [0, 1] s, got {self.wall_rise_s}")
         _check_pattern("hold_pattern_s", self.hold_pattern_s)
         _check_pattern("fault_pattern_s", self.fault_pattern_s)
         _check_pattern("link_lost_pattern_s", self.link_lost_pattern_s)
@@ -131,14 +128,22 @@ def cue_effect(kind: CueKind, elapsed_s: float, max_force_n: float, config: CueC
     return PeriodicEffect(config.alert_frequency_hz, level * max_force_n, Waveform.SINE)
 
 
-def wall_force(push_pos_m: float, edge_m: float, elapsed_s: float, config: CueConfig) -> float:
-    """The virtual wall's force (N, negative: resists the push) beyond ``edge_m``.
+def wall_edge(edge_m: float, push_pos_m: float, floor_m: float) -> float:
+    """Ratchet the wall back with a retreating stick, never behind ``floor_m``.
 
-    It rises over ``wall_rise_s`` so that a stick already deep in the wall is
-    pushed back firmly but without an impact that could excite the hand.
+    The wall appears where the stick is when the collision is signalled and
+    follows the stick only backwards: the operator can back off but cannot push
+    in again. It only moves while the stick is not touching it, so it never
+    stores energy the hand did not put in (the wall stays passive).
     """
+    if edge_m != edge_m:  # NaN: the wall appears at the stick (or the deadband edge)
+        return max(floor_m, push_pos_m)
+    return max(floor_m, min(edge_m, push_pos_m))
+
+
+def wall_force(push_pos_m: float, edge_m: float, config: CueConfig) -> float:
+    """The virtual wall's force (N, negative: resists the push) beyond ``edge_m``."""
     penetration = push_pos_m - edge_m
     if penetration <= 0.0:
         return 0.0
-    rise = 1.0 if config.wall_rise_s <= 0.0 else min(1.0, max(0.0, elapsed_s) / config.wall_rise_s)
-    return -config.wall_stiffness_n_m * penetration * rise
+    return -config.wall_stiffness_n_m * penetration

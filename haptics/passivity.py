@@ -19,7 +19,10 @@ energy after the coming period, ``E + (-F) v dT`` with ``v`` the filtered stick
 velocity. If that would go negative it adds the variable damping
 ``alpha = -E_pred / (v**2 dT)`` (capped at ``max_damping_n_s_m``) so that the
 port dissipates exactly what it was about to generate. The damping only acts
-while the stick moves, so a steady force is still displayed unchanged.
+while the stick moves, so a steady force is still displayed unchanged, and it
+never reverses the displayed force (it can at most cancel it: zero force
+transfers no energy), so the controller never pushes the hand in a direction
+no environment force did.
 
 The stored energy is capped (``energy_cap_j``): energy the operator put in long
 ago must not license a large burst of active behaviour later. Capping only ever
@@ -103,7 +106,13 @@ def control(
     if predicted >= 0.0:
         return 0.0, 0.0
     alpha = min(-predicted / (v * v * dt_s), config.max_damping_n_s_m)
-    return -alpha * v, alpha
+    damping = -alpha * v
+    # Never reverse the displayed force: zero force already stops the energy
+    # flow, and a reversed force would push the hand where no environment did.
+    if abs(damping) > abs(force_n):
+        damping = -force_n
+        alpha = abs(force_n / v)
+    return damping, alpha
 
 
 def commit(state: PassivityState, displayed_force_n: float, damping_force_n: float, dt_s: float) -> PassivityState:

@@ -13,7 +13,9 @@ last step. One step:
 3. fades the force in over ``fade_in_s`` when the deadman is pressed, out over
    ``fade_out_s`` when it is released, and out over ``stale_fade_s`` when the
    feedback goes stale (a stale force is a lie);
-4. adds the virtual wall while the slave is collision-clamped;
+4. adds the virtual wall while the slave is collision-clamped: it appears where
+   the stick is, resists any further push and ratchets back as the operator backs
+   off (:func:`haptics.cues.wall_edge`);
 5. runs the passivity observer/controller (:mod:`haptics.passivity`) on the
    total and saturates it at the device's max force;
 6. picks the cue (:mod:`haptics.cues`) and the vibration to play.
@@ -30,7 +32,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from haptics import passivity as pc
-from haptics.cues import CueConfig, CueKind, cue_effect, wall_force
+from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from haptics.mapping import CommandMapping, deflection, map_command
 from teleop.errors import ConfigError
@@ -136,6 +138,7 @@ class RendererState:
     ever_linked: bool = False
     collision_since_s: float = math.nan
     clamp_seen: bool = False
+    wall_edge_m: float = math.nan  #: push-positive stick position of the virtual wall
     cue: CueKind = CueKind.NONE
     cue_since_s: float = math.nan
     passivity: pc.PassivityState = field(default_factory=pc.PassivityState)
@@ -215,8 +218,11 @@ def step(
     half_travel = config.mapping.stick_half_travel_m
     push_pos_m = deflection(inputs.device, config.mapping) * half_travel
     wall = 0.0
+    edge = math.nan
     if collision_active and deadman:
-        wall = wall_force(push_pos_m, config.mapping.deadband * half_travel, t_s - since, config.cues)
+        floor = config.mapping.deadband * half_travel
+        edge = wall_edge(state.wall_edge_m, push_pos_m, floor)
+        wall = wall_force(push_pos_m, edge, config.cues)
 
     # -- passivity observer / controller, then saturation ---------------------
     total = feedback_force + wall
@@ -244,6 +250,7 @@ def step(
         ever_linked=ever,
         collision_since_s=since,
         clamp_seen=clamp_seen,
+        wall_edge_m=edge,
         cue=cue,
         cue_since_s=cue_since,
         passivity=pstate,

@@ -127,9 +127,9 @@ def test_collision_event_starts_cue_in_the_same_step() -> None:
     assert out.cue == CueKind.COLLISION
     assert out.effect is not None and out.effect.frequency_hz == 100.0
     assert out.effect.magnitude_n == pytest.approx(3.0)  # burst at the device's full force
-    later = [r.step(stick(0.5), 1.0 + i * DT).wall_force_n for i in range(1, 25)]
-    assert later[4] < 0.0  # the wall rises against the push within milliseconds...
-    assert later[-1] == pytest.approx(-400.0 * 0.45 * 0.03)  # ...to full stiffness in wall_rise_s
+    assert out.wall_force_n == 0.0  # the wall appears where the stick is: no kick...
+    pushed = r.step(stick(0.6), 1.001)
+    assert pushed.wall_force_n == pytest.approx(-1500.0 * 0.1 * 0.03)  # ...and resists any further push
 
 
 def test_collision_cue_held_while_clamped_with_wall_then_released() -> None:
@@ -140,13 +140,21 @@ def test_collision_cue_held_while_clamped_with_wall_then_released() -> None:
     assert all(o.cue == CueKind.COLLISION and o.effect is not None for o in out)
     assert out[100].effect.magnitude_n == pytest.approx(3.0)  # still the burst
     assert out[-1].effect.magnitude_n == pytest.approx(1.5)  # the steady hold level
-    # wall: 400 N/m x (0.5 - 0.05) x 30 mm = 5.4 N against the push, saturated with the contact force
-    assert out[-1].wall_force_n == pytest.approx(-400.0 * 0.45 * 0.03)
-    assert out[-1].force_n == pytest.approx(-3.0)
-    # stick back inside the deadband: no wall force, cue continues
-    neutral = run(r, 4.0, 4.2, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.0)
+    # pushing on into the wall (at 0.5): 1500 N/m x 0.2 x 30 mm = 9 N, saturated at 3 N
+    deeper = run(r, 4.0, 4.1, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.7)
+    assert deeper[-1].wall_force_n == pytest.approx(-1500.0 * 0.2 * 0.03)
+    assert deeper[-1].force_n == pytest.approx(-3.0)
+    # backing off ratchets the wall back: pushing again to 0.5 meets it at 0.3
+    run(r, 4.1, 4.2, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.3)
+    again = run(r, 4.2, 4.21, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.5)
+    assert again[-1].wall_force_n == pytest.approx(-1500.0 * 0.2 * 0.03)
+    # in the deadband: no wall force, the wall stops at the deadband edge, the cue continues
+    neutral = run(r, 4.21, 4.3, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.0)
     assert neutral[-1].wall_force_n == 0.0 and neutral[-1].cue == CueKind.COLLISION
-    released = run(r, 4.2, 4.3, force_n=-5.0, state=SafetyState.FOLLOWING)
+    assert r.state.wall_edge_m == pytest.approx(CFG.mapping.deadband * CFG.mapping.stick_half_travel_m)
+    nudge = r.step(stick(0.1), 4.3)
+    assert nudge.wall_force_n == pytest.approx(-1500.0 * 0.05 * 0.03)
+    released = run(r, 4.301, 4.4, force_n=-5.0, state=SafetyState.FOLLOWING)
     assert released[-1].cue == CueKind.NONE and released[-1].effect is None
 
 

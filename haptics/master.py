@@ -1,0 +1,60 @@
+"""The master's haptic side in one object: read the device, render, display.
+
+The master node calls :meth:`MasterHaptics.step` once per render period (1 kHz)
+with whatever arrived from the slave since the previous call, publishes the
+returned ``output.command`` and keeps the output for its logs. Everything
+stateful lives in the pure :func:`haptics.renderer.step`; this class only joins
+it to a :class:`~haptics.device.HapticDevice`.
+"""
+
+from __future__ import annotations
+
+from haptics.device import DeviceCapabilities, HapticDevice
+from haptics.output import DeviceWriter
+from haptics.renderer import Renderer, RendererConfig, RenderOutput
+from teleop.messages import CollisionEvent, Feedback, SafetyStatus
+
+
+class MasterHaptics:
+    """Device + renderer + device writer.
+
+    Parameters
+    ----------
+    device
+        An open device (:func:`haptics.open.open_device`).
+    config
+        Renderer configuration; None takes the defaults with the device's max force.
+    """
+
+    def __init__(self, device: HapticDevice, config: RendererConfig | None = None) -> None:
+        self.device = device
+        self.capabilities: DeviceCapabilities = device.capabilities()
+        self.renderer = Renderer(config or RendererConfig.for_device(self.capabilities))
+        self.writer = DeviceWriter(device)
+
+    def step(
+        self,
+        t_s: float,
+        feedback: Feedback | None = None,
+        collision: CollisionEvent | None = None,
+        status: SafetyStatus | None = None,
+    ) -> RenderOutput:
+        """One render period at master time ``t_s``.
+
+        ``feedback`` is the newest :class:`Feedback` received since the last
+        call (older ones are superseded), ``collision`` any
+        :class:`CollisionEvent` received since then, ``status`` the newest
+        :class:`SafetyStatus`. The cue for a collision is commanded to the
+        device within this call.
+        """
+        reading = self.device.read()
+        output = self.renderer.step(reading, t_s, feedback=feedback, collision=collision, status=status)
+        self.writer.write(output)
+        return output
+
+    def close(self) -> None:
+        """Zero the force, stop the cue and close the device."""
+        try:
+            self.writer.release()
+        finally:
+            self.device.close()
