@@ -1,0 +1,63 @@
+"""``fracture-teleop sim-plant`` as a separate process: serves, records, stops cleanly on SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from plant.interface import ForceSample
+from plant.link import PlantLink
+from plant.tlog import read_tlog
+from teleop.cli import main
+
+from .conftest import wait_for
+
+
+@pytest.mark.multiprocess
+def test_sim_plant_process_serves_and_shuts_down_on_sigterm(tmp_path, key_file):
+    rec = tmp_path / "server.tlog"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "sim-plant", "--listen", "udp:127.0.0.1:0", "--experiment", "4.5",
+         "--signing-key", str(key_file), "--record", str(rec), "--state-rate", "50", "--duration", "60"],
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "FRACTURE_TELEOP_DEBUG": ""},
+    )
+    try:
+        first = proc.stderr.readline()
+        m = re.search(r"listening on 127\.0\.0\.1:(\d+)", first)
+        assert m, first
+        with PlantLink.open(f"udp:127.0.0.1:{m.group(1)}", key_file=key_file) as link:
+            got = []
+            assert wait_for(lambda: (got.extend(link.poll()), any(isinstance(r.value, ForceSample) for r in got))[1], 10)
+            assert link.rig_status is not None and link.rig_status.signing
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.communicate(timeout=10)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
+    assert "stopped at rig t" in rest and "Traceback" not in rest
+    assert any(r.msg.get_type() == "RIG_FORCE_SAMPLE" for r in read_tlog(rec))
+
+
+def test_world_readable_key_is_refused_with_one_line(tmp_path, capsys):
+    key = tmp_path / "k"
+    key.write_bytes(os.urandom(32))
+    os.chmod(key, 0o644)
+    assert main(["sim-plant", "--listen", "udp:127.0.0.1:0", "--signing-key", str(key), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "chmod 600" in err[0]
+
+
+def test_bad_listen_url_is_a_one_line_error(capsys):
+    assert main(["sim-plant", "--listen", "tcp:1.2.3.4:5", "--duration", "0.1"]) == 2
+    assert "unknown scheme" in capsys.readouterr().err
+
+
+def test_unknown_experiment_is_a_user_error(capsys):
+    assert main(["sim-plant", "--experiment", "9.9", "--duration", "0.1"]) == 2
