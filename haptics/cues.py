@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from functools import lru_cache
 
 from haptics.device import PeriodicEffect, Waveform
 from teleop.errors import ConfigError
@@ -111,13 +112,20 @@ def pattern_on(pattern: tuple[float, ...], elapsed_s: float) -> bool:
     return False
 
 
+@lru_cache(maxsize=64)
+def _sine(frequency_hz: float, magnitude_n: float) -> PeriodicEffect:
+    # A handful of distinct effects exist; building (and validating) one per
+    # render step would be wasted work, and the same object compares equal fast.
+    return PeriodicEffect(frequency_hz, magnitude_n, Waveform.SINE)
+
+
 def cue_effect(kind: CueKind, elapsed_s: float, max_force_n: float, config: CueConfig) -> PeriodicEffect | None:
     """The vibration to play for ``kind``, ``elapsed_s`` after the cue began (None: silence)."""
     if kind == CueKind.NONE or max_force_n <= 0.0:
         return None
     if kind == CueKind.COLLISION:
         level = config.collision_burst_level if elapsed_s < config.collision_burst_s else config.collision_hold_level
-        return PeriodicEffect(config.collision_frequency_hz, level * max_force_n, Waveform.SINE)
+        return _sine(config.collision_frequency_hz, level * max_force_n)
     pattern, level = {
         CueKind.HOLD: (config.hold_pattern_s, config.hold_level),
         CueKind.FAULT: (config.fault_pattern_s, config.fault_level),
@@ -125,7 +133,7 @@ def cue_effect(kind: CueKind, elapsed_s: float, max_force_n: float, config: CueC
     }[kind]
     if not pattern_on(pattern, elapsed_s):
         return None
-    return PeriodicEffect(config.alert_frequency_hz, level * max_force_n, Waveform.SINE)
+    return _sine(config.alert_frequency_hz, level * max_force_n)
 
 
 def wall_edge(edge_m: float, push_pos_m: float, floor_m: float) -> float:

@@ -29,7 +29,7 @@ slave). The slave's ``force_n`` is the environment's force on the fragment along
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from haptics import passivity as pc
 from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
@@ -235,8 +235,7 @@ def step(
     pstate = pc.commit(pstate, force_out, damping, dt)
 
     command = OperatorCommand(t_s=t_s, seq=state.seq, force_cmd_n=force_cmd_n, deadman=deadman, acknowledge=ack)
-    new_state = replace(
-        state,
+    new_state = RendererState(
         seq=state.seq + 1,
         last_t_s=t_s,
         enable_gain=enable_gain,
