@@ -154,10 +154,15 @@ def optimise_ratio(
     blanking span.
     """
     size = kr.size
-    ready = ~np.isnan(k_ba)
-    flat = ready & ((np.abs(k_ba) < min_slope) | (k_ba == 0.0))
-    blanked = _blanking_spans(np.flatnonzero(flat), b, size)
-    keep = ready & ~blanked & ~(k_ba * k_anew < 0.0) & ~np.isnan(kr)
+    with np.errstate(invalid="ignore"):
+        # NaN (not ready) compares False: never starts a span
+        flat = np.abs(k_ba) < min_slope
+        if min_slope <= 0.0:
+            flat |= k_ba == 0.0
+        keep = ~(k_ba * k_anew < 0.0)
+    blanked = _blanking_spans(np.flatnonzero(flat).astype(np.intp), b, size)
+    keep &= ~blanked
+    keep &= ~np.isnan(kr)  # also not ready (K_ba NaN)
     kr_opt = np.where(keep, kr, 0.0)
     return kr_opt, blanked
 
@@ -174,8 +179,9 @@ def _blanking_spans(starts_candidates: NDArray[np.intp], b: int, size: int) -> N
     blanked = np.zeros(size, dtype=bool)
     if starts_candidates.size == 0:
         return blanked
-    following = np.searchsorted(starts_candidates, starts_candidates + b).tolist()
-    candidates = starts_candidates.tolist()
+    # memoryviews index to Python ints without converting every candidate
+    following = memoryview(np.searchsorted(starts_candidates, starts_candidates + b))
+    candidates = memoryview(starts_candidates)
     chosen = []
     k = 0
     count = len(candidates)

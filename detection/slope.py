@@ -26,8 +26,9 @@ FloatArray = NDArray[np.float64]
 #: its own reference; larger blocks amortise the block overlap better but grow
 #: the centred values (and so the cancellation in Eq. 8) linearly.
 _BLOCK = 128
-#: blocks processed per numpy pass (keeps the working set in cache)
-_BLOCKS_PER_CHUNK = 512
+#: blocks processed per numpy pass (~16k samples: the stacked temporaries
+#: stay within a few MB of cache)
+_BLOCKS_PER_CHUNK = 128
 
 
 def ls_slope(t_s: ArrayLike, force_n: ArrayLike) -> float:
@@ -172,28 +173,30 @@ def _slopes_of_blocks(
     """Fill ``outputs`` (flat views, one per length) for a stack of blocks."""
     n_rows, width = rows_t.shape
     centre = width // 2
-    dt = rows_t - rows_t[:, centre : centre + 1]
-    df = rows_f - rows_f[:, centre : centre + 1]
-    # cumulative sums with a leading zero column: window sum = c[p+1] - c[p+1-n]
-    sums = {}
-    products = {"t": dt, "f": df, "tt": dt * dt, "tf": dt * df}
-    for key, values in products.items():
-        c = np.empty((n_rows, width + 1))
-        c[:, 0] = 0.0
-        np.cumsum(values, axis=1, out=c[:, 1:])
-        sums[key] = c
-    hi = slice(overlap + 1, width + 1)
+    # Layout (series, position in block, block): the cumulative sum runs along
+    # the middle axis, so each step is one contiguous vector add across all
+    # blocks (SIMD) instead of a serial scan per block. The four centred series
+    # x, y, x², x·y are stacked so one cumsum and one difference per window
+    # length serve all of them.
+    series = np.empty((4, width, n_rows))
+    x, y, xx, xy = series
+    np.subtract(rows_t.T, rows_t[:, centre], out=x)
+    np.subtract(rows_f.T, rows_f[:, centre], out=y)
+    np.multiply(x, x, out=xx)
+    np.multiply(x, y, out=xy)
+    # cumulative sums with a leading zero row: window sum = c[p+1] - c[p+1-n]
+    sums = np.empty((4, width + 1, n_rows))
+    sums[:, 0, :] = 0.0
+    np.cumsum(series, axis=1, out=sums[:, 1:, :])
+    hi = sums[:, overlap + 1 : width + 1, :]
     for index, n in enumerate(lengths):
-        lo = slice(overlap + 1 - n, width + 1 - n)
-        s_t = sums["t"][:, hi] - sums["t"][:, lo]
-        s_f = sums["f"][:, hi] - sums["f"][:, lo]
-        s_tt = sums["tt"][:, hi] - sums["tt"][:, lo]
-        s_tf = sums["tf"][:, hi] - sums["tf"][:, lo]
+        s_t, s_f, s_tt, s_tf = hi - sums[:, overlap + 1 - n : width + 1 - n, :]
         mean_t = s_t / n
         sxx = s_tt - s_t * mean_t
         sxy = s_tf - s_f * mean_t
-        slope = sxy / sxx
-        outputs[index][:] = slope.reshape(-1)[: outputs[index].size]
+        np.divide(sxy, sxx, out=sxy)
+        out = outputs[index]
+        out[:] = sxy.T.reshape(-1)[: out.size]
 
 
 def _direct_std(t: FloatArray, f: FloatArray, n: int, out: FloatArray) -> None:

@@ -1,0 +1,128 @@
+#!/usr/bin/env python3
+"""Speed of the slope-ratio detector (prints numbers; nothing is asserted).
+
+1. Streaming: ``SlopeRatioDetector.update`` per sample, against refitting both
+   windows with ``numpy.polyfit`` at every sample (the naive real-time
+   implementation). Target: >= 20x faster.
+2. Offline: ``slope_ratio_curves`` throughput in samples/s. Target: >= 5 M/s.
+3. Stability: an hour of 1 kHz data starting at t = 1e9 s with a 5 kN force
+   offset (``--hours`` to change), streaming vs offline at the end.
+
+Usage::
+
+    python benchmarks/detector.py [--a 5] [--b 40] [--hours 1.0] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from detection import SlopeRatioDetector, slope_ratio_curves
+
+
+def _signal(n: int, rate_hz: float, seed: int = 1, t0: float = 0.0, f0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    t = t0 + np.arange(n) / rate_hz + rng.uniform(-0.1, 0.1, n) / rate_hz
+    u = t - t0
+    f = f0 + 3.0 - 0.2 * u + 0.5 * np.sin(u / 5.0) + rng.normal(0.0, 0.005, n)
+    return t, f
+
+
+def _best_of(repeats: int, fn) -> float:  # noqa: ANN001
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, float]:
+    t, f = _signal(n, 1000.0)
+    tl, fl = t.tolist(), f.tolist()
+    det = SlopeRatioDetector(a, b)
+
+    def stream() -> None:
+        det.reset()
+        update = det.update
+        for ti, fi in zip(tl, fl):
+            update(ti, fi)
+
+    per_sample_stream = _best_of(3, stream) / n
+
+    def refit() -> None:
+        # what a naive detector does per sample: two fresh polyfits
+        for i in range(a + b, a + b + n_polyfit):
+            ta, fa = t[i - a : i + 1], f[i - a : i + 1]
+            tb, fb = t[i - a - b : i - a + 1], f[i - a - b : i - a + 1]
+            k_anew = np.polyfit(ta - ta[0], fa, 1)[0]
+            k_ba = np.polyfit(tb - tb[0], fb, 1)[0]
+            _ = k_anew / k_ba
+
+    per_sample_polyfit = _best_of(3, refit) / n_polyfit
+    return per_sample_stream, per_sample_polyfit
+
+
+def bench_offline(a: int, b: int, n: int) -> float:
+    t, f = _signal(n, 1000.0)
+    slope_ratio_curves(t[:10000], f[:10000], a, b)  # warm up
+    seconds = _best_of(3, lambda: slope_ratio_curves(t, f, a, b))
+    return n / seconds
+
+
+def stability(a: int, b: int, hours: float) -> tuple[int, float, float, float]:
+    n = max(int(hours * 3600 * 1000), 2000)
+    t, f = _signal(n, 1000.0, seed=2, t0=1e9, f0=5e3)
+    det = SlopeRatioDetector(a, b)
+    update = det.update
+    start = time.perf_counter()
+    for ti, fi in zip(t[:-1000].tolist(), f[:-1000].tolist()):
+        update(ti, fi)
+    last = [update(ti, fi) for ti, fi in zip(t[-1000:].tolist(), f[-1000:].tolist())]
+    seconds = time.perf_counter() - start
+    curves = slope_ratio_curves(t, f, a, b)
+    k_anew = np.array([r.k_anew for r in last])
+    k_ba = np.array([r.k_ba for r in last])
+    scale = float(np.median(np.abs(curves.k_ba[-1000:])))
+    err_anew = float(np.max(np.abs(k_anew - curves.k_anew[-1000:]) / (np.abs(curves.k_anew[-1000:]) + scale)))
+    err_ba = float(np.max(np.abs(k_ba - curves.k_ba[-1000:]) / (np.abs(curves.k_ba[-1000:]) + scale)))
+    # and against a fresh centred least-squares fit of the very last windows
+    ta, fa = t[-a - 1 :], f[-a - 1 :]
+    fresh = np.polyfit(ta - ta.mean(), fa - fa.mean(), 1)[0]
+    err_fresh = abs(last[-1].k_anew - fresh) / (abs(fresh) + scale)
+    return n, seconds, max(err_anew, err_ba), err_fresh
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--a", type=int, default=5)
+    parser.add_argument("--b", type=int, default=40)
+    parser.add_argument("--hours", type=float, default=1.0, help="length of the stability run at 1 kHz")
+    parser.add_argument("--quick", action="store_true", help="smaller runs (and a 0.05 h stability run)")
+    args = parser.parse_args()
+    quick = args.quick
+    n_stream = 50_000 if quick else 200_000
+    n_polyfit = 1_000 if quick else 5_000
+    n_offline = 2_000_000 if quick else 10_000_000
+    hours = 0.05 if quick else args.hours
+
+    stream_s, polyfit_s = bench_streaming(args.a, args.b, n_stream, n_polyfit)
+    print(f"slope-ratio detector, a={args.a}, b={args.b}")
+    print(f"streaming update:        {stream_s * 1e6:8.2f} µs/sample  ({n_stream} samples, best of 3)")
+    print(f"polyfit refit per sample:{polyfit_s * 1e6:8.2f} µs/sample  ({n_polyfit} samples, best of 3)")
+    print(f"speed-up:                {polyfit_s / stream_s:8.1f} x  (target >= 20 x)")
+    rate = bench_offline(args.a, args.b, n_offline)
+    print(f"offline curves:          {rate / 1e6:8.2f} M samples/s  ({n_offline} samples, target >= 5 M/s)")
+    n, seconds, err, err_fresh = stability(args.a, args.b, hours)
+    print(
+        f"stability: {n} samples ({hours:g} h at 1 kHz) from t = 1e9 s, 5 kN offset, streamed in {seconds:.1f} s: "
+        f"max scaled deviation from offline over the last 1000 samples {err:.2e}, "
+        f"last K_anew vs fresh polyfit {err_fresh:.2e} (required <= 1e-9)"
+    )
+
+
+if __name__ == "__main__":
+    main()
