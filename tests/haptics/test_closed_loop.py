@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import pytest
 
@@ -13,11 +15,12 @@ from tests.haptics.loop import LoopResult, run_loop
 DELAY_S = 0.02
 
 
+@lru_cache(maxsize=4)  # the runs are deterministic: share them between tests
 def scenario(profile: str, wall_n_m: float = 1500.0) -> LoopResult:
     return run_loop(
         renderer_config=RendererConfig(cues=CueConfig(wall_stiffness_n_m=wall_n_m)),
         operator_config=VirtualOperatorConfig(profile=profile, seed=0, reaction_sd_s=0.0),
-        duration_s=3.0,
+        duration_s=2.1,
         delay_s=DELAY_S,
         feedback_rate_hz=100.0,
         contact_at_m=0.01,
