@@ -11,7 +11,8 @@ What a real servo drive does, reduced to pure functions stepped by
   are trapezoidal; a stop (command timeout, following error, travel limit)
   ramps down at the deceleration limit and then holds the position.
 - **Servo law** (:func:`servo_force`): PID on the encoder position with
-  velocity feed-forward through the derivative term, force limited with
+  velocity feed-forward through the derivative term and acceleration
+  feed-forward (nominal mass × reference acceleration), force limited with
   conditional anti-windup.
 
 The carriage mechanics are in :func:`updfcn` (python-control convention) for
@@ -76,7 +77,10 @@ def velocity_profile_step(x_ref: float, v_ref: float, target_v: float, ap: AxisP
         target_v, at_limit = 0.0, True
     a = dec if at_limit else ap.accel_limit_mps2
     v_new = _ramp(v_ref, target_v, a * period)
-    x_new = x_ref + 0.5 * (v_ref + v_new) * period
+    if math.isinf(a):  # ideal generator: the velocity steps at the start of the tick
+        x_new = x_ref + v_new * period
+    else:
+        x_new = x_ref + 0.5 * (v_ref + v_new) * period
     x_new = min(max(x_new, ap.travel_min_m), ap.travel_max_m)
     return x_new, v_new, at_limit
 
@@ -107,12 +111,15 @@ def stop_profile_step(x_ref: float, v_ref: float, ap: AxisParams, period: float)
 
 
 def servo_force(x_ref: float, v_ref: float, x_meas: float, v_est: float, integ: float,
-                gains: tuple[float, float, float], force_limit: float, period: float
+                gains: tuple[float, float, float], force_limit: float, period: float, ff_force: float = 0.0
                 ) -> tuple[float, float, bool]:
-    """PID force with saturation; returns (force N, new integral m·s, saturated)."""
+    """PID force plus acceleration feed-forward ``ff_force`` (N), with saturation.
+
+    Returns (force N, new integral m·s, saturated).
+    """
     kp, kd, ki = gains
     e = x_ref - x_meas
-    f = kp * e + kd * (v_ref - v_est) + ki * integ
+    f = kp * e + kd * (v_ref - v_est) + ki * integ + ff_force
     if f > force_limit:
         return force_limit, integ, True
     if f < -force_limit:

@@ -275,6 +275,7 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         if mode == DISABLED:
             x_ref, v_ref, integ, f_m = x_meas, 0.0, 0.0, 0.0
         else:
+            v_ref_prev = v_ref
             if holding:
                 x_ref, v_ref = ax.stop_profile_step(x_ref, v_ref, ap, period)
             elif mode == VELOCITY:
@@ -291,7 +292,8 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
             if kinematic:
                 f_m = 0.0
             else:
-                f_m, integ, sat = ax.servo_force(x_ref, v_ref, x_meas, v_est, integ, gains, f_lim, period)
+                f_m, integ, sat = ax.servo_force(x_ref, v_ref, x_meas, v_est, integ, gains, f_lim, period,
+                                                 mass * (v_ref - v_ref_prev) / period)
                 if sat:
                     faults |= F_FORCE
         # --- mechanics over the tick
