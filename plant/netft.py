@@ -43,6 +43,8 @@ class NetFTForceSource:
         web server (needed when only RDT is reachable, e.g. in tests).
     queue_size
         Samples buffered between polls; older ones are dropped (counted).
+    receive_timeout_s
+        Silence after which pynetft reconnects (counted in :attr:`errors`).
     """
 
     def __init__(
@@ -55,6 +57,7 @@ class NetFTForceSource:
         saturation_n: float = math.inf,
         calibration: Any = None,
         queue_size: int = 4096,
+        receive_timeout_s: float = 0.1,
     ) -> None:
         try:
             import pynetft
@@ -75,9 +78,12 @@ class NetFTForceSource:
             rdt_port=rdt_port,
             calibration_override=calibration,
             deliver_samples_with_error_status=True,
+            receive_timeout=receive_timeout_s,
         )
         try:
-            self._client = pynetft.Client(config, queue_size=1, callback=self._on_sample)
+            # pynetft's own queue feeds its callback thread; a short one drops samples whenever
+            # that thread is not scheduled in time (seen under load with queue_size=1)
+            self._client = pynetft.Client(config, queue_size=queue_size, callback=self._on_sample)
             self._client.start()
         except (pynetft.NetFTError, OSError, ValueError) as exc:
             raise UserError(f"Net F/T at {host}:{rdt_port}: {exc}") from None
@@ -111,7 +117,7 @@ class NetFTForceSource:
     def errors(self) -> int:
         """Malformed records, device errors and timeouts seen by pynetft."""
         h = self._client.health()
-        return int(h.malformed_count + h.device_error_count + h.timeout_count) + self.dropped
+        return int(h.malformed_count + h.device_error_count + h.timeout_count + h.python_queue_dropped_count) + self.dropped
 
     def health(self) -> Any:
         """pynetft's full health record (rates, lost, reconnects ...)."""
