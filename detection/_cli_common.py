@@ -10,6 +10,7 @@ from teleop.errors import ConfigError, UserError
 
 if TYPE_CHECKING:
     from detection.io import ForceCurve
+    from detection.params import SlopeRatioParams
 
 #: SlopeRatioParams field -> the option that sets it
 _OPTION_OF_FIELD = {"a": "--a", "b": "--b", "min_slope_n_s": "--min-slope", "threshold": "--threshold"}
@@ -55,7 +56,8 @@ def add_detector_arguments(parser: argparse.ArgumentParser, *, windows: bool) ->
     )
 
 
-def params_from(a: int, b: int, args: argparse.Namespace):  # noqa: ANN201 - SlopeRatioParams, imported lazily
+def params_from(a: int, b: int, args: argparse.Namespace) -> SlopeRatioParams:
+    """The detector parameters from the options; a bad value names its option."""
     from detection.params import SlopeRatioParams
 
     try:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from detection.curves import SlopeRatioCurves, check_curve, slope_ratio_curves
 from detection.params import SlopeRatioParams
@@ -132,7 +132,7 @@ def json_float(value: float | None) -> float | None:
     return float(value)
 
 
-def upward_crossings(curve: FloatArray, threshold: float) -> FloatArray:
+def upward_crossings(curve: FloatArray, threshold: float) -> NDArray[np.intp]:
     """Indices where ``curve`` reaches ``threshold`` from below (NaN is below)."""
     above = np.asarray(curve, dtype=np.float64) >= threshold
     previous = np.concatenate(([False], above[:-1]))

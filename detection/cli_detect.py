@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from detection._cli_common import add_detector_arguments, add_input_arguments, fmt, load_input, params_from
+
+if TYPE_CHECKING:
+    from detection.analysis import CurveAnalysis
 
 HELP = "run the slope-ratio bone collision detector on a force curve (CSV or .tlog) and report the paper's metrics"
 
@@ -38,11 +42,12 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_curve_csv(analysis, path: str) -> None:  # noqa: ANN001 - CurveAnalysis
+def write_curve_csv(analysis: CurveAnalysis, path: str) -> None:
     """Columns ``t,force,k_anew,k_ba,kr,kr_opt``; every value round-trips exactly (NaN as ``nan``)."""
     from teleop.errors import UserError
 
     c = analysis.curves
+    assert c is not None  # analyse_curve always keeps them
     columns = zip(
         analysis.t_s.tolist(),
         analysis.force_n.tolist(),
@@ -59,7 +64,7 @@ def write_curve_csv(analysis, path: str) -> None:  # noqa: ANN001 - CurveAnalysi
         raise UserError(f"{path}: cannot write the curve: {exc.strerror or exc}") from None
 
 
-def summary(a) -> str:  # noqa: ANN001 - CurveAnalysis
+def summary(a: CurveAnalysis) -> str:
     """A few human-readable lines."""
     p = a.params
     name = "KR_opt" if p.optimized else "KR"

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
 from detection._cli_common import add_detector_arguments, add_input_arguments, fmt, load_input, params_from
 from teleop.errors import UserError
+
+if TYPE_CHECKING:
+    from detection.sweep import SweepResult
 
 HELP = "sweep the detector's windows (a, b) over a force curve: delay, DI and target peak (paper Figs. 13-15)"
 
@@ -76,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def table(result) -> str:  # noqa: ANN001 - SweepResult
+def table(result: SweepResult) -> str:
+    """The sweep as a fixed-width table."""
     how = "ESTIMATED from the force curve" if result.collision_time_source == "estimated" else "given"
     name = "KR_opt" if result.optimized else "KR"
     lines = [

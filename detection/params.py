@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 import operator
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -53,14 +54,17 @@ class SlopeRatioParams:
             object.__setattr__(self, name, value)
             if value < 2:
                 raise ConfigError(f"{name} = {value} samples: must be at least 2")
-        if not (isinstance(self.min_slope_n_s, (int, float)) and math.isfinite(self.min_slope_n_s)):
+        if not _finite_real(self.min_slope_n_s):
             raise ConfigError(f"min_slope_n_s = {self.min_slope_n_s!r} N/s: must be a finite number")
+        object.__setattr__(self, "min_slope_n_s", float(self.min_slope_n_s))
         if self.min_slope_n_s < 0:
             raise ConfigError(f"min_slope_n_s = {self.min_slope_n_s} N/s: must be >= 0")
-        if not (isinstance(self.threshold, (int, float)) and math.isfinite(self.threshold)):
+        if not _finite_real(self.threshold):
             raise ConfigError(f"threshold = {self.threshold!r} (dimensionless): must be a finite number")
+        object.__setattr__(self, "threshold", float(self.threshold))
         if self.threshold <= 0:
             raise ConfigError(f"threshold = {self.threshold} (dimensionless): must be > 0")
+        object.__setattr__(self, "optimized", bool(self.optimized))
 
     @property
     def min_samples(self) -> int:
@@ -70,3 +74,7 @@ class SlopeRatioParams:
     def to_json_dict(self) -> dict[str, Any]:
         """The parameters as plain JSON values (units in the key names)."""
         return asdict(self)
+
+
+def _finite_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
