@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
     "evaluate": "detection.cli_evaluate",
     "sim-plant": "sim_plant.cli_sim_plant",
     "experiments": "sim_plant.cli_experiments",
+    "master": "teleop.cli_master",
+    "demo": "teleop.cli_demo",
 }
 
 

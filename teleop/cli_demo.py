@@ -1,0 +1,384 @@
+"""``fracture-teleop demo``: the whole system, three processes on loopback, one reduction.
+
+Starts the simulated rig (``sim-plant``: the MAVLink 2 rig server with the
+paper's experiment), the slave node and the master node with the virtual
+operator, each a separate process joined by MAVLink over UDP and zenoh over
+TCP on 127.0.0.1 (free ports chosen here). The operator pushes the distal
+fragment toward the proximal one; the slave detects the bone contact, clamps
+the motion and the master plays the collision cue. Then everything stops —
+also on Ctrl-C, children first — and a summary is printed (``--json``: one
+object).
+
+Times in the summary are seconds from the start of the master's loop
+(``t = 0``), all on the host's one wall clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
+
+_PROFILES = ("steady", "hurried", "irregular", "tremor")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--record", metavar="DIR", help="save tlog, feedback CSV, logs, summary and a plot in DIR")
+    parser.add_argument("--duration", type=float, default=12.0, metavar="S", help="reduction length (default 12 s)")
+    parser.add_argument("--experiment", default="4.5", metavar="ID", help="paper experiment of the rig (default 4.5)")
+    parser.add_argument(
+        "--operator", choices=_PROFILES, default="hurried", metavar="PROFILE",
+        help=f"virtual operator: {', '.join(_PROFILES)} (default: hurried, keeps pushing after contact)",
+    )
+    parser.add_argument("--gap-mm", type=float, default=4.0, metavar="MM",
+                        help="start this far from bone contact (default 4 mm, the paper's pull)")
+    parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
+    parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
+
+
+# ---------------------------------------------------------------------------
+# process plumbing
+# ---------------------------------------------------------------------------
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the child gets SIGTERM if the demo dies (even by SIGKILL): no orphans."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+    os.setpgrp()  # Ctrl-C reaches the demo only; it stops the children in order
+
+
+class _Children:
+    """The demo's child processes; stopped in reverse start order."""
+
+    def __init__(self, logs: Path, verbose: bool) -> None:
+        self.logs = logs
+        self.verbose = verbose
+        self.procs: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        log = open(self.logs / f"{name}.log", "wb")  # noqa: SIM115 - owned by the child
+        env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
+        proc = subprocess.Popen(
+            [sys.executable, *argv], stdout=subprocess.PIPE, stderr=log, env=env,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        )
+        log.close()
+        self.procs.append((name, proc))
+        return proc
+
+    def check_alive(self) -> None:
+        from teleop.errors import UserError
+
+        for name, proc in self.procs:
+            if proc.poll() is not None and proc.returncode != 0:
+                tail = (self.logs / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
+                raise UserError(f"the {name} process exited with status {proc.returncode}: {' | '.join(tail)}")
+
+    def stop(self, grace_s: float = 3.0) -> None:
+        for _name, proc in reversed(self.procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for _name, proc in self.procs:
+            try:
+                proc.wait(max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(2.0)
+
+    def output(self, proc: subprocess.Popen[bytes]) -> dict[str, Any]:
+        assert proc.stdout is not None
+        text = proc.stdout.read().decode("utf-8", "replace").strip()
+        proc.stdout.close()
+        for line in reversed(text.splitlines()):
+            if line.startswith("{"):
+                try:
+                    return json.loads(line)
+                except ValueError:
+                    break
+        return {}
+
+
+# ---------------------------------------------------------------------------
+# the plant child: sim-plant's server, plus the ground truth the demo reports
+# ---------------------------------------------------------------------------
+def _plant_main(argv: list[str]) -> int:
+    """Serve the simulated rig like ``fracture-teleop sim-plant`` and write its ground truth as JSON."""
+    import threading
+
+    from plant.dialect import RIG_COMPONENT_ID, RIG_SYSTEM_ID
+    from plant.endpoint import MavEndpoint
+    from plant.transport import open_transport
+    from sim_plant.params import RigParams
+    from sim_plant.rig import SimRig
+    from sim_plant.server import ServerConfig, SimPlantServer
+
+    p = argparse.ArgumentParser(prog="demo-plant")
+    p.add_argument("--listen", required=True)
+    p.add_argument("--experiment", required=True)
+    p.add_argument("--gap-mm", type=float, required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, required=True)
+    a = p.parse_args(argv)
+    params = RigParams.from_experiment(a.experiment)
+    truth: dict[str, Any] = {"contact_wall_s": None, "peak_contact_force_n": 0.0}
+
+    class TruthRig(SimRig):
+        def advance(self, t_s: float, command: Any = None) -> list[Any]:
+            out = super().advance(t_s, command)
+            tr = self.truth
+            if tr.in_contact and truth["contact_wall_s"] is None:
+                truth["contact_wall_s"] = time.time()
+            truth["peak_contact_force_n"] = max(truth["peak_contact_force_n"], tr.contact_force_n)
+            return out
+
+    rig = TruthRig(params, seed=a.seed, start_pos_m=params.contact.contact_pos_m - a.gap_mm * 1e-3)
+    transport = open_transport(a.listen, udp_means="udpin")
+    endpoint = MavEndpoint(transport, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID)
+    server = SimPlantServer(rig, endpoint, ServerConfig(), log=lambda line: print(f"sim-plant: {line}", file=sys.stderr))
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print("sim-plant: ready", file=sys.stderr, flush=True)
+    try:
+        server.run(stop, duration_s=a.duration)
+    finally:
+        server.close()
+    truth.update(
+        commands_accepted=server.commands_accepted, commands_refused=server.commands_refused,
+        command_timeouts=server.command_timeouts, overruns=server.overruns, final_pos_m=rig.truth.pos_m,
+    )
+    print(json.dumps(truth), flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# the demo
+# ---------------------------------------------------------------------------
+def run(args: argparse.Namespace) -> int:
+    from teleop.errors import UserError
+
+    if not 2.0 <= args.duration <= 600.0:
+        raise UserError(f"--duration {args.duration} s: expected 2..600 s")
+    if not 0.5 <= args.gap_mm <= 20.0:
+        raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0.5..20 mm")
+    record = Path(args.record) if args.record else None
+    if record is not None:
+        try:
+            record.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"--record {record}: {exc.strerror or exc}") from None
+    tmp = tempfile.TemporaryDirectory(prefix="fracture-demo-")
+    logs = record if record is not None else Path(tmp.name)
+    try:
+        summary = _run_demo(args, logs, record)
+    finally:
+        tmp.cleanup()
+    if args.json:
+        print(json.dumps(_json_safe(summary)))
+    else:
+        _print_summary(summary)
+    if record is not None:
+        (record / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    return 0
+
+
+def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict[str, Any]:
+    from teleop.link.config import free_tcp_endpoint
+
+    udp = f"udp:127.0.0.1:{_free_udp_port()}"
+    zenoh_ep = free_tcp_endpoint()
+    rig_id = f"demo{os.getpid()}"
+    d = args.duration
+    verbose = ["-v"] if args.verbose else []
+    children = _Children(logs, args.verbose)
+    stop = {"flag": False}
+    previous = {s: signal.signal(s, lambda *_: stop.update(flag=True)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        plant = children.start("plant", [
+            "-m", "teleop.cli_demo", "plant", "--listen", udp, "--experiment", args.experiment,
+            "--gap-mm", str(args.gap_mm), "--seed", str(args.seed), "--duration", str(d + 20.0),
+        ])
+        slave_argv = [
+            "-m", "teleop.node_slave", "--plant", udp, "--listen", zenoh_ep, "--rig-id", rig_id,
+            "--duration", str(d + 15.0), "--json", *verbose,
+        ]
+        if record is not None:
+            slave_argv += ["--tlog", str(record / "session.tlog"), "--record-csv", str(record / "feedback.csv")]
+        slave = children.start("slave", slave_argv)
+        master = children.start("master", [
+            "-m", "teleop", "master", "--device", "virtual", "--operator", args.operator, "--seed", str(args.seed),
+            "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json", *verbose,
+        ])
+        deadline = time.monotonic() + d + 25.0
+        while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
+            children.check_alive()
+            time.sleep(0.05)
+        interrupted = stop["flag"]
+        if master.poll() is None:
+            master.send_signal(signal.SIGTERM)
+        try:
+            master.wait(5.0)
+        except subprocess.TimeoutExpired:
+            master.kill()
+        children.stop()
+        children.check_alive()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        children.stop(grace_s=1.0)
+    m, s, p = children.output(master), children.output(slave), children.output(plant)
+    from teleop.errors import UserError
+
+    if not m or not s:
+        missing = "master" if not m else "slave"
+        tail = (logs / f"{missing}.log").read_text(errors="replace").strip().splitlines()[-3:]
+        raise UserError(f"the {missing} process gave no report: {' | '.join(tail) or 'no output'}")
+    summary = summarise(m, s, p, args)
+    summary["interrupted"] = interrupted
+    if record is not None:
+        summary["record"] = str(record)
+        try:
+            _plot(record, summary)
+        except Exception as exc:  # a plot is a convenience; the data is already saved
+            summary["plot_error"] = f"{type(exc).__name__}: {exc}"
+    if interrupted:
+        raise KeyboardInterrupt
+    return summary
+
+
+def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """One summary from the three processes' reports (wall times -> s from the master's start)."""
+    t0 = m.get("start_wall_s") or s.get("start_wall_s") or 0.0
+
+    def rel(x: float | None) -> float | None:
+        return None if x is None else x - t0
+
+    enabled = next((t for t, st in s.get("states", []) if st == "FOLLOWING"), None)
+    # Before the operator enables, a slave without a master reports COMMAND_LOST
+    # and friends; after the master stops, it holds on HEARTBEAT_LOST: both expected.
+    end = m.get("stop_wall_s") or math.inf
+    faults = [
+        {"node": "slave", "fault": f, "t_s": rel(t)}
+        for t, f in s.get("faults", []) if enabled is not None and enabled < t < end
+    ]
+    if m.get("link_lost"):
+        faults.append({"node": "master", "fault": "LINK_LOST", "count": m["link_lost"]})
+    if p.get("command_timeouts"):
+        faults.append({"node": "plant", "fault": "COMMAND_TIMEOUT", "count": p["command_timeouts"]})
+    fb = m.get("streams", {}).get("feedback", {})
+    cmd = s.get("streams", {}).get("command", {})
+    cue = m.get("event_to_cue_ms") or []
+    return {
+        "experiment": args.experiment,
+        "operator": args.operator,
+        "t0_wall_s": t0,
+        "duration_s": (m.get("stop_wall_s") or t0) - t0,
+        "enable_time_s": rel(enabled),
+        "contact_time_s": rel(p.get("contact_wall_s")),
+        "detection_time_s": rel(s.get("detection_wall_s")),
+        "cue_time_s": rel(m.get("cue_wall_s")),
+        "clamp_time_s": rel(s.get("clamp_wall_s")),
+        "peak_contact_force_n": p.get("peak_contact_force_n"),
+        "final_state": s.get("final_state"),
+        "link_latency_ms": {"p50": fb.get("latency_p50_ms"), "p99": fb.get("latency_p99_ms"),
+                            "max": fb.get("latency_max_ms"), "jitter": fb.get("jitter_ms")},
+        "command_latency_ms": {"p50": cmd.get("latency_p50_ms"), "p99": cmd.get("latency_p99_ms")},
+        "event_to_cue_ms": min(cue) if cue else None,
+        "faults": faults,
+        "loops": {"master": m.get("loop", {}), "slave": s.get("loop", {})},
+        "streams": {"master": m.get("streams", {}), "slave": s.get("streams", {})},
+        "plant": p,
+        "states": [(rel(t), st) for t, st in s.get("states", [])],
+        "cues": [(rel(t), c) for t, c in m.get("cues", [])],
+    }
+
+
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    return x
+
+
+def _fmt(x: Any, unit: str = "s", scale: float = 1.0, digits: int = 3) -> str:
+    return "—" if x is None else f"{x * scale:.{digits}f} {unit}"
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    lat = s["link_latency_ms"]
+    print(f"demo: experiment {s['experiment']}, {s['operator']} virtual operator, {s['duration_s']:.1f} s")
+    print(f"  enabled            {_fmt(s['enable_time_s'])}")
+    print(f"  bone contact       {_fmt(s['contact_time_s'])}   (simulated rig's ground truth)")
+    print(f"  detection          {_fmt(s['detection_time_s'])}")
+    print(f"  clamp              {_fmt(s['clamp_time_s'])}")
+    print(f"  cue at the master  {_fmt(s['cue_time_s'])}")
+    print(f"  peak contact force {_fmt(s['peak_contact_force_n'], 'N')}")
+    print(f"  link latency       p50 {_fmt(lat['p50'], 'ms')}, p99 {_fmt(lat['p99'], 'ms')} (slave -> master feedback)")
+    print(f"  final slave state  {s['final_state']}")
+    faults = ", ".join(f"{f['node']}:{f['fault']}" for f in s["faults"]) or "none"
+    print(f"  faults             {faults}")
+    if s.get("record"):
+        print(f"  recorded in        {s['record']}")
+
+
+def _plot(record: Path, summary: dict[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    path = record / "feedback.csv"
+    if not path.exists():
+        return
+    rows = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    if rows.size == 0:
+        return
+    t = rows["wall_s"].astype(float) - summary["t0_wall_s"]
+    fig, (ax_f, ax_k, ax_x) = plt.subplots(3, 1, sharex=True, figsize=(9, 7))
+    ax_f.plot(t, rows["force_n"].astype(float), lw=0.8)
+    ax_f.set_ylabel("Fz (N)")
+    ax_k.plot(t, rows["kr_opt"].astype(float), lw=0.8, color="tab:orange")
+    ax_k.set_ylabel("KR_opt")
+    ax_x.plot(t, rows["pos_m"].astype(float) * 1e3, lw=0.8, color="tab:green")
+    ax_x.set_ylabel("position (mm)")
+    ax_x.set_xlabel("time since the master started (s)")
+    for key, style in (("contact_time_s", "k:"), ("detection_time_s", "r--"), ("cue_time_s", "m-.")):
+        if summary.get(key) is not None:
+            for ax in (ax_f, ax_k, ax_x):
+                ax.axvline(summary[key], color=style[0], ls=style[1:], lw=0.8)
+    ax_f.set_title(f"demo: experiment {summary['experiment']} (contact ···, detection – –, cue –·)")
+    fig.tight_layout()
+    fig.savefig(record / "demo.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "plant":
+        raise SystemExit(_plant_main(sys.argv[2:]))
+    raise SystemExit("usage: fracture-teleop demo (this module's own entry is for the demo's plant process)")

@@ -1,0 +1,229 @@
+"""The master node: operator device + renderer at 1 kHz, joined to the slave over zenoh.
+
+One loop, paced by :class:`~teleop.link.rate.Ticker`:
+
+1. take what the link's callbacks stored since the last period (newest
+   feedback, newest status, the latest collision event);
+2. :meth:`haptics.master.MasterHaptics.step`: read the device, render the
+   reduction force and the cues, command them to the device;
+3. publish the operator's command (every period in which deadman or
+   acknowledge changed, else at ``command_rate_hz``) and the heartbeat at
+   ``heartbeat_rate_hz``.
+
+The zenoh callbacks only store values: the renderer stays single-threaded and
+a collision cue reaches the device within one render period of the event's
+arrival. Lost link (no slave feedback, slave heartbeat or liveliness) shows
+as the renderer's LINK_LOST cue; the slave holds on its own watchdog.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from haptics.cues import CueKind
+from haptics.device import HapticDevice
+from haptics.master import MasterHaptics
+from haptics.renderer import RendererConfig
+from teleop.errors import ConfigError
+from teleop.link import LinkError, MasterLink, Ticker, wire_clock
+from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.transport_options import TransportOptions
+
+log = logging.getLogger("teleop.master")
+
+
+@dataclass(frozen=True, slots=True)
+class MasterNodeConfig:
+    """Rates and time-outs of the master node (Hz, s)."""
+
+    render_rate_hz: float = 1000.0
+    command_rate_hz: float = 500.0
+    heartbeat_rate_hz: float = 100.0
+    slave_wait_s: float = 10.0  #: how long to wait for a slave at start-up
+    claim_timeout_s: float = 3.0
+    duration_s: float = math.inf  #: stop after this long (inf: until stopped)
+    node_id: str | None = None
+
+    def __post_init__(self) -> None:
+        if not 50.0 <= self.render_rate_hz <= 5000.0:
+            raise ConfigError(f"render_rate_hz {self.render_rate_hz} Hz: expected 50..5000 Hz")
+        if not 10.0 <= self.command_rate_hz <= self.render_rate_hz:
+            raise ConfigError(
+                f"command_rate_hz {self.command_rate_hz} Hz: expected 10 Hz..render_rate_hz ({self.render_rate_hz} Hz)"
+            )
+        if not 20.0 <= self.heartbeat_rate_hz <= self.render_rate_hz:
+            # 20 Hz is the floor: the slave's 50 ms watchdog needs > 1 beat per window.
+            raise ConfigError(f"heartbeat_rate_hz {self.heartbeat_rate_hz} Hz: expected 20 Hz..render_rate_hz")
+        for name in ("slave_wait_s", "claim_timeout_s", "duration_s"):
+            if not getattr(self, name) > 0.0:
+                raise ConfigError(f"{name} must be > 0 s, got {getattr(self, name)}")
+
+
+@dataclass(slots=True)
+class MasterReport:
+    """What happened at the master (wall-clock times, seconds since the epoch)."""
+
+    node_id: str = ""
+    start_wall_s: float = math.nan
+    stop_wall_s: float = math.nan
+    first_event_wall_s: float = math.nan  #: the first collision event's send stamp (slave)
+    cue_wall_s: float = math.nan  #: the collision cue first commanded to the device
+    event_to_cue_ms: list[float] = field(default_factory=list)
+    cues: list[tuple[float, str]] = field(default_factory=list)  #: (wall time, cue) at each change
+    slave_states: list[tuple[float, str]] = field(default_factory=list)
+    faults: list[str] = field(default_factory=list)  #: every fault the slave reported
+    link_lost: int = 0  #: times the LINK_LOST cue started
+    peak_feedback_force_n: float = math.nan
+    loop: dict[str, Any] = field(default_factory=dict)
+    streams: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.__slots__}
+
+
+class MasterNode:
+    """Runs the master loop until stopped.
+
+    Parameters
+    ----------
+    options
+        Shared transport options.
+    device
+        The operator's device (owned: closed when the node stops).
+    config
+        Rates and time-outs.
+    renderer
+        Renderer configuration (None: defaults for the device).
+    """
+
+    def __init__(
+        self,
+        options: TransportOptions,
+        device: HapticDevice,
+        config: MasterNodeConfig | None = None,
+        renderer: RendererConfig | None = None,
+    ) -> None:
+        self.options = options
+        self.config = config or MasterNodeConfig()
+        self.haptics = MasterHaptics(device, renderer)
+        self.stop_event = threading.Event()
+        self.report = MasterReport()
+        self._lock = threading.Lock()
+        self._event: CollisionEvent | None = None
+        self._status: SafetyStatus | None = None
+        self._feedback: Feedback | None = None
+        self.link: MasterLink | None = None
+
+    # zenoh threads: store only
+    def _on_event(self, ev: CollisionEvent, _rx: float) -> None:
+        with self._lock:
+            self._event = ev
+
+    def _on_status(self, st: SafetyStatus, _rx: float) -> None:
+        with self._lock:
+            self._status = st
+
+    def _on_feedback(self, fb: Feedback, _rx: float) -> None:
+        with self._lock:
+            self._feedback = fb
+
+    def _take(self) -> tuple[Feedback | None, CollisionEvent | None, SafetyStatus | None]:
+        with self._lock:
+            out = (self._feedback, self._event, self._status)
+            self._feedback = self._event = self._status = None
+        return out
+
+    def stop(self) -> None:
+        """Ask the loop to finish (thread- and signal-safe)."""
+        self.stop_event.set()
+
+    def run(self) -> MasterReport:
+        """Connect, claim the rig, run the loop; always zero the device and release the rig.
+
+        Raises
+        ------
+        LinkError
+            No slave within ``slave_wait_s``; ClaimRefused if another master holds the rig.
+        """
+        cfg = self.config
+        rep = self.report
+        try:
+            link = self.link = MasterLink(
+                self.options, cfg.node_id,
+                on_feedback=self._on_feedback, on_event=self._on_event, on_status=self._on_status,
+            )
+        except BaseException:
+            self.haptics.close()
+            raise
+        rep.node_id = link.node_id
+        try:
+            if not link.wait_for_slave(cfg.slave_wait_s):
+                raise LinkError(
+                    f"no slave on rig {self.options.rig_id} within {cfg.slave_wait_s:g} s "
+                    f"(connect {', '.join(self.options.connect) or '-'}, listen {', '.join(self.options.listen) or '-'})"
+                )
+            link.claim(cfg.claim_timeout_s)
+            log.info("%s: claimed rig %s", link.node_id, self.options.rig_id)
+            self._loop(link)
+        finally:
+            rep.stop_wall_s = wire_clock()
+            rep.streams = {k: v.as_dict() for k, v in link.stats().items()}
+            self.haptics.close()
+            link.close()
+        return rep
+
+    def _loop(self, link: MasterLink) -> None:
+        cfg, rep = self.config, self.report
+        ticker = Ticker(1.0 / cfg.render_rate_hz)
+        cmd_every = max(1, round(cfg.render_rate_hz / cfg.command_rate_hz))
+        hb_every = max(1, round(cfg.render_rate_hz / cfg.heartbeat_rate_hz))
+        start = ticker.start()
+        rep.start_wall_s = wire_clock()
+        last_sent: tuple[bool, bool] | None = None
+        cue = CueKind.NONE
+        slave_state: SafetyState | None = None
+        seen_faults: set[str] = set()
+        peak = -math.inf
+        i = 0
+        while not self.stop_event.is_set():
+            now = ticker.wait()
+            if now - start >= cfg.duration_s:
+                break
+            feedback, event, status = self._take()
+            out = self.haptics.step(now, feedback=feedback, collision=event, status=status)
+            wall = wire_clock()
+            if event is not None:
+                rep.event_to_cue_ms.append((wall - event.t_s) * 1e3)
+                if math.isnan(rep.first_event_wall_s):
+                    rep.first_event_wall_s = event.t_s
+            if out.cue != cue:
+                cue = out.cue
+                rep.cues.append((wall, cue.name))
+                log.info("%s: cue %s", link.node_id, cue.name)
+                if cue == CueKind.COLLISION and math.isnan(rep.cue_wall_s):
+                    rep.cue_wall_s = wall
+                if cue == CueKind.LINK_LOST:
+                    rep.link_lost += 1
+            if out.slave_state is not None and out.slave_state != slave_state:
+                slave_state = out.slave_state
+                rep.slave_states.append((wall, slave_state.name))
+            if status is not None:
+                for f in status.faults:
+                    if f not in seen_faults:
+                        seen_faults.add(f)
+                        rep.faults.append(f)
+            if feedback is not None and math.isfinite(feedback.force_n):
+                peak = max(peak, abs(feedback.force_n))
+            buttons = (out.command.deadman, out.command.acknowledge)
+            if buttons != last_sent or i % cmd_every == 0:
+                link.send(out.command)
+                last_sent = buttons
+            if i % hb_every == 0:
+                link.send_heartbeat()
+            i += 1
+        rep.peak_feedback_force_n = peak if math.isfinite(peak) else math.nan
+        rep.loop = ticker.stats().as_dict()
