@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also send all telemetry here (monitors, recorders); repeatable")
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--experiment", metavar="ID", help="rig of one of the paper's experiments, 1.1 … 4.5")
-    which.add_argument("--scenario", metavar="NAME", help="rig of a named scenario of sim_plant.scenarios")
+    which.add_argument("--scenario", metavar="NAME",
+                        help="a named rig of sim_plant.scenarios (paper-1.1 … paper-4.5, lossy-sensor, …)")
     parser.add_argument("--speedup", type=float, default=1.0, metavar="X",
                         help="run the rig X times faster than real time (default 1)")
     parser.add_argument("--sensor-rate", type=float, default=None, metavar="HZ",
@@ -44,16 +45,13 @@ def _rig_params(args: argparse.Namespace) -> Any:
     from dataclasses import replace
 
     from sim_plant.params import RigParams
-    from teleop.errors import UserError
 
     if args.experiment is not None:
         params = RigParams.from_experiment(args.experiment)
     elif args.scenario is not None:
-        try:
-            from sim_plant import scenarios  # type: ignore[attr-defined]
-        except ImportError:
-            raise UserError("--scenario: sim_plant.scenarios is not available in this build") from None
-        params = scenarios.rig_params(args.scenario)
+        from sim_plant import scenarios
+
+        params = scenarios.rig_params(args.scenario)  # UserError listing the names if unknown
     else:
         params = RigParams()
     if args.sensor_rate is not None:

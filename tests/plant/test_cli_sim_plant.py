@@ -61,3 +61,12 @@ def test_bad_listen_url_is_a_one_line_error(capsys):
 
 def test_unknown_experiment_is_a_user_error(capsys):
     assert main(["sim-plant", "--experiment", "9.9", "--duration", "0.1"]) == 2
+
+
+def test_scenario_rig_is_served(capsys):
+    from sim_plant.scenarios import scenario_names
+
+    name = scenario_names()[0]
+    assert main(["sim-plant", "--listen", "udp:127.0.0.1:0", "--scenario", name, "--duration", "0.05"]) == 0
+    assert name in capsys.readouterr().err
+    assert main(["sim-plant", "--scenario", "no-such-rig", "--duration", "0.05"]) == 2
