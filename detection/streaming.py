@@ -192,6 +192,14 @@ class SlopeRatioDetector:
         """Samples accepted since construction or the last :meth:`reset`."""
         return self._count
 
+    def copy(self) -> SlopeRatioDetector:
+        """An independent detector in the same state (e.g. to try samples without committing)."""
+        other = SlopeRatioDetector.__new__(SlopeRatioDetector)
+        for name in self.__slots__:
+            value = getattr(self, name)
+            setattr(other, name, list(value) if isinstance(value, list) else value)
+        return other
+
     def reset(self) -> None:
         """Forget all samples (e.g. after a gap in the force stream)."""
         cap = self._cap

@@ -116,6 +116,19 @@ def test_reset_forgets_everything():
     assert again == first
 
 
+def test_copy_is_independent():
+    rng = np.random.default_rng(4)
+    t, f = signal("approach", 120, rng)
+    det = SlopeRatioDetector(5, 20)
+    for ti, fi in zip(t[:70].tolist(), f[:70].tolist()):
+        det.update(ti, fi)
+    twin = det.copy()
+    rest = list(zip(t[70:].tolist(), f[70:].tolist()))
+    assert [det.update(*s) for s in rest] == [twin.update(*s) for s in rest]
+    twin.reset()
+    assert det.samples_seen == 120 and twin.samples_seen == 0
+
+
 def test_unoptimized_detector_thresholds_kr():
     t = np.arange(120) * 0.01
     f = np.where(t < 0.8, 1.0, 1.0 - 0.3 * (t - 0.8))  # flat, then a slope: KR explodes, KR_opt blanked
