@@ -130,7 +130,11 @@ class SlaveNode:
         try:
             if self.node.record_csv is not None:
                 csv_file = open(self.node.record_csv, "w", newline="", encoding="utf-8")  # noqa: SIM115
-            self._loop(link, csv.writer(csv_file) if csv_file else None)
+            rows = None
+            if csv_file is not None:
+                rows = csv.writer(csv_file)
+                rows.writerow(CSV_COLUMNS)
+            self._loop(link, rows)
         finally:
             rep.stop_wall_s = wire_clock()
             self._hold()
