@@ -19,7 +19,8 @@ from detection.params import SlopeRatioParams
 from detection.paper_metrics import (
     PEAK_LEVEL,
     PeakSummary,
-    estimate_collision_time,
+    TwoSegmentFit,
+    estimate_collision,
     instability_degree,
     interference_peaks,
 )
@@ -68,6 +69,9 @@ class CurveAnalysis:
         Target peak of the detection curve − collision time (Fig. 14).
     source : str or None
         Where the record came from (file name), for the JSON.
+    collision_fit : TwoSegmentFit or None
+        The fit behind an estimated collision time (its slopes show how
+        clear the knee is); None when the time was given.
     t_s, force_n, curves
         The record and its curves (not part of the JSON).
     """
@@ -85,6 +89,7 @@ class CurveAnalysis:
     delay_s: float | None
     peak_delay_s: float | None
     source: str | None = None
+    collision_fit: TwoSegmentFit | None = None
     t_s: FloatArray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
     force_n: FloatArray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
     curves: SlopeRatioCurves | None = field(default=None, repr=False, compare=False)
@@ -172,8 +177,10 @@ def analyse_curve(
     """
     t, f = check_curve(t_s, force_n, min_samples=params.min_samples)
     curves = slope_ratio_curves(t, f, params.a, params.b, params.min_slope_n_s)
+    fit: TwoSegmentFit | None = None
     if collision_time_s is None:
-        collision = estimate_collision_time(t, f)
+        fit = estimate_collision(t, f)
+        collision = fit.t_break_s
         collision_source: Literal["given", "estimated"] = "estimated"
     else:
         collision = float(collision_time_s)
@@ -201,6 +208,7 @@ def analyse_curve(
         delay_s=first.t_s - collision if first else None,
         peak_delay_s=float(t[target.target_index]) - collision if target.target_index is not None else None,
         source=source,
+        collision_fit=fit,
         t_s=t,
         force_n=f,
         curves=curves,

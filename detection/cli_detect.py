@@ -68,7 +68,14 @@ def summary(a: CurveAnalysis) -> str:
     """A few human-readable lines."""
     p = a.params
     name = "KR_opt" if p.optimized else "KR"
-    estimated = " (ESTIMATED from the force curve: knee of a two-segment fit)" if a.collision_time_source == "estimated" else " (given)"
+    if a.collision_fit is not None:
+        fit = a.collision_fit
+        estimated = (
+            f" (ESTIMATED from the force curve: knee of a two-segment fit, slope "
+            f"{fit.slope_before_n_s:.3g} -> {fit.slope_after_n_s:.3g} N/s)"
+        )
+    else:
+        estimated = " (given)"
     lines = [
         f"{a.source}: {a.n_samples} samples at {a.sample_rate_hz:.1f} Hz",
         f"detector: a={p.a}, b={p.b}, A={p.min_slope_n_s:g} N/s, threshold {p.threshold:g} on {name}",

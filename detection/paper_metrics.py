@@ -262,6 +262,29 @@ def fit_two_segments(t_s: ArrayLike, force_n: ArrayLike) -> TwoSegmentFit:
     )
 
 
+def estimate_collision(t_s: ArrayLike, force_n: ArrayLike, half_width: int = 20) -> TwoSegmentFit:
+    """Estimate the collision from the force curve alone (see :func:`estimate_collision_time`).
+
+    Returns the final (local) two-segment fit, whose slopes tell how clear
+    the knee is: similar slopes mean there is no collision to find.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    f = np.asarray(force_n, dtype=np.float64)
+    fit = fit_two_segments(t, f)
+    if half_width < 3 or t.size <= 2 * half_width + 1:
+        return fit
+    previous: tuple[int, int] | None = None
+    for _ in range(5):
+        i = int(np.searchsorted(t, fit.t_break_s))
+        first = min(max(0, i - half_width), t.size - 2 * half_width - 1)
+        window = (first, first + 2 * half_width + 1)
+        if window == previous:
+            break
+        previous = window
+        fit = fit_two_segments(t[window[0] : window[1]], f[window[0] : window[1]])
+    return fit
+
+
 def estimate_collision_time(t_s: ArrayLike, force_n: ArrayLike, half_width: int = 20) -> float:
     """Estimate the collision time from the force curve alone, s.
 
@@ -275,18 +298,4 @@ def estimate_collision_time(t_s: ArrayLike, force_n: ArrayLike, half_width: int 
     It is an estimate (typically within a sample or two on clean curves): pass
     the true time when it is known.
     """
-    t = np.asarray(t_s, dtype=np.float64)
-    f = np.asarray(force_n, dtype=np.float64)
-    estimate = fit_two_segments(t, f).t_break_s
-    if half_width < 3 or t.size <= 2 * half_width + 1:
-        return estimate
-    previous: tuple[int, int] | None = None
-    for _ in range(5):
-        i = int(np.searchsorted(t, estimate))
-        first = min(max(0, i - half_width), t.size - 2 * half_width - 1)
-        window = (first, first + 2 * half_width + 1)
-        if window == previous:
-            break
-        previous = window
-        estimate = fit_two_segments(t[window[0] : window[1]], f[window[0] : window[1]]).t_break_s
-    return estimate
+    return estimate_collision(t_s, force_n, half_width).t_break_s
