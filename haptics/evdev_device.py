@@ -208,6 +208,7 @@ class EvdevDevice:
         self._dev: Any = None
         self._closed = False
         self._last_reopen_s = -math.inf
+        self._wanted_effect: PeriodicEffect | None = None  # replayed after a hot-plug
         self.notice = ""
         self._attach(device)
 
@@ -291,6 +292,8 @@ class EvdevDevice:
             return
         self._attach(dev)
         log.warning("input device '%s' plugged in again", self._name)
+        if self._wanted_effect is not None:
+            self.play_effect(self._wanted_effect)  # a cue that was on when it was unplugged
 
     def command_force(self, force_n: float) -> None:
         if self._dev is None or not self.has_constant:
@@ -304,6 +307,9 @@ class EvdevDevice:
         self._level = level
 
     def play_effect(self, effect: PeriodicEffect) -> None:
+        if self._closed:
+            return
+        self._wanted_effect = effect
         if self._dev is None:
             return
         if self.has_periodic:
@@ -320,6 +326,7 @@ class EvdevDevice:
             self._playing = True
 
     def stop_effect(self) -> None:
+        self._wanted_effect = None
         if self._dev is not None and self._playing:
             self._dev.write(self._ecodes.EV_FF, self._periodic.id, 0)
         self._playing = False

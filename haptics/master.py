@@ -12,6 +12,7 @@ from __future__ import annotations
 from haptics.device import DeviceCapabilities, HapticDevice
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig, RenderOutput
+from teleop.errors import UserError
 from teleop.messages import CollisionEvent, Feedback, SafetyStatus
 
 
@@ -31,6 +32,7 @@ class MasterHaptics:
         self.capabilities: DeviceCapabilities = device.capabilities()
         self.renderer = Renderer(config or RendererConfig.for_device(self.capabilities))
         self.writer = DeviceWriter(device)
+        _check_mapping(self.capabilities, self.renderer.config)
 
     def step(
         self,
@@ -58,3 +60,19 @@ class MasterHaptics:
             self.writer.release()
         finally:
             self.device.close()
+
+
+def _check_mapping(caps: DeviceCapabilities, config: RendererConfig) -> None:
+    """Refuse a mapping the device cannot satisfy (a device still unplugged reports 0 and is let through)."""
+    m = config.mapping
+    if caps.n_axes and m.axis_index >= caps.n_axes:
+        raise UserError(
+            f"device '{caps.name}' has {caps.n_axes} axis/axes; the mapping's axis_index={m.axis_index} needs "
+            f"{m.axis_index + 1}"
+        )
+    needed = max(m.deadman_button, m.acknowledge_button)
+    if caps.n_buttons and needed >= caps.n_buttons:
+        raise UserError(
+            f"device '{caps.name}' has {caps.n_buttons} button(s); deadman_button={m.deadman_button} and "
+            f"acknowledge_button={m.acknowledge_button} need {needed + 1}"
+        )

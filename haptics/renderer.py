@@ -133,6 +133,8 @@ class RendererState:
     stage1_n: float = 0.0
     stage2_n: float = 0.0
     last_feedback_rx_s: float = math.nan
+    last_feedback_id: tuple[int, float] = (-1, math.nan)  #: (seq, t_s) of the newest feedback used
+    last_event_id: tuple[int, float] = (-1, math.nan)  #: (seq, t_s) of the newest collision event used
     slave_t_s: float = -math.inf  #: slave clock of the newest state we hold
     slave_state: SafetyState | None = None
     ever_linked: bool = False
@@ -165,6 +167,11 @@ def step(
     last_rx = state.last_feedback_rx_s
     slave_t, slave_state, ever = state.slave_t_s, state.slave_state, state.ever_linked
     fb = inputs.feedback
+    fb_id = state.last_feedback_id
+    if fb is not None and (fb.seq, fb.t_s) == fb_id:
+        fb = None  # the same message handed in again is not news: it must not keep the link "alive"
+    if fb is not None:
+        fb_id = (fb.seq, fb.t_s)
     if fb is not None and math.isfinite(fb.force_n):
         target_n = config.force_scale * (fb.force_n - config.feedback_bias_n)
         last_rx, ever = t_s, True
@@ -189,7 +196,13 @@ def step(
     # -- collision latch: event or clamp state, whichever comes first ----------
     clamped = link_ok and slave_state == SafetyState.COLLISION_CLAMPED
     since, clamp_seen = state.collision_since_s, state.clamp_seen
-    if (inputs.collision is not None or clamped) and math.isnan(since):
+    ev = inputs.collision
+    ev_id = state.last_event_id
+    if ev is not None and (ev.seq, ev.t_s) == ev_id:
+        ev = None  # an event is acted on once; a repeat must not restart the cue after a release
+    if ev is not None:
+        ev_id = (ev.seq, ev.t_s)
+    if (ev is not None or clamped) and math.isnan(since):
         since, clamp_seen = t_s, False
     if clamped:
         clamp_seen = True
@@ -244,6 +257,8 @@ def step(
         stage1_n=stage1,
         stage2_n=stage2,
         last_feedback_rx_s=last_rx,
+        last_feedback_id=fb_id,
+        last_event_id=ev_id,
         slave_t_s=slave_t,
         slave_state=slave_state,
         ever_linked=ever,

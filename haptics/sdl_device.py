@@ -300,6 +300,7 @@ class SdlDevice:
         self._n_axes = 0
         self._n_buttons = 0
         self._closed = False
+        self._wanted_effect: PeriodicEffect | None = None  # replayed after a hot-plug
         #: the one-line explanation of what this joystick cannot display ("" if all is well)
         self.notice = ""
         index = self._find()
@@ -348,6 +349,8 @@ class SdlDevice:
         self.notice = self._describe()
         if self.notice:
             log.warning("%s", self.notice)
+        if self._wanted_effect is not None:
+            self.play_effect(self._wanted_effect)  # a cue that was on when the stick was unplugged
 
     def _describe(self) -> str:
         h = self._haptic
@@ -395,7 +398,10 @@ class SdlDevice:
             self._haptic.set_force(clip_force(force_n, self.config.max_force_n))
 
     def play_effect(self, effect: PeriodicEffect) -> None:
-        if self._closed or self._joy is None:
+        if self._closed:
+            return
+        self._wanted_effect = effect
+        if self._joy is None:
             return
         if self._haptic is not None and self._haptic.has_periodic:
             self._haptic.play(effect)
@@ -403,6 +409,7 @@ class SdlDevice:
             self._send_rumble(effect, self._clock())
 
     def stop_effect(self) -> None:
+        self._wanted_effect = None
         if self._haptic is not None:
             self._haptic.stop()
         if self._rumble_effect is not None and self._joy:

@@ -190,6 +190,7 @@ def test_unplug_releases_and_reopens_the_same_path(fake: FakeInputDevice, caplog
     dev = EvdevDevice(device=fake, clock=lambda: t[0], opener=opener)
     fake.pending = [ev(ecodes.EV_KEY, ecodes.BTN_TRIGGER, 1)]
     assert dev.read().buttons[0]
+    dev.play_effect(PeriodicEffect(100.0, 1.5))
     fake.unplugged = True
     with caplog.at_level(logging.WARNING, logger="haptics.evdev_device"):
         gone = dev.read()
@@ -200,7 +201,9 @@ def test_unplug_releases_and_reopens_the_same_path(fake: FakeInputDevice, caplog
     t[0] = 3.0
     back = dev.read()
     assert back.connected and opened == ["/dev/input/event7", "/dev/input/event7"]
-    assert [c[0] for c in spare.calls][-2:] == ["upload", "write"]  # effects uploaded again on the new fd
+    kinds = [(c[0], c[1]["type"] if c[0] == "upload" else c[3]) for c in spare.calls]
+    # constant force uploaded and started again on the new fd, then the cue that was on resumes
+    assert kinds[-4:] == [("upload", ecodes.FF_CONSTANT), ("write", 1), ("upload", ecodes.FF_PERIODIC), ("write", 1)]
     assert "unplugged" in caplog.text
 
 

@@ -12,7 +12,9 @@ from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect
 from haptics.evdev_device import EvdevConfig, EvdevDevice
 from haptics.master import MasterHaptics
 from haptics.output import AppliedEffects, DeviceWriter, render_to_device
+from haptics.mapping import CommandMapping
 from haptics.renderer import Renderer, RendererConfig
+from teleop.errors import UserError
 from teleop.messages import CollisionEvent, Feedback, SafetyState
 from tests.haptics.test_evdev import FakeInputDevice
 
@@ -47,10 +49,10 @@ def test_effect_commands_only_on_change() -> None:
     dev = Recorder()
     r = Renderer(RendererConfig())
     applied = AppliedEffects()
-    fb = Feedback(0.0, 0, -4.0, 0.0, 0.0, 0.0, SafetyState.COLLISION_CLAMPED)
     kinds = []
     for i in range(500):  # 0.5 s clamped: burst (0.3 s), then hold level
-        out = r.step(dev.read(), i * 0.001, feedback=fb if i % 10 == 0 else None)
+        fb = Feedback(i * 0.001, i, -4.0, 0.0, 0.0, 0.0, SafetyState.COLLISION_CLAMPED) if i % 10 == 0 else None
+        out = r.step(dev.read(), i * 0.001, feedback=fb)
         applied = render_to_device(dev, out, applied)
         kinds.append(out.cue)
     plays = [c for c in dev.calls if c[0] == "play"]
@@ -107,3 +109,10 @@ def test_master_haptics_renders_force_with_deadman_and_closes() -> None:
     master.close()
     assert dev.calls[-2:] == [("force", 0.0), ("close",)]
     assert math.isfinite(out.energy_j)
+
+
+def test_master_haptics_refuses_a_mapping_the_device_cannot_satisfy() -> None:
+    with pytest.raises(UserError, match=r"device 'rec' has 2 axis/axes; the mapping's axis_index=2 needs 3"):
+        MasterHaptics(Recorder(), RendererConfig(mapping=CommandMapping(axis_index=2)))
+    with pytest.raises(UserError, match=r"has 2 button\(s\); deadman_button=0 and acknowledge_button=5 need 6"):
+        MasterHaptics(Recorder(), RendererConfig(mapping=CommandMapping(acknowledge_button=5)))

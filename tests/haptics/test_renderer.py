@@ -280,3 +280,23 @@ def test_nan_feedback_is_ignored() -> None:
     run(r, 0.0, 1.0, force_n=-10.0)
     out = r.step(stick(), 1.0, feedback=fb(1.0, math.nan))
     assert out.force_n == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_repeated_feedback_object_does_not_keep_the_link_alive() -> None:
+    r = Renderer(CFG)
+    same = fb(0.0, -10.0)
+    outs = [r.step(stick(), i * DT, feedback=same) for i in range(300)]  # a node re-passing the latest message
+    lost = next(i for i, o in enumerate(outs) if not o.link_ok)
+    assert lost == pytest.approx(100, abs=2)
+    assert outs[-1].cue == CueKind.LINK_LOST
+
+
+def test_repeated_collision_event_does_not_restart_the_cue() -> None:
+    r = Renderer(CFG)
+    run(r, 0.0, 1.0, force_n=-5.0)
+    ev = CollisionEvent(1.0, 7, 2.3, -5.0, 0.01)
+    for i in range(700):  # the same event handed in every step: one grace period, then silence
+        out = r.step(stick(), 1.0 + i * DT, feedback=fb(1.0 + i * DT, -5.0) if i % 10 == 0 else None, collision=ev)
+    assert out.cue == CueKind.NONE
+    fresh = r.step(stick(), 1.7, collision=CollisionEvent(1.7, 8, 2.3, -5.0, 0.01))
+    assert fresh.cue == CueKind.COLLISION

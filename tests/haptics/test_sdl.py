@@ -152,10 +152,11 @@ def test_hot_unplug_releases_and_replug_reconnects(stick: VirtualStick, caplog: 
             gone = dev.read()
             assert not gone.connected and gone.axes == (0.0, 0.0) and not any(gone.buttons)
             assert not dev.connected
-            dev.play_effect(PeriodicEffect(100.0, 1.0))  # nothing to play on: no error
+            dev.play_effect(PeriodicEffect(100.0, 1.5))  # nothing to play on: no error, but remembered
             stick.attach()
             back = dev.read()
         assert back.connected and dev.connected
+        assert stick.rumble[-1] == (0, 0x8000)  # the cue that was wanted resumes on the new device
         assert any("unplugged" in r.getMessage() for r in caplog.records)
         assert any("plugged in" in r.getMessage() for r in caplog.records)
     finally:
