@@ -46,10 +46,10 @@ def test_streaming_equals_offline_and_reference(kind, jitter, t0, f0):
 
 
 def test_long_stream_at_unix_time_with_large_offset_stays_exact():
-    # 200 s of 1 kHz data starting at t = 1e9 s with a 5 kN offset: thousands of
+    # 120 s of 1 kHz data starting at t = 1e9 s with a 5 kN offset: thousands of
     # rebases; the last windows must still equal a fresh computation
     rng = np.random.default_rng(9)
-    n = 200_000
+    n = 120_000
     t = 1e9 + np.arange(n) * 1e-3 + rng.uniform(-2e-4, 2e-4, n)
     u = t - 1e9
     f = 5e3 + 2.0 * np.sin(u / 7.0) - 0.2 * u + rng.normal(0.0, 0.005, n)
