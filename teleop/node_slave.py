@@ -4,7 +4,7 @@ One loop at the control rate (1 kHz), paced by :class:`~teleop.link.rate.Ticker`
 
 1. ``SlaveLink.inputs(now)``: the claim holder's newest command and heartbeat
    (commands from any other master are dropped by the link);
-2. ``SlaveCore.step(now, command, heartbeat, plant.poll())``: admittance,
+2. ``SlaveCore.step(now, new_command, new_heartbeat, plant.poll())``: admittance,
    estimator, detector, clamp, supervisor — the heartbeat watchdog (50 ms)
    and every other fault reaction live in the core;
 3. the axis command to the rig; feedback, collision events and status to zenoh;
@@ -35,7 +35,7 @@ from typing import Any, TextIO
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
 from teleop.errors import ConfigError
 from teleop.link import HEARTBEAT_PERIOD_S, LinkError, SlaveLink, Ticker, wire_clock
-from teleop.messages import SafetyState
+from teleop.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import SlaveConfig, SlaveCore
 from teleop.transport_options import TransportOptions
 
@@ -196,6 +196,8 @@ class SlaveNode:
         seen_faults: set[str] = set()
         state: SafetyState | None = None
         peak = -math.inf
+        last_command: OperatorCommand | None = None
+        last_beat: Heartbeat | None = None
         i = 0
         while not self.stop_event.is_set():
             now = ticker.wait()
@@ -205,7 +207,14 @@ class SlaveNode:
             telemetry = self.plant.poll()
             if pending:
                 telemetry, pending = [*pending, *telemetry], []
-            out = core.step(now, inputs.command, inputs.last_heartbeat, telemetry)
+            # The core takes what arrived *since the last period* (None if
+            # nothing): it re-accepts a repeated message once its watchdog has
+            # expired (a restarted master's sequence starts again), so handing
+            # it the same stale heartbeat every period would keep it alive.
+            command = inputs.command if inputs.command is not last_command else None
+            beat = inputs.last_heartbeat if inputs.last_heartbeat is not last_beat else None
+            last_command, last_beat = inputs.command, inputs.last_heartbeat
+            out = core.step(now, command, beat, telemetry)
             self.plant.send(out.command)
             self._last_command = out.command
             if out.feedback is not None:
