@@ -6,6 +6,7 @@ Run: ``python benchmarks/mavlink.py [--seconds 3]``. Prints numbers, asserts not
   unsigned and signed;
 - decode: frame -> pymavlink message -> interface value through the same
   MavEndpoint receive path the links use (framing, CRC, signature check);
+- pymavlink's own pack / parse_buffer for comparison;
 - sustained: a MavEndpoint sending RIG_FORCE_SAMPLE as fast as it can to a
   PlantLink over 127.0.0.1, counting what the link delivers.
 """
@@ -92,6 +93,14 @@ def codec(n: int) -> None:
             else:
                 dec = _per_call_us(one, n)
             print(f"{name:18s} {str(signed):>6s} {enc:10.2f} {dec:10.2f} {len(frames[0]):6d}")
+    # the share of pymavlink alone (no conversion, no endpoint bookkeeping)
+    mav = load()
+    packer, parser = mav.MAVLink(None, 1, 1), mav.MAVLink(None)
+    msg = convert.encode(values["RIG_FORCE_SAMPLE"])
+    frame = msg.pack(packer)
+    pack_us = _per_call_us(lambda: msg.pack(packer), n)
+    parse_us = _per_call_us(lambda: parser.parse_buffer(frame), n)
+    print(f"pymavlink alone, RIG_FORCE_SAMPLE unsigned: pack {pack_us:.2f} us, parse_buffer {parse_us:.2f} us")
 
 
 def sustained(seconds: float) -> None:
