@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "experiments": "sim_plant.cli_experiments",
     "master": "teleop.cli_master",
     "demo": "teleop.cli_demo",
+    "simulate": "teleop.cli_simulate",
 }
 
 

@@ -96,7 +96,7 @@ class LimitParams:
 
     max_speed_mps: float = 0.012  #: |v| limit (the paper's speeds are 1–9 mm/s)
     max_accel_mps2: float = 0.2  #: rate limit while |v| grows
-    max_decel_mps2: float = 1.0  #: rate limit while |v| falls: clamp, HOLD and stops use it
+    max_decel_mps2: float = 0.5  #: rate limit while |v| falls: clamp, HOLD and stops use it (≤ the drive's ramp)
     pos_min_m: float = -0.03  #: soft limit, drive encoder frame
     pos_max_m: float = 0.03
     pos_limit_tolerance_m: float = 0.0005  #: beyond a soft limit by this → POSITION_LIMIT fault
@@ -142,11 +142,18 @@ class ClampParams:
     clamp_speed_mps: float = 0.0  #: v_clamp: max speed toward +x while clamped (seating creep)
     release_retract_m: float = 0.002  #: retract this far from the clamp position to release
     unarmed_speed_mps: float = 0.0  #: max speed toward +x while the detector warms up
+    #: Approach envelope (docs/safety.md, "keeping the detector valid"): the slope ratio cannot
+    #: tell a collision from a speed-up, so toward +x the speed may not exceed
+    #: max(onset_speed_mps, approach_speed_ratio × the lowest speed of the detector's span).
+    onset_speed_mps: float = 0.001  #: approach onset speed: the paper's slowest, where A is calibrated
+    approach_speed_ratio: float = 3.0  #: max speed-up within one detector span (a+b samples)
 
     def __post_init__(self) -> None:
         _finite(self, "clamp_speed_mps", "m/s", lo=0.0, hi=0.002)
         _finite(self, "release_retract_m", "m", lo=0.0, lo_open=True, hi=0.05)
         _finite(self, "unarmed_speed_mps", "m/s", lo=0.0, hi=0.002)
+        _finite(self, "onset_speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.005)
+        _finite(self, "approach_speed_ratio", "(ratio)", lo=1.0, hi=5.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,6 +24,7 @@ One control period, in order:
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -104,6 +105,10 @@ class SlaveCore:
         self.clamp = CollisionClamp(config.clamp)
         self._feedback_every = max(1, round(config.control_rate_hz / config.feedback_rate_hz))
         self._status_period_s = 1.0 / config.status_rate_hz
+        # the detector's span: both windows, a + b sample periods
+        self._span_s = (config.detector.a + config.detector.b) * config.sensor_period_s
+        self._min_slope = config.detector.min_slope_n_s
+        self._blank_len = config.detector.b
         self.state = SafetyState.DISABLED
         self._init_runtime()
 
@@ -118,7 +123,12 @@ class SlaveCore:
         self.faults: set[Fault] = set()  # live conditions
         self.latched: set[Fault] = set()  # events, until re-enable/reset
         self.detections: list[CollisionEvent] = []
+        self.gated_detections = 0  # ratio peaks on a rising force (not a collision; see _on_force)
+        self.guarded_detections = 0  # ratio peaks within b samples of a flat older window
+        self._blank_left = 0
+        self._prev_kb = 0.0
         self.clamp_applied_t_s = math.nan  # first period whose setpoint obeyed the latest clamp
+        self.clamp_times: list[float] = []  # the same, one per detection
         self._clamp_pending = False
         self._step = 0
         self._cmd: OperatorCommand | None = None
@@ -136,6 +146,7 @@ class SlaveCore:
         self._need_tare = True
         self._hold_pos: float | None = None
         self._standstill_since = math.nan
+        self._vwin: deque[tuple[float, float]] = deque()
         self._seq_cmd = self._seq_fb = self._seq_ev = self._seq_st = 0
         self._last_status: tuple[SafetyState, tuple[str, ...]] | None = None
         self._last_status_t = -_INF
@@ -155,8 +166,7 @@ class SlaveCore:
         self.v_setpoint = 0.0
         self._hold_pos = None
         if self.detector is not None:
-            self.detector.reset()
-            self.armed = False
+            self._reset_detector()
         self.detail = "reset"
         return True
 
@@ -251,8 +261,7 @@ class SlaveCore:
             if reason:
                 self.clamp.release(reason)
                 if self.detector is not None:
-                    self.detector.reset()
-                    self.armed = False
+                    self._reset_detector()
                 self.detail = f"clamp released by {reason}; detector re-armed"
 
         # 4. state machine
@@ -324,18 +333,47 @@ class SlaveCore:
         except Exception as exc:  # noqa: BLE001 - any detector failure leaves the axis unguarded
             self.latched.add(Fault.DETECTOR_ERROR)
             self.detail = f"detector error: {type(exc).__name__}: {exc}"
-            self.detector.reset()
-            self.armed = False
+            self._reset_detector()
             return
         self.kr_opt = float(r.kr_opt)
         self.armed = bool(r.ready)
-        if r.collision and self.clamp.engage(self.t_s, self.pos_m, f, self.kr_opt):
+        if r.ready:
+            # Flat-window guard (the intent of Eq. 11, made sample-exact): the older window is
+            # "horizontal" not only when |K_ba| < A but also when K_ba changes sign between two
+            # samples (it crossed zero, skipping the ±A band at speed). Either way the next b
+            # ratios compare against a meaningless denominator, and every such sample restarts
+            # the span, so the span ends only b samples after the older window last was flat.
+            kb = float(r.k_ba)
+            if abs(kb) < self._min_slope or kb * self._prev_kb < 0.0:
+                self._blank_left = self._blank_len
+            elif self._blank_left > 0:
+                self._blank_left -= 1
+            self._prev_kb = kb
+        if not r.collision:
+            return
+        if self._blank_left > 0:
+            self.guarded_detections += 1
+            return
+        if not r.k_anew < 0.0:
+            # Direction gate: bone contact on +x pushes Fz down (paper Eq. 5-7: both slopes
+            # negative). A ratio peak on a *rising* force is the tissue being stretched at the
+            # start of a pull, never a collision; it is counted, not clamped.
+            self.gated_detections += 1
+            return
+        if self.clamp.engage(self.t_s, self.pos_m, f, self.kr_opt):
             self._seq_ev += 1
             ev = CollisionEvent(t_s=self.t_s, seq=self._seq_ev, kr_opt=self.kr_opt, force_n=f, pos_m=self.pos_m)
             events.append(ev)
             self.detections.append(ev)
             self._clamp_pending = True
             self.detail = f"collision: KR_opt {self.kr_opt:.1f} at {f:.2f} N"
+
+    def _reset_detector(self) -> None:
+        assert self.detector is not None
+        self.detector.reset()
+        self.armed = False
+        self._blank_left = 0
+        self._prev_kb = 0.0
 
     def _on_axis(self, rx_s: float, a: AxisState) -> None:
         if not (math.isfinite(a.pos_m) and math.isfinite(a.vel_mps) and math.isfinite(a.t_s)):
@@ -413,7 +451,36 @@ class SlaveCore:
             upper = min(upper, self.clamp.upper_bound_mps())
         if not self.armed:
             upper = min(upper, self.config.clamp.unarmed_speed_mps)
+        if self.detector is not None:
+            upper = min(upper, self._approach_cap())
         return lower, upper
+
+    def _approach_cap(self) -> float:
+        """Speed bound toward +x that keeps the slope-ratio detector valid.
+
+        The detector compares the force slope of its newest window with the one
+        before it; at constant tissue stiffness that ratio is the ratio of the
+        speeds. So the speed may grow at most ``approach_speed_ratio``-fold over
+        the detector's span, and an approach from rest (or from a reversal)
+        starts at ``onset_speed_mps``, where even the stiffest tissue's slope
+        is below threshold × A. A collision still multiplies the slope by the
+        bone/tissue stiffness ratio (> 10): the detector keeps its meaning.
+        """
+        window = self._vwin
+        min_v = window[0][1] if window else 0.0
+        cc = self.config.clamp
+        return max(cc.onset_speed_mps, cc.approach_speed_ratio * min_v)
+
+    def _track_speed(self, t: float, v: float) -> None:
+        """Sliding minimum of the setpoint over the detector's span (monotonic deque)."""
+        window = self._vwin
+        v = max(v, 0.0)
+        while window and window[-1][1] >= v:
+            window.pop()
+        window.append((t, v))
+        horizon = t - self._span_s
+        while window[0][0] < horizon:
+            window.popleft()
 
     def _setpoint(self, t: float, cmd: OperatorCommand | None, active: set[Fault], prev_state: SafetyState) -> AxisCommand:
         cfg = self.config
@@ -449,8 +516,11 @@ class SlaveCore:
         v = shape_velocity(free, self.v_setpoint, pos, upper, lower, lim, self._T)
         adm.commit(v)
         self.v_setpoint = v
+        if self.detector is not None:
+            self._track_speed(t, v)
         if self._clamp_pending and self.clamp.engaged:
             self.clamp_applied_t_s = t
+            self.clamp_times.append(t)
             self._clamp_pending = False
 
         # hold in position mode once stopped, so nothing (tissue, bias) can creep the axis

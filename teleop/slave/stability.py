@@ -50,7 +50,6 @@ if TYPE_CHECKING:
     import control
 
 __all__ = [
-    "DriveModel",
     "Environment",
     "StabilityCase",
     "StabilityReport",
@@ -68,80 +67,71 @@ MIN_PHASE_MARGIN_DEG = 45.0
 
 
 @dataclass(frozen=True, slots=True)
-class DriveModel:
-    """Linear model of the axis drive: position PID with velocity feed-forward on ``x_ref = ∫v_sp``.
-
-    Matches ``sim_plant.axis.servo_force`` (gains from ``AxisParams.gains()``)
-    and its first-order velocity-estimate filter.
-    """
-
-    mass_kg: float
-    viscous_n_s_per_m: float
-    kp_n_per_m: float
-    kd_n_s_per_m: float
-    ki_n_per_m_s: float
-    vel_filter_hz: float
-    servo_period_s: float
-
-    @classmethod
-    def from_axis_params(cls, ap: Any) -> DriveModel:
-        """From ``sim_plant.params.AxisParams`` (or anything with the same fields)."""
-        kp, kd, ki = ap.gains()
-        return cls(ap.mass_kg, ap.viscous_n_s_per_m, kp, kd, ki, ap.vel_filter_hz, 1.0 / ap.servo_rate_hz)
-
-
-@dataclass(frozen=True, slots=True)
 class Environment:
-    """Linear environment: parallel three-element chains (spring ``ks`` in series with ``kk ∥ eta``).
+    """A linear environment: tissue (Eq. 1) and/or a closed bone contact (Eq. 4), in parallel.
 
-    Each chain ``(ks, kk, eta)`` pushes back with ``F = ks·(x − d)``,
-    ``eta·dd/dt = ks·(x − d) − kk·d`` (tissue strips of Eq. 1, bone contact of
-    Eq. 4). An empty tuple is free motion.
+    ``None`` parts are absent; both ``None`` is free motion. The transfer
+    functions are the simulated rig's own (:mod:`sim_plant.lti`).
     """
 
     name: str
-    chains: tuple[tuple[float, float, float], ...] = ()
+    tissue: Any = None  #: sim_plant.params.TissueParams
+    contact: Any = None  #: sim_plant.params.ContactParams
+    tissue_scale: float = 1.0  #: stiffness and viscosity scale of the tissue (specimen spread)
 
     @property
     def stiffness_n_per_m(self) -> float:
         """Instantaneous stiffness (sum of the series springs)."""
-        return sum(c[0] for c in self.chains)
+        k = 0.0
+        if self.tissue is not None:
+            k += self.tissue.n_strips * self.tissue.k_series_n_per_m * self.tissue_scale
+        if self.contact is not None:
+            k += self.contact.k_elastic_n_per_m
+        return k
+
+    def fz_tf(self) -> control.TransferFunction | None:
+        """ΔFz/Δx (N/m, negative DC gain), or None in free motion."""
+        from sim_plant.lti import contact_tf, tissue_tf
+
+        parts = []
+        if self.tissue is not None:
+            parts.append(tissue_tf(self.tissue) * self.tissue_scale)
+        if self.contact is not None:
+            parts.append(contact_tf(self.contact))
+        if not parts:
+            return None
+        total = parts[0]
+        for g in parts[1:]:
+            total = total + g
+        return total
 
 
-def plant_model(drive: DriveModel, env: Environment) -> control.StateSpace:
-    """Continuous plant: velocity setpoint (m/s) → force the environment opposes (N).
+def plant_model(axis: Any, env: Environment) -> control.StateSpace:
+    """Continuous plant: velocity setpoint (m/s) → force the environment opposes, −ΔFz (N).
 
-    States ``[x_ref, ∫e, x, v, v_est, d_1 … d_m]``.
+    The drive is ``sim_plant.lti.axis_servo_model(axis, "velocity")`` (PID with
+    velocity feed-forward on ``x_ref = ∫v_ref``, velocity filter, carriage);
+    the environment's force acts back on the carriage (``f_ext = ΔFz``) and
+    is what the sensor measures.
     """
     import control
+    from sim_plant.lti import axis_servo_model
 
-    m, c = drive.mass_kg, drive.viscous_n_s_per_m
-    kp, kd, ki = drive.kp_n_per_m, drive.kd_n_s_per_m, drive.ki_n_per_m_s
-    wf = 2.0 * math.pi * drive.vel_filter_hz
-    nc = len(env.chains)
-    n = 5 + nc
-    A = np.zeros((n, n))
-    B = np.zeros((n, 1))
-    C = np.zeros((1, n))
-    XR, IE, X, V, VE = 0, 1, 2, 3, 4
-    B[XR, 0] = 1.0
-    A[IE, XR], A[IE, X] = 1.0, -1.0
-    A[X, V] = 1.0
-    # m·dv/dt = kp(xr − x) + kd(v_sp − v_est) + ki·∫e − c·v − Σ ks(x − d)
-    A[V, XR], A[V, X], A[V, IE], A[V, VE], A[V, V] = kp / m, -kp / m, ki / m, -kd / m, -c / m
-    B[V, 0] = kd / m
-    A[VE, V], A[VE, VE] = wf, -wf
-    for i, (ks, kk, eta) in enumerate(env.chains):
-        D = 5 + i
-        A[V, X] -= ks / m
-        A[V, D] += ks / m
-        A[D, X] = ks / eta
-        A[D, D] = -(ks + kk) / eta
-        C[0, X] += ks
-        C[0, D] -= ks
-    plant = control.ss(A, B, C, np.zeros((1, 1)))
+    servo = axis_servo_model(axis, "velocity")
+    fz = env.fz_tf()
+    if fz is None:
+        pos = control.ss(servo[0, 0])  # v_ref → pos; nothing to measure but zero
+        plant = control.ss(pos.A, pos.B, np.zeros_like(pos.C), np.zeros((1, 1)))
+    else:
+        e = control.ss(fz)
+        env_sys = control.ss(e.A, e.B, e.C, e.D, inputs=["pos"], outputs=["f_ext"], name="environment")
+        closed = control.interconnect(
+            [servo, env_sys], inplist=["v_ref"], outlist=["f_ext"], name="axis_with_environment",
+            check_unused=False,  # the servo model also outputs velocity and motor force
+        )
+        plant = control.ss(closed.A, closed.B, -closed.C, -closed.D)  # measured load = −ΔFz
     # the drive samples at its servo rate: about half a servo tick of extra input delay
-    num, den = control.pade(0.5 * drive.servo_period_s, 2)
+    num, den = control.pade(0.5 / axis.servo_rate_hz, 2)
     return control.series(control.ss(control.tf(num, den)), plant)
 
 
@@ -202,7 +192,7 @@ def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int) ->
     return Phi, Gam, Cl
 
 
-def lifted_loop(config: SlaveConfig, drive: DriveModel, env: Environment, latency_s: float) -> control.StateSpace:
+def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: float) -> control.StateSpace:
     """Open loop ``L(z)`` at the sensor period, broken at the force sample (negative-feedback convention)."""
     import control
 
@@ -213,7 +203,7 @@ def lifted_loop(config: SlaveConfig, drive: DriveModel, env: Environment, latenc
             f"sensor_latency_max_s = {latency_s} s: the proof covers latencies below one sensor period "
             f"({config.sensor_period_s} s)"
         )
-    plant_d = control.sample_system(plant_model(drive, env), T, method="zoh")
+    plant_d = control.sample_system(plant_model(axis, env), T, method="zoh")
     Phi, Gam, Cl = _lift(config, plant_d, d)
     # closed loop is y[n] = C X[n] fed back with a + sign inside Φ (the admittance's −F_load):
     # that is negative feedback of L = −C (zI − Φ)⁻¹ Γ.
@@ -277,33 +267,33 @@ class StabilityReport:
         }
 
 
-def _tissue_chains(n_strips: int, ks: float, kk: float, eta: float, scale: float) -> tuple[tuple[float, float, float], ...]:
-    return ((n_strips * ks * scale, n_strips * kk * scale, n_strips * eta * scale),)
-
-
 def environments(
     k_max_n_per_m: float,
     stiffness_margin: float = 2.0,
-    tissue: tuple[float, float, float] = (300.0, 300.0, 300.0),
     max_strips: int = 6,
     tissue_scale: float = 1.25,
     contact_relaxation_s: float = 0.02,
     n_contact: int = 10,
 ) -> list[Environment]:
-    """The swept environments: free, tissue (1 … max_strips strips, ±tissue_scale), contact up to the margin.
+    """The swept environments (the rig's models, nominal strip constants of ``TissueParams``).
 
-    Contact chains follow the rig's derivation (K_m1 = K_m2 = k, η = 2·k·τ),
-    always in parallel with the stiffest tissue.
+    Free motion; tissue of 1 and ``max_strips`` strips at ``1/tissue_scale``
+    and ``tissue_scale`` times the nominal strip; bone contact from 1 kN/m up
+    to ``stiffness_margin`` × the rig's highest contact stiffness (K_m1 = K_m2
+    = k, η = 2·k·τ as ``sim_plant.contact.contact_from_geometry`` derives
+    them), in parallel with the stiffest tissue.
     """
-    ks, kk, eta = tissue
+    from sim_plant.params import ContactParams, TissueParams
+
     envs = [Environment("free")]
     for n in sorted({1, max_strips}):
         for s in (1.0 / tissue_scale, tissue_scale):
-            envs.append(Environment(f"tissue {n} strips x{s:.2f}", _tissue_chains(n, ks, kk, eta, s)))
-    stiff_tissue = _tissue_chains(max_strips, ks, kk, eta, tissue_scale)
+            envs.append(Environment(f"tissue {n} strips x{s:.2f}", TissueParams(n_strips=n), None, s))
+    stiff = TissueParams(n_strips=max_strips)
     for k in np.geomspace(1e3, k_max_n_per_m * stiffness_margin, n_contact):
         k = float(k)
-        envs.append(Environment(f"contact {k:.0f} N/m", stiff_tissue + ((k, k, 2.0 * k * contact_relaxation_s),)))
+        c = ContactParams(k_elastic_n_per_m=k, k_kelvin_n_per_m=k, eta_n_s_per_m=2.0 * k * contact_relaxation_s)
+        envs.append(Environment(f"contact {k:.0f} N/m", stiff, c, tissue_scale))
     return envs
 
 
@@ -379,22 +369,23 @@ def _margins(L: control.StateSpace, n_freq: int = 300) -> tuple[float, float]:
 
 def check_stability(
     config: SlaveConfig,
-    drive: DriveModel | None = None,
+    axis: Any = None,
     k_max_n_per_m: float | None = None,
     stiffness_margin: float = 2.0,
     envs: list[Environment] | None = None,
 ) -> StabilityReport:
     """Margins of every swept environment at latencies 0, nominal and maximum.
 
-    ``drive`` and ``k_max_n_per_m`` default to the simulated rig's
-    (``sim_plant``): its axis and its highest contact stiffness.
+    ``axis`` (``sim_plant.params.AxisParams``) and ``k_max_n_per_m`` default
+    to the simulated rig's: its axis and its highest contact stiffness
+    (``sim_plant.lti.max_contact_stiffness_n_per_m``).
     """
     import warnings
 
-    if drive is None:
+    if axis is None:
         from sim_plant.params import AxisParams
 
-        drive = DriveModel.from_axis_params(AxisParams())
+        axis = AxisParams()
     if k_max_n_per_m is None:
         k_max_n_per_m = rig_max_contact_stiffness()
     if envs is None:
@@ -404,8 +395,8 @@ def check_stability(
     reasons = []
     for env in envs:
         for lat in latencies:
-            L = lifted_loop(config, drive, env, lat)
-            rho = closed_loop_spectral_radius(L, free=not env.chains)
+            L = lifted_loop(config, axis, env, lat)
+            rho = closed_loop_spectral_radius(L, free=env.fz_tf() is None)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # python-control warns when there is no crossover
                 gm_db, pm_deg = _margins(L)
@@ -436,17 +427,78 @@ def rig_max_contact_stiffness() -> float:
         return max(contact_stiffness_n_per_m(a, ang) for a in (12, 24, 36, 48) for ang in (30, 50, 70, 90))
 
 
-_CACHE: dict[Any, StabilityReport] = {}
+_CACHE: dict[str, StabilityReport] = {}
 
 
-def require_stable(config: SlaveConfig, drive: DriveModel | None = None, k_max_n_per_m: float | None = None
+def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None) -> str:
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    if axis is None:
+        from sim_plant.params import AxisParams
+
+        axis = AxisParams()
+    if k_max is None:
+        k_max = rig_max_contact_stiffness()
+    blob = json.dumps({"v": 1, "config": config.to_json_dict(), "axis": asdict(axis), "k_max": k_max},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def _cache_dir() -> Any:
+    import os
+    from pathlib import Path
+
+    if os.environ.get("FRACTURE_TELEOP_NO_CACHE"):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "fracture-teleop"
+
+
+def _from_json(d: dict[str, Any]) -> StabilityReport:
+    def f(x: Any) -> float:
+        return math.inf if x is None else float(x)
+
+    cases = tuple(
+        StabilityCase(c["environment"], c["stiffness_n_per_m"], c["latency_s"], f(c["gain_margin_db"]),
+                      f(c["phase_margin_deg"]), c["spectral_radius"], c["ok"])
+        for c in d["cases"]
+    )
+    return StabilityReport(cases, d["passivity_min_re"], d.get("passivity_min_re_continuous", math.nan), d["ok"],
+                           d["reason"], f(d["k_max_n_per_m"]), d["stiffness_margin"])
+
+
+def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None
                    ) -> StabilityReport:
-    """:func:`check_stability`, refusing (ConfigError with the reason) a configuration outside the proven region."""
-    key = (config, drive, k_max_n_per_m)
+    """:func:`check_stability`, refusing (ConfigError with the reason) a configuration outside the proven region.
+
+    The proof takes several seconds; its result is kept in memory and in
+    ``$XDG_CACHE_HOME/fracture-teleop/`` keyed by a hash of everything it
+    depends on (set ``FRACTURE_TELEOP_NO_CACHE=1`` to always recompute).
+    """
+    import json
+
+    key = _cache_key(config, axis, k_max_n_per_m)
     report = _CACHE.get(key)
+    cache = _cache_dir()
+    path = cache / f"stability-{key}.json" if cache is not None else None
+    if report is None and path is not None and path.is_file():
+        try:
+            report = _from_json(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError, KeyError, TypeError):
+            report = None
     if report is None:
-        report = check_stability(config, drive, k_max_n_per_m)
-        _CACHE[key] = report
+        report = check_stability(config, axis, k_max_n_per_m)
+        if path is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                d = report.to_json_dict()
+                d["passivity_min_re_continuous"] = report.passivity_min_re_continuous
+                path.write_text(json.dumps(d), encoding="utf-8")
+            except OSError:
+                pass  # a cache only
+    _CACHE[key] = report
     if not report.ok:
         raise ConfigError(f"configuration outside the proven stable region: {report.reason}")
     return report

@@ -1,0 +1,403 @@
+"""Closed-loop reduction in lockstep: scripted operator ↔ slave core ↔ simulated rig.
+
+One process, one clock, faster than real time, deterministic for a seed. Per
+control period ``T`` (1 kHz):
+
+1. the rig runs ``(t−T, t]`` under the command the slave sent at ``t−T`` and
+   returns the telemetry delivered by ``t`` (its sensor latency included);
+2. the operator perceives the feedback, status and collision cue that have
+   crossed the master↔slave link by ``t`` and produces its command; the
+   master sends it (and a heartbeat every ``heartbeat_period_s``) with the
+   link latency;
+3. the slave core steps with what has arrived; its axis command goes to the
+   rig at the next period.
+
+Faults are injected between these parts (:class:`Injection`): the link drops
+heartbeats or commands, the sensor sends NaN, a repeated (out-of-order)
+sample, a saturated or invalid one, or nothing; the plant link goes silent;
+the drive reports a fault; the detector raises.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from plant.interface import AxisCommand, AxisState, DriveFault, ForceSample, Received, SensorFlag
+from teleop.errors import ConfigError, UserError
+from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
+from teleop.session.operators import OperatorProfile, make_operator
+from teleop.slave.config import SlaveConfig
+from teleop.slave.core import SlaveCore
+
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "run_session"]
+
+#: fault injections the session supports (docs/safety.md, "injected by")
+INJECTIONS = (
+    "heartbeat_loss",
+    "command_loss",
+    "deadman_release",
+    "force_nan",
+    "force_invalid",
+    "force_out_of_order",
+    "force_stale",
+    "force_saturate",
+    "plant_link_loss",
+    "drive_fault",
+    "detector_error",
+)
+
+#: protocol push distance (paper Sec. 3.3: 4 mm pulled, 5 mm pushed back)
+PUSH_M = 0.005
+
+
+@dataclass(frozen=True, slots=True)
+class Injection:
+    """Inject ``kind`` from ``start_s`` for ``duration_s``; times relative to ``ref``.
+
+    ``ref``: ``"start"`` (t = 0) or ``"push"`` (when the operator starts
+    pushing toward the proximal fragment).
+    """
+
+    kind: str
+    start_s: float
+    duration_s: float = math.inf
+    ref: str = "push"
+
+    def __post_init__(self) -> None:
+        if self.kind not in INJECTIONS:
+            raise UserError(f"unknown injection {self.kind!r}: expected one of {', '.join(INJECTIONS)}")
+        if self.ref not in ("start", "push"):
+            raise UserError(f"injection ref {self.ref!r}: expected 'start' or 'push'")
+
+
+@dataclass(frozen=True, slots=True)
+class SessionSpec:
+    """One closed-loop run."""
+
+    experiment: str = "4.5"
+    speed_mm_s: float | None = None  #: None: the experiment's own speed
+    operator: str = "hurried"
+    detector: str = "paper"  #: "paper" or "none"
+    seed: int = 0
+    config: SlaveConfig = field(default_factory=SlaveConfig)
+    link_latency_s: float = 0.001  #: master ↔ slave, each way
+    heartbeat_period_s: float = 0.01
+    after_push_s: float = 1.0  #: run this long after the protocol's push would have ended
+    after_contact_s: float = 1.5  #: and at least this long after contact
+    max_duration_s: float = 60.0
+    injections: tuple[Injection, ...] = ()
+    record: bool = False  #: keep per-period traces (for plots)
+
+    def __post_init__(self) -> None:
+        if self.detector not in ("paper", "none"):
+            raise UserError(f"detector {self.detector!r}: expected 'paper' or 'none'")
+        if not (0.0 <= self.link_latency_s < 0.04):
+            raise UserError(f"link_latency_s = {self.link_latency_s} s: must be 0 … 0.04")
+
+
+@dataclass
+class RunResult:
+    """What one run measured (JSON field names of ``fracture-teleop simulate``)."""
+
+    experiment: str
+    speed_mm_s: float
+    operator: str
+    detector: str
+    contact_time_s: float
+    detection_time_s: float
+    clamp_time_s: float
+    standstill_time_s: float
+    travel_after_contact_mm: float
+    peak_contact_force_n: float
+    final_state: str
+    faults: list[str]
+    detected: bool
+    false_detections: int
+    detections_s: list[float]
+    clamp_delay_periods: float  #: (clamp − detection) / control period
+    peak_abs_sensor_force_n: float
+    duration_s: float
+    push_start_s: float
+    speed_at_contact_mm_s: float
+    trace: dict[str, list[float]] | None = None
+
+    def to_json_dict(self) -> dict[str, Any]:
+        def num(x: float, nd: int = 6) -> float | None:
+            return None if not math.isfinite(x) else round(x, nd)
+
+        return {
+            "experiment": self.experiment,
+            "speed_mm_s": self.speed_mm_s,
+            "operator": self.operator,
+            "detector": self.detector,
+            "contact_time_s": num(self.contact_time_s),
+            "detection_time_s": num(self.detection_time_s),
+            "clamp_time_s": num(self.clamp_time_s),
+            "standstill_time_s": num(self.standstill_time_s),
+            "travel_after_contact_mm": num(self.travel_after_contact_mm, 4),
+            "peak_contact_force_n": num(self.peak_contact_force_n, 3),
+            "final_state": self.final_state,
+            "faults": list(self.faults),
+            "detected": self.detected,
+            "false_detections": self.false_detections,
+            "clamp_delay_periods": num(self.clamp_delay_periods, 3),
+            "peak_abs_sensor_force_n": num(self.peak_abs_sensor_force_n, 3),
+            "duration_s": num(self.duration_s, 3),
+            "speed_at_contact_mm_s": num(self.speed_at_contact_mm_s, 3),
+        }
+
+
+def check_config_for_rig(config: SlaveConfig, rig_params: Any) -> None:
+    """Refuse a slave configuration that the rig's drive cannot follow (ConfigError naming the field)."""
+    ax = rig_params.axis
+    lim = config.limits
+    if lim.max_decel_mps2 > ax.accel_limit_mps2:
+        raise ConfigError(
+            f"limits.max_decel_mps2 = {lim.max_decel_mps2} m/s²: the drive ramps its velocity at "
+            f"{ax.accel_limit_mps2} m/s²; a faster stop would not be followed"
+        )
+    if lim.max_speed_mps > ax.max_vel_mps:
+        raise ConfigError(f"limits.max_speed_mps = {lim.max_speed_mps} m/s: above the drive's {ax.max_vel_mps} m/s")
+    if lim.drive_force_limit_n > ax.motor_force_limit_n:
+        raise ConfigError(
+            f"limits.drive_force_limit_n = {lim.drive_force_limit_n} N: above the drive's {ax.motor_force_limit_n} N"
+        )
+    if lim.pos_min_m < ax.travel_min_m or lim.pos_max_m > ax.travel_max_m:
+        raise ConfigError(
+            f"limits.pos_min_m/pos_max_m = [{lim.pos_min_m}, {lim.pos_max_m}] m: outside the drive's travel "
+            f"[{ax.travel_min_m}, {ax.travel_max_m}] m"
+        )
+    if abs(config.sensor_rate_hz - rig_params.sensor.rate_hz) > 1e-9:
+        raise ConfigError(
+            f"sensor_rate_hz = {config.sensor_rate_hz} Hz: the rig's sensor runs at {rig_params.sensor.rate_hz} Hz"
+        )
+    if rig_params.sensor.latency_s > config.sensor_latency_max_s:
+        raise ConfigError(
+            f"sensor_latency_max_s = {config.sensor_latency_max_s} s: the rig's sensor latency is "
+            f"{rig_params.sensor.latency_s} s"
+        )
+
+
+class _FaultyDetector:
+    """Wraps the real detector; raises while the session says so (detector_error injection)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.fail = False
+
+    def update(self, t_s: float, force_n: float) -> Any:
+        if self.fail:
+            from detection import InvalidSampleError
+
+            raise InvalidSampleError("injected detector failure")
+        return self.inner.update(t_s, force_n)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
+    from sim_plant.experiments import get_preset, rig_params_for
+
+    preset = get_preset(spec.experiment)
+    speed = preset.speed_mm_s if spec.speed_mm_s is None else float(spec.speed_mm_s)
+    if not (math.isfinite(speed) and 0.1 <= speed <= 20.0):
+        raise UserError(f"speed_mm_s = {speed:g} mm/s: must be 0.1 … 20")
+    return rig_params_for(preset), speed
+
+
+def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
+    """Run one closed-loop reduction; see the module docstring."""
+    from sim_plant.rig import SimRig
+
+    cfg = spec.config
+    if rig_params is None:
+        rig_params, speed_mm_s = _rig_for(spec)
+    else:
+        speed_mm_s = float(spec.speed_mm_s if spec.speed_mm_s is not None else 1.0)
+    check_config_for_rig(cfg, rig_params)
+    speed = speed_mm_s * 1e-3
+    rig = SimRig(rig_params, seed=spec.seed)
+    detector: Any = "paper" if spec.detector == "paper" else None
+    faulty: _FaultyDetector | None = None
+    if detector == "paper" and any(i.kind == "detector_error" for i in spec.injections):
+        from detection import SlopeRatioDetector
+
+        faulty = _FaultyDetector(SlopeRatioDetector.from_params(cfg.detector))
+        detector = faulty
+    core = SlaveCore(cfg, detector=detector)
+    profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)
+    op = make_operator(spec.operator, profile)
+
+    T = cfg.control_period_s
+    lat = spec.link_latency_s
+    hb_every = max(1, round(spec.heartbeat_period_s / T))
+    to_slave_cmd: deque[tuple[float, OperatorCommand]] = deque()
+    to_slave_hb: deque[tuple[float, Heartbeat]] = deque()
+    to_master: deque[tuple[float, Feedback | None, SafetyStatus | None, tuple[CollisionEvent, ...]]] = deque()
+    axis_cmd: AxisCommand | None = None
+    last_force: ForceSample | None = None
+
+    contact_t = math.nan
+    contact_pos = rig_params.contact.contact_pos_m
+    peak_contact = 0.0
+    peak_sensor = 0.0
+    max_pos = -math.inf
+    standstill_t = math.nan
+    faults_seen: list[str] = []
+    push_t = math.nan
+    end_t = spec.max_duration_s
+    trace: dict[str, list[float]] | None = (
+        {k: [] for k in ("t_s", "pos_m", "fz_true_n", "contact_force_n", "force_cmd_n", "v_setpoint_mps",
+                         "state", "kr_opt")} if spec.record else None
+    )
+    standstill_v = cfg.watchdog.standstill_speed_mps
+    injections = spec.injections
+    k = 0
+    t = 0.0
+    f_cmd = 0.0
+    prev_gap = math.inf
+    contact_speed = math.nan
+    enabled = False
+    while t < end_t:
+        k += 1
+        t = k * T
+        active = _active(injections, t, push_t)
+        link_lost = "plant_link_loss" in active
+        telemetry = rig.advance(t, None if link_lost else axis_cmd)
+        received = [] if link_lost else _inject_telemetry(telemetry, active, last_force, t)
+        for r in received:
+            if isinstance(r.value, ForceSample) and r.value.usable:
+                last_force = r.value
+        truth = rig.truth
+        gap = truth.contact_gap_m
+        if math.isnan(contact_t) and not math.isnan(push_t) and gap <= 0.0 < prev_gap:
+            # the approach's contact (the protocol starts *at* contact, so only a closing
+            # after the push began counts), located inside the period by the gap's crossing
+            contact_t = t - T + T * prev_gap / (prev_gap - gap)
+            contact_speed = truth.vel_mps
+            # keep watching the hurried operator push on after contact
+            end_t = min(spec.max_duration_s, max(end_t, contact_t + spec.after_contact_s))
+        prev_gap = gap
+        peak_contact = max(peak_contact, truth.contact_force_n)
+        peak_sensor = max(peak_sensor, abs(truth.sensor_force_n))
+        if not math.isnan(contact_t):
+            max_pos = max(max_pos, truth.pos_m)
+
+        # master side: perceive, act, send
+        fb = st = None
+        evs: tuple[CollisionEvent, ...] = ()
+        while to_master and to_master[0][0] <= t + 1e-12:
+            _, f, s, e = to_master.popleft()
+            fb = f or fb
+            st = s or st
+            evs = evs + e
+        op.observe(t, fb, st, evs)
+        action = op.act(t, T)
+        if op.phase == "push" and math.isnan(push_t):
+            push_t = t
+            end_t = min(spec.max_duration_s, t + PUSH_M / speed + spec.after_push_s)
+        f_cmd = action.force_cmd_n
+        deadman = action.deadman and "deadman_release" not in active
+        if "command_loss" not in active:
+            to_slave_cmd.append((t + lat, OperatorCommand(t, k, f_cmd, deadman, action.acknowledge)))
+        if k % hb_every == 0 and "heartbeat_loss" not in active:
+            to_slave_hb.append((t + lat, Heartbeat(t, k // hb_every, "master")))
+
+        # slave side
+        cmd = hb = None
+        while to_slave_cmd and to_slave_cmd[0][0] <= t + 1e-12:
+            cmd = to_slave_cmd.popleft()[1]
+        while to_slave_hb and to_slave_hb[0][0] <= t + 1e-12:
+            hb = to_slave_hb.popleft()[1]
+        if faulty is not None:
+            faulty.fail = "detector_error" in active
+        out = core.step(t, cmd, hb, received)
+        axis_cmd = out.command
+        if out.feedback is not None or out.status is not None or out.events:
+            to_master.append((t + lat, out.feedback, out.status, out.events))
+        if out.status is not None and (enabled or out.status.state != SafetyState.DISABLED):
+            # faults raised once the operator has enabled (before that, silence is normal)
+            enabled = True
+            for name in out.status.faults:
+                if name not in faults_seen:
+                    faults_seen.append(name)
+
+        # reaction: standstill after the clamp (or after contact without one)
+        ref_t = core.clamp_times[0] if core.clamp_times else contact_t
+        if math.isfinite(ref_t) and math.isnan(standstill_t) and t > ref_t and abs(truth.vel_mps) <= standstill_v:
+            standstill_t = t
+        if trace is not None:
+            trace["t_s"].append(t)
+            trace["pos_m"].append(truth.pos_m)
+            trace["fz_true_n"].append(truth.sensor_force_n)
+            trace["contact_force_n"].append(truth.contact_force_n)
+            trace["force_cmd_n"].append(f_cmd)
+            trace["v_setpoint_mps"].append(core.v_setpoint)
+            trace["state"].append(float(core.state))
+            trace["kr_opt"].append(core.kr_opt)
+
+    det_times = [e.t_s for e in core.detections]
+    false_det = sum(1 for d in det_times if math.isnan(contact_t) or d < contact_t)
+    first_true = next((d for d in det_times if math.isfinite(contact_t) and d >= contact_t), math.nan)
+    clamp_t = core.clamp_times[0] if core.clamp_times else math.nan
+    travel = (max_pos - contact_pos) * 1e3 if math.isfinite(contact_t) else math.nan
+    return RunResult(
+        experiment=spec.experiment,
+        speed_mm_s=speed_mm_s,
+        operator=spec.operator,
+        detector=spec.detector,
+        contact_time_s=contact_t,
+        detection_time_s=det_times[0] if det_times else math.nan,
+        clamp_time_s=clamp_t,
+        standstill_time_s=standstill_t,
+        travel_after_contact_mm=travel,
+        peak_contact_force_n=peak_contact,
+        final_state=core.state.name,
+        faults=faults_seen,
+        detected=math.isfinite(first_true),
+        false_detections=false_det,
+        detections_s=det_times,
+        clamp_delay_periods=((clamp_t - det_times[0]) / T) if det_times and math.isfinite(clamp_t) else math.nan,
+        peak_abs_sensor_force_n=peak_sensor,
+        duration_s=t,
+        push_start_s=push_t,
+        speed_at_contact_mm_s=contact_speed * 1e3,
+        trace=trace,
+    )
+
+
+def _active(injections: tuple[Injection, ...], t: float, push_t: float) -> set[str]:
+    active = set()
+    for inj in injections:
+        ref = 0.0 if inj.ref == "start" else push_t
+        if math.isnan(ref):
+            continue
+        t0 = ref + inj.start_s
+        if t0 <= t < t0 + inj.duration_s:
+            active.add(inj.kind)
+    return active
+
+
+def _inject_telemetry(values: list[ForceSample | AxisState], active: set[str], last_force: ForceSample | None,
+                      t: float) -> list[Received]:
+    out: list[Received] = []
+    for v in values:
+        if isinstance(v, ForceSample):
+            if "force_stale" in active:
+                continue
+            if "force_nan" in active:
+                v = ForceSample(v.t_s, math.nan, v.seq, v.flags)
+            elif "force_invalid" in active:
+                v = ForceSample(v.t_s, v.force_n, v.seq, v.flags | SensorFlag.INVALID)
+            elif "force_saturate" in active:
+                v = ForceSample(v.t_s, -35.0, v.seq, v.flags | SensorFlag.SATURATED)
+            elif "force_out_of_order" in active and last_force is not None:
+                v = ForceSample(last_force.t_s, last_force.force_n, last_force.seq, last_force.flags)
+        elif isinstance(v, AxisState) and "drive_fault" in active:
+            v = replace(v, faults=v.faults | DriveFault.INTERNAL)
+        out.append(Received(t, v))
+    return out
