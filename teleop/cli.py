@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "master": "teleop.cli_master",
     "demo": "teleop.cli_demo",
     "simulate": "teleop.cli_simulate",
+    "haptics-probe": "haptics.cli_probe",
 }
 
 
