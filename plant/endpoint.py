@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from plant.dialect import load
-from plant.signing import SignatureVerifier, Verdict, signing_timestamp
+from plant.signing import SignatureVerifier, Verdict, is_signed, signing_timestamp
 from plant.tlog import TlogWriter
 from plant.transport import Transport
 
@@ -183,7 +183,8 @@ class MavEndpoint:
         rx.expected_length = 8  # HEADER_LEN_V1 + 2: pymavlink's idle state
         rx.have_prefix_error = False
 
-    def _classify(self, msg: Any, accepted: list[Any]) -> None:
+    def _classify(self, msg: Any, accepted: list[Any]) -> bool:
+        """Count ``msg``; append it to ``accepted`` if it passes. Returns True if it was authenticated."""
         kind = msg.get_type()
         c = self.counters
         if kind == "BAD_DATA":
@@ -191,26 +192,29 @@ class MavEndpoint:
                 c.junk += 1
             else:
                 c.malformed += 1
-            return
+            return False
         if kind.startswith("UNKNOWN_"):
             c.foreign += 1
-            return
+            return False
         frame = msg.get_msgbuf()
+        authentic = True
         if self._verifier is not None:
             verdict = self._verifier.check(frame, msg.get_msgId(), msg.get_srcSystem(), msg.get_srcComponent())
             if verdict is Verdict.UNSIGNED:
                 c.unsigned_dropped += 1
-                return
+                return False
             if verdict is Verdict.BAD_SIGNATURE:
                 c.bad_signature += 1
-                return
+                return False
             if verdict is Verdict.REPLAY:
                 c.replayed += 1
-                return
+                return False
+            authentic = is_signed(frame)  # an allowed unsigned HEARTBEAT proves nothing
         c.rx_frames += 1
         if self.tlog is not None:
             self.tlog.write(frame)
         accepted.append(msg)
+        return authentic
 
     def receive(self) -> list[tuple[float, Any]]:
         """Everything that arrived since the last call: ``[(rx_s, msg), ...]``, oldest first.
@@ -224,7 +228,9 @@ class MavEndpoint:
         rx_s = self._clock()
         accepted: list[Any] = []
         per_datagram = bool(getattr(self.transport, "datagrams", False))
-        for chunk in chunks:
+        accept_peer = getattr(self.transport, "accept_peer", None)
+        for item in chunks:
+            chunk, source = item if isinstance(item, tuple) else (item, None)
             self.counters.rx_bytes += len(chunk)
             try:
                 msgs = self._rx.parse_buffer(chunk) or []
@@ -232,8 +238,11 @@ class MavEndpoint:
                 self.counters.malformed += 1
                 self._reset_parser()
                 continue
+            authentic = False
             for msg in msgs:
-                self._classify(msg, accepted)
+                authentic |= self._classify(msg, accepted)
+            if authentic and source is not None and accept_peer is not None:
+                accept_peer(source)
             if per_datagram and self._rx.buf_len() > 0:
                 # a UDP frame never continues in the next datagram
                 self.counters.truncated += 1

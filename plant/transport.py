@@ -6,8 +6,9 @@ URLs (the ``mavutil``/MAVProxy spelling, with the role made explicit):
     Client: bound to an ephemeral local port, *connected* to the rig at
     HOST:PORT (the kernel drops datagrams from anyone else).
 ``udpin:HOST:PORT``
-    Listener: bound to HOST:PORT; replies go to every peer heard from in the
-    last :attr:`UdpListener.peer_timeout_s` seconds (at most
+    Listener: bound to HOST:PORT; replies go to every peer that sent an
+    authentic frame (well formed, and signed if signing is on) in the last
+    :attr:`UdpListener.peer_timeout_s` seconds (at most
     :attr:`UdpListener.max_peers`), plus any fixed ``--out`` destinations.
     The simulated rig's ``--listen udp:HOST:PORT`` means this.
 ``serial:DEVICE:BAUD``
@@ -93,7 +94,9 @@ class Transport(Protocol):
         """Send to the transport's destination(s); returns how many sends failed."""
         ...
 
-    def recv(self) -> list[bytes]: ...
+    def recv(self) -> list[bytes] | list[tuple[bytes, object]]:
+        """Chunks received, optionally each with an opaque source token (see ``accept_peer``)."""
+        ...
 
     def close(self) -> None: ...
 
@@ -116,8 +119,8 @@ def _udp_socket(host: str) -> socket.socket:
     return sock
 
 
-def _drain(sock: socket.socket, on_peer: Callable[[tuple[str, int]], None] | None = None) -> list[bytes]:
-    chunks: list[bytes] = []
+def _drain(sock: socket.socket) -> list[tuple[bytes, tuple[str, int]]]:
+    chunks: list[tuple[bytes, tuple[str, int]]] = []
     for _ in range(MAX_DATAGRAMS_PER_RECV):
         try:
             data, addr = sock.recvfrom(MAX_DATAGRAM)
@@ -130,9 +133,7 @@ def _drain(sock: socket.socket, on_peer: Callable[[tuple[str, int]], None] | Non
             if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                 break
             raise
-        if on_peer is not None:
-            on_peer(addr)
-        chunks.append(data)
+        chunks.append((data, (addr[0], addr[1])))
     return chunks
 
 
@@ -169,7 +170,7 @@ class UdpClient:
         return 0
 
     def recv(self) -> list[bytes]:
-        return _drain(self._sock)
+        return [data for data, _ in _drain(self._sock)]
 
     def close(self) -> None:
         self._sock.close()
@@ -218,8 +219,14 @@ class UdpListener:
             del self._peers[addr]
         return list(self._peers)
 
-    def _heard(self, addr: tuple[str, int]) -> None:
-        addr = (addr[0], addr[1])
+    def accept_peer(self, addr: object) -> None:
+        """Make ``addr`` a destination: called by the endpoint for a source of authentic frames.
+
+        Peers are not learned from raw datagrams, so junk or spoofed packets
+        cannot turn the rig into a telemetry source (or reflector) for anyone.
+        """
+        if not (isinstance(addr, tuple) and len(addr) == 2):
+            return
         now = self._clock()
         last = self._peers.get(addr)
         if last is None or now - last > self.peer_timeout_s:
@@ -239,8 +246,8 @@ class UdpListener:
                 failed += 1
         return failed
 
-    def recv(self) -> list[bytes]:
-        return _drain(self._sock, self._heard)
+    def recv(self) -> list[tuple[bytes, object]]:
+        return list(_drain(self._sock))
 
     def close(self) -> None:
         self._sock.close()

@@ -113,3 +113,25 @@ def test_messages_from_a_future_dialect_version_and_v1_frames_do_not_break_decod
     hb_v1 = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav.MAVLink(None, 2, 1), force_mavlink1=True)
     t.pending = [hb_v1]
     assert [m.get_type() for _, m in ep.receive()] == ["HEARTBEAT"]
+
+
+def test_junk_or_unsigned_heartbeats_do_not_make_anyone_a_telemetry_destination(fake_rig, key):
+    from plant.endpoint import MavEndpoint as _Ep
+    from plant.transport import UdpClient
+
+    rig = fake_rig(key)
+    host, port = rig.transport.local_address
+    stranger = _Ep(UdpClient(host, port), source_system=200, source_component=1)  # no key
+    try:
+        stranger.transport.send(b"junk from a spoofable address")
+        stranger.send(load().MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # accepted unsigned, yet proves nothing
+        assert wait_for(lambda: (rig.receive(), rig.counters.junk >= 1 and rig.counters.rx_frames >= 1)[1])
+        assert rig.transport.peers() == []
+        stranger_key = _Ep(UdpClient(host, port), source_system=201, source_component=1, key=key)
+        try:
+            stranger_key.send(load().MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # signed: a real peer
+            assert wait_for(lambda: (rig.receive(), len(rig.transport.peers()) == 1)[1])
+        finally:
+            stranger_key.close()
+    finally:
+        stranger.close()
