@@ -177,7 +177,7 @@ def _plant_main(argv: list[str]) -> int:
 # the demo
 # ---------------------------------------------------------------------------
 def run(args: argparse.Namespace) -> int:
-    from teleop.errors import UserError
+    from teleop.errors import EXIT_INTERRUPTED, UserError
 
     if not 2.0 <= args.duration <= 600.0:
         raise UserError(f"--duration {args.duration} s: expected 2..600 s")
@@ -201,6 +201,9 @@ def run(args: argparse.Namespace) -> int:
         _print_summary(summary)
     if record is not None:
         (record / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    if summary["interrupted"]:
+        print("fracture-teleop demo: interrupted; every process stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 
@@ -243,7 +246,6 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
         except subprocess.TimeoutExpired:
             master.kill()
         children.stop()
-        children.check_alive()
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -251,7 +253,7 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
     m, s, p = children.output(master), children.output(slave), children.output(plant)
     from teleop.errors import UserError
 
-    if not m or not s:
+    if (not m or not s) and not interrupted:
         missing = "master" if not m else "slave"
         tail = (logs / f"{missing}.log").read_text(errors="replace").strip().splitlines()[-3:]
         raise UserError(f"the {missing} process gave no report: {' | '.join(tail) or 'no output'}")
@@ -263,8 +265,6 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
             _plot(record, summary)
         except Exception as exc:  # a plot is a convenience; the data is already saved
             summary["plot_error"] = f"{type(exc).__name__}: {exc}"
-    if interrupted:
-        raise KeyboardInterrupt
     return summary
 
 

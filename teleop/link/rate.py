@@ -1,9 +1,11 @@
 """Pacing a node's real-time loop (1 kHz) and measuring how well it keeps time.
 
-Sleeping to an absolute deadline, then spinning the last fraction of a
-millisecond, keeps the period p99 within a few tens of µs of nominal in
-CPython without burning a whole core (DEPENDENCY-NOTES: p99 1.029 ms at
-1 kHz with a 0.2 ms spin). A late tick is counted as an overrun and the
+Sleeping to an absolute deadline keeps the period p99 within about 0.06 ms
+of nominal at 1 kHz in CPython (DEPENDENCY-NOTES: p99 1.063 ms); spinning the
+last 0.2 ms before each deadline tightens that to about 0.03 ms but costs a
+fifth of a core per loop, which on a 2-core host running plant, slave and
+master starves the other loops. Nodes therefore sleep only (``spin_s=0``)
+unless asked to spin. A late tick is counted as an overrun and the
 schedule is re-based instead of bursting to catch up: a control loop must
 never run several periods back to back on stale inputs.
 """
@@ -50,7 +52,7 @@ class Ticker:
         self,
         period_s: float,
         *,
-        spin_s: float = 0.0002,
+        spin_s: float = 0.0,
         window: int = 10_000,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:

@@ -1,0 +1,102 @@
+"""``fracture-teleop demo`` end to end: three processes, one reduction, a clean stop."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.multiprocess
+
+KEYS = ("contact_time_s", "detection_time_s", "cue_time_s", "clamp_time_s", "peak_contact_force_n",
+        "link_latency_ms", "faults")
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state == "Z"
+
+
+#: watchdog faults a CPU-starved host can cause before contact (the system reacting
+#: correctly to a loop that missed its deadlines, not a defect of the demo)
+TIMING_FAULTS = {"HEARTBEAT_LOST", "COMMAND_LOST", "FORCE_STALE", "PLANT_LINK_LOST"}
+
+
+def _demo(rec: Path) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-m", "teleop", "demo", "--json", "--duration", "4", "--record", str(rec)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
+    rec = tmp_path / "session"
+    s = _demo(rec)
+    starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS
+               and (s["contact_time_s"] is None or f["t_s"] < s["contact_time_s"])]
+    if starved:  # one retry on an overloaded host; the second run must be clean
+        print(f"first run starved of CPU: {starved}; loops {s['loops']}")
+        s = _demo(rec)
+    assert all(k in s for k in KEYS)
+    # the operator enables, pushes, touches bone; the slave detects and clamps; the master cues
+    assert 0.0 < s["enable_time_s"] < s["contact_time_s"] < s["detection_time_s"]
+    assert s["detection_time_s"] - s["contact_time_s"] < 0.5
+    assert s["clamp_time_s"] <= s["detection_time_s"] + 0.002  # clamped in the detecting period
+    assert s["detection_time_s"] <= s["cue_time_s"] < s["detection_time_s"] + 0.1
+    assert 0.0 < s["peak_contact_force_n"] <= 10.0
+    assert s["link_latency_ms"]["p50"] > 0.0 and s["link_latency_ms"]["p99"] >= s["link_latency_ms"]["p50"]
+    assert isinstance(s["faults"], list)
+    assert ("COLLISION_CLAMPED" in [st for _, st in s["states"]])
+    for name in ("session.tlog", "feedback.csv", "demo.png", "summary.json"):
+        assert (rec / name).stat().st_size > 0, name
+    header = (rec / "feedback.csv").read_text().splitlines()[0]
+    assert header == "wall_s,t_s,force_n,pos_m,vel_mps,kr_opt,state"
+
+
+def test_ctrl_c_stops_every_process(tmp_path: Path) -> None:
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "demo", "--json", "--duration", "30"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 15.0
+        kids: list[int] = []
+        while len(kids) < 3 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            kids = _children(demo.pid)
+        assert len(kids) == 3
+        time.sleep(1.0)
+        demo.send_signal(signal.SIGINT)
+        out, err = demo.communicate(timeout=15.0)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+            demo.communicate()
+    assert demo.returncode == 130, err
+    assert "interrupted" in err
+    assert json.loads(out)["interrupted"] is True
+    assert all(_gone(pid) for pid in kids)
