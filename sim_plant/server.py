@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from plant.dialect import CONFIG_PERIOD_S, HEARTBEAT_PERIOD_S, RIG_SYSTEM_ID, STATUS_PERIOD_S, load
+from plant.dialect import CONFIG_PERIOD_S, HEARTBEAT_PERIOD_S, STATUS_PERIOD_S, load
 from plant.dialect.convert import (
     AxisConfig,
     ConversionError,
