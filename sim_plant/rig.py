@@ -216,12 +216,20 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     b_visc = ap.viscous_n_s_per_m
     timeout = ap.command_timeout_s
     kinematic = ap.kinematic
-    ks_list = spec.k_series
-    off_list = spec.e_offset
-    n_strips = spec.n
-    coef_full = [step_coefficients(ks, kk, eta, period) for ks, kk, eta in zip(spec.k_series, spec.k_kelvin, spec.eta)]
     h_sub = period / n_sub_contact
-    coef_sub = [step_coefficients(ks, kk, eta, h_sub) for ks, kk, eta in zip(spec.k_series, spec.k_kelvin, spec.eta)]
+    # Strips with the same time constants, rest length and state move alike: integrate each such
+    # group once (with the summed series stiffness). A specimen drawn by make_specimen scales a
+    # strip's springs and dashpot together, so all its strips form one group; exact either way.
+    s_all = list(state.strip_s)
+    groups: dict[tuple[float, float, float, float], list[int]] = {}
+    for i, (ks, kk, eta) in enumerate(zip(spec.k_series, spec.k_kelvin, spec.eta)):
+        groups.setdefault(((ks + kk) / eta, ks / eta, spec.e_offset[i], s_all[i]), []).append(i)
+    members = list(groups.values())
+    g_ks = [sum(spec.k_series[i] for i in m) for m in members]
+    g_off = [spec.e_offset[m[0]] for m in members]
+    g_full = [step_coefficients(spec.k_series[m[0]], spec.k_kelvin[m[0]], spec.eta[m[0]], period) for m in members]
+    g_sub = [step_coefficients(spec.k_series[m[0]], spec.k_kelvin[m[0]], spec.eta[m[0]], h_sub) for m in members]
+    n_groups = len(members)
     ke, kk_c, eta_c, xc = cp.k_elastic_n_per_m, cp.k_kelvin_n_per_m, cp.eta_n_s_per_m, cp.contact_pos_m
     cc_full = step_coefficients(ke, kk_c, eta_c, period)
     cc_sub = step_coefficients(ke, kk_c, eta_c, h_sub)
@@ -233,7 +241,7 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     # unpack the state into locals (the loop is the hot path)
     tick = state.tick
     x, v, acc = state.pos_m, state.vel_mps, state.accel_mps2
-    s_list = list(state.strip_s)
+    s_list = [s_all[m[0]] for m in members]
     d_c = state.contact_d
     f_t, f_c = state.tissue_force_n, state.contact_force_n
     t_contact = state.contact_time_s
@@ -261,6 +269,8 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     fe_limit = ap.following_error_limit_m
     f_lim = min(force_limit, ap.motor_force_limit_n)
     fault_enums: dict[int, DriveFault] = {}
+    acc_lim = ap.accel_limit_mps2
+    cruise_d = 0.0 if math.isinf(acc_lim) else (vel_limit + 0.5 * acc_lim * period) ** 2 / (2.0 * acc_lim)
     next_ts = k_sample / sensor_rate
     next_tr = k_report / state_rate
 
@@ -284,7 +294,11 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
                 if at_lim:
                     faults |= F_LIMIT
             else:
-                x_ref, v_ref = ax.position_profile_step(x_ref, v_ref, setpoint, vel_limit, ap, period)
+                d = setpoint - x_ref
+                if ((v_ref == vel_limit and d > 0.0) or (v_ref == -vel_limit and d < 0.0)) and abs(d) >= cruise_d:
+                    x_ref += v_ref * period  # cruising (what position_profile_step would do, faster)
+                else:
+                    x_ref, v_ref = ax.position_profile_step(x_ref, v_ref, setpoint, vel_limit, ap, period)
             if not kinematic and abs(x_ref - x_meas) > fe_limit:
                 faults |= F_FOLLOW
                 holding = True
@@ -302,7 +316,7 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
             near = near or (xc - x) < abs(x_ref - x) * 2.0 + 1e-9
         n_sub = n_sub_contact if near else 1
         h = h_sub if near else period
-        coefs = coef_sub if near else coef_full
+        coefs = g_sub if near else g_full
         cc = cc_sub if near else cc_full
         decay = decay_sub if near else decay_full
         x_start = x
@@ -329,18 +343,21 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
                 a1 = (v1 - v0) / h
             # tissue: exact for the ramp x0 -> x1
             ft_new = 0.0
-            for i in range(n_strips):
-                e0 = off_list[i] - x0
-                e1 = off_list[i] - x1
+            dx = x0 - x1  # = e1 − e0
+            for i in range(n_groups):
+                e0 = g_off[i] - x0
                 phi, c0, c1 = coefs[i]
-                si = phi * s_list[i] + c0 * e0 + c1 * (e1 - e0)
+                si = phi * s_list[i] + c0 * e0 + c1 * dx
                 s_list[i] = si
-                fi = ks_list[i] * (e1 - si)
+                fi = g_ks[i] * (e0 + dx - si)
                 if fi > 0.0:
                     ft_new += fi
             # contact: unilateral three-element chain, onset located in the sub-step
             p0 = x0 - xc
             p1 = x1 - xc
+            if d_c == 0.0 and p0 <= 0.0 and p1 <= 0.0:  # open and fully recovered: nothing to do
+                x, v, acc, f_t, f_c = x1, v1, a1, ft_new, 0.0
+                continue
             q0 = (p0 if p0 > 0.0 else 0.0) - d_c
             if q0 > 0.0 or (f_c > 0.0 and p1 > d_c):
                 phi, c0, c1 = cc
@@ -378,8 +395,6 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         f_sensor = f_t - f_c - m_payload * acc
         while next_ts <= t1 + _EPS_T:
             ts = next_ts
-            if ts > t1 + _EPS_T:
-                break
             if ts > t0 + _EPS_T or k_sample == 0:
                 w = (ts - t0) / period
                 if w > 1.0 - 1e-9:
@@ -414,14 +429,24 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
             out.append(pending.pop(0))
 
     new = replace(
-        state, tick=tick, pos_m=x, vel_mps=v, accel_mps2=acc, strip_s=tuple(s_list), contact_d=d_c,
+        state, tick=tick, pos_m=x, vel_mps=v, accel_mps2=acc, contact_d=d_c,
         tissue_force_n=f_t, contact_force_n=f_c, contact_time_s=t_contact, contact_onset_s=t_onset, mode=mode_enum, faults=DriveFault(faults),
         holding=holding, x_ref=x_ref, v_ref=v_ref, integ=integ, x_meas=x_meas, v_est=v_est, motor_force_n=f_m,
+        strip_s=tuple(s_list[gi] for gi in _group_index(members, spec.n)),
         sensor_drift_n=drift, next_sample=k_sample, sample_seq=seq, gap_pending=gap, pending=tuple(pending),
         next_state_report=k_report, t_s=tick * period,
     )
     out.sort(key=lambda item: item[0])
     return _deliver(new, t_end, [item[1] for item in out])
+
+
+def _group_index(members: list[list[int]], n: int) -> list[int]:
+    """For each strip, the index of its group."""
+    index = [0] * n
+    for g, m in enumerate(members):
+        for i in m:
+            index[i] = g
+    return index
 
 
 def rig_truth(state: RigState, params: RigParams) -> RigTruth:

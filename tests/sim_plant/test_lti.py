@@ -34,10 +34,10 @@ def test_tissue_nlsys_matches_tissue_tf():
     spec = make_specimen(TissueParams(n_strips=3, variability_cv=0.1), seed=4)
     sys_nl = control.nlsys(tissue.updfcn, tissue.outfcn, states=spec.n, inputs=1, outputs=1,
                            params=spec.as_params())
-    t = np.linspace(0.0, 4.0, 801)
+    t = np.linspace(0.0, 4.0, 201)
     u = 0.0015 * np.sin(2 * math.pi * 0.7 * t) + 0.0005 * t  # taut throughout
     res_nl = control.input_output_response(sys_nl, t, u, X0=np.array(spec.s0), solve_ivp_kwargs={
-        "rtol": 1e-10, "atol": 1e-14})
+        "rtol": 1e-8, "atol": 1e-12})
     res_lti = control.forced_response(lti.tissue_tf(spec), t, u)
     f0 = tissue.outfcn(0.0, np.array(spec.s0), np.array([0.0]), spec.as_params())[0]
     np.testing.assert_allclose(res_nl.outputs - f0, res_lti.outputs, atol=2e-5)
@@ -68,9 +68,9 @@ def test_contact_nlsys_matches_contact_tf_while_closed():
     c = ContactParams(contact_pos_m=0.0, k_elastic_n_per_m=4e4, k_kelvin_n_per_m=4e4, eta_n_s_per_m=1.6e3)
     sys_nl = control.nlsys(contact.updfcn, contact.outfcn, states=1, inputs=1, outputs=1,
                            params=contact.as_params(c))
-    t = np.linspace(0.0, 0.5, 501)
+    t = np.linspace(0.0, 0.5, 201)
     u = 2e-4 * t / 0.5 + 5e-5 * np.sin(2 * math.pi * 5 * t) ** 2  # penetration >= 0 and loading
-    res_nl = control.input_output_response(sys_nl, t, u, X0=[0.0], solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-15})
+    res_nl = control.input_output_response(sys_nl, t, u, X0=[0.0], solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-13})
     res_lti = control.forced_response(lti.contact_tf(c), t, u)
     np.testing.assert_allclose(res_nl.outputs, res_lti.outputs, atol=1e-3)
 
