@@ -1,0 +1,64 @@
+"""Bad payloads on every key are counted and dropped; the link keeps working."""
+
+from __future__ import annotations
+
+import time
+
+from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint, open_session
+from teleop.messages import SCHEMA_VERSION, Feedback, Heartbeat, SafetyState, encode
+from teleop.transport_options import TransportOptions
+
+
+def _until(cond, timeout_s: float = 3.0) -> bool:  # noqa: ANN001
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+def test_garbage_and_wrong_versions_are_counted_not_fatal() -> None:
+    ep, rig = free_tcp_endpoint(), "robust"
+    slave = SlaveLink(TransportOptions(rig_id=rig, listen=(ep,)), "s")
+    master = MasterLink(TransportOptions(rig_id=rig, connect=(ep,)), "m")
+    rogue = open_session(TransportOptions(rig_id=rig, connect=(ep,)))
+    try:
+        assert master.wait_for_slave(5.0)
+        master.claim()
+        old = bytearray(encode(Heartbeat(1.0, 1, "m")))
+        old[0] = SCHEMA_VERSION + 1
+        for key in ("command", "heartbeat/master", "feedback", "events", "status", "heartbeat/slave"):
+            for payload in (b"", b"\x01", b"\xff" * 40, bytes(old)):
+                rogue.put(f"fracture/{rig}/{key}", payload)
+        wrong_type = encode(Feedback(1.0, 1, 0.0, 0.0, 0.0, 0.0, SafetyState.HOLD))
+        rogue.put(f"fracture/{rig}/command", wrong_type)  # a valid message on the wrong key
+        assert _until(lambda: slave.stats()["command"].decode_errors == 5)
+        assert _until(lambda: master.stats()["feedback"].decode_errors == 4)
+        assert slave.stats()["heartbeat_master"].decode_errors == 4
+        assert _until(lambda: master.stats()["status"].decode_errors == 4)
+        # still working both ways
+        master.send_command(2.0, deadman=True)
+        slave.publish(Feedback(0.0, 0, 1.0, 0.0, 0.0, 0.0, SafetyState.FOLLOWING))
+        assert _until(lambda: slave.inputs().command is not None and master.latest_feedback() is not None)
+        assert slave.callback_errors == 0 and master.callback_errors == 0
+    finally:
+        rogue.close()
+        master.close()
+        slave.close()
+
+
+def test_a_garbage_claim_query_gets_an_error_reply() -> None:
+    ep, rig = free_tcp_endpoint(), "robust2"
+    slave = SlaveLink(TransportOptions(rig_id=rig, listen=(ep,)), "s")
+    rogue = open_session(TransportOptions(rig_id=rig, connect=(ep,)))
+    try:
+        time.sleep(0.2)
+        replies = list(rogue.get(f"fracture/{rig}/claim", payload=b"\x00garbage", timeout=3.0))
+        assert len(replies) == 1 and replies[0].ok is None
+        assert "bad claim request" in replies[0].err.payload.to_bytes().decode()
+        assert slave.holder == ""
+        assert slave.stats()["claim"].rejected == 1
+    finally:
+        rogue.close()
+        slave.close()
