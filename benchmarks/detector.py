@@ -16,6 +16,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -32,12 +33,21 @@ def _signal(n: int, rate_hz: float, seed: int = 1, t0: float = 0.0, f0: float = 
 
 
 def _best_of(repeats: int, fn) -> float:  # noqa: ANN001
+    """Best wall time of ``repeats`` runs (the CPU time of that run is in _LAST_CPU)."""
+    global _LAST_CPU
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - start)
+        wall = time.perf_counter() - start
+        if wall < best:
+            best, _LAST_CPU = wall, time.process_time() - cpu
     return best
+
+
+#: CPU seconds of the best run: on a shared machine wall time includes waiting
+#: for a core, CPU time does not, so both are printed
+_LAST_CPU = 0.0
 
 
 def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, float]:
@@ -52,6 +62,7 @@ def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, floa
             update(ti, fi)
 
     per_sample_stream = _best_of(3, stream) / n
+    cpu_stream = _LAST_CPU / n
 
     def refit() -> None:
         # what a naive detector does per sample: two fresh polyfits
@@ -63,14 +74,15 @@ def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, floa
             _ = k_anew / k_ba
 
     per_sample_polyfit = _best_of(3, refit) / n_polyfit
-    return per_sample_stream, per_sample_polyfit
+    cpu_polyfit = _LAST_CPU / n_polyfit
+    return per_sample_stream, per_sample_polyfit, cpu_stream, cpu_polyfit
 
 
-def bench_offline(a: int, b: int, n: int) -> float:
+def bench_offline(a: int, b: int, n: int) -> tuple[float, float]:
     t, f = _signal(n, 1000.0)
     slope_ratio_curves(t[:10000], f[:10000], a, b)  # warm up
     seconds = _best_of(3, lambda: slope_ratio_curves(t, f, a, b))
-    return n / seconds
+    return n / seconds, n / max(_LAST_CPU, 1e-9)
 
 
 def stability(a: int, b: int, hours: float) -> tuple[int, float, float, float]:
@@ -109,13 +121,16 @@ def main() -> None:
     n_offline = 2_000_000 if quick else 10_000_000
     hours = 0.05 if quick else args.hours
 
-    stream_s, polyfit_s = bench_streaming(args.a, args.b, n_stream, n_polyfit)
-    print(f"slope-ratio detector, a={args.a}, b={args.b}")
-    print(f"streaming update:        {stream_s * 1e6:8.2f} µs/sample  ({n_stream} samples, best of 3)")
-    print(f"polyfit refit per sample:{polyfit_s * 1e6:8.2f} µs/sample  ({n_polyfit} samples, best of 3)")
-    print(f"speed-up:                {polyfit_s / stream_s:8.1f} x  (target >= 20 x)")
-    rate = bench_offline(args.a, args.b, n_offline)
-    print(f"offline curves:          {rate / 1e6:8.2f} M samples/s  ({n_offline} samples, target >= 5 M/s)")
+    stream_s, polyfit_s, stream_cpu, polyfit_cpu = bench_streaming(args.a, args.b, n_stream, n_polyfit)
+    print(f"slope-ratio detector, a={args.a}, b={args.b}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(f"streaming update:         {stream_s * 1e6:8.2f} µs/sample wall, {stream_cpu * 1e6:.2f} CPU  ({n_stream} samples, best of 3)")
+    print(f"polyfit refit per sample: {polyfit_s * 1e6:8.2f} µs/sample wall, {polyfit_cpu * 1e6:.2f} CPU  ({n_polyfit} samples)")
+    print(f"speed-up:                 {polyfit_s / stream_s:8.1f} x wall, {polyfit_cpu / stream_cpu:.1f} x CPU  (target >= 20 x)")
+    rate, rate_cpu = bench_offline(args.a, args.b, n_offline)
+    print(
+        f"offline curves:           {rate / 1e6:8.2f} M samples/s wall, {rate_cpu / 1e6:.2f} per CPU-second"
+        f"  ({n_offline} samples, target >= 5 M/s)"
+    )
     n, seconds, err, err_fresh = stability(args.a, args.b, hours)
     print(
         f"stability: {n} samples ({hours:g} h at 1 kHz) from t = 1e9 s, 5 kN offset, streamed in {seconds:.1f} s: "

@@ -130,31 +130,18 @@ class SlopeRatioDetector:
 
     __slots__ = (
         "_params",
-        "_a",
-        "_b",
-        "_min_slope",
-        "_threshold",
-        "_optimized",
+        "_cfg",
         "_cap",
         "_t",
         "_f",
         "_buf",
-        "_inv_na",
-        "_inv_nb",
         "_count",
         "_t_last",
         "_t_ref",
         "_f_ref",
         "_since_rebase",
         "_blank_until",
-        "_a1",
-        "_a2",
-        "_af",
-        "_axy",
-        "_b1",
-        "_b2",
-        "_bf",
-        "_bxy",
+        "_sums",
     )
 
     def __init__(
@@ -167,15 +154,19 @@ class SlopeRatioDetector:
     ) -> None:
         params = SlopeRatioParams(a=a, b=b, min_slope_n_s=min_slope, threshold=threshold, optimized=optimized)
         self._params = params
-        self._a = params.a
-        self._b = params.b
-        self._min_slope = float(params.min_slope_n_s)
-        self._threshold = float(params.threshold)
-        self._optimized = bool(params.optimized)
         # samples i-a-b-1 … i: the oldest one is still needed to leave the older window
         self._cap = params.a + params.b + 2
-        self._inv_na = 1.0 / (params.a + 1)
-        self._inv_nb = 1.0 / (params.b + 1)
+        # one tuple, unpacked once per sample: cheaper than eight attribute reads
+        self._cfg = (
+            params.a,
+            params.b,
+            self._cap,
+            1.0 / (params.a + 1),
+            1.0 / (params.b + 1),
+            params.min_slope_n_s,
+            params.threshold,
+            params.optimized,
+        )
         self.reset()
 
     @classmethod
@@ -213,8 +204,8 @@ class SlopeRatioDetector:
         self._f_ref = 0.0
         self._since_rebase = cap  # rebase on the first sample
         self._blank_until = 0
-        self._a1 = self._a2 = self._af = self._axy = 0.0
-        self._b1 = self._b2 = self._bf = self._bxy = 0.0
+        #: Σx, Σx², Σy, Σxy of the newest window, then of the older window
+        self._sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def update(self, t_s: float, force_n: float) -> SlopeRatioResult:
         """Add one sample and return the detector's output for it.
@@ -240,18 +231,18 @@ class SlopeRatioDetector:
             raise InvalidSampleError(
                 f"sample at t = {t!r} s is not after the previous sample at {self._t_last!r} s"
             )
+        a, b, cap, inv_na, inv_nb, min_slope, threshold, optimized = self._cfg
         i = self._count
-        a = self._a
-        cap = self._cap
         slot = i % cap
         self._t[slot] = t
         self._f[slot] = f
         self._t_last = t
         self._count = i + 1
         if self._since_rebase >= cap:
-            self._rebase(i)
+            a1, a2, af, axy, b1, b2, bf, bxy = self._rebase(i)
         else:
             self._since_rebase += 1
+            a1, a2, af, axy, b1, b2, bf, bxy = self._sums
             x = t - self._t_ref
             y = f - self._f_ref
             xx = x * x
@@ -260,43 +251,41 @@ class SlopeRatioDetector:
             buf[slot] = (x, y, xx, xy)
             if i > a:
                 ox, oy, oxx, oxy = buf[(i - a - 1) % cap]
-                self._a1 += x - ox
-                self._a2 += xx - oxx
-                self._af += y - oy
-                self._axy += xy - oxy
+                a1 += x - ox
+                a2 += xx - oxx
+                af += y - oy
+                axy += xy - oxy
             else:
-                self._a1 += x
-                self._a2 += xx
-                self._af += y
-                self._axy += xy
+                a1 += x
+                a2 += xx
+                af += y
+                axy += xy
             if i >= a:
                 nx, ny, nxx, nxy = buf[(i - a) % cap]
-                if i > a + self._b:
-                    ox, oy, oxx, oxy = buf[(i - a - self._b - 1) % cap]
-                    self._b1 += nx - ox
-                    self._b2 += nxx - oxx
-                    self._bf += ny - oy
-                    self._bxy += nxy - oxy
+                if i > a + b:
+                    ox, oy, oxx, oxy = buf[(i - a - b - 1) % cap]
+                    b1 += nx - ox
+                    b2 += nxx - oxx
+                    bf += ny - oy
+                    bxy += nxy - oxy
                 else:
-                    self._b1 += nx
-                    self._b2 += nxx
-                    self._bf += ny
-                    self._bxy += nxy
+                    b1 += nx
+                    b2 += nxx
+                    bf += ny
+                    bxy += nxy
+            self._sums = (a1, a2, af, axy, b1, b2, bf, bxy)
 
         if i < a:
             return _result(t, _NAN, _NAN, _NAN, 0.0, False, False, False, i)
         # Eq. 8 from the centred sums (inlined: this is the hot path)
-        s1 = self._a1
-        mean_x = s1 * self._inv_na
-        sxx = self._a2 - s1 * mean_x
-        k_anew = (self._axy - self._af * mean_x) / sxx if sxx > 0.0 else _NAN
-        b = self._b
+        mean_x = a1 * inv_na
+        sxx = a2 - a1 * mean_x
+        k_anew = (axy - af * mean_x) / sxx if sxx > 0.0 else _NAN
         if i < a + b:
             return _result(t, k_anew, _NAN, _NAN, 0.0, False, False, False, i)
-        s1 = self._b1
-        mean_x = s1 * self._inv_nb
-        sxx = self._b2 - s1 * mean_x
-        k_ba = (self._bxy - self._bf * mean_x) / sxx if sxx > 0.0 else _NAN
+        mean_x = b1 * inv_nb
+        sxx = b2 - b1 * mean_x
+        k_ba = (bxy - bf * mean_x) / sxx if sxx > 0.0 else _NAN
         if k_ba != 0.0:
             kr = k_anew / k_ba
         elif k_anew == 0.0 or k_anew != k_anew:
@@ -309,7 +298,7 @@ class SlopeRatioDetector:
             blanked = True
         elif k_ba != k_ba:  # degenerate window (cannot happen with increasing time)
             kr_opt = 0.0
-        elif abs(k_ba) < self._min_slope or k_ba == 0.0:
+        elif abs(k_ba) < min_slope or k_ba == 0.0:
             kr_opt = 0.0
             blanked = True
             self._blank_until = i + b
@@ -317,14 +306,12 @@ class SlopeRatioDetector:
             kr_opt = 0.0
         else:
             kr_opt = kr
-        level = kr_opt if self._optimized else kr
-        return _result(t, k_anew, k_ba, kr, kr_opt, level >= self._threshold, True, blanked, i)
+        level = kr_opt if optimized else kr
+        return _result(t, k_anew, k_ba, kr, kr_opt, level >= threshold, True, blanked, i)
 
-    def _rebase(self, i: int) -> None:
-        """Make sample ``i`` the reference and recompute both windows' sums exactly."""
-        a = self._a
-        b = self._b
-        cap = self._cap
+    def _rebase(self, i: int) -> tuple[float, float, float, float, float, float, float, float]:
+        """Make sample ``i`` the reference, recompute both windows' sums exactly, return them."""
+        a, b, cap = self._cfg[:3]
         slot = i % cap
         t_ref = self._t_ref = self._t[slot]
         f_ref = self._f_ref = self._f[slot]
@@ -335,11 +322,10 @@ class SlopeRatioDetector:
             x = self._t[s] - t_ref
             y = self._f[s] - f_ref
             buf[s] = (x, y, x * x, x * y)
-        self._a1, self._a2, self._af, self._axy = self._window_sums(max(0, i - a), i)
-        if i >= a:
-            self._b1, self._b2, self._bf, self._bxy = self._window_sums(max(0, i - a - b), i - a)
-        else:
-            self._b1 = self._b2 = self._bf = self._bxy = 0.0
+        newest = self._window_sums(max(0, i - a), i)
+        older = self._window_sums(max(0, i - a - b), i - a) if i >= a else (0.0, 0.0, 0.0, 0.0)
+        self._sums = newest + older
+        return self._sums
 
     def _window_sums(self, first: int, last: int) -> tuple[float, float, float, float]:
         cap = self._cap
