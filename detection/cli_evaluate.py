@@ -68,6 +68,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="crossings within this time after an alarm are the same alarm, s (default 1)",
     )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="processes simulating the suite in parallel (default 1; results do not depend on it)",
+    )
     parser.add_argument("--no-hindsight", action="store_true", help="skip the offline hindsight bound (ruptures)")
     parser.add_argument("--no-plots", action="store_true", help="write the report without figures")
 
@@ -93,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
     fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
     max_delay = _positive(args.max_delay_s, "--max-delay-s", "s")
     refractory = _positive(args.refractory_s, "--refractory-s", "s", allow_zero=True)
+    if args.jobs < 1:
+        raise UserError(f"--jobs {args.jobs}: must be >= 1 (processes)")
 
     from pathlib import Path
 
@@ -112,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     spec = suite(args.suite)
-    cases = generate_suite(spec, progress)
+    cases = generate_suite(spec, progress, jobs=args.jobs)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
     closed = closed_loop_results(args.suite, progress)
     result = evaluate(

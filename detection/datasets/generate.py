@@ -152,15 +152,49 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     )
 
 
-def generate_suite(spec: SuiteSpec, progress: Progress | None = None) -> list[Case]:
-    """Every case of a suite, in a stable order."""
+def _generate_item(suite_name: str, index: int) -> Case:
+    """Worker entry point: scenarios hold closures, so workers rebuild the suite by name."""
+    from detection.datasets.scenarios import suite
+
+    sc, split, seed = suite(suite_name).items()[index]
+    return generate(sc, split, seed)
+
+
+def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int = 1) -> list[Case]:
+    """Every case of a suite, in a stable order (independent of ``jobs``).
+
+    Parameters
+    ----------
+    spec : SuiteSpec
+        A suite from :func:`detection.datasets.scenarios.suite`.
+    progress : callable, optional
+        Receives one line per case.
+    jobs : int
+        Worker processes; each case is simulated from its own seed, so the
+        result does not depend on how many run at once.
+    """
     items = spec.items()
-    cases = []
-    for n, (sc, split, seed) in enumerate(items, 1):
-        if progress:
-            progress(f"[{n}/{len(items)}] simulating {sc.name} ({split}, seed {seed})")
-        cases.append(generate(sc, split, seed))
-    return cases
+    if jobs <= 1:
+        cases = []
+        for n, (sc, split, seed) in enumerate(items, 1):
+            if progress:
+                progress(f"[{n}/{len(items)}] simulating {sc.name} ({split}, seed {seed})")
+            cases.append(generate(sc, split, seed))
+        return cases
+    from concurrent.futures import ProcessPoolExecutor
+
+    out: list[Case | None] = [None] * len(items)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_generate_item, spec.name, i): i for i in range(len(items))}
+        from concurrent.futures import as_completed
+
+        for n, fut in enumerate(as_completed(futures), 1):
+            i = futures[fut]
+            out[i] = fut.result()
+            if progress:
+                sc, split, seed = items[i]
+                progress(f"[{n}/{len(items)}] simulated {sc.name} ({split}, seed {seed})")
+    return [c for c in out if c is not None]
 
 
 def generate_many(items: Sequence[tuple[Scenario, str, int]]) -> list[Case]:

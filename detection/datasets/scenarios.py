@@ -74,7 +74,7 @@ def _irregular(v: float, rng: np.random.Generator) -> MotionProfile:
     pairs: list[tuple[float, float]] = _pull(v)
     left = GAP_M
     while left > 0.6 * MM:
-        step = float(rng.uniform(0.3, 0.9)) * MM
+        step = min(float(rng.uniform(0.3, 0.9)) * MM, left - 0.3 * MM)
         speed = v * float(rng.uniform(0.4, 1.6))
         pairs.append((step / speed, speed))
         pairs.append((float(rng.uniform(0.2, 1.5)), 0.0))

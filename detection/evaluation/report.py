@@ -362,6 +362,18 @@ def _md_table(result: EvaluationResult, published: bool = False) -> list[str]:
     return out
 
 
+def _md_thresholds(result: EvaluationResult) -> list[str]:
+    sensors = list(dict.fromkeys(s for d in result.detectors for s in d.choices))
+    out = ["| detector | " + " | ".join(sensors) + " |", "|---|" + "---:|" * len(sensors)]
+    for d in result.detectors:
+        cells = []
+        for s in sensors:
+            ch = d.choices.get(s)
+            cells.append("-" if ch is None else _thr(ch.threshold) + ("" if ch.met_target else " (target missed)"))
+        out.append(f"| {d.label} | " + " | ".join(cells) + " |")
+    return out
+
+
 def write_markdown(result: EvaluationResult, out_dir: Path, plots: bool = True) -> Path:
     """Write ``report.md`` (and its figures, and ``results.json``) into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -384,6 +396,10 @@ def write_markdown(result: EvaluationResult, out_dir: Path, plots: bool = True) 
         "## Comparison at the calibrated thresholds",
         "",
         *_md_table(result),
+        "",
+        "## Calibrated thresholds (per sensor configuration)",
+        "",
+        *_md_thresholds(result),
         "",
     ]
     if any(d.published_test is not None for d in result.detectors):

@@ -80,3 +80,23 @@ def test_hindsight_locates_the_kink_within_a_few_samples():
     i = HindsightBound().locate(t, f, contact_time_s=3.0)
     i_true = int(np.searchsorted(t, 3.0))
     assert abs(i - i_true) <= 2
+
+
+def test_glr_equals_brute_force_constrained_fit():
+    from detection.baselines.glr import _glr
+
+    rng = np.random.default_rng(5)
+    n, sigma = 30, 0.01
+    t = np.sort(rng.uniform(0, 0.3, n))
+    f = 2 - 3 * t + rng.normal(0, sigma, n)
+    f[20:] -= 40 * (t[20:] - t[19])
+    x0 = np.c_[np.ones(n), t - t.mean()]
+    r0 = f - x0 @ np.linalg.lstsq(x0, f, rcond=None)[0]
+    best = -np.inf
+    for k in range(2, n - 3):
+        x = np.c_[x0, np.maximum(t - t[k], 0)]
+        c = np.linalg.lstsq(x, f, rcond=None)[0]
+        r = f - x @ c
+        if c[2] <= -3.0 and c[1] + c[2] <= -5.0:  # steeper by >= 3 N/s, then falling >= 5 N/s
+            best = max(best, (r0 @ r0 - r @ r) / (2 * sigma**2))
+    assert _glr(t[None], f[None], sigma, 3.0, 3, 5.0)[0] == pytest.approx(best, rel=1e-9)
