@@ -25,6 +25,11 @@ import time
 
 import numpy as np
 
+# `python benchmarks/link.py` puts benchmarks/ first on sys.path, where other
+# benchmark scripts (haptics.py, ...) would shadow the packages of the same name.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
+
 
 def _slave(endpoint: str, rig: str, n: int, rate_hz: float, start: mp.Event) -> None:
     from teleop.link import SlaveLink
