@@ -58,7 +58,7 @@ def main() -> None:
         t[0] = i * 1e-3
         op.read()
 
-    measure("virtual operator read (2 RK4 substeps)", op_step, steps)
+    measure("virtual operator read (1 ms RK4 step)", op_step, steps)
 
     t2 = [0.0]
     master = MasterHaptics(VirtualOperatorDevice(VirtualOperatorConfig(), clock=lambda: t2[0]))

@@ -126,6 +126,7 @@ class RenderOutput:
 @dataclass(frozen=True, slots=True)
 class RendererState:
     seq: int = 0
+    first_t_s: float = math.nan
     last_t_s: float = math.nan
     enable_gain: float = 0.0
     link_gain: float = 0.0
@@ -213,7 +214,10 @@ def step(
     collision_active = not math.isnan(since)
 
     # -- cue selection (highest priority wins) --------------------------------
-    if not link_ok and (ever or deadman):
+    first_t = t_s if math.isnan(state.first_t_s) else state.first_t_s
+    # Before the first feedback could have arrived there is no link to have lost.
+    expecting = ever or (deadman and t_s - first_t >= config.feedback_timeout_s)
+    if not link_ok and expecting:
         cue = CueKind.LINK_LOST
     elif link_ok and slave_state == SafetyState.FAULT:
         cue = CueKind.FAULT
@@ -250,6 +254,7 @@ def step(
     command = OperatorCommand(t_s=t_s, seq=state.seq, force_cmd_n=force_cmd_n, deadman=deadman, acknowledge=ack)
     new_state = RendererState(
         seq=state.seq + 1,
+        first_t_s=first_t,
         last_t_s=t_s,
         enable_gain=enable_gain,
         link_gain=link_gain,

@@ -119,6 +119,13 @@ def test_no_link_cue_before_first_feedback_unless_enabled() -> None:
     assert run(r, 0.3, 0.31, force_n=None, deadman=True)[-1].cue == CueKind.LINK_LOST
 
 
+def test_no_link_cue_while_the_first_feedback_may_still_be_on_its_way() -> None:
+    r = Renderer(CFG)
+    early = run(r, 0.0, 0.099, force_n=None, deadman=True)
+    assert {o.cue for o in early} == {CueKind.NONE}
+    assert run(r, 0.099, 0.101, force_n=None, deadman=True)[-1].cue == CueKind.LINK_LOST
+
+
 def test_collision_event_starts_cue_in_the_same_step() -> None:
     r = Renderer(CFG)
     run(r, 0.0, 1.0, force_n=-5.0, push=0.5)
