@@ -201,42 +201,92 @@ def _deliver(state: RigState, t_s: float, out: list) -> tuple[RigState, list]:
     return state, out
 
 
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """Per-(params, specimen) constants of the inner loop, computed once."""
+
+    period: float
+    h_sub: float
+    gains: tuple[float, float, float]
+    alpha: float
+    members: tuple[tuple[int, ...], ...]
+    group_index: tuple[int, ...]
+    g_ks: tuple[float, ...]
+    g_off: tuple[float, ...]
+    g_full: tuple[tuple[float, float, float], ...]
+    g_sub: tuple[tuple[float, float, float], ...]
+    cc_full: tuple[float, float, float]
+    cc_sub: tuple[float, float, float]
+    decay_full: float
+    decay_sub: float
+
+
+#: identity-keyed memo of plans (params and specimens are immutable)
+_PLANS: dict[tuple[int, int], tuple[RigParams, TissueSpecimen, _Plan]] = {}
+
+
+def _plan(params: RigParams, spec: TissueSpecimen) -> _Plan:
+    key = (id(params), id(spec))
+    hit = _PLANS.get(key)
+    if hit is not None and hit[0] is params and hit[1] is spec:
+        return hit[2]
+    ap, cp = params.axis, params.contact
+    period = 1.0 / ap.servo_rate_hz
+    h_sub = period / ap.contact_substeps
+    # Strips with the same time constants, rest length and initial state move alike: integrate
+    # each such group once with the summed series stiffness. make_specimen scales a strip's
+    # springs and dashpot together, so all strips of a drawn specimen form one group (exact).
+    groups: dict[tuple[float, float, float, float], list[int]] = {}
+    for i, (ks, kk, eta) in enumerate(zip(spec.k_series, spec.k_kelvin, spec.eta)):
+        groups.setdefault(((ks + kk) / eta, ks / eta, spec.e_offset[i], spec.s0[i]), []).append(i)
+    members = tuple(tuple(m) for m in groups.values())
+    index = [0] * spec.n
+    for g, m in enumerate(members):
+        for i in m:
+            index[i] = g
+
+    def coef(h: float) -> tuple[tuple[float, float, float], ...]:
+        return tuple(step_coefficients(spec.k_series[m[0]], spec.k_kelvin[m[0]], spec.eta[m[0]], h) for m in members)
+
+    ke, kk_c, eta_c = cp.k_elastic_n_per_m, cp.k_kelvin_n_per_m, cp.eta_n_s_per_m
+    plan = _Plan(
+        period=period, h_sub=h_sub, gains=ap.gains(), alpha=math.exp(-2.0 * math.pi * ap.vel_filter_hz * period),
+        members=members, group_index=tuple(index), g_ks=tuple(sum(spec.k_series[i] for i in m) for m in members),
+        g_off=tuple(spec.e_offset[m[0]] for m in members), g_full=coef(period), g_sub=coef(h_sub),
+        cc_full=step_coefficients(ke, kk_c, eta_c, period), cc_sub=step_coefficients(ke, kk_c, eta_c, h_sub),
+        decay_full=math.exp(-kk_c / eta_c * period), decay_sub=math.exp(-kk_c / eta_c * h_sub))
+    if len(_PLANS) > 256:
+        _PLANS.clear()
+    _PLANS[key] = (params, spec, plan)
+    return plan
+
+
 def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: list
          ) -> tuple[RigState, list]:
-    ap, sp, cp, tp = params.axis, params.sensor, params.contact, params.tissue
-    period = 1.0 / ap.servo_rate_hz
+    ap, sp, cp = params.axis, params.sensor, params.contact
     spec = state.specimen
+    plan = _plan(params, spec)
+    period = plan.period
     seed = state.seed
     n_sub_contact = ap.contact_substeps
     mass = ap.mass_kg
     m_payload = ap.payload_mass_kg
-    gains = ap.gains()
+    gains = plan.gains
     res = ap.encoder_resolution_m
-    alpha = math.exp(-2.0 * math.pi * ap.vel_filter_hz * period)
+    alpha = plan.alpha
     b_visc = ap.viscous_n_s_per_m
     timeout = ap.command_timeout_s
     kinematic = ap.kinematic
-    h_sub = period / n_sub_contact
-    # Strips with the same time constants, rest length and state move alike: integrate each such
-    # group once (with the summed series stiffness). A specimen drawn by make_specimen scales a
-    # strip's springs and dashpot together, so all its strips form one group; exact either way.
-    s_all = list(state.strip_s)
-    groups: dict[tuple[float, float, float, float], list[int]] = {}
-    for i, (ks, kk, eta) in enumerate(zip(spec.k_series, spec.k_kelvin, spec.eta)):
-        groups.setdefault(((ks + kk) / eta, ks / eta, spec.e_offset[i], s_all[i]), []).append(i)
-    members = list(groups.values())
-    g_ks = [sum(spec.k_series[i] for i in m) for m in members]
-    g_off = [spec.e_offset[m[0]] for m in members]
-    g_full = [step_coefficients(spec.k_series[m[0]], spec.k_kelvin[m[0]], spec.eta[m[0]], period) for m in members]
-    g_sub = [step_coefficients(spec.k_series[m[0]], spec.k_kelvin[m[0]], spec.eta[m[0]], h_sub) for m in members]
+    h_sub = plan.h_sub
+    members = plan.members
+    g_ks, g_off, g_full, g_sub = plan.g_ks, plan.g_off, plan.g_full, plan.g_sub
     n_groups = len(members)
     ke, kk_c, eta_c, xc = cp.k_elastic_n_per_m, cp.k_kelvin_n_per_m, cp.eta_n_s_per_m, cp.contact_pos_m
-    cc_full = step_coefficients(ke, kk_c, eta_c, period)
-    cc_sub = step_coefficients(ke, kk_c, eta_c, h_sub)
-    decay_full = math.exp(-kk_c / eta_c * period)
-    decay_sub = math.exp(-kk_c / eta_c * h_sub)
+    cc_full, cc_sub = plan.cc_full, plan.cc_sub
+    decay_full, decay_sub = plan.decay_full, plan.decay_sub
     sensor_rate = sp.rate_hz
     state_rate = ap.state_rate_hz
+    s_all = state.strip_s
 
     # unpack the state into locals (the loop is the hot path)
     tick = state.tick
@@ -428,25 +478,15 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         while pending and pending[0][0] <= t1 + _EPS_T:
             out.append(pending.pop(0))
 
-    new = replace(
-        state, tick=tick, pos_m=x, vel_mps=v, accel_mps2=acc, contact_d=d_c,
-        tissue_force_n=f_t, contact_force_n=f_c, contact_time_s=t_contact, contact_onset_s=t_onset, mode=mode_enum, faults=DriveFault(faults),
-        holding=holding, x_ref=x_ref, v_ref=v_ref, integ=integ, x_meas=x_meas, v_est=v_est, motor_force_n=f_m,
-        strip_s=tuple(s_list[gi] for gi in _group_index(members, spec.n)),
-        sensor_drift_n=drift, next_sample=k_sample, sample_seq=seq, gap_pending=gap, pending=tuple(pending),
-        next_state_report=k_report, t_s=tick * period,
+    fe = fault_enums.get(faults)
+    new = RigState(
+        tick, seed, spec, x, v, acc, tuple(s_list[gi] for gi in plan.group_index), d_c, f_t, f_c, t_contact, t_onset,
+        mode_enum, setpoint, vel_limit, force_limit, last_cmd, state.last_command_seq,
+        fe if fe is not None else DriveFault(faults), holding, x_ref, v_ref, integ, x_meas, v_est, f_m,
+        bias, drift, k_sample, seq, gap, tuple(pending), k_report, tick * period,
     )
     out.sort(key=lambda item: item[0])
     return _deliver(new, t_end, [item[1] for item in out])
-
-
-def _group_index(members: list[list[int]], n: int) -> list[int]:
-    """For each strip, the index of its group."""
-    index = [0] * n
-    for g, m in enumerate(members):
-        for i in m:
-            index[i] = g
-    return index
 
 
 def rig_truth(state: RigState, params: RigParams) -> RigTruth:

@@ -1,0 +1,58 @@
+"""Speed of the simulated rig: the 19-experiment protocol and real-time factors.
+
+Run: ``python benchmarks/sim.py``. Prints wall and CPU time (CPU time is the
+number to trust on a shared machine), the simulated time and the real-time
+factor (simulated seconds per wall second).
+"""
+
+from __future__ import annotations
+
+import time
+
+from plant.interface import AxisCommand, AxisMode
+from sim_plant.experiments import PAPER_EXPERIMENTS, run_protocol
+from sim_plant.params import RigParams
+from sim_plant.rig import SimRig
+
+
+def _clock() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def protocol() -> None:
+    wall0, cpu0 = _clock()
+    sim_s = 0.0
+    for pid in PAPER_EXPERIMENTS:
+        rec = run_protocol(pid, include_pull=True)
+        sim_s += rec.t_s[-1]
+    wall1, cpu1 = _clock()
+    wall, cpu = wall1 - wall0, cpu1 - cpu0
+    print(f"19-experiment protocol (Tables 1-4, 100 Hz sensor): wall {wall:.2f} s, CPU {cpu:.2f} s, "
+          f"simulated {sim_s:.1f} s -> real-time factor {sim_s / wall:.1f}x (wall), {sim_s / cpu:.1f}x (CPU); "
+          f"budget 10 s: {'OK' if wall < 10.0 else 'EXCEEDED'}")
+
+
+def stepping(call_period_s: float, sensor_rate_hz: float, duration_s: float = 5.0) -> None:
+    params = RigParams.from_experiment("4.5")
+    if sensor_rate_hz != params.sensor.rate_hz:
+        from dataclasses import replace
+
+        params = replace(params, sensor=replace(params.sensor, rate_hz=sensor_rate_hz))
+    rig = SimRig(params, seed=0)
+    n = int(round(duration_s / call_period_s))
+    wall0, cpu0 = _clock()
+    for k in range(1, n + 1):
+        t = k * call_period_s
+        v = -0.002 if t < duration_s / 2 else 0.002
+        rig.advance(t, AxisCommand(t, AxisMode.VELOCITY, v, 0.01, 100.0, k))
+    wall1, cpu1 = _clock()
+    wall, cpu = wall1 - wall0, cpu1 - cpu0
+    print(f"SimRig.advance every {call_period_s * 1e3:g} ms, sensor {sensor_rate_hz:g} Hz: "
+          f"{wall / n * 1e6:.0f} µs per call (CPU {cpu / n * 1e6:.0f} µs), real-time factor {duration_s / wall:.1f}x")
+
+
+if __name__ == "__main__":
+    protocol()
+    stepping(0.001, 100.0)
+    stepping(0.001, 1000.0)
+    stepping(0.01, 100.0)
