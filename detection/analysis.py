@@ -110,6 +110,15 @@ class CurveAnalysis:
             "first_detection": self.first_detection.to_json_dict() if self.first_detection else None,
             "collision_time": json_float(self.collision_time_s),
             "collision_time_source": self.collision_time_source,
+            "collision_fit": (
+                {
+                    "slope_before_n_s": json_float(self.collision_fit.slope_before_n_s),
+                    "slope_after_n_s": json_float(self.collision_fit.slope_after_n_s),
+                    "rms_residual_n": json_float(self.collision_fit.rms_residual_n),
+                }
+                if self.collision_fit is not None
+                else None
+            ),
             "peaks": {
                 "optimized": self._peaks_json(self.peaks_optimized),
                 "unoptimized": self._peaks_json(self.peaks_unoptimized),

@@ -7,6 +7,7 @@ one-line message naming the file and, for CSV, the line and column.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from pathlib import Path
@@ -46,7 +47,9 @@ def load_force_curve(
         A CSV file with a header row (comma-separated; time column ``t``,
         ``time``, ``time_s`` or ``t_s`` in seconds, force column ``force``,
         ``force_n`` or ``fz`` in newtons, unless named explicitly), or a
-        ``.tlog`` recorded from the rig (read by :mod:`plant.tlog`).
+        ``.tlog`` recorded from the rig (read by :mod:`plant.tlog`). CSV
+        cells may also be separated by ``;`` or tabs (taken from the header
+        line); blank lines and lines starting with ``#`` are skipped.
     time_col, force_col : str, optional
         Column names to use instead of the defaults (CSV only).
     min_samples : int
@@ -155,42 +158,41 @@ def _read_csv(
     p: Path, name: str, time_col: str | None, force_col: str | None
 ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, str, str, int, int]]:
     try:
-        handle = p.open(newline="", encoding="utf-8-sig")
+        text = p.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{name}: not a UTF-8 text file ({exc.reason})") from None
     except OSError as exc:
         raise UserError(f"{name}: cannot open: {exc.strerror or exc}") from None
-    with handle:
-        reader = csv.reader(handle)
-        try:
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=_delimiter(text))
+    try:
+        header = next(reader, None)
+        while header is not None and _skip(header):
             header = next(reader, None)
-            while header is not None and not any(cell.strip() for cell in header):
-                header = next(reader, None)
-            if header is None:
-                raise UserError(f"{name}: empty file (expected a header row, e.g. 't,force')")
-            header_line = reader.line_num
-            ti = _pick(header, time_col, TIME_COLUMNS, "time", name)
-            fi = _pick(header, force_col, FORCE_COLUMNS, "force", name)
-            t_name, f_name = header[ti].strip(), header[fi].strip()
-            need = max(ti, fi) + 1
-            times: list[float] = []
-            forces: list[float] = []
-            lines: list[int] = []
-            for row in reader:
-                if not row or not any(cell.strip() for cell in row):
-                    continue  # blank line
-                line = reader.line_num
-                if len(row) < need:
-                    missing = t_name if len(row) <= ti else f_name
-                    raise UserError(
-                        f"{name} line {line}: {len(row)} cell(s), no value for column '{missing}' "
-                        f"({(ti if missing == t_name else fi) + 1})"
-                    )
-                times.append(_number(row[ti], name, line, t_name, ti))
-                forces.append(_number(row[fi], name, line, f_name, fi))
-                lines.append(line)
-        except csv.Error as exc:
-            raise UserError(f"{name} line {reader.line_num}: malformed CSV: {exc}") from None
-        except UnicodeDecodeError as exc:
-            raise UserError(f"{name}: not a UTF-8 text file ({exc.reason})") from None
+        if header is None:
+            raise UserError(f"{name}: empty file (expected a header row, e.g. 't,force')")
+        header_line = reader.line_num
+        ti = _pick(header, time_col, TIME_COLUMNS, "time", name)
+        fi = _pick(header, force_col, FORCE_COLUMNS, "force", name)
+        t_name, f_name = header[ti].strip(), header[fi].strip()
+        need = max(ti, fi) + 1
+        times: list[float] = []
+        forces: list[float] = []
+        lines: list[int] = []
+        for row in reader:
+            if _skip(row):
+                continue
+            line = reader.line_num
+            if len(row) < need:
+                missing = t_name if len(row) <= ti else f_name
+                raise UserError(
+                    f"{name} line {line}: {len(row)} cell(s), no value for column '{missing}' "
+                    f"({(ti if missing == t_name else fi) + 1})"
+                )
+            times.append(_number(row[ti], name, line, t_name, ti))
+            forces.append(_number(row[fi], name, line, f_name, fi))
+            lines.append(line)
+    except csv.Error as exc:
+        raise UserError(f"{name} line {reader.line_num}: malformed CSV: {exc}") from None
     if not times:
         raise UserError(f"{name}: header only, no data rows after line {header_line}")
     return (
@@ -198,6 +200,22 @@ def _read_csv(
         np.asarray(forces, dtype=np.float64),
         (np.asarray(lines), t_name, f_name, ti + 1, fi + 1),
     )
+
+
+def _skip(row: list[str]) -> bool:
+    """Blank lines and ``#`` comment lines carry no data."""
+    return not row or not any(cell.strip() for cell in row) or row[0].lstrip().startswith("#")
+
+
+def _delimiter(text: str) -> str:
+    """Comma, or ``;`` / tab when the header uses that instead (spreadsheet exports)."""
+    for line in text.splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            for candidate in (",", ";", "\t"):
+                if candidate in line:
+                    return candidate
+            break
+    return ","
 
 
 def _number(cell: str, name: str, line: int, column: str, index: int) -> float:

@@ -140,6 +140,7 @@ def test_detect_json_schema(tmp_path, capsys):
     assert doc["n_samples"] == 100 and doc["sample_rate_hz"] == pytest.approx(100.0)
     assert doc["params"] == {"a": 5, "b": 40, "min_slope_n_s": 0.1, "threshold": 10.0, "optimized": True}
     assert doc["collision_time"] == 0.6 and doc["collision_time_source"] == "given"
+    assert doc["collision_fit"] is None
     assert set(doc["peaks"]) == {"optimized", "unoptimized"}
     for peaks in doc["peaks"].values():
         assert {"nip", "mip", "vtp"} <= set(peaks)
@@ -158,6 +159,9 @@ def test_detect_estimates_the_collision_time_and_says_so(tmp_path, capsys):
     doc = json.loads(out)
     assert doc["collision_time_source"] == "estimated"
     assert doc["collision_time"] == pytest.approx(0.6, abs=1e-3)
+    fit = doc["collision_fit"]
+    assert fit["slope_before_n_s"] == pytest.approx(-0.2, abs=1e-3)
+    assert fit["slope_after_n_s"] == pytest.approx(-8.2, abs=1e-3)
     status, out, _ = _run(capsys, ["detect", good])
     assert status == 0 and "ESTIMATED" in out
 

@@ -42,6 +42,20 @@ def test_explicit_columns_bom_blank_lines_and_spaces(tmp_path):
     np.testing.assert_allclose(curve.force_n, [1.5, 1.25, 1.0])
 
 
+@pytest.mark.parametrize("sep", [";", "\t"])
+def test_other_separators_and_comment_lines(tmp_path, sep):
+    text = "# recorded 2024-02-07, Nano-17, 100 Hz\n" + sep.join(["t", "fz"]) + "\n"
+    text += "".join(f"{0.01 * i}{sep}{-0.5 * i}\n" for i in range(4)) + "# end\n"
+    curve = load_force_curve(_write(tmp_path, text))
+    np.testing.assert_allclose(curve.force_n, -0.5 * np.arange(4))
+
+
+def test_line_numbers_count_comment_and_blank_lines(tmp_path):
+    path = _write(tmp_path, "# comment\n\nt,force\n0,1\n# note\n0.1,x\n")
+    with pytest.raises(UserError, match="line 6, column 'force'"):
+        load_force_curve(path)
+
+
 @pytest.mark.parametrize(
     "text, kwargs, match",
     [
