@@ -236,10 +236,12 @@ def step(
     push_pos_m = deflection(inputs.device, config.mapping) * half_travel
     wall = 0.0
     edge = math.nan
-    if collision_active and deadman:
-        floor = config.mapping.deadband * half_travel
-        edge = wall_edge(state.wall_edge_m, push_pos_m, floor)
-        wall = wall_force(push_pos_m, edge, config.cues)
+    if collision_active:
+        # The wall stays put through a deadman release: letting go and
+        # re-enabling must not move it forward.
+        edge = wall_edge(state.wall_edge_m, push_pos_m, config.mapping.deadband * half_travel)
+        if deadman:
+            wall = wall_force(push_pos_m, edge, config.cues)
 
     # -- passivity observer / controller, then saturation ---------------------
     total = feedback_force + wall

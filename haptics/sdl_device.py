@@ -310,7 +310,12 @@ class SdlDevice:
                 raise UserError(self._not_found())
             log.warning("%s; waiting for it to be plugged in", self._not_found())
         else:
-            self._open(index)
+            try:
+                self._open(index)
+            except BaseException:
+                self._drop()
+                self._quit()
+                raise
 
     # -- discovery -------------------------------------------------------------
     def _find(self) -> int | None:

@@ -307,3 +307,14 @@ def test_repeated_collision_event_does_not_restart_the_cue() -> None:
     assert out.cue == CueKind.NONE
     fresh = r.step(stick(), 1.7, collision=CollisionEvent(1.7, 8, 2.3, -5.0, 0.01))
     assert fresh.cue == CueKind.COLLISION
+
+
+def test_wall_stays_put_through_a_deadman_release() -> None:
+    r = Renderer(CFG)
+    run(r, 0.0, 1.0, force_n=-5.0, push=0.3)
+    r.step(stick(0.3), 1.0, collision=CollisionEvent(1.0, 0, 2.3, -5.0, 0.01))
+    run(r, 1.001, 1.1, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.3)
+    released = run(r, 1.1, 1.2, force_n=-5.0, state=SafetyState.COLLISION_CLAMPED, push=0.6, deadman=False)
+    assert released[-1].wall_force_n == 0.0 and released[-1].force_n == 0.0  # nobody holds it: no force
+    again = r.step(stick(0.6), 1.2, feedback=fb(1.2, -5.0, SafetyState.COLLISION_CLAMPED))
+    assert again.wall_force_n == pytest.approx(-1500.0 * 0.3 * 0.03)  # still at 0.3, not at 0.6
