@@ -51,6 +51,7 @@ PROFILES = ("steady", "hurried", "irregular", "tremor")
 
 #: integration substep: RK4 on the ~6 Hz hand mode is exact to < 1 um at 1 ms
 _SUBSTEP_S = 0.001
+_MAX_GAP_S = 0.5
 _N_REACTIONS = 256
 
 
@@ -273,7 +274,9 @@ def step(
     wanted = 0.0 if reacting else _intent_fraction(config, plan, t_rel - config.start_s)
     wanted_m = wanted * config.half_travel_m
     params = hand_params(config)
-    dt_total = max(0.0, t_s - s.t_s)
+    # A long gap (a paused process) is not integrated in full: the hand settles
+    # within a fraction of a second, and a million substeps would stall the caller.
+    dt_total = min(max(0.0, t_s - s.t_s), _MAX_GAP_S)
     n = max(1, math.ceil(dt_total / _SUBSTEP_S - 1e-6)) if dt_total > 0.0 else 0  # 1e-6: float noise in dt
     h = dt_total / n if n else 0.0
     pos, vel, target = s.pos_m, s.vel_mps, s.target_m
