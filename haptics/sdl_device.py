@@ -22,7 +22,9 @@ device model that a positive test force pushes the stick forward; flip
 Safety: a crashed process closes its device file; the Linux input core then
 erases the effects that file uploaded, so an infinite effect cannot outlive us.
 
-Import is lazy: nothing here loads SDL until a device is opened.
+Import is lazy: nothing here loads SDL until a device is opened. One
+:class:`SdlDevice` per process: :meth:`SdlDevice.read` drains SDL's event queue
+(hot-plug events included), which a second instance would then never see.
 """
 
 from __future__ import annotations
