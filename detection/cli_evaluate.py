@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     spec = suite(args.suite)
     cases = generate_suite(spec, progress, jobs=args.jobs)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
-    closed = closed_loop_results(args.suite, progress)
+    closed = closed_loop_results(args.suite, progress, jobs=args.jobs)
     result = evaluate(
         cases,
         keys,

@@ -249,8 +249,8 @@ def _quick() -> list[Scenario]:
         Scenario("noise/1.4/sigma-0.05N", "noise 0.05 N", "1.4", _protocol, noise_sigma_n=0.05),
         Scenario("rate-1kHz/1.4", "1 kHz", "1.4", _protocol, rate_hz=1000.0),
         Scenario("after-pause/1.4/gap-0.2mm", "contact after pause", "1.4", _after_pause(0.2, 1.0)),
-        Scenario("tissue-only/1.4", "tissue only", "1.4", _tissue_session(20.0), contact=False, duration_s=20.0),
-        Scenario("fault-spikes/tissue-only/1.4", "fault: spikes", "1.4", _tissue_session(15.0), contact=False, faults=SPIKES, duration_s=15.0),
+        Scenario("tissue-only/1.4", "tissue only", "1.4", _tissue_session(15.0), contact=False, duration_s=15.0),
+        Scenario("fault-spikes/tissue-only/1.4", "fault: spikes", "1.4", _tissue_session(10.0), contact=False, faults=SPIKES, duration_s=10.0),
     ]
 
 

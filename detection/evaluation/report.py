@@ -92,6 +92,23 @@ def _line(key: str, group: str, thr: float | tuple[float, ...], s: Summary) -> s
     )
 
 
+def closed_loop_text(closed: dict[str, Any] | None) -> list[str]:
+    """Closed-loop summary lines for the terminal."""
+    if not closed:
+        return []
+    if not closed.get("available"):
+        return [f"closed loop: not available ({closed.get('reason')})"]
+    out = ["closed loop (lockstep session, hurried operator): slave detector -> peak contact force N, travel after contact mm"]
+    for d, s in closed["summary"].items():
+        pf, tr = s["peak_contact_force_n"], s["travel_after_contact_mm"]
+        out.append(
+            f"  {d:<6} detected {s['detected']}/{s['runs']}, false {s['false_detections']}, peak force median "
+            f"{_num(pf['median'], '{:.2f}')} max {_num(pf['max'], '{:.2f}')}, travel median "
+            f"{_num(tr['median'], '{:.3f}')} max {_num(tr['max'], '{:.3f}')}"
+        )
+    return out
+
+
 def text_table(result: EvaluationResult) -> str:
     """The comparison table for a terminal."""
     lines = [
@@ -116,6 +133,7 @@ def text_table(result: EvaluationResult) -> str:
             f"{'hindsight':<14} {ALL:<22} {'-':>10} {'offline':>9} {'-':>6} {'-':>4} {'-':>7}"
             f" {ms:>21} {sm:>20}  (|location error|, not a detector)"
         )
+    lines += closed_loop_text(result.closed_loop)
     return "\n".join(lines)
 
 
