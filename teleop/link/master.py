@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 from collections.abc import Callable
 
@@ -73,6 +74,8 @@ class MasterLink(LinkBase):
         self._feedback: tuple[Feedback, float] | None = None
         self._status: tuple[SafetyStatus, float] | None = None
         self._claim_seq = 0
+        self._claim_stale = False
+        self.reclaims = 0  #: claims renewed automatically after the slave came back
         try:
             self._publisher(OperatorCommand, self.keys.command, zenoh.Priority.REAL_TIME)
             self._publisher(Heartbeat, self.keys.heartbeat_master, zenoh.Priority.REAL_TIME)
@@ -103,7 +106,11 @@ class MasterLink(LinkBase):
         return reply
 
     def release(self, timeout_s: float = 0.5) -> bool:
-        """Give the rig back; False if no slave confirmed it."""
+        """Give the rig back; False if no slave confirmed it.
+
+        While claimed, a slave that leaves and comes back (restarted, or
+        reconnected after the lease) is claimed again automatically.
+        """
         if not self.token:
             return False
         self.token = 0
@@ -203,10 +210,26 @@ class MasterLink(LinkBase):
     def _slave_liveliness(self, node: str, alive: bool) -> None:
         with self._lock:
             (self._slaves.add if alive else self._slaves.discard)(node)
+            if not alive and self.token:
+                self._claim_stale = True  # a restarted slave will not know our token
+            reclaim = alive and self._claim_stale and self.token != 0 and not self._closed
+            if reclaim:
+                self._claim_stale = False
         if not alive:
             log.warning("%s: slave %s left", self.node_id, node)
+        if reclaim:
+            # Not on zenoh's callback thread: the query waits for the reply.
+            threading.Thread(target=self._reclaim, name="reclaim", daemon=True).start()
         if self._on_presence is not None:
             self._on_presence(node, alive)
+
+    def _reclaim(self) -> None:
+        try:
+            reply = self.claim()
+            self.reclaims += 1
+            log.warning("%s: slave back; claim renewed (%s)", self.node_id, reply.reason)
+        except LinkError as exc:
+            log.error("%s: slave back but the claim failed: %s", self.node_id, exc)
 
     def close(self) -> None:
         if not self._closed and self.token:

@@ -62,3 +62,22 @@ def test_a_garbage_claim_query_gets_an_error_reply() -> None:
     finally:
         rogue.close()
         slave.close()
+
+
+def test_the_master_claims_a_restarted_slave_again() -> None:
+    ep, rig = free_tcp_endpoint(), "restart"
+    slave = SlaveLink(TransportOptions(rig_id=rig, listen=(ep,)), "slave-1")
+    master = MasterLink(TransportOptions(rig_id=rig, connect=(ep,)), "m")
+    try:
+        assert master.wait_for_slave(5.0)
+        first_token = master.claim().token
+        slave.close()
+        assert _until(lambda: not master.slave_present)
+        slave = SlaveLink(TransportOptions(rig_id=rig, listen=(ep,)), "slave-2")
+        assert _until(lambda: slave.holder == "m", timeout_s=5.0)
+        assert master.reclaims == 1 and master.token not in (0, first_token)
+        master.send_command(1.0, deadman=True)
+        assert _until(lambda: slave.inputs().command is not None)  # the new token is accepted
+    finally:
+        master.close()
+        slave.close()
