@@ -51,7 +51,7 @@ class OperatorProfile:
     pull_m: float = 0.004
     pause_s: float = 0.0  #: dwell between pull and push (the rig protocol has none)
     reaction_s: float = 0.15  #: human reaction time on the feedback
-    max_force_n: float = 40.0  #: the most the operator will command
+    max_force_n: float = 25.0  #: full stick: the master maps it to 25 N (D_d·12 mm/s + tissue)
     kp_ratio: float = 0.3  #: PI gains relative to D_d: Kp = kp_ratio·D_d
     ki_per_s: float = 2.0  #: Ki = ki_per_s·D_d
     retract_m: float = 0.003  #: cautious: retract this far after the cue
