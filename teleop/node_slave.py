@@ -198,6 +198,7 @@ class SlaveNode:
         peak = -math.inf
         last_command: OperatorCommand | None = None
         last_beat: Heartbeat | None = None
+        holder = ""
         i = 0
         while not self.stop_event.is_set():
             now = ticker.wait()
@@ -213,6 +214,14 @@ class SlaveNode:
             # it the same stale heartbeat every period would keep it alive.
             command = inputs.command if inputs.command is not last_command else None
             beat = inputs.last_heartbeat if inputs.last_heartbeat is not last_beat else None
+            if holder and not inputs.master_id and last_command is not None:
+                # The holder's session is gone (killed: its TCP connection
+                # closed). Nobody holds the deadman any more: say so now
+                # rather than wait out the heartbeat watchdog.
+                command = dataclasses.replace(last_command, seq=last_command.seq + 1, deadman=False,
+                                              acknowledge=False, force_cmd_n=0.0)
+                log.warning("%s: master %s gone: deadman released", link.node_id, holder)
+            holder = inputs.master_id
             last_command, last_beat = inputs.command, inputs.last_heartbeat
             out = core.step(now, command, beat, telemetry)
             self.plant.send(out.command)
