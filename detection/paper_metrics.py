@@ -186,10 +186,15 @@ class TwoSegmentFit:
 def fit_two_segments(t_s: ArrayLike, force_n: ArrayLike) -> TwoSegmentFit:
     """Least-squares continuous piecewise-linear fit with one free knee.
 
-    Model ``F = c0 + c1·t + c2·max(0, t − τ)``. Every sample time is tried
-    as τ at once from suffix sums (O(N)); the best one is then refined
-    continuously between its neighbours. At least 3 samples lie on each side
-    of the knee.
+    Model ``F = c0 + c1·t + c2·max(0, t − τ)``. Every knee between samples
+    is scored at once in O(N): with ``r`` the residual of the straight-line
+    fit, adding the hinge ``h`` lowers the squared error by
+    ``(h·r)² / |h⊥|²`` (``h⊥``: ``h`` minus its projection on the line), and
+    both terms come from prefix sums. Sums are taken over the *shorter* side of
+    the knee, relative to that end of the record, so a knee a few samples from
+    either end of a long record is scored as accurately as one in the middle.
+    The best knee is then refined continuously between its neighbours. At least
+    3 samples lie on each side of the knee.
 
     Parameters
     ----------
@@ -198,58 +203,37 @@ def fit_two_segments(t_s: ArrayLike, force_n: ArrayLike) -> TwoSegmentFit:
         the approach and the contact only (like the paper's Fig. 9); a record
         that also contains the pull-away phase has a stronger knee there.
     """
-    from scipy.optimize import minimize_scalar
-
     t = np.asarray(t_s, dtype=np.float64)
     f = np.asarray(force_n, dtype=np.float64)
     size = t.size
     if size < 6:
         raise ValueError(f"a two-segment fit needs at least 6 samples, got {size}")
-    # centre and scale so the normal equations are well conditioned
+    # centre and scale: u in [-1, 1], g of unit spread
     t_mid = 0.5 * (t[0] + t[-1])
     t_scale = 0.5 * (t[-1] - t[0])
     u = (t - t_mid) / t_scale
-    f_mean = f.mean()
     f_scale = float(np.std(f)) or 1.0
-    g = (f - f_mean) / f_scale
-
-    def suffix(values: FloatArray) -> FloatArray:
-        return np.cumsum(values[::-1])[::-1]
-
-    n_all, s_u, s_uu, s_g, s_ug, s_gg = size, u.sum(), (u * u).sum(), g.sum(), (u * g).sum(), (g * g).sum()
-    # knee at u[k]; hinge non-zero for j > k
-    k = np.arange(2, size - 3)
-    tail0 = (size - 1 - k).astype(np.float64)
-    tail1 = suffix(u)[k + 1]
-    tail2 = suffix(u * u)[k + 1]
-    tailg = suffix(g)[k + 1]
-    tailug = suffix(u * g)[k + 1]
-    tau = u[k]
-    s_h = tail1 - tau * tail0
-    s_hh = tail2 - 2 * tau * tail1 + tau * tau * tail0
-    s_uh = tail2 - tau * tail1
-    s_hg = tailug - tau * tailg
-    m = np.empty((k.size, 3, 3))
-    m[:, 0, 0] = n_all
-    m[:, 0, 1] = m[:, 1, 0] = s_u
-    m[:, 1, 1] = s_uu
-    m[:, 0, 2] = m[:, 2, 0] = s_h
-    m[:, 1, 2] = m[:, 2, 1] = s_uh
-    m[:, 2, 2] = s_hh
-    rhs = np.stack([np.full(k.size, s_g), np.full(k.size, s_ug), s_hg], axis=1)
-    coef = np.linalg.solve(m, rhs[..., None])[..., 0]
-    rss = s_gg - np.einsum("ij,ij->i", coef, rhs)
-    best = int(np.argmin(rss))
-
-    def exact_rss(knee: float) -> float:
-        basis = np.stack([np.ones(size), u, np.maximum(0.0, u - knee)], axis=1)
-        _, residual, _, _ = np.linalg.lstsq(basis, g, rcond=None)
-        return float(residual[0]) if residual.size else 0.0
-
-    lo = u[k[best] - 1]
-    hi = u[k[best] + 1]
-    refined = minimize_scalar(exact_rss, bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
-    knee = float(refined.x) if refined.fun <= exact_rss(u[k[best]]) else float(u[k[best]])
+    g = (f - f.mean()) / f_scale
+    scorer = _KneeScorer(u, g)
+    # coarse: knee at sample s-1, hinge non-zero from sample s on
+    starts = np.arange(3, size - 2)
+    scores = scorer.scores(starts, u[starts - 1])
+    best = int(starts[np.argmax(scores)])
+    # fine: the knee anywhere in the two intervals around that sample, by
+    # zooming a 65-point grid three times (to ~1/64³ of a sample interval)
+    knee, knee_score = float(u[best - 1]), float(scores.max())
+    for s in (best - 1, best):
+        if not 3 <= s <= size - 3:
+            continue
+        lo, hi = float(u[s - 1]), float(u[s])
+        for _ in range(3):
+            taus = np.linspace(lo, hi, 65)
+            fine = scorer.scores(np.full(taus.size, s), taus)
+            k = int(np.argmax(fine))
+            if fine[k] > knee_score:
+                knee, knee_score = float(taus[k]), float(fine[k])
+            step = (hi - lo) / 64
+            lo, hi = max(float(u[s - 1]), taus[k] - step), min(float(u[s]), taus[k] + step)
     basis = np.stack([np.ones(size), u, np.maximum(0.0, u - knee)], axis=1)
     c, *_ = np.linalg.lstsq(basis, g, rcond=None)
     residual = g - basis @ c
@@ -260,6 +244,70 @@ def fit_two_segments(t_s: ArrayLike, force_n: ArrayLike) -> TwoSegmentFit:
         slope_after_n_s=float((c[1] + c[2]) * slope_scale),
         rms_residual_n=float(np.sqrt(np.mean(residual**2)) * f_scale),
     )
+
+
+class _KneeScorer:
+    """Error reduction of adding a hinge ``max(0, u − τ)`` to a straight-line fit of ``g``."""
+
+    def __init__(self, u: FloatArray, g: FloatArray) -> None:
+        n = u.size
+        self.n = n
+        self.u0, self.u_end = float(u[0]), float(u[-1])
+        mean_u = float(u.mean())
+        uc = u - mean_u
+        self.suu = float(np.dot(uc, uc))
+        r = g - g.mean() - uc * (float(np.dot(uc, g)) / self.suu)  # residual of the line fit
+        self.d_head = self.u0 - mean_u
+        self.d_tail = self.u_end - mean_u
+
+        def prefix(values: FloatArray) -> FloatArray:  # sums over j < s, index s
+            out = np.empty(n + 1)
+            out[0] = 0.0
+            np.cumsum(values, out=out[1:])
+            return out
+
+        def suffix(values: FloatArray) -> FloatArray:  # sums over j >= s, index s
+            out = np.empty(n + 1)
+            out[n] = 0.0
+            np.cumsum(values[::-1], out=out[n - 1 :: -1] if n else out[:0])
+            return out
+
+        uo = u - self.u0  # >= 0, small near the start
+        ue = u - self.u_end  # <= 0, small near the end
+        self.h1, self.h2, self.hr0, self.hr1 = prefix(uo), prefix(uo * uo), prefix(r), prefix(uo * r)
+        self.t1, self.t2, self.tr0, self.tr1 = suffix(ue), suffix(ue * ue), suffix(r), suffix(ue * r)
+
+    def scores(self, tail_start: NDArray[np.intp], tau: FloatArray) -> FloatArray:
+        """``(h·r)² / |h⊥|²`` for hinges at ``tau`` that are non-zero from ``tail_start`` on."""
+        n = self.n
+        s = np.asarray(tail_start)
+        head = s < n - s
+        num = np.empty(s.size)
+        den = np.empty(s.size)
+        # shorter side is the head: h = (u − τ) + p, p = τ − u on the head; the
+        # line part is in the span, so h⊥ = p⊥ and h·r = p·r
+        hs = s[head]
+        m = hs.astype(np.float64)
+        to = tau[head] - self.u0
+        h1, h2 = self.h1[hs], self.h2[hs]
+        sp = to * m - h1
+        spp = to * to * m - 2.0 * to * h1 + h2
+        sup = (to * h1 - h2) + self.d_head * sp
+        num[head] = to * self.hr0[hs] - self.hr1[hs]
+        den[head] = spp - sp * sp / n - sup * sup / self.suu
+        # shorter side is the tail: h = u − τ there
+        ts = s[~head]
+        m = (n - ts).astype(np.float64)
+        te = tau[~head] - self.u_end
+        t1, t2 = self.t1[ts], self.t2[ts]
+        sh = t1 - te * m
+        shh = t2 - 2.0 * te * t1 + te * te * m
+        suh = (t2 - te * t1) + self.d_tail * sh
+        num[~head] = self.tr1[ts] - te * self.tr0[ts]
+        den[~head] = shh - sh * sh / n - suh * suh / self.suu
+        with np.errstate(divide="ignore", invalid="ignore"):
+            score = np.where(den > 0.0, num * num / den, 0.0)
+        return score
 
 
 def estimate_collision(t_s: ArrayLike, force_n: ArrayLike, half_width: int = 20) -> TwoSegmentFit:

@@ -94,6 +94,14 @@ def test_two_segment_fit_is_shift_invariant_and_needs_six_samples():
         fit_two_segments(t[:5], f[:5])
 
 
+@pytest.mark.parametrize("knee_s", [0.0075, 50.0, 99.985])
+def test_knee_near_either_end_of_a_long_record(knee_s):
+    # 100 000 samples; a knee a few samples from an end must still be found
+    t = np.arange(100_000) * 1e-3
+    f = 2.0 - 0.2 * t - 8.0 * np.maximum(0.0, t - knee_s) + np.random.default_rng(2).normal(0.0, 0.002, t.size)
+    assert estimate_collision_time(t, f) == pytest.approx(knee_s, abs=1.5e-3)
+
+
 def test_estimate_on_the_noisy_example_is_within_two_samples():
     from detection.example import EXAMPLE_CONTACT_TIME_S, example_path
     from detection.io import load_force_curve
