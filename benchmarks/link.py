@@ -82,10 +82,11 @@ def _event_to_callback(n: int, rate_hz: float) -> None:
         time.sleep(0.2)
         start.set()
         done.wait(n / rate_hz + 10.0)
+        ev = link.stats()["events"]
     finally:
         link.close()
         proc.join(5.0)
-    print(f"event -> master callback (across processes): {_pct(np.array(lat))}")
+    print(f"event -> master callback (across processes): {_pct(np.array(lat))}  (lost {ev.lost} of {n})")
 
 
 def _event_to_cue(n: int, rate_hz: float) -> None:

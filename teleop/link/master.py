@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import zenoh
 
-from teleop.link.base import ClaimRefused, LinkBase, LinkError, local_clock, log, wire_clock
+from teleop.link.base import ClaimRefused, LinkBase, LinkError, log, wire_clock
 from teleop.link.heartbeat import HeartbeatMonitor, HeartbeatView
 from teleop.messages import (
     ClaimReply,
