@@ -28,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="which table of experiments (default all)")
     parser.add_argument("--experiment", metavar="ID", action="append",
                         help="only these experiments (e.g. 1.1; repeatable), instead of --table")
+    custom = parser.add_argument_group("custom factors (override the selected experiments; reported as custom-<id>)")
+    custom.add_argument("--mass-g", type=float, metavar="G", help="soft tissue mass, multiple of 6 g (6 … 72)")
+    custom.add_argument("--area-mm2", type=float, metavar="MM2", help="collision area in mm² (6 … 96)")
+    custom.add_argument("--angle-deg", type=float, metavar="DEG", help="collision angle in degrees (10 … 90)")
+    custom.add_argument("--speed-mm-s", type=float, metavar="MM_S", help="reduction speed in mm/s (0.2 … 20)")
     parser.add_argument("--seeds", type=_positive_int, default=1, metavar="N",
                         help="simulate seeds 0 … N-1 per experiment and report means (default 1)")
     parser.add_argument("--a", type=int, default=20, help="detector's newest window, samples (default 20)")
@@ -54,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.sensor_rate) and 10.0 <= args.sensor_rate <= 20_000.0):
         raise UserError(f"--sensor-rate {args.sensor_rate:g} Hz: must be 10 … 20000")
     presets = [get_preset(e) for e in args.experiment] if args.experiment else select(args.table)
+    presets = [_customised(p, args) for p in presets]
     write_files = not args.no_csv or args.plot
     if write_files:
         try:
@@ -131,6 +137,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _customised(preset: Any, args: argparse.Namespace) -> Any:
+    """The preset with the factors given on the command line (validated: ConfigError, exit 2)."""
+    from dataclasses import replace
+
+    changes = {name: value for name, value in (
+        ("tissue_mass_g", args.mass_g), ("collision_area_mm2", args.area_mm2),
+        ("collision_angle_deg", args.angle_deg), ("speed_mm_s", args.speed_mm_s)) if value is not None}
+    if not changes:
+        return preset
+    if "tissue_mass_g" in changes:
+        changes["prior_cycles"] = ()  # fresh strips: the table's stretch history no longer applies
+    return replace(preset, id=f"custom-{preset.id}", **changes)
+
+
 def _write(record: Any, path: str) -> None:
     from teleop.errors import UserError
 
@@ -169,10 +189,12 @@ def _table(results: list[Any], settings: Any, seeds: int) -> str:
     sub = f"{'':>57}| before optimisation     | after optimisation            |"
     lines = [head, sub, cols]
     for r in results:
+        if len(r.id) > 4:
+            lines.append(f"{r.id}:")
         p = r.preset
         paper = PAPER_TABLE5.get(r.id)
         lines.append(
-            f"{r.id:>4} {p.tissue_mass_g:6g} {p.collision_area_mm2:5g} {p.collision_angle_deg:5g} "
+            f"{r.id[-4:]:>4} {p.tissue_mass_g:6g} {p.collision_area_mm2:5g} {p.collision_angle_deg:5g} "
             f"{p.speed_mm_s:6g} {_f(r.mean('k2'), '.3f'):>8} {_f(r.mean('k1'), '.2f'):>8} {_f(r.mean('kr')):>7} | "
             f"{max(s.nip_raw for s in r.seeds):3d} {_f(max(s.mip_raw for s in r.seeds)):>8} "
             f"{_f(r.mean('vtp_raw')):>7} | {max(s.nip for s in r.seeds):3d} {_f(r.mean('mip')):>6} "

@@ -103,6 +103,9 @@ def test_experiments_cli_table_text(tmp_path, capsys):
     (["--experiment", "9.9"], "unknown experiment '9.9'"),
     (["--a", "1"], "a = 1 samples"),
     (["--sensor-rate", "0"], "--sensor-rate 0 Hz"),
+    (["--experiment", "4.5", "--speed-mm-s", "25"], "speed_mm_s = 25.0 mm/s"),
+    (["--experiment", "1.1", "--mass-g", "7"], "tissue_mass_g = 7.0 g"),
+    (["--experiment", "3.1", "--angle-deg", "120"], "collision_angle_deg = 120.0 degrees"),
 ])
 def test_experiments_cli_errors_are_one_line_exit_2(tmp_path, capsys, argv, message):
     assert main(["experiments", "--no-csv", "--out", str(tmp_path), *argv]) == 2
@@ -114,3 +117,11 @@ def test_experiments_cli_usage_error(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["experiments", "--table", "5"])
     assert exc.value.code == 2
+
+
+def test_experiments_cli_custom_factors(tmp_path, capsys):
+    assert main(["experiments", "--experiment", "1.1", "--mass-g", "12", "--speed-mm-s", "2", "--json",
+                 "--no-csv", "--out", str(tmp_path)]) == 0
+    (e,) = json.loads(capsys.readouterr().out)["experiments"]
+    assert e["id"] == "custom-1.1" and e["tissue_mass_g"] == 12 and e["speed_mm_s"] == 2
+    assert e["paper"] is None and e["detected"]

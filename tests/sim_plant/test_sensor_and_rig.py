@@ -7,6 +7,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from plant.interface import AxisState, ForceSample, SensorFlag
 from sim_plant import sensor as sn
@@ -168,3 +170,23 @@ def test_config_errors_name_field_and_unit():
         ContactParams(k_elastic_n_per_m=-1.0)
     with pytest.raises(ConfigError, match="contact_pos_m"):
         RigParams(contact=ContactParams(contact_pos_m=0.5))
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.lists(st.floats(-0.02, 0.02), min_size=5, max_size=25), st.integers(0, 2**31))
+def test_any_motion_keeps_the_physics_and_telemetry_valid(velocities, seed):
+    params = RigParams.from_experiment("1.4")
+    rig = SimRig(params, seed=seed)
+    last_t = -1.0
+    for k, v in enumerate(velocities, start=1):
+        for o in rig.advance(k * 0.02, vel_cmd(k * 0.02, v)):
+            if isinstance(o, ForceSample):
+                assert o.t_s > last_t and abs(o.force_n) <= 35.0
+                assert o.saturated == (abs(o.force_n) == 35.0)
+                last_t = o.t_s
+        truth = rig.truth
+        assert truth.contact_force_n >= 0.0 and truth.tissue_force_n >= 0.0
+        assert truth.in_contact == (truth.contact_force_n > 0.0)
+        if truth.contact_gap_m > 0:
+            assert truth.contact_force_n == 0.0
+        assert params.axis.travel_min_m - 1e-3 <= truth.pos_m <= params.axis.travel_max_m + 1e-3
