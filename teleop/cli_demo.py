@@ -301,7 +301,8 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
         "cue_time_s": rel(m.get("cue_wall_s")),
         "clamp_time_s": rel(s.get("clamp_wall_s")),
         "peak_contact_force_n": p.get("peak_contact_force_n"),
-        "final_state": s.get("final_state"),
+        # the state when the operator stopped (afterwards the slave holds: its master is gone)
+        "final_state": next((st for t, st in reversed(s.get("states", [])) if t < end), s.get("final_state")),
         "link_latency_ms": {"p50": fb.get("latency_p50_ms"), "p99": fb.get("latency_p99_ms"),
                             "max": fb.get("latency_max_ms"), "jitter": fb.get("jitter_ms")},
         "command_latency_ms": {"p50": cmd.get("latency_p50_ms"), "p99": cmd.get("latency_p99_ms")},
@@ -339,7 +340,7 @@ def _print_summary(s: dict[str, Any]) -> None:
     print(f"  cue at the master  {_fmt(s['cue_time_s'])}")
     print(f"  peak contact force {_fmt(s['peak_contact_force_n'], 'N')}")
     print(f"  link latency       p50 {_fmt(lat['p50'], 'ms')}, p99 {_fmt(lat['p99'], 'ms')} (slave -> master feedback)")
-    print(f"  final slave state  {s['final_state']}")
+    print(f"  slave state at end {s['final_state']}")
     faults = ", ".join(f"{f['node']}:{f['fault']}" for f in s["faults"]) or "none"
     print(f"  faults             {faults}")
     if s.get("record"):
