@@ -69,7 +69,8 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     assert 0.0 < s["peak_contact_force_n"] <= 10.0
     assert s["link_latency_ms"]["p50"] > 0.0 and s["link_latency_ms"]["p99"] >= s["link_latency_ms"]["p50"]
     assert isinstance(s["faults"], list)
-    assert ("COLLISION_CLAMPED" in [st for _, st in s["states"]])
+    assert "COLLISION_CLAMPED" in [st for _, st in s["states"]]
+    assert s["final_state"] == "COLLISION_CLAMPED"  # still clamped when the operator stops
     for name in ("session.tlog", "feedback.csv", "demo.png", "summary.json"):
         assert (rec / name).stat().st_size > 0, name
     header = (rec / "feedback.csv").read_text().splitlines()[0]
