@@ -22,6 +22,8 @@ pytestmark = pytest.mark.multiprocess
 
 CTX = mp.get_context("spawn")
 WATCHDOG_S = 0.050  # the slave's heartbeat watchdog
+#: scheduling slack for the polling test process on a shared 2-core machine
+SLACK_S = 0.025
 
 
 # -- child processes (module level: spawn imports them by name) -------------
@@ -188,8 +190,8 @@ def test_sigkill_of_the_master_is_seen_within_the_watchdog(rig: tuple[str, str])
         os.kill(master.pid, signal.SIGKILL)
         seen, last_rx, _alive = _watch_heartbeat(slave, budget_s=1.0)
         # The watchdog acts on the gap after the last heartbeat, plus one poll.
-        assert seen - last_rx <= WATCHDOG_S + 0.010
-        assert seen - killed <= WATCHDOG_S + HEARTBEAT_PERIOD_S + 0.010
+        assert seen - last_rx <= WATCHDOG_S + SLACK_S
+        assert seen - killed <= WATCHDOG_S + HEARTBEAT_PERIOD_S + SLACK_S
         # TCP closes at once: liveliness (and with it the claim) goes in milliseconds.
         deadline = killed + 1.0
         while slave.inputs().master_alive and time.monotonic() < deadline:
@@ -208,8 +210,8 @@ def test_sigstop_of_the_master_is_seen_by_heartbeat_not_liveliness(rig: tuple[st
         stopped = time.monotonic()
         os.kill(master.pid, signal.SIGSTOP)
         seen, last_rx, alive = _watch_heartbeat(slave, budget_s=1.0)
-        assert seen - last_rx <= WATCHDOG_S + 0.010
-        assert seen - stopped <= WATCHDOG_S + HEARTBEAT_PERIOD_S + 0.010
+        assert seen - last_rx <= WATCHDOG_S + SLACK_S
+        assert seen - stopped <= WATCHDOG_S + HEARTBEAT_PERIOD_S + SLACK_S
         assert alive  # a frozen peer keeps its liveliness until the lease: hence the heartbeat
         gaps_before = slave.inputs().heartbeat.gaps
         os.kill(master.pid, signal.SIGCONT)

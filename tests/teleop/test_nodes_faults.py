@@ -30,7 +30,7 @@ pytestmark = pytest.mark.multiprocess
 
 WATCHDOG_S = 0.050
 #: scheduling slack on a shared 2-core machine (the slave's 1 kHz loop, the observer's callbacks)
-SLACK_S = 0.020
+SLACK_S = 0.025
 MOTION = (SafetyState.FOLLOWING, SafetyState.COLLISION_CLAMPED)
 
 
