@@ -234,6 +234,8 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
             "-m", "teleop", "master", "--device", "virtual", "--operator", args.operator, "--seed", str(args.seed),
             "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json", *verbose,
         ])
+        print(f"demo: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
+              file=sys.stderr, flush=True)
         deadline = time.monotonic() + d + 25.0
         while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
             children.check_alive()
