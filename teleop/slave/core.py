@@ -532,6 +532,8 @@ class SlaveCore:
         elif stopped and self._hold_pos is None:
             self._hold_pos = axis.pos_m  # type: ignore[union-attr]
             self._standstill_since = t
+        if self.state == S.FAULT and self._hold_pos is not None and math.isnan(self._standstill_since):
+            self._standstill_since = t  # already standing still when the fault came
         if self.state == S.FAULT and self._hold_pos is not None and (
             t - self._standstill_since >= cfg.watchdog.fault_disable_after_s
         ):

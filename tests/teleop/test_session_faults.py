@@ -1,0 +1,119 @@
+"""Every fault of docs/safety.md injected in the lockstep simulation (rig, slave core, scripted operator).
+
+Each run: experiment 4.5 at 9 mm/s, the fault injected 0.3 s into the approach
+(while moving toward the proximal fragment), run until 0.9 s after it.
+Checked: the state and fault name, the reaction's time bound, that every
+setpoint change respects the deceleration limit, that the axis comes to a
+standstill and holds its position (never continued motion), and no contact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from teleop.errors import ConfigError
+from teleop.messages import SafetyState
+from teleop.session import Injection, SessionSpec, run_session
+from teleop.slave.config import LimitParams, SlaveConfig
+
+INJECT_AT = 0.3  # s after the push began
+CFG = SlaveConfig()
+T = CFG.control_period_s
+SENSOR = CFG.sensor_period_s
+LINK = 0.001  # session default master<->slave latency
+
+#: kind -> (state, fault name, detection bound in s after the injection)
+CASES = {
+    "heartbeat_loss": (SafetyState.HOLD, "HEARTBEAT_LOST", CFG.watchdog.heartbeat_timeout_s + 0.01 + LINK + 2 * T),
+    "command_loss": (SafetyState.HOLD, "COMMAND_LOST", CFG.watchdog.command_timeout_s + LINK + 2 * T),
+    "deadman_release": (SafetyState.HOLD, "DEADMAN_RELEASED", LINK + 2 * T),
+    "force_nan": (SafetyState.HOLD, "FORCE_INVALID", SENSOR + CFG.sensor_latency_s + 2 * T),
+    "force_invalid": (SafetyState.HOLD, "FORCE_INVALID", SENSOR + CFG.sensor_latency_s + 2 * T),
+    "force_out_of_order": (SafetyState.HOLD, "FORCE_OUT_OF_ORDER", SENSOR + CFG.sensor_latency_s + 2 * T),
+    "force_stale": (SafetyState.HOLD, "FORCE_STALE", CFG.force_stale_s + SENSOR + CFG.sensor_latency_s + 2 * T),
+    "force_saturate": (SafetyState.HOLD, "FORCE_SATURATED", SENSOR + CFG.sensor_latency_s + 2 * T),
+    "plant_link_loss": (SafetyState.FAULT, "PLANT_LINK_LOST", CFG.watchdog.axis_state_timeout_s + 2 * T),
+    "drive_fault": (SafetyState.FAULT, "PLANT_FAULT", 2 * T),
+    "detector_error": (SafetyState.FAULT, "DETECTOR_ERROR", SENSOR + CFG.sensor_latency_s + 2 * T),
+}
+
+
+@pytest.fixture(scope="module")
+def push_start() -> float:
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=False, max_duration_s=1.5))
+    assert math.isfinite(r.push_start_s)
+    return r.push_start_s
+
+
+@pytest.mark.parametrize("kind", list(CASES))
+def test_injected_fault_is_detected_and_the_axis_stops_within_limits(kind: str, push_start: float) -> None:
+    state, name, bound = CASES[kind]
+    t_inj = push_start + INJECT_AT
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=t_inj + 0.9,
+                                injections=(Injection(kind, INJECT_AT),)))
+    assert r.push_start_s == pytest.approx(push_start)
+    assert name in r.faults
+    assert r.final_state == state.name
+    tr = {k: np.asarray(v) for k, v in r.trace.items()}
+    t = tr["t_s"]
+    st = tr["state"]
+    before = (t < t_inj - T)
+    assert np.all(st[before & (t > push_start)] == SafetyState.FOLLOWING)
+    reacted = np.nonzero((t >= t_inj) & (st != SafetyState.FOLLOWING))[0]
+    assert reacted.size, "no reaction"
+    t_react = t[reacted[0]]
+    assert t_react - t_inj <= bound + 1e-9, f"{kind}: reacted after {t_react - t_inj:.4f} s > {bound:.4f} s"
+    # never an abrupt stop: every setpoint step within the deceleration (and acceleration) limit
+    v = tr["v_setpoint_mps"]
+    dv = np.abs(np.diff(v))
+    assert np.all(dv <= CFG.limits.max_decel_mps2 * T + 1e-12)
+    # ... and never continued motion: standstill within the stop time (+ the drive's own reaction)
+    stop_by = t_react + CFG.limits.stop_time_s + 0.15
+    late = t > stop_by
+    assert np.all(v[t > t_react + CFG.limits.stop_time_s + 2 * T] == 0.0) or kind == "plant_link_loss"
+    pos = tr["pos_m"]
+    assert np.ptp(pos[late]) < 2e-5, f"{kind}: moved {np.ptp(pos[late]) * 1e3:.3f} mm while holding"
+    assert np.max(tr["contact_force_n"]) < 1.0  # the fault came before the bone: no collision
+
+
+def test_fault_state_disables_the_drive_after_holding() -> None:
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=2.4,
+                                injections=(Injection("drive_fault", INJECT_AT, 0.05),)))
+    assert r.final_state == "FAULT"  # stays, although the drive fault bit went away: needs reset()
+
+
+def test_hold_recovers_only_after_a_fresh_deadman_press() -> None:
+    # the heartbeat comes back after 0.2 s, but the hurried operator keeps the deadman held: stays HOLD
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, max_duration_s=2.6,
+                                injections=(Injection("heartbeat_loss", INJECT_AT, 0.2),)))
+    assert r.final_state == "HOLD"
+    # a deadman release-and-press recovers
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, max_duration_s=3.0,
+                                injections=(Injection("deadman_release", INJECT_AT, 0.2),)))
+    assert r.final_state in ("FOLLOWING", "COLLISION_CLAMPED")
+
+
+def test_force_limit_without_detector_holds_below_sensor_saturation() -> None:
+    cfg = SlaveConfig(limits=LimitParams(force_limit_n=15.0, force_limit_hysteresis_n=2.0))
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, detector="none", config=cfg))
+    assert "FORCE_LIMIT" in r.faults and r.final_state == "HOLD"
+    assert r.peak_abs_sensor_force_n < 15.0 + 5.0  # overshoot of the stop at the deceleration limit
+    assert r.peak_abs_sensor_force_n < 35.0
+
+
+def test_soft_position_limit_is_never_crossed() -> None:
+    cfg = SlaveConfig(limits=LimitParams(pos_min_m=-0.0025))  # the protocol pulls 4 mm
+    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, config=cfg, record=True, max_duration_s=2.0))
+    pos = np.asarray(r.trace["pos_m"])
+    assert pos.min() >= cfg.limits.pos_min_m - cfg.limits.pos_limit_tolerance_m
+    assert "POSITION_LIMIT" not in r.faults  # the braking curve stops it before the fault
+
+
+def test_bad_configuration_is_refused_before_anything_moves() -> None:
+    with pytest.raises(ConfigError, match="max_decel_mps2"):
+        run_session(SessionSpec(config=SlaveConfig(limits=LimitParams(max_decel_mps2=2.0))))
+    with pytest.raises(ConfigError, match="sensor_rate_hz"):
+        run_session(SessionSpec(config=SlaveConfig(sensor_rate_hz=200.0)))

@@ -1,0 +1,218 @@
+"""SlaveCore state machine and reactions, driven with synthetic telemetry (pure, no rig)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import pytest
+
+from plant.interface import AxisMode, AxisState, ForceSample, Received
+from teleop.messages import Heartbeat, OperatorCommand, SafetyState
+from teleop.slave import Fault, SlaveConfig, SlaveCore
+from teleop.slave.config import LimitParams
+
+T = 0.001
+
+
+@dataclass
+class FakeResult:
+    k_anew: float
+    k_ba: float
+    kr: float
+    kr_opt: float
+    collision: bool
+    ready: bool
+
+
+class ScriptedDetector:
+    """Ready after ``warmup`` samples; fires once at sample ``fire_at`` (falling force)."""
+
+    def __init__(self, warmup: int = 5, fire_at: int | None = None) -> None:
+        self.warmup, self.fire_at, self.n, self.resets, self.total = warmup, fire_at, 0, 0, 0
+
+    def update(self, t_s: float, force_n: float) -> FakeResult:
+        self.n += 1
+        self.total += 1
+        fire = self.fire_at is not None and self.total == self.fire_at
+        return FakeResult(-50.0 if fire else -1.0, -1.0, 50.0 if fire else 1.0, 50.0 if fire else 1.0, fire,
+                          self.n >= self.warmup)
+
+    def reset(self) -> None:
+        self.n = 0
+        self.resets += 1
+
+
+class Bench:
+    """A kinematic axis that follows the setpoint exactly, a constant-ish force, a master."""
+
+    def __init__(self, core: SlaveCore, force_n: float = 4.8) -> None:
+        self.core, self.k, self.pos, self.force = core, 0, 0.0, force_n
+        self.fseq = 0
+        self.out = None
+
+    def step(self, f_cmd: float = 0.0, deadman: bool = True, ack: bool = False, hb: bool = True,
+             force: float | None = None, pos: float | None = None):
+        self.k += 1
+        t = self.k * T
+        cmd = self.out.command if self.out else None
+        if cmd is not None and cmd.mode == AxisMode.VELOCITY:
+            self.pos += cmd.setpoint * T
+        if pos is not None:
+            self.pos = pos
+        tel = [Received(t, AxisState(t, self.pos, cmd.setpoint if cmd and cmd.mode == AxisMode.VELOCITY else 0.0,
+                                     0.0, AxisMode.VELOCITY))]
+        if self.k % 10 == 0:
+            self.fseq += 1
+            tel.append(Received(t, ForceSample(t - 0.002, self.force if force is None else force, self.fseq)))
+        self.out = self.core.step(t, OperatorCommand(t, self.k, f_cmd, deadman, ack),
+                                  Heartbeat(t, self.k, "m") if hb else None, tel)
+        return self.out
+
+    def run(self, n: int, **kw):
+        for _ in range(n):
+            self.step(**kw)
+        return self.out
+
+
+def enabled_bench(detector=None, **cfg) -> Bench:
+    core = SlaveCore(SlaveConfig(**cfg), detector=detector or ScriptedDetector())
+    b = Bench(core)
+    b.run(50, deadman=False)
+    assert core.state == SafetyState.DISABLED
+    b.run(60)  # deadman pressed: rising edge
+    assert core.state == SafetyState.FOLLOWING
+    return b
+
+
+def test_enable_needs_a_fresh_deadman_press() -> None:
+    core = SlaveCore(SlaveConfig(), detector=ScriptedDetector())
+    b = Bench(core)
+    b.run(100)  # deadman held from the start, but telemetry only now exists: no edge after it
+    assert core.state == SafetyState.DISABLED
+    assert b.out.command.mode == AxisMode.DISABLED
+    b.run(5, deadman=False)
+    b.run(5)
+    assert core.state == SafetyState.FOLLOWING
+
+
+def test_tissue_pretension_never_moves_the_axis_on_its_own() -> None:
+    b = enabled_bench()
+    start = b.pos
+    # neutral stick with a large standing force: nothing moves, and the drive holds in position mode
+    b.run(2000, force=6.0)
+    assert b.pos == pytest.approx(start, abs=1e-12)
+    assert b.out.command.mode == AxisMode.POSITION
+    # a push moves it; back to neutral it stops and holds again
+    b.run(500, f_cmd=10.0)
+    assert b.pos > start + 3e-4  # (the approach envelope starts at 1 mm/s)
+    b.run(200)
+    held = b.pos
+    b.run(1000, force=2.0)  # the tissue relaxes: still no motion
+    assert b.pos == pytest.approx(held, abs=1e-12)
+
+
+def test_clamp_engages_in_the_period_of_the_detection_and_blocks_only_plus_x() -> None:
+    det = ScriptedDetector(warmup=5, fire_at=80)
+    b = enabled_bench(detector=det)
+    for _ in range(3000):
+        out = b.step(f_cmd=20.0)
+        if out.events:
+            break
+    assert out.events, "the scripted detection was not published"
+    core = b.core
+    assert core.state == SafetyState.COLLISION_CLAMPED
+    assert core.clamp_times[0] == pytest.approx(b.k * T)  # same control period as the detection
+    v0 = core.v_setpoint
+    ev = out.events[0]
+    assert ev.kr_opt == 50.0 and math.isfinite(ev.pos_m)
+    # decelerates at the limit, then stays at zero although the operator keeps pushing
+    vs = [b.step(f_cmd=20.0) and core.v_setpoint for _ in range(200)]
+    lim = core.config.limits
+    assert vs[0] == pytest.approx(v0 - lim.max_decel_mps2 * T) or vs[0] == 0.0
+    assert max(vs[60:]) == 0.0
+    # motion away stays allowed
+    b.run(300, f_cmd=-10.0)
+    assert core.v_setpoint < 0.0
+
+
+def test_release_by_retract_rearms_the_detector_and_blocks_plus_x_until_ready() -> None:
+    det = ScriptedDetector(warmup=60, fire_at=80)
+    b = enabled_bench(detector=det)
+    b.run(1500, f_cmd=20.0)
+    core = b.core
+    assert core.clamp.engaged
+    latch = core.clamp.latch.pos_m
+    while b.pos > latch - core.config.clamp.release_retract_m - 1e-5:
+        b.step(f_cmd=-20.0)
+    b.run(5, f_cmd=-20.0)
+    assert not core.clamp.engaged and core.clamp.released_by == "retract"
+    assert det.resets == 1 and not core.armed
+    b.run(300)  # stop
+    b.run(100, f_cmd=20.0)  # the detector is not ready yet: no +x motion
+    assert core.v_setpoint <= 0.0
+    b.run(300, f_cmd=20.0)  # 60 samples after the reset it is
+    assert core.armed and core.v_setpoint > 0.0
+
+
+def test_release_by_acknowledge_only_when_not_pushing() -> None:
+    b = enabled_bench(detector=ScriptedDetector(warmup=5, fire_at=40))
+    b.run(1000, f_cmd=20.0)
+    core = b.core
+    assert core.clamp.engaged
+    b.run(3, f_cmd=20.0, ack=True)
+    assert core.clamp.engaged  # acknowledge while pushing is ignored
+    b.run(3, f_cmd=0.0)
+    b.run(3, f_cmd=0.0, ack=True)
+    assert not core.clamp.engaged and core.clamp.released_by == "acknowledge"
+
+
+def test_force_limit_holds_and_allows_only_the_relieving_direction() -> None:
+    b = enabled_bench(limits=LimitParams(force_limit_n=10.0))
+    b.run(200, f_cmd=10.0, force=-12.0)  # compression beyond the limit
+    core = b.core
+    assert core.state == SafetyState.HOLD and Fault.FORCE_LIMIT.value in core.active_faults
+    b.run(200, f_cmd=25.0, force=-12.0)  # pushing harder than the load: still no +x
+    assert core.v_setpoint == 0.0
+    b.run(200, f_cmd=-10.0, force=-12.0)
+    assert core.v_setpoint < 0.0  # retract allowed
+    b.run(100, f_cmd=-10.0, force=-5.0)  # cleared below limit − hysteresis, but HOLD stays ...
+    assert core.state == SafetyState.HOLD
+    b.run(5, deadman=False)
+    b.run(5)  # ... until a fresh deadman press
+    assert core.state == SafetyState.FOLLOWING
+
+
+def test_position_limit_allows_only_the_way_back() -> None:
+    b = enabled_bench(limits=LimitParams(pos_min_m=-0.01, pos_max_m=0.01, pos_limit_tolerance_m=0.0005))
+    b.step(pos=0.0112)
+    b.run(20, f_cmd=10.0)
+    core = b.core
+    assert core.state == SafetyState.HOLD and Fault.POSITION_LIMIT.value in core.active_faults
+    assert core.v_setpoint <= 0.0
+    b.run(200, f_cmd=-10.0)
+    assert core.v_setpoint < 0.0
+
+
+def test_clock_going_backwards_is_a_fault_and_reset_needs_conditions_gone() -> None:
+    b = enabled_bench()
+    core = b.core
+    core.step(b.k * T - 0.5, None, None, [])
+    assert core.state == SafetyState.FAULT and "CLOCK_ERROR" in core.active_faults
+    b.run(400)
+    assert b.out.command.mode == AxisMode.DISABLED  # held, then disabled
+    assert core.reset(b.k * T)
+    assert core.state == SafetyState.DISABLED
+    b.run(5, deadman=False)
+    b.run(5)
+    assert core.state == SafetyState.FOLLOWING
+
+
+def test_status_published_on_change_and_periodically() -> None:
+    b = enabled_bench()
+    statuses = [b.step().status for _ in range(250)]
+    published = [s for s in statuses if s is not None]
+    assert 2 <= len(published) <= 4  # 10 Hz over 0.25 s
+    out = b.step(deadman=False)
+    assert out.status is not None and out.status.state == SafetyState.HOLD
+    assert "DEADMAN_RELEASED" in out.status.faults
