@@ -31,7 +31,8 @@ Telemetry
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
 from sim_plant import axis as ax
@@ -135,25 +136,33 @@ def rig_time_s(state: RigState, params: RigParams) -> float:
     return state.tick / params.axis.servo_rate_hz
 
 
-def _accept(state: RigState, cmd: AxisCommand, t_s: float, params: RigParams) -> RigState:
+_FIELDS = tuple(f.name for f in fields(RigState))
+
+
+def _replace(state: RigState, changes: dict[str, Any]) -> RigState:
+    """``dataclasses.replace`` without its per-call introspection (hot path)."""
+    return RigState(*[changes[n] if n in changes else getattr(state, n) for n in _FIELDS])
+
+
+def _accept(state: RigState, cmd: AxisCommand, t_s: float, params: RigParams) -> dict[str, Any]:
+    """The drive's reaction to a received command, as changed state fields."""
     reason = ax.check_command(cmd, params.axis)
     if reason is not None:
-        return replace(state, faults=state.faults | DriveFault.COMMAND_REFUSED)
+        return {"faults": state.faults | DriveFault.COMMAND_REFUSED}
     faults = state.faults & ~(DriveFault.COMMAND_REFUSED | DriveFault.COMMAND_TIMEOUT)
     mode = AxisMode(cmd.mode)
-    holding = False
     x_ref, v_ref, integ = state.x_ref, state.v_ref, state.integ
     if faults & DriveFault.FOLLOWING_ERROR:
         if mode == AxisMode.DISABLED:  # disabling resets a latched following error (fault reset)
             faults &= ~DriveFault.FOLLOWING_ERROR
         else:
-            return replace(state, faults=faults | DriveFault.COMMAND_REFUSED)
+            return {"faults": faults | DriveFault.COMMAND_REFUSED}
     if state.mode == AxisMode.DISABLED and mode != AxisMode.DISABLED:
         # bumpless enable: start the reference where the axis is
         x_ref, v_ref, integ = state.x_meas, 0.0, 0.0
-    return replace(state, mode=mode, setpoint=float(cmd.setpoint), vel_limit_mps=float(cmd.vel_limit_mps),
-                   force_limit_n=float(cmd.force_limit_n), last_command_s=t_s, last_command_seq=cmd.seq,
-                   faults=faults, holding=holding, x_ref=x_ref, v_ref=v_ref, integ=integ)
+    return {"mode": mode, "setpoint": float(cmd.setpoint), "vel_limit_mps": float(cmd.vel_limit_mps),
+            "force_limit_n": float(cmd.force_limit_n), "last_command_s": t_s, "last_command_seq": cmd.seq,
+            "faults": faults, "holding": False, "x_ref": x_ref, "v_ref": v_ref, "integ": integ}
 
 
 def rig_step(state: RigState, command: AxisCommand | None, t_s: float, params: RigParams
@@ -180,13 +189,12 @@ def rig_step(state: RigState, command: AxisCommand | None, t_s: float, params: R
     ap, sp, cp = params.axis, params.sensor, params.contact
     period = 1.0 / ap.servo_rate_hz
     t_now = state.tick * period
-    if command is not None:
-        state = _accept(state, command, t_now, params)
+    changes = _accept(state, command, t_now, params) if command is not None else None
     n_ticks = int(math.floor((t_s - t_now) / period + 1e-7))
     out: list[ForceSample | AxisState] = []
     if n_ticks <= 0:
-        return _deliver(state, t_s, out)
-    return _run(state, n_ticks, t_s, params, out)
+        return _deliver(_replace(state, changes) if changes else state, t_s, out)
+    return _run(state, n_ticks, t_s, params, out, changes)
 
 
 def _deliver(state: RigState, t_s: float, out: list) -> tuple[RigState, list]:
@@ -197,7 +205,7 @@ def _deliver(state: RigState, t_s: float, out: list) -> tuple[RigState, list]:
                 out.append(s)
             else:
                 keep.append((emit, s))
-        state = replace(state, pending=tuple(keep))
+        state = _replace(state, {"pending": tuple(keep)})
     return state, out
 
 
@@ -261,8 +269,8 @@ def _plan(params: RigParams, spec: TissueSpecimen) -> _Plan:
     return plan
 
 
-def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: list
-         ) -> tuple[RigState, list]:
+def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: list,
+         changes: dict[str, Any] | None = None) -> tuple[RigState, list]:
     ap, sp, cp = params.axis, params.sensor, params.contact
     spec = state.specimen
     plan = _plan(params, spec)
@@ -288,7 +296,9 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     state_rate = ap.state_rate_hz
     s_all = state.strip_s
 
-    # unpack the state into locals (the loop is the hot path)
+    # unpack the state (with the accepted command's changes) into locals: the loop is the hot path
+    if changes:
+        state = _replace(state, changes)
     tick = state.tick
     x, v, acc = state.pos_m, state.vel_mps, state.accel_mps2
     s_list = [s_all[m[0]] for m in members]

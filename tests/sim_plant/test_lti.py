@@ -9,14 +9,13 @@ import control
 import numpy as np
 import pytest
 
-from plant.interface import ForceSample
 from sim_plant import contact, lti, tissue
 from sim_plant.contact import contact_stiffness_n_per_m
 from sim_plant.experiments import PAPER_EXPERIMENTS, rig_params_for
 from sim_plant.params import AxisParams, ContactParams, RigParams, TissueParams
 from sim_plant.rig import SimRig
 from sim_plant.tissue import make_specimen
-from tests.sim_plant.conftest import ideal_params, pos_cmd, vel_cmd
+from tests.sim_plant.conftest import vel_cmd
 
 
 def test_tissue_dc_gain_and_high_frequency_gain():
