@@ -1,0 +1,68 @@
+"""Real-time slave loop: 1 kHz DeadlineLoop around SlaveCore.step (prints numbers, asserts nothing).
+
+    python benchmarks/slave_loop.py [--periods 5000] [--spin-ms 0.2]
+
+The core runs the full path every period: operator command and heartbeat,
+rig telemetry (an axis state every period, a 100 Hz force sample with its
+detector update), estimator, admittance, clamp, supervisor; the "rig" is a
+kinematic axis in the same process, so the numbers are the slave's own
+timing (no network). Target (issue 5): period p99 error <= 0.2 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from plant.interface import AxisMode, AxisState, ForceSample, Received
+from teleop.messages import Heartbeat, OperatorCommand
+from teleop.realtime import DeadlineLoop
+from teleop.slave import SlaveConfig, SlaveCore
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--periods", type=int, default=5000)
+    ap.add_argument("--spin-ms", type=float, default=0.2)
+    args = ap.parse_args()
+    cfg = SlaveConfig()
+    core = SlaveCore(cfg)
+    T = cfg.control_period_s
+    # step cost without pacing
+    pos, seq, k = 0.0, 0, 0
+    t0 = time.perf_counter()
+    for k in range(1, 5001):
+        t = k * T
+        tel = [Received(t, AxisState(t, pos, 0.0, 0.0, AxisMode.VELOCITY))]
+        if k % 10 == 0:
+            seq += 1
+            tel.append(Received(t, ForceSample(t - 0.002, 4.8 - 0.1 * t, seq)))
+        out = core.step(t, OperatorCommand(t, k, 10.0 if k > 100 else 0.0, k > 50), Heartbeat(t, k, "m"), tel)
+        if out.command.mode == AxisMode.VELOCITY:
+            pos += out.command.setpoint * T
+    cost = (time.perf_counter() - t0) / 5000
+    print(f"SlaveCore.step: {cost * 1e6:.1f} µs per period (mean over 5000, unpaced, state {core.state.name})")
+
+    core = SlaveCore(cfg)
+    loop = DeadlineLoop(T, spin_s=args.spin_ms * 1e-3)
+    start = loop.start()
+    pos = 0.0
+    seq = 0
+    for k in range(1, args.periods + 1):
+        now = loop.wait()
+        t = now - start
+        tel = [Received(t, AxisState(t, pos, 0.0, 0.0, AxisMode.VELOCITY))]
+        if k % 10 == 0:
+            seq += 1
+            tel.append(Received(t, ForceSample(t - 0.002, 4.8 - 0.1 * t, seq)))
+        out = core.step(t, OperatorCommand(t, k, 10.0 if k > 100 else 0.0, k > 50), Heartbeat(t, k, "m"), tel)
+        if out.command.mode == AxisMode.VELOCITY:
+            pos += out.command.setpoint * T
+    s = loop.stats.summary()
+    print(f"1 kHz DeadlineLoop, {s.periods} periods, spin {args.spin_ms} ms: {s.line()}")
+    print(f"  period p50 {s.period_p50_s * 1e3:.4f} ms  p99 {s.period_p99_s * 1e3:.4f} ms  "
+          f"max {s.period_max_s * 1e3:.4f} ms  |error| p99 {s.error_p99_s * 1e3:.4f} ms  overruns {s.overruns}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,163 @@
+"""Pacing a control loop on a general-purpose OS, and measuring how well it keeps time.
+
+:class:`DeadlineLoop` waits for absolute deadlines ``t0 + k·T`` (never
+``sleep(T)``, which accumulates drift): it sleeps until ``spin_s`` before the
+deadline and busy-waits the rest. Measured on this kind of 2-core machine
+(docs/DEPENDENCY-NOTES): ``sleep(0.001)`` gives a median period of 1.10 ms;
+sleeping to an absolute deadline p99 1.063 ms; sleep to 0.2 ms before, then
+spin, p99 1.029 ms — without burning a whole core like pure spinning.
+
+A missed deadline (the step took longer than the period) is an *overrun*: the
+loop does not try to catch up with a burst of steps (the slave's time is
+passed in, so a late step simply sees a longer period); it re-phases to the
+next future deadline and counts the periods it skipped.
+
+:class:`LoopStats` keeps every period in a fixed ring (no allocation in the
+loop) and reports p50/p99/max of the period and of its error.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+__all__ = ["DeadlineLoop", "LoopStats", "LoopSummary"]
+
+
+@dataclass(frozen=True, slots=True)
+class LoopSummary:
+    """Loop timing over the recorded periods (seconds)."""
+
+    periods: int
+    period_p50_s: float
+    period_p99_s: float
+    period_max_s: float
+    error_p99_s: float  #: p99 of |period − nominal|
+    error_max_s: float
+    overruns: int  #: deadlines missed (the loop re-phased)
+    step_p99_s: float  #: p99 of the work done per period
+    step_max_s: float
+
+    def to_json_dict(self) -> dict[str, float | int]:
+        ms = 1e3
+        return {
+            "periods": self.periods,
+            "period_p50_ms": round(self.period_p50_s * ms, 4),
+            "period_p99_ms": round(self.period_p99_s * ms, 4),
+            "period_max_ms": round(self.period_max_s * ms, 4),
+            "error_p99_ms": round(self.error_p99_s * ms, 4),
+            "error_max_ms": round(self.error_max_s * ms, 4),
+            "overruns": self.overruns,
+            "step_p99_ms": round(self.step_p99_s * ms, 4),
+            "step_max_ms": round(self.step_max_s * ms, 4),
+        }
+
+    def line(self) -> str:
+        return (f"period p50 {self.period_p50_s * 1e3:.3f} ms, p99 {self.period_p99_s * 1e3:.3f} ms, "
+                f"max {self.period_max_s * 1e3:.3f} ms; error p99 {self.error_p99_s * 1e3:.3f} ms; "
+                f"overruns {self.overruns}; step p99 {self.step_p99_s * 1e3:.3f} ms")
+
+
+class LoopStats:
+    """Ring buffer of periods and step durations."""
+
+    def __init__(self, nominal_s: float, capacity: int = 60_000) -> None:
+        import numpy as np
+
+        self.nominal_s = nominal_s
+        self._periods = np.zeros(capacity)
+        self._steps = np.zeros(capacity)
+        self._n = 0
+        self._ns = 0
+        self.overruns = 0
+
+    def add_period(self, period_s: float) -> None:
+        self._periods[self._n % self._periods.size] = period_s
+        self._n += 1
+
+    def add_step(self, step_s: float) -> None:
+        self._steps[self._ns % self._steps.size] = step_s
+        self._ns += 1
+
+    def summary(self) -> LoopSummary:
+        import numpy as np
+
+        p = self._periods[: min(self._n, self._periods.size)]
+        s = self._steps[: min(self._ns, self._steps.size)]
+        if p.size == 0:
+            nan = math.nan
+            return LoopSummary(0, nan, nan, nan, nan, nan, self.overruns, nan, nan)
+        err = np.abs(p - self.nominal_s)
+        return LoopSummary(
+            periods=int(self._n),
+            period_p50_s=float(np.percentile(p, 50)),
+            period_p99_s=float(np.percentile(p, 99)),
+            period_max_s=float(p.max()),
+            error_p99_s=float(np.percentile(err, 99)),
+            error_max_s=float(err.max()),
+            overruns=self.overruns,
+            step_p99_s=float(np.percentile(s, 99)) if s.size else math.nan,
+            step_max_s=float(s.max()) if s.size else math.nan,
+        )
+
+
+class DeadlineLoop:
+    """Wake at ``t0 + k·period``: sleep to ``spin_s`` before each deadline, then spin.
+
+    Parameters
+    ----------
+    period_s
+        The loop period (1 ms for the slave).
+    spin_s
+        How long before the deadline to stop sleeping and busy-wait.
+    clock, sleep
+        Injected for tests (defaults: ``time.perf_counter``, ``time.sleep``).
+    """
+
+    def __init__(self, period_s: float, spin_s: float = 0.0002,
+                 clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        if not (period_s > 0.0 and math.isfinite(period_s)):
+            raise ValueError(f"period_s = {period_s!r} s: must be > 0")
+        self.period_s = period_s
+        self.spin_s = spin_s
+        self._clock = clock
+        self._sleep = sleep
+        self.stats = LoopStats(period_s)
+        self._next = math.nan
+        self._last_wake = math.nan
+        self._work_start = math.nan
+
+    def start(self) -> float:
+        """Set the phase: the first deadline is one period from now. Returns now."""
+        now = self._clock()
+        self._next = now + self.period_s
+        self._last_wake = now
+        self._work_start = now
+        return now
+
+    def wait(self) -> float:
+        """Block until the next deadline; returns the wake-up time (the clock's seconds)."""
+        if math.isnan(self._next):
+            self.start()
+        clock = self._clock
+        now = clock()
+        self.stats.add_step(now - self._work_start)
+        if now > self._next:
+            # overrun: skip the deadlines already gone, keep the phase
+            missed = int((now - self._next) // self.period_s) + 1
+            self.stats.overruns += missed
+            self._next += missed * self.period_s
+        remaining = self._next - now - self.spin_s
+        if remaining > 0.0:
+            self._sleep(remaining)
+        while clock() < self._next:
+            pass
+        wake = clock()
+        self.stats.add_period(wake - self._last_wake)
+        self._last_wake = wake
+        self._work_start = wake
+        self._next += self.period_s
+        return wake
