@@ -100,3 +100,27 @@ def test_ctrl_c_stops_every_process(tmp_path: Path) -> None:
     assert "interrupted" in err
     assert json.loads(out)["interrupted"] is True
     assert all(_gone(pid) for pid in kids)
+
+
+def test_children_do_not_outlive_a_killed_demo() -> None:
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "demo", "--duration", "30"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 15.0
+        kids: list[int] = []
+        while len(kids) < 3 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            kids = _children(demo.pid)
+        assert len(kids) == 3
+        demo.kill()  # SIGKILL: no chance to clean up; the kernel tells the children
+        demo.wait(5.0)
+        deadline = time.monotonic() + 5.0
+        while not all(_gone(pid) for pid in kids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert all(_gone(pid) for pid in kids)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+            demo.wait()
