@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from detection import InvalidSampleError, SlopeRatioDetector, SlopeRatioParams, SlopeRatioResult, slope_ratio_curves
 from teleop.errors import ConfigError
@@ -163,3 +165,24 @@ def test_params_and_construction():
             SlopeRatioDetector(**kwargs)
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.a = 3  # type: ignore[misc]
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(["random", "piecewise", "approach"]),
+    t0=st.sampled_from([0.0, -50.0, 1.7e9]),
+    f0=st.floats(-5e3, 5e3),
+    a=st.integers(2, 15),
+    b=st.integers(2, 60),
+    min_slope=st.sampled_from([0.05, 0.1, 1.0]),  # A = 0: ratios of ~0 slopes are ill-conditioned
+)
+def test_streaming_equals_offline_for_any_windows(seed, kind, t0, f0, a, b, min_slope):
+    rng = np.random.default_rng(seed)
+    t, f = signal(kind, 250, rng, t0=t0, f0=f0, dt=0.004, jitter=0.3)
+    curves = slope_ratio_curves(t, f, a, b, min_slope)
+    k_scale = float(np.nanmedian(np.abs(curves.k_ba))) if np.isfinite(curves.k_ba).any() else 1.0
+    # a decision right at |K_ba| = A could legitimately differ by rounding
+    assume(np.all(np.abs(np.abs(np.nan_to_num(curves.k_ba, nan=1e9)) - min_slope) > 1e-8 * (k_scale + 1.0)))
+    s = _stream(SlopeRatioDetector(a, b, min_slope), t, f)
+    _assert_matches_offline(s, curves, min_slope)
