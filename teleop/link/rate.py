@@ -55,12 +55,14 @@ class Ticker:
         spin_s: float = 0.0,
         window: int = 10_000,
         clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         if not (0.0 < period_s <= 10.0):
             raise ValueError(f"period_s must be in (0, 10] s, got {period_s}")
         self.period_s = period_s
         self.spin_s = max(0.0, min(spin_s, period_s))
         self._clock = clock
+        self._sleep = sleep
         self._periods = np.full(window, np.nan)
         self._n = 0
         self.overruns = 0
@@ -82,7 +84,7 @@ class Ticker:
         target = self._next
         remaining = target - clock() - self.spin_s
         if remaining > 0.0:
-            time.sleep(remaining)
+            self._sleep(remaining)
         now = clock()
         while now < target:
             now = clock()
