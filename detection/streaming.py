@@ -312,23 +312,25 @@ class SlopeRatioDetector:
     def _rebase(self, i: int) -> tuple[float, float, float, float, float, float, float, float]:
         """Make sample ``i`` the reference, recompute both windows' sums exactly, return them."""
         a, b, cap = self._cfg[:3]
-        slot = i % cap
-        t_ref = self._t_ref = self._t[slot]
-        f_ref = self._f_ref = self._f[slot]
+        ts, fs, buf = self._t, self._f, self._buf
+        t_ref = self._t_ref = ts[i % cap]
+        f_ref = self._f_ref = fs[i % cap]
         self._since_rebase = 1
-        buf = self._buf
-        for j in range(max(0, i - a - b - 1), i + 1):
-            s = j % cap
-            x = self._t[s] - t_ref
-            y = self._f[s] - f_ref
-            buf[s] = (x, y, x * x, x * y)
-        newest = self._window_sums(max(0, i - a), i)
-        older = self._window_sums(max(0, i - a - b), i - a) if i >= a else (0.0, 0.0, 0.0, 0.0)
-        self._sums = newest + older
-        return self._sums
-
-    def _window_sums(self, first: int, last: int) -> tuple[float, float, float, float]:
-        cap = self._cap
-        rows = [self._buf[j % cap] for j in range(first, last + 1)]
-        x, y, xx, xy = zip(*rows)
-        return math.fsum(x), math.fsum(xx), math.fsum(y), math.fsum(xy)
+        first = max(0, i - a - b - 1)
+        slots = [j % cap for j in range(first, i + 1)]
+        xs = [ts[s] - t_ref for s in slots]
+        ys = [fs[s] - f_ref for s in slots]
+        xxs = [x * x for x in xs]
+        xys = [x * y for x, y in zip(xs, ys)]
+        for s, row in zip(slots, zip(xs, ys, xxs, xys)):
+            buf[s] = row
+        fsum = math.fsum
+        lo = max(0, i - a) - first  # newest window: samples max(0, i-a) … i
+        sums = (fsum(xs[lo:]), fsum(xxs[lo:]), fsum(ys[lo:]), fsum(xys[lo:]))
+        if i >= a:  # older window: samples max(0, i-a-b) … i-a
+            lo, hi = max(0, i - a - b) - first, i - a - first + 1
+            sums += (fsum(xs[lo:hi]), fsum(xxs[lo:hi]), fsum(ys[lo:hi]), fsum(xys[lo:hi]))
+        else:
+            sums += (0.0, 0.0, 0.0, 0.0)
+        self._sums = sums
+        return sums
