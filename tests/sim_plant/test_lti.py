@@ -127,3 +127,25 @@ def test_contact_stiffness_trends_with_geometry():
     assert ka == sorted(ka)
     # frontal: the boss is far stiffer than the K-wires, the area hardly matters (paper's conclusion)
     assert contact_stiffness_n_per_m(48, 90) / contact_stiffness_n_per_m(12, 90) < 1.01
+
+
+def test_open_loop_plant_model_is_consistent_with_the_component_tfs():
+    from sim_plant import plant_model
+
+    params = rig_params_for("1.4")
+    sys_nl = plant_model.plant_nlsys(params, seed=0)
+    p = sys_nl.params
+    x_rest = plant_model.initial_state(params, seed=0)
+    ft0 = plant_model.forces(x_rest, p)[0]
+    # at rest at contact, the motor holding the tissue tension is an equilibrium
+    np.testing.assert_allclose(plant_model.updfcn(0.0, x_rest, np.array([-ft0]), p), 0.0, atol=1e-12)
+    # linearised while moving away from the bone: mass + viscous friction + the tissue's F/L
+    x0 = x_rest.copy()
+    x0[0], x0[1] = -0.002, -0.002
+    lin = control.linearize(sys_nl, x0, [0.0])
+    g_t = lti.tissue_tf(make_specimen(params.tissue, 0, start_pos_m=params.contact.contact_pos_m))
+    m, b = params.axis.mass_kg, params.axis.viscous_n_s_per_m
+    expected = 1 / (control.tf([m, b, 0.0], [1.0]) - g_t)
+    for w in (0.3, 3.0, 30.0, 300.0):
+        got = control.evalfr(lin[1, 0], 1j * w)  # motor_force -> pos
+        assert got == pytest.approx(control.evalfr(expected, 1j * w), rel=1e-4)
