@@ -17,7 +17,7 @@ last step. One step:
    the stick is, resists any further push and ratchets back as the operator backs
    off (:func:`haptics.cues.wall_edge`);
 5. runs the passivity observer/controller (:mod:`haptics.passivity`) on the
-   total and saturates it at the device's max force;
+   slave force, adds the wall and saturates at the device's max force;
 6. picks the cue (:mod:`haptics.cues`) and the vibration to play.
 
 Force sign: + pushes the stick toward the operator's push direction (+x at the
@@ -118,7 +118,7 @@ class RenderOutput:
     feedback_force_n: float  #: rendered slave force part (scaled, smoothed, faded), N
     wall_force_n: float  #: virtual wall part, N
     passivity_force_n: float  #: damping added by the passivity controller, N
-    energy_j: float  #: passivity observer's energy (>= 0: passive)
+    energy_j: float  #: passivity observer's energy of the slave-force port (>= 0: passive)
     link_ok: bool
     slave_state: SafetyState | None
 
@@ -243,15 +243,17 @@ def step(
         if deadman:
             wall = wall_force(push_pos_m, edge, config.cues)
 
-    # -- passivity observer / controller, then saturation ---------------------
-    total = feedback_force + wall
+    # -- passivity observer / controller on the remote force, then the wall ----
+    # The PO/PC watches the port through which the delayed, possibly active
+    # slave force reaches the hand. The wall is a local spring computed from the
+    # stick at the render rate: passive by itself (ratchet design; sampled-spring
+    # leak K T / 2 = 0.75 N s/m is below any hand's damping, Colgate & Schenkel
+    # 1997), so it is added after the controller instead of being scaled by it.
+    remote = clip_force(feedback_force, config.device_max_force_n)
     pstate = pc.observe(state.passivity, push_pos_m, dt, config.passivity)
-    saturated = clip_force(total, config.device_max_force_n)
-    damping, _alpha = pc.control(pstate, saturated, dt, config.passivity)
-    # Saturate before adding the damping as well: a force pinned at the limit
-    # must still leave the controller room to dissipate.
-    force_out = clip_force(saturated + damping, config.device_max_force_n)
-    pstate = pc.commit(pstate, force_out, damping, dt)
+    damping, gain = pc.control(pstate, remote, dt, config.passivity)
+    pstate = pc.commit(pstate, remote, remote + damping, gain, dt)
+    force_out = clip_force(remote + damping + wall, config.device_max_force_n)
 
     command = OperatorCommand(t_s=t_s, seq=state.seq, force_cmd_n=force_cmd_n, deadman=deadman, acknowledge=ack)
     new_state = RendererState(

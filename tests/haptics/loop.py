@@ -94,3 +94,12 @@ def run_loop(
         rows.append((t[0], d, out.force_n, out.energy_j, out.command.force_cmd_n, x, int(out.cue)))
     a = np.array(rows)
     return LoopResult(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], a[:, 6].astype(int), op, cue_start, clamp_t)
+
+
+def band_amplitude(x: np.ndarray, lo_hz: float, hi_hz: float, dt_s: float = 0.001) -> float:
+    """Largest sinusoid amplitude (Hann-windowed spectrum) of ``x`` between ``lo_hz`` and ``hi_hz``."""
+    x = x - x.mean()
+    w = np.hanning(x.size)
+    spec = np.abs(np.fft.rfft(x * w)) * 2.0 / w.sum()
+    freq = np.fft.rfftfreq(x.size, dt_s)
+    return float(spec[(freq >= lo_hz) & (freq <= hi_hz)].max())

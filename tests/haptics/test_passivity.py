@@ -6,44 +6,80 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from haptics import passivity as pc
 from haptics.renderer import RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig
 from teleop.errors import ConfigError
-from tests.haptics.loop import run_loop
+from tests.haptics.loop import band_amplitude, run_loop
 
 
 def test_observer_counts_exact_work_of_a_held_force() -> None:
     cfg = pc.PassivityConfig(energy_cap_j=10.0)
     s = pc.observe(pc.PassivityState(), 0.0, 0.001, cfg)
-    s = pc.commit(s, 2.0, 0.0, 0.001)  # 2 N held while the stick moves +1 mm: the port gives 2 mJ
+    s = pc.commit(s, 2.0, 2.0, 1.0, 0.001)  # 2 N held while the stick moves +1 mm: the port gives 2 mJ
     s = pc.observe(s, 0.001, 0.001, cfg)
     assert s.energy_j == pytest.approx(-0.002)
-    s = pc.commit(s, -1.0, 0.0, 0.001)  # -1 N held while moving +3 mm: the hand puts in 3 mJ
+    s = pc.commit(s, -1.0, -1.0, 1.0, 0.001)  # -1 N held while moving +3 mm: the hand puts in 3 mJ
     s = pc.observe(s, 0.004, 0.001, cfg)
     assert s.energy_j == pytest.approx(0.001)
 
 
-def test_controller_adds_exactly_the_damping_that_keeps_energy_non_negative() -> None:
-    cfg = pc.PassivityConfig(velocity_tau_s=1e-6, max_damping_n_s_m=1e6)
+def test_controller_scales_the_force_to_the_stored_energy_and_never_reverses_it() -> None:
+    cfg = pc.PassivityConfig()
     s = pc.PassivityState(energy_j=0.0005, last_pos_m=0.0, last_force_n=0.0, vel_mps=0.1)
-    damping, alpha = pc.control(s, 10.0, 0.001, cfg)
-    # without it: 0.5 mJ - 10 N * 0.1 m/s * 1 ms = -0.5 mJ
-    assert alpha == pytest.approx(0.0005 / (0.1**2 * 0.001))
-    assert 0.0005 - (10.0 + damping) * 0.1 * 0.001 == pytest.approx(0.0, abs=1e-12)
-    assert pc.control(s, -10.0, 0.001, cfg) == (0.0, 0.0)  # resisting the motion: passive already
+    damping, gain = pc.control(s, 10.0, 0.001, cfg)
+    # 10 N x 0.1 m/s x 1 ms = 1 mJ about to leave, 0.5 mJ stored: half the force
+    assert gain == pytest.approx(0.5) and damping == pytest.approx(-5.0)
+    assert 0.0005 - (10.0 + damping) * 0.1 * 0.001 == pytest.approx(0.0, abs=1e-15)
+    empty = pc.PassivityState(energy_j=0.0, last_pos_m=0.0, vel_mps=0.1)
+    assert pc.control(empty, 10.0, 0.001, cfg) == (pytest.approx(-10.0), 0.0)  # cancelled, not reversed
+    assert pc.control(s, -10.0, 0.001, cfg) == (0.0, 1.0)  # resisting the motion: passive already
+    still = pc.PassivityState(energy_j=0.0, last_pos_m=0.0, vel_mps=1e-5)
+    assert pc.control(still, 3.0, 0.001, cfg) == (0.0, 1.0)  # a steady force is displayed unchanged
 
 
-def test_energy_cap_limits_stored_credit() -> None:
-    cfg = pc.PassivityConfig(energy_cap_j=0.01)
-    s = pc.observe(pc.PassivityState(), 0.0, 0.001, cfg)
-    s = pc.commit(s, -100.0, 0.0, 0.001)
-    s = pc.observe(s, 0.01, 0.001, cfg)  # the hand did 1 J of work: only 10 mJ is kept
-    assert s.energy_j == pytest.approx(0.01)
+def test_gain_recovers_gradually() -> None:
+    cfg = pc.PassivityConfig(recovery_s=0.05)
+    s = pc.PassivityState(energy_j=0.01, last_pos_m=0.0, vel_mps=-0.1, gain=0.0)
+    gains = []
+    for _ in range(60):
+        _, g = pc.control(s, 2.0, 0.001, cfg)  # absorbing (force against the motion): free to recover
+        s = pc.commit(s, 2.0, 2.0 * g, g, 0.001)
+        gains.append(g)
+    assert gains[0] == pytest.approx(0.02) and gains[24] == pytest.approx(0.5) and gains[-1] == 1.0
+    # a force of the other sign is a new force (contact after free motion): full gain at once
+    s = pc.PassivityState(energy_j=0.01, last_pos_m=0.0, vel_mps=-0.1, gain=0.0, last_request_n=0.5)
+    assert pc.control(s, -2.0, 0.001, cfg)[1] == 1.0
 
 
-@pytest.mark.parametrize("bad", [{"max_damping_n_s_m": 0.0}, {"energy_cap_j": -1.0}, {"velocity_tau_s": 0.0}])
+@given(
+    forces=st.lists(st.floats(-3.0, 3.0), min_size=50, max_size=400),
+    speeds=st.lists(st.floats(-0.3, 0.3), min_size=50, max_size=400),
+)
+@settings(max_examples=60, deadline=None)
+def test_energy_deficit_is_bounded_by_the_velocity_prediction_error(forces: list[float], speeds: list[float]) -> None:
+    """Any force request, any stick motion: the port can only give what the one-period
+    velocity prediction missed, ``|F| |dx - v_pred dT|``, never more."""
+    cfg = pc.PassivityConfig(velocity_tau_s=1e-9, min_speed_mps=1e-12, recovery_s=0.01)
+    dt = 0.001
+    s = pc.observe(pc.PassivityState(), 0.0, dt, cfg)
+    x = slack = 0.0
+    for i, f in enumerate(forces):
+        v = speeds[i % len(speeds)]
+        damping, gain = pc.control(s, f, dt, cfg)
+        shown = f + damping
+        assert abs(shown) <= abs(f) + 1e-12 and shown * f >= 0.0  # scaled, never reversed
+        slack += abs(shown) * abs(v - s.vel_mps) * dt
+        s = pc.commit(s, f, shown, gain, dt)
+        x += v * dt
+        s = pc.observe(s, x, dt, cfg)
+        assert s.energy_j >= -slack - 1e-12
+
+
+@pytest.mark.parametrize("bad", [{"recovery_s": 0.0}, {"energy_cap_j": -1.0}, {"velocity_tau_s": 0.0}])
 def test_config_names_field_and_unit(bad: dict) -> None:
     with pytest.raises(ConfigError, match=next(iter(bad))):
         pc.PassivityConfig(**bad)
@@ -72,6 +108,10 @@ def test_delayed_loop_generates_energy_without_pc_and_none_with_it(
                        b_admittance_n_s_m=b_adm)  # fmt: skip
         late = res.t_s > 2.5
         results[enabled] = (res.energy_j.min(), res.stick[late].std())
+        if enabled:
+            # what is left of the limit cycle must not sound like a cue: < 10 % of the weakest one (1.2 N)
+            cue_bands = [band_amplitude(res.force_n[late], f - 5.0, f + 5.0) for f in (50.0, 100.0)]
+            assert max(cue_bands) < 0.12
     (e_off, osc_off), (e_on, osc_on) = results[False], results[True]
     assert e_off < -0.05  # J generated by the delayed loop (measured: -0.26 J and -0.11 J)
     assert osc_off > 0.1  # full-scale oscillation of the stick
