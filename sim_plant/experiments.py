@@ -347,7 +347,7 @@ def fit_contact_slopes(t_s: Sequence[float] | FloatArray, force_n: Sequence[floa
     n_after = n_points
     if math.isfinite(motion_end_s):
         moving = int(np.searchsorted(t, motion_end_s + 1e-12)) - i
-        n_after = max(5, min(n_points, moving))
+        n_after = max(min(5, n_points), min(n_points, moving))
     before = slice(i - n_points, i)
     after = slice(i, i + n_after)
     k2 = float(np.polyfit(t[before] - t[i], f[before], 1)[0])

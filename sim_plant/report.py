@@ -1,7 +1,7 @@
 """Section 4.1 / Table 5 evaluation of simulated experiments.
 
 For each experiment: K2 and K1 fitted on 20 points either side of the true
-contact, KR = K1/K2, and the slope-ratio detector's Table 5 numbers (VTP, NIP,
+contact (0.2 s at 100 Hz; the same span at other sensor rates), KR = K1/K2, and the slope-ratio detector's Table 5 numbers (VTP, NIP,
 MIP before and after optimisation), detection and delay, computed by
 :func:`detection.analysis.analyse_curve` — the same code the slave runs.
 """
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_plant.experiments import (PAPER_EXPERIMENTS, PAPER_TABLE5, ExperimentPreset, ProtocolRecord,
+from sim_plant.experiments import (FIT_POINTS, PAPER_EXPERIMENTS, PAPER_TABLE5, ExperimentPreset, ProtocolRecord,
                                    fit_contact_slopes, run_protocol)
 
 
@@ -120,7 +120,11 @@ def evaluate_record(record: ProtocolRecord, settings: DetectorSettings = Detecto
     """K1/K2/KR and the detector's Table 5 numbers for one record."""
     from detection.analysis import analyse_curve
 
-    fit = fit_contact_slopes(record.t_s, record.force_n, record.contact_time_s, motion_end_s=record.push_end_s)
+    # Sec. 4.1 fits 20 points at 100 Hz, i.e. 0.2 s: keep the span at other sensor rates
+    rate = record.params.sensor.rate_hz if record.params is not None else 100.0
+    n_fit = max(3, int(round(FIT_POINTS * rate / 100.0)))
+    fit = fit_contact_slopes(record.t_s, record.force_n, record.contact_time_s, n_points=n_fit,
+                             motion_end_s=record.push_end_s)
     name = f"{record.preset.id} seed {record.seed}"
     an = analyse_curve(record.t_s, record.force_n, settings.params(True), record.contact_time_s, source=name)
     po, pr = an.peaks_optimized, an.peaks_unoptimized
