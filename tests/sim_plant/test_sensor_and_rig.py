@@ -190,3 +190,20 @@ def test_any_motion_keeps_the_physics_and_telemetry_valid(velocities, seed):
         if truth.contact_gap_m > 0:
             assert truth.contact_force_n == 0.0
         assert params.axis.travel_min_m - 1e-3 <= truth.pos_m <= params.axis.travel_max_m + 1e-3
+
+
+def test_contact_substeps_converge():
+    """The servo axis pushing into the stiff contact: 4 sub-steps agree with 16."""
+    def final_forces(substeps: int) -> np.ndarray:
+        base = RigParams.from_experiment("1.1")
+        params = replace(base, axis=replace(base.axis, contact_substeps=substeps), sensor=base.sensor.ideal())
+        rig = SimRig(params, seed=0, start_pos_m=-0.0005)
+        got = []
+        for k in range(1, 101):
+            rig.advance(k * 0.01, pos_cmd(k * 0.01, 0.0008, vel_limit=0.002))
+            got.append(rig.truth.sensor_force_n)
+        return np.array(got)
+
+    coarse, fine = final_forces(4), final_forces(16)
+    assert coarse.min() < -20.0  # 0.8 mm into the stiffest chain
+    np.testing.assert_allclose(coarse, fine, atol=0.02 * np.abs(fine).max())
