@@ -35,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "demo": "teleop.cli_demo",
     "simulate": "teleop.cli_simulate",
     "haptics-probe": "haptics.cli_probe",
+    "slave": "teleop.cli_slave",
 }
 
 

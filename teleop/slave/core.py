@@ -388,7 +388,10 @@ class SlaveCore:
 
     def _transition(self, t: float, active: set[Fault], deadman_edge: bool) -> None:
         S = SafetyState
-        if any(FAULTS[f].reaction is Reaction.FAULT for f in active):
+        # A FAULT-class *event* always ends in FAULT; a FAULT-class *condition* (no rig
+        # telemetry yet) only refuses the enable while DISABLED - nothing can move then.
+        live = self.latched if self.state == S.DISABLED else active
+        if any(FAULTS[f].reaction is Reaction.FAULT for f in live):
             if self.state != S.FAULT:
                 self.state = S.FAULT
                 self._standstill_since = math.nan
