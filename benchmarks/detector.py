@@ -50,7 +50,12 @@ def _best_of(repeats: int, fn) -> float:  # noqa: ANN001
 _LAST_CPU = 0.0
 
 
-def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, float]:
+def bench_streaming(a: int, b: int, n: int, n_polyfit: int, rounds: int = 5) -> tuple[float, float, float, float]:
+    """Per-sample cost of the streaming update and of a polyfit refit of both windows.
+
+    The two are timed alternately, ``rounds`` times each, and the best of each
+    kept, so that a burst of load from other processes hits both alike.
+    """
     t, f = _signal(n, 1000.0)
     tl, fl = t.tolist(), f.tolist()
     det = SlopeRatioDetector(a, b)
@@ -61,9 +66,6 @@ def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, floa
         for ti, fi in zip(tl, fl):
             update(ti, fi)
 
-    per_sample_stream = _best_of(3, stream) / n
-    cpu_stream = _LAST_CPU / n
-
     def refit() -> None:
         # what a naive detector does per sample: two fresh polyfits
         for i in range(a + b, a + b + n_polyfit):
@@ -73,9 +75,13 @@ def bench_streaming(a: int, b: int, n: int, n_polyfit: int) -> tuple[float, floa
             k_ba = np.polyfit(tb - tb[0], fb, 1)[0]
             _ = k_anew / k_ba
 
-    per_sample_polyfit = _best_of(3, refit) / n_polyfit
-    cpu_polyfit = _LAST_CPU / n_polyfit
-    return per_sample_stream, per_sample_polyfit, cpu_stream, cpu_polyfit
+    best = {"stream": (np.inf, np.inf), "refit": (np.inf, np.inf)}
+    for _ in range(rounds):
+        for name, fn, count in (("stream", stream, n), ("refit", refit, n_polyfit)):
+            wall = _best_of(1, fn) / count
+            if wall < best[name][0]:
+                best[name] = (wall, _LAST_CPU / count)
+    return best["stream"][0], best["refit"][0], best["stream"][1], best["refit"][1]
 
 
 def bench_offline(a: int, b: int, n: int) -> tuple[float, float]:
@@ -116,15 +122,15 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smaller runs (and a 0.05 h stability run)")
     args = parser.parse_args()
     quick = args.quick
-    n_stream = 50_000 if quick else 200_000
-    n_polyfit = 1_000 if quick else 5_000
+    n_stream = 20_000 if quick else 100_000
+    n_polyfit = 500 if quick else 2_000
     n_offline = 2_000_000 if quick else 10_000_000
     hours = 0.05 if quick else args.hours
 
     stream_s, polyfit_s, stream_cpu, polyfit_cpu = bench_streaming(args.a, args.b, n_stream, n_polyfit)
     print(f"slope-ratio detector, a={args.a}, b={args.b}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    print(f"streaming update:         {stream_s * 1e6:8.2f} µs/sample wall, {stream_cpu * 1e6:.2f} CPU  ({n_stream} samples, best of 3)")
-    print(f"polyfit refit per sample: {polyfit_s * 1e6:8.2f} µs/sample wall, {polyfit_cpu * 1e6:.2f} CPU  ({n_polyfit} samples)")
+    print(f"streaming update:         {stream_s * 1e6:8.2f} µs/sample wall, {stream_cpu * 1e6:.2f} CPU  ({n_stream} samples, best of 5)")
+    print(f"polyfit refit per sample: {polyfit_s * 1e6:8.2f} µs/sample wall, {polyfit_cpu * 1e6:.2f} CPU  ({n_polyfit} samples, best of 5, alternating)")
     print(f"speed-up:                 {polyfit_s / stream_s:8.1f} x wall, {polyfit_cpu / stream_cpu:.1f} x CPU  (target >= 20 x)")
     rate, rate_cpu = bench_offline(args.a, args.b, n_offline)
     print(
