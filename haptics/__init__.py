@@ -12,4 +12,5 @@ Public API (see docs/haptics.md):
 - :mod:`haptics.mapping`, :mod:`haptics.passivity`, :mod:`haptics.cues`: the parts.
 - Backends: :mod:`haptics.sdl_device`, :mod:`haptics.evdev_device`,
   :mod:`haptics.virtual_operator` (imported on demand; SDL and evdev lazily).
+- CLI: ``fracture-teleop haptics-probe`` (:mod:`haptics.cli_probe`).
 """

@@ -59,7 +59,8 @@ def test_steady_push_settles_where_hand_and_stick_springs_balance() -> None:
     _, d = drive(dev, clock, 3.0)
     # k_hand x_d / (k_hand + k_stick) = 300 * 0.6 / 400
     assert d[-1] == pytest.approx(0.45, abs=0.002)
-    assert np.all(np.diff(d[:1500]) >= -1e-6) or d[:1500].max() <= 0.46  # a smooth ramp, no jerk back
+    assert d.max() < 0.45 * 1.05  # a ramp the hand follows without overshoot to speak of
+    assert d[int(round(1.8 / DT))] > 0.9 * 0.45  # intent starts at 0.5 s, ramps for 1 s
 
 
 def test_rendered_force_deflects_the_stick() -> None:
