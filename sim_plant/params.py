@@ -224,6 +224,7 @@ class SensorParams:
     rate_hz: float = 100.0
     latency_s: float = 0.002
     drop_probability: float = 0.0
+    lowpass_hz: float = 0.0  #: first-order anti-aliasing filter of the electronics; 0 = off
 
     def __post_init__(self) -> None:
         _check(self, "range_n", "N", lo=0.0, lo_open=True)
@@ -235,12 +236,13 @@ class SensorParams:
         _check(self, "rate_hz", "Hz", lo=1.0, hi=20_000.0)
         _check(self, "latency_s", "s", lo=0.0, hi=10.0)
         _check(self, "drop_probability", "(probability)", lo=0.0, hi=0.5)
+        _check(self, "lowpass_hz", "Hz", lo=0.0, hi=1e5)
 
     def ideal(self) -> SensorParams:
         """The same sensor without noise, bias, drift, quantisation, latency or loss."""
         return SensorParams(range_n=self.range_n, resolution_n=0.0, noise_std_n=0.0, bias_std_n=0.0,
                             drift_rate_n_per_s=0.0, drift_walk_n_per_sqrt_s=0.0, rate_hz=self.rate_hz,
-                            latency_s=0.0, drop_probability=0.0)
+                            latency_s=0.0, drop_probability=0.0, lowpass_hz=0.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -89,6 +89,7 @@ class RigState:
     pending: tuple[tuple[float, ForceSample], ...]  #: (delivery time, sample), in order
     next_state_report: int
     t_s: float = 0.0  #: = tick / servo_rate_hz
+    sensor_filter_n: float = math.nan  #: output of the sensor's low-pass (NaN: filter off or not started)
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,6 +327,13 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     pending = list(state.pending)
     k_report = state.next_state_report
     f_sensor_prev = f_t - f_c - m_payload * acc
+    lp = sp.lowpass_hz > 0.0
+    lp_gain = -math.expm1(-2.0 * math.pi * sp.lowpass_hz * period) if lp else 1.0
+    f_filt = state.sensor_filter_n
+    if lp:
+        if f_filt != f_filt:  # NaN: start settled
+            f_filt = f_sensor_prev
+        f_sensor_prev = f_filt
     fe_limit = ap.following_error_limit_m
     f_lim = min(force_limit, ap.motor_force_limit_n)
     fault_enums: dict[int, DriveFault] = {}
@@ -453,6 +461,9 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         tick += 1
         # --- sensor samples in (t0, t1]
         f_sensor = f_t - f_c - m_payload * acc
+        if lp:  # first-order anti-aliasing filter of the sensor electronics, exact for a held input
+            f_filt += lp_gain * (f_sensor - f_filt)
+            f_sensor = f_filt
         while next_ts <= t1 + _EPS_T:
             ts = next_ts
             if ts > t0 + _EPS_T or k_sample == 0:
@@ -493,7 +504,7 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         tick, seed, spec, x, v, acc, tuple(s_list[gi] for gi in plan.group_index), d_c, f_t, f_c, t_contact, t_onset,
         mode_enum, setpoint, vel_limit, force_limit, last_cmd, state.last_command_seq,
         fe if fe is not None else DriveFault(faults), holding, x_ref, v_ref, integ, x_meas, v_est, f_m,
-        bias, drift, k_sample, seq, gap, tuple(pending), k_report, tick * period,
+        bias, drift, k_sample, seq, gap, tuple(pending), k_report, tick * period, f_filt if lp else math.nan,
     )
     out.sort(key=lambda item: item[0])
     return _deliver(new, t_end, [item[1] for item in out])

@@ -207,3 +207,23 @@ def test_contact_substeps_converge():
     coarse, fine = final_forces(4), final_forces(16)
     assert coarse.min() < -20.0  # 0.8 mm into the stiffest chain
     np.testing.assert_allclose(coarse, fine, atol=0.02 * np.abs(fine).max())
+
+
+def test_sensor_lowpass_is_a_first_order_filter():
+    from scipy.signal import lfilter
+
+    def run(lowpass_hz: float) -> np.ndarray:
+        base = ideal_params(n_strips=2, gap_m=0.0005, sensor_rate_hz=2000.0)
+        params = replace(base, sensor=replace(base.sensor, lowpass_hz=lowpass_hz))
+        rig = SimRig(params, seed=0, start_pos_m=0.0)
+        out = []
+        for k in range(1, 61):
+            out += _forces(rig.advance(k * 0.01, vel_cmd(k * 0.01, 0.002 if k < 40 else -0.004)))
+        return np.array([s.force_n for s in out])
+
+    raw, filtered = run(0.0), run(30.0)
+    g = -math.expm1(-2.0 * math.pi * 30.0 / 2000.0)
+    # the sample at t = 0 is the settled value; each later one is one filter update of the tick's value
+    expected = lfilter([g], [1.0, g - 1.0], raw[1:], zi=[(1.0 - g) * raw[0]])[0]
+    np.testing.assert_allclose(filtered[1:], expected, rtol=0, atol=1e-12)
+    assert np.max(np.abs(filtered - raw)) > 0.1  # it does smooth the contact transient
