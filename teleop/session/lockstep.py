@@ -46,6 +46,9 @@ INJECTIONS = (
     "force_saturate",
     "plant_link_loss",
     "drive_fault",
+    "drive_limit",
+    "axis_invalid",
+    "command_invalid",
     "detector_error",
 )
 
@@ -300,7 +303,7 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         if op.phase == "push" and math.isnan(push_t):
             push_t = t
             end_t = min(spec.max_duration_s, t + PUSH_M / speed + spec.after_push_s)
-        f_cmd = action.force_cmd_n
+        f_cmd = math.nan if "command_invalid" in active else action.force_cmd_n
         deadman = action.deadman and "deadman_release" not in active
         if "command_loss" not in active:
             to_slave_cmd.append((t + lat, OperatorCommand(t, k, f_cmd, deadman, action.acknowledge)))
@@ -397,7 +400,12 @@ def _inject_telemetry(values: list[ForceSample | AxisState], active: set[str], l
                 v = ForceSample(v.t_s, -35.0, v.seq, v.flags | SensorFlag.SATURATED)
             elif "force_out_of_order" in active and last_force is not None:
                 v = ForceSample(last_force.t_s, last_force.force_n, last_force.seq, last_force.flags)
-        elif isinstance(v, AxisState) and "drive_fault" in active:
-            v = replace(v, faults=v.faults | DriveFault.INTERNAL)
+        elif isinstance(v, AxisState):
+            if "drive_fault" in active:
+                v = replace(v, faults=v.faults | DriveFault.INTERNAL)
+            if "drive_limit" in active:
+                v = replace(v, faults=v.faults | DriveFault.FORCE_LIMIT)
+            if "axis_invalid" in active:
+                v = replace(v, pos_m=math.nan)
         out.append(Received(t, v))
     return out

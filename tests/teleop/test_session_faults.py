@@ -38,6 +38,9 @@ CASES = {
     "plant_link_loss": (SafetyState.FAULT, "PLANT_LINK_LOST", CFG.watchdog.axis_state_timeout_s + 2 * T),
     "drive_fault": (SafetyState.FAULT, "PLANT_FAULT", 2 * T),
     "detector_error": (SafetyState.FAULT, "DETECTOR_ERROR", SENSOR + CFG.sensor_latency_s + 2 * T),
+    "drive_limit": (SafetyState.HOLD, "DRIVE_LIMIT", 2 * T),
+    "axis_invalid": (SafetyState.FAULT, "AXIS_STATE_INVALID", 2 * T),
+    "command_invalid": (SafetyState.HOLD, "COMMAND_INVALID", LINK + 2 * T),
 }
 
 
