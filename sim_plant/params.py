@@ -151,7 +151,7 @@ class AxisParams:
     max_vel_mps: float = 0.05
     accel_limit_mps2: float = 0.5
     decel_limit_mps2: float = 1.0  #: stop ramp on timeout / limits
-    encoder_resolution_m: float = 5.0e-8
+    encoder_resolution_m: float = 1.0e-8
     servo_rate_hz: float = 2000.0
     bandwidth_hz: float = 40.0
     vel_filter_hz: float = 150.0
