@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NoReturn
 
 from detection.errors import InvalidSampleError
 from detection.params import SlopeRatioParams
@@ -139,7 +140,6 @@ class SlopeRatioDetector:
         "_t_last",
         "_t_ref",
         "_f_ref",
-        "_since_rebase",
         "_blank_until",
         "_sums",
     )
@@ -202,7 +202,6 @@ class SlopeRatioDetector:
         self._t_last = -math.inf
         self._t_ref = 0.0
         self._f_ref = 0.0
-        self._since_rebase = cap  # rebase on the first sample
         self._blank_until = 0
         #: Σx, Σx², Σy, Σxy of the newest window, then of the older window
         self._sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -225,12 +224,9 @@ class SlopeRatioDetector:
         """
         t = float(t_s)
         f = float(force_n)
-        if not (math.isfinite(f) and math.isfinite(t)):
-            raise InvalidSampleError(f"sample at t = {t!r} s: non-finite value (t_s = {t!r}, force_n = {f!r})")
-        if not t > self._t_last:
-            raise InvalidSampleError(
-                f"sample at t = {t!r} s is not after the previous sample at {self._t_last!r} s"
-            )
+        # one test for the common case: x - x == 0 is False for NaN and ±inf
+        if not (t > self._t_last and f - f == 0.0 and t - t == 0.0):
+            self._refuse(t, f)
         a, b, cap, inv_na, inv_nb, min_slope, threshold, optimized = self._cfg
         i = self._count
         slot = i % cap
@@ -238,10 +234,9 @@ class SlopeRatioDetector:
         self._f[slot] = f
         self._t_last = t
         self._count = i + 1
-        if self._since_rebase >= cap:
+        if slot == 0:  # every cap samples, starting with the first
             a1, a2, af, axy, b1, b2, bf, bxy = self._rebase(i)
         else:
-            self._since_rebase += 1
             a1, a2, af, axy, b1, b2, bf, bxy = self._sums
             x = t - self._t_ref
             y = f - self._f_ref
@@ -309,13 +304,17 @@ class SlopeRatioDetector:
         level = kr_opt if optimized else kr
         return _result(t, k_anew, k_ba, kr, kr_opt, level >= threshold, True, blanked, i)
 
+    def _refuse(self, t: float, f: float) -> NoReturn:
+        if not (math.isfinite(f) and math.isfinite(t)):
+            raise InvalidSampleError(f"sample at t = {t!r} s: non-finite value (t_s = {t!r}, force_n = {f!r})")
+        raise InvalidSampleError(f"sample at t = {t!r} s is not after the previous sample at {self._t_last!r} s")
+
     def _rebase(self, i: int) -> tuple[float, float, float, float, float, float, float, float]:
         """Make sample ``i`` the reference, recompute both windows' sums exactly, return them."""
         a, b, cap = self._cfg[:3]
         ts, fs, buf = self._t, self._f, self._buf
         t_ref = self._t_ref = ts[i % cap]
         f_ref = self._f_ref = fs[i % cap]
-        self._since_rebase = 1
         first = max(0, i - a - b - 1)
         slots = [j % cap for j in range(first, i + 1)]
         xs = [ts[s] - t_ref for s in slots]
