@@ -134,6 +134,7 @@ class SlaveCore:
         self._cmd: OperatorCommand | None = None
         self._cmd_rx = -_INF
         self._hb_seq = -1
+        self._hb_t = -_INF
         self._hb_rx = -_INF
         self._deadman_prev = False
         self._ack_prev = False
@@ -201,12 +202,18 @@ class SlaveCore:
             self.t_s = t_s
         t = self.t_s
 
-        # 1. operator inputs
-        if heartbeat is not None and (heartbeat.seq > self._hb_seq or t - self._hb_rx > cfg.watchdog.heartbeat_timeout_s):
+        # 1. operator inputs: only a *newer* message counts (a re-passed or replayed one must not
+        # feed the watchdog); a lower sequence number with a later sender time is a restarted master
+        if heartbeat is not None and (
+            heartbeat.seq > self._hb_seq or (heartbeat.seq < self._hb_seq and heartbeat.t_s > self._hb_t)
+        ):
             self._hb_seq = heartbeat.seq
+            self._hb_t = heartbeat.t_s
             self._hb_rx = t
         if operator is not None and (
-            self._cmd is None or operator.seq > self._cmd.seq or t - self._cmd_rx > cfg.watchdog.command_timeout_s
+            self._cmd is None
+            or operator.seq > self._cmd.seq
+            or (operator.seq < self._cmd.seq and operator.t_s > self._cmd.t_s)
         ):
             if math.isfinite(operator.force_cmd_n):
                 self._cmd = operator

@@ -216,3 +216,16 @@ def test_status_published_on_change_and_periodically() -> None:
     out = b.step(deadman=False)
     assert out.status is not None and out.status.state == SafetyState.HOLD
     assert "DEADMAN_RELEASED" in out.status.faults
+
+
+def test_a_repeated_heartbeat_does_not_feed_the_watchdog() -> None:
+    b = enabled_bench()
+    core = b.core
+    hb = Heartbeat(b.k * T, 10**6, "m")
+    for _ in range(100):  # the same heartbeat passed again every period
+        b.k += 1
+        t = b.k * T
+        core.step(t, OperatorCommand(t, 10**6 + b.k, 0.0, True), hb,
+                  [Received(t, AxisState(t, b.pos, 0.0, 0.0, AxisMode.VELOCITY))]
+                  + ([Received(t, ForceSample(t - 0.002, 4.8, 10**6 + b.k))] if b.k % 10 == 0 else []))
+    assert core.state == SafetyState.HOLD and "HEARTBEAT_LOST" in core.active_faults
