@@ -44,6 +44,7 @@ from teleop.slave.config import SlaveConfig
 from teleop.slave.estimator import ForceEstimator
 from teleop.slave.faults import FAULTS, Fault, Reaction
 from teleop.slave.limits import shape_velocity
+from teleop.slave.supervisor import hold_bounds, next_state
 
 __all__ = ["Detector", "SlaveCore", "SlaveOutput"]
 
@@ -394,41 +395,16 @@ class SlaveCore:
     # ---------------------------------------------------------- state machine
 
     def _transition(self, t: float, active: set[Fault], deadman_edge: bool) -> None:
-        S = SafetyState
-        # A FAULT-class *event* always ends in FAULT; a FAULT-class *condition* (no rig
-        # telemetry yet) only refuses the enable while DISABLED - nothing can move then.
-        live = self.latched if self.state == S.DISABLED else active
-        if any(FAULTS[f].reaction is Reaction.FAULT for f in live):
-            if self.state != S.FAULT:
-                self.state = S.FAULT
-                self._standstill_since = math.nan
-            return
-        if self.state == S.FAULT:
-            return  # only reset() leaves FAULT
-        clamped = S.COLLISION_CLAMPED if self.clamp.engaged else S.FOLLOWING
-        if self.state == S.DISABLED:
-            ready = math.isfinite(self.force_estimate_n) and self._axis is not None
-            if deadman_edge and not active and ready:
-                self._enter_motion(clamped)
-                self.detail = "enabled"
-            return
-        if self.state in (S.FOLLOWING, S.COLLISION_CLAMPED):
-            if active:
-                self.state = S.HOLD
-            else:
-                self.state = clamped
-            return
-        # HOLD: leave only on a fresh deadman press with every condition gone
-        if deadman_edge:
-            conditions = {f for f in self.faults if f is not Fault.DEADMAN_RELEASED}
-            if not conditions:
+        ready = math.isfinite(self.force_estimate_n) and self._axis is not None
+        new, event = next_state(self.state, self.faults, self.latched, deadman_edge, self.clamp.engaged, ready)
+        if event == "fault":
+            self._standstill_since = math.nan
+        elif event in ("enabled", "resumed"):
+            if event == "resumed":
                 self.latched.clear()
-                self._enter_motion(clamped)
-                self.detail = "resumed"
-
-    def _enter_motion(self, state: SafetyState) -> None:
-        self.state = state
-        self._need_tare = True
+            self._need_tare = True
+            self.detail = event
+        self.state = new
 
     # --------------------------------------------------------------- setpoint
 
@@ -440,23 +416,7 @@ class SlaveCore:
             return 0.0, 0.0
         lower, upper = -_INF, _INF
         if st == S.HOLD:
-            for f in active:
-                relief = FAULTS[f].relief
-                if relief == "none":
-                    return 0.0, 0.0
-                if relief == "away":
-                    upper = 0.0
-                elif relief == "relieve":
-                    if self.force_n < 0.0:
-                        upper = 0.0  # compression: only away from the proximal fragment
-                    else:
-                        lower = 0.0
-                elif relief == "inward":
-                    pos = self.pos_m
-                    if pos > self.config.limits.pos_max_m:
-                        upper = 0.0
-                    elif pos < self.config.limits.pos_min_m:
-                        lower = 0.0
+            lower, upper = hold_bounds(active, self.force_n, self.pos_m, self.config.limits)
         if self.clamp.engaged:
             upper = min(upper, self.clamp.upper_bound_mps())
         if not self.armed:

@@ -178,3 +178,37 @@ def test_clamp_latches_and_releases_only_on_operator_action() -> None:
     assert c.should_release(0.0079, False, True) == "retract"
     c.release("retract")
     assert not c.engaged and c.released_by == "retract"
+
+
+# ------------------------------------------------------------------------ supervisor
+
+
+def test_state_machine_transitions() -> None:
+    from teleop.messages import SafetyState as S
+    from teleop.slave.faults import Fault as F
+    from teleop.slave.supervisor import hold_bounds, next_state
+
+    none: set = set()
+    # enable: fresh press, nothing active, telemetry there
+    assert next_state(S.DISABLED, none, none, True, False, True) == (S.FOLLOWING, "enabled")
+    assert next_state(S.DISABLED, none, none, True, True, True) == (S.COLLISION_CLAMPED, "enabled")
+    assert next_state(S.DISABLED, none, none, False, False, True) == (S.DISABLED, "")
+    assert next_state(S.DISABLED, none, none, True, False, False) == (S.DISABLED, "")
+    # a FAULT-class condition only refuses the enable while DISABLED; an event always faults
+    assert next_state(S.DISABLED, {F.PLANT_LINK_LOST}, none, True, False, True) == (S.DISABLED, "")
+    assert next_state(S.DISABLED, none, {F.PLANT_FAULT}, True, False, True) == (S.FAULT, "fault")
+    assert next_state(S.FOLLOWING, {F.PLANT_LINK_LOST}, none, False, False, True) == (S.FAULT, "fault")
+    # HOLD on any fault; resume only on a fresh press with conditions gone
+    assert next_state(S.FOLLOWING, {F.HEARTBEAT_LOST}, none, False, False, True) == (S.HOLD, "hold")
+    assert next_state(S.COLLISION_CLAMPED, none, {F.FORCE_INVALID}, False, True, True) == (S.HOLD, "hold")
+    assert next_state(S.HOLD, {F.HEARTBEAT_LOST}, none, True, False, True) == (S.HOLD, "")
+    assert next_state(S.HOLD, none, {F.FORCE_INVALID}, False, False, True) == (S.HOLD, "")
+    assert next_state(S.HOLD, none, {F.FORCE_INVALID}, True, True, True) == (S.COLLISION_CLAMPED, "resumed")
+    assert next_state(S.FAULT, none, none, True, False, True) == (S.FAULT, "")
+    # relief directions
+    lim = LimitParams(pos_min_m=-0.01, pos_max_m=0.01)
+    assert hold_bounds({F.FORCE_LIMIT}, -31.0, 0.0, lim) == (-math.inf, 0.0)  # compression: away only
+    assert hold_bounds({F.FORCE_LIMIT}, 31.0, 0.0, lim) == (0.0, math.inf)  # tension: along the pull
+    assert hold_bounds({F.FORCE_LIMIT, F.HEARTBEAT_LOST}, -31.0, 0.0, lim) == (0.0, 0.0)
+    assert hold_bounds({F.POSITION_LIMIT}, 0.0, 0.011, lim) == (-math.inf, 0.0)
+    assert hold_bounds({F.POSITION_LIMIT}, 0.0, -0.011, lim) == (0.0, math.inf)

@@ -1,0 +1,88 @@
+"""The supervisor's state machine and HOLD relief, as pure functions (docs/safety.md).
+
+:func:`next_state` decides the transition of one control period from the live
+fault conditions, the latched fault events, the deadman edge and whether the
+clamp is latched; :func:`hold_bounds` says which motion a set of active
+faults still allows. :class:`teleop.slave.core.SlaveCore` calls both every
+period; they hold no state of their own.
+"""
+
+from __future__ import annotations
+
+import math
+
+from teleop.messages import SafetyState
+from teleop.slave.config import LimitParams
+from teleop.slave.faults import FAULTS, Fault, Reaction
+
+__all__ = ["hold_bounds", "next_state"]
+
+_INF = math.inf
+
+
+def next_state(
+    state: SafetyState,
+    conditions: set[Fault],
+    latched: set[Fault],
+    deadman_edge: bool,
+    clamp_engaged: bool,
+    telemetry_ready: bool,
+) -> tuple[SafetyState, str]:
+    """The state after this period and what happened (``""``, ``"fault"``, ``"hold"``, ``"enabled"``, ``"resumed"``).
+
+    - Any FAULT-class event (latched) → FAULT; a FAULT-class *condition*
+      (e.g. no rig telemetry yet) → FAULT too, except while DISABLED, where
+      it only refuses the enable (nothing can move).
+    - FAULT is left only by an explicit reset (not here).
+    - DISABLED → FOLLOWING / COLLISION_CLAMPED on a fresh deadman press with
+      no fault at all and telemetry present.
+    - FOLLOWING / COLLISION_CLAMPED → HOLD on any fault (deadman released included).
+    - HOLD → FOLLOWING / COLLISION_CLAMPED on a fresh deadman press once every
+      condition is gone ("resumed": the caller clears the latched events).
+    """
+    S = SafetyState
+    live = latched if state == S.DISABLED else (conditions | latched)
+    if any(FAULTS[f].reaction is Reaction.FAULT for f in live):
+        return S.FAULT, ("fault" if state != S.FAULT else "")
+    if state == S.FAULT:
+        return S.FAULT, ""
+    moving = S.COLLISION_CLAMPED if clamp_engaged else S.FOLLOWING
+    if state == S.DISABLED:
+        if deadman_edge and not conditions and not latched and telemetry_ready:
+            return moving, "enabled"
+        return S.DISABLED, ""
+    if state in (S.FOLLOWING, S.COLLISION_CLAMPED):
+        if conditions or latched:
+            return S.HOLD, "hold"
+        return moving, ""
+    if deadman_edge and not (conditions - {Fault.DEADMAN_RELEASED}):
+        return moving, "resumed"
+    return S.HOLD, ""
+
+
+def hold_bounds(active: set[Fault], force_n: float, pos_m: float, limits: LimitParams) -> tuple[float, float]:
+    """(lower, upper) velocity bounds in HOLD: the intersection of what every active fault allows.
+
+    ``relief`` of each fault (``teleop.slave.faults``): ``none`` stops
+    everything; ``away`` allows only −x; ``relieve`` only along the measured
+    force (which lowers its magnitude: −x in compression); ``inward`` only
+    back inside the soft limits.
+    """
+    lower, upper = -_INF, _INF
+    for f in active:
+        relief = FAULTS[f].relief
+        if relief == "none":
+            return 0.0, 0.0
+        if relief == "away":
+            upper = 0.0
+        elif relief == "relieve":
+            if force_n < 0.0:
+                upper = 0.0
+            else:
+                lower = 0.0
+        elif relief == "inward":
+            if pos_m > limits.pos_max_m:
+                upper = 0.0
+            elif pos_m < limits.pos_min_m:
+                lower = 0.0
+    return lower, upper
