@@ -20,8 +20,8 @@ multiply-adds for the default windows.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import NoReturn
+from itertools import accumulate
+from typing import NamedTuple, NoReturn
 
 from detection.errors import InvalidSampleError
 from detection.params import SlopeRatioParams
@@ -29,9 +29,14 @@ from detection.params import SlopeRatioParams
 _NAN = math.nan
 
 
-@dataclass(frozen=True, slots=True)
-class SlopeRatioResult:
-    """The detector's output for one sample.
+class SlopeRatioResult(NamedTuple):
+    """The detector's output for one sample (immutable).
+
+    A :class:`typing.NamedTuple` rather than a frozen dataclass: it is built
+    once per sample on the slave's hot path, and constructing one costs about
+    0.3 µs against 0.75 µs for a frozen slotted dataclass (a fifth of the
+    whole update). Fields are read by name; use ``_replace`` / ``_asdict``
+    where a dataclass would use ``dataclasses.replace`` / ``asdict``.
 
     Attributes
     ----------
@@ -65,45 +70,8 @@ class SlopeRatioResult:
     index: int
 
 
-# The detector builds one result per sample: a dataclass __init__ costs about
-# 1 µs more than filling the slots directly (a third of the update's budget).
-_new_object = object.__new__
-(
-    _set_t_s,
-    _set_k_anew,
-    _set_k_ba,
-    _set_kr,
-    _set_kr_opt,
-    _set_collision,
-    _set_ready,
-    _set_blanked,
-    _set_index,
-) = (getattr(SlopeRatioResult, name).__set__ for name in SlopeRatioResult.__slots__)
-
-
-def _result(
-    t_s: float,
-    k_anew: float,
-    k_ba: float,
-    kr: float,
-    kr_opt: float,
-    collision: bool,
-    ready: bool,
-    blanked: bool,
-    index: int,
-) -> SlopeRatioResult:
-    """Same as ``SlopeRatioResult(...)``, faster (no frozen-dataclass __init__)."""
-    r = _new_object(SlopeRatioResult)
-    _set_t_s(r, t_s)
-    _set_k_anew(r, k_anew)
-    _set_k_ba(r, k_ba)
-    _set_kr(r, kr)
-    _set_kr_opt(r, kr_opt)
-    _set_collision(r, collision)
-    _set_ready(r, ready)
-    _set_blanked(r, blanked)
-    _set_index(r, index)
-    return r
+#: builds a result from a tuple without NamedTuple.__new__'s argument handling
+_make_result = tuple.__new__
 
 
 class SlopeRatioDetector:
@@ -135,13 +103,12 @@ class SlopeRatioDetector:
         "_cap",
         "_t",
         "_f",
-        "_buf",
+        "_cum",
         "_count",
         "_t_last",
         "_t_ref",
         "_f_ref",
         "_blank_until",
-        "_sums",
     )
 
     def __init__(
@@ -196,15 +163,14 @@ class SlopeRatioDetector:
         cap = self._cap
         self._t = [0.0] * cap
         self._f = [0.0] * cap
-        #: centred (x, y, x², x·y) per slot, relative to the current reference
-        self._buf: list[tuple[float, float, float, float]] = [(0.0, 0.0, 0.0, 0.0)] * cap
+        #: per slot, cumulative Σx, Σy, Σx², Σx·y of the centred samples from the
+        #: oldest sample kept at the last rebase up to this slot's sample
+        self._cum: list[tuple[float, float, float, float]] = [(0.0, 0.0, 0.0, 0.0)] * cap
         self._count = 0
         self._t_last = -math.inf
         self._t_ref = 0.0
         self._f_ref = 0.0
         self._blank_until = 0
-        #: Σx, Σx², Σy, Σxy of the newest window, then of the older window
-        self._sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def update(self, t_s: float, force_n: float) -> SlopeRatioResult:
         """Add one sample and return the detector's output for it.
@@ -234,50 +200,45 @@ class SlopeRatioDetector:
         self._f[slot] = f
         self._t_last = t
         self._count = i + 1
+        cum = self._cum
         if slot == 0:  # every cap samples, starting with the first
-            a1, a2, af, axy, b1, b2, bf, bxy = self._rebase(i)
+            self._rebase(i)
+            cx, cy, cxx, cxy = cum[0]
         else:
-            a1, a2, af, axy, b1, b2, bf, bxy = self._sums
             x = t - self._t_ref
             y = f - self._f_ref
-            xx = x * x
-            xy = x * y
-            buf = self._buf
-            buf[slot] = (x, y, xx, xy)
-            if i > a:
-                ox, oy, oxx, oxy = buf[(i - a - 1) % cap]
-                a1 += x - ox
-                a2 += xx - oxx
-                af += y - oy
-                axy += xy - oxy
-            else:
-                a1 += x
-                a2 += xx
-                af += y
-                axy += xy
-            if i >= a:
-                nx, ny, nxx, nxy = buf[(i - a) % cap]
-                if i > a + b:
-                    ox, oy, oxx, oxy = buf[(i - a - b - 1) % cap]
-                    b1 += nx - ox
-                    b2 += nxx - oxx
-                    bf += ny - oy
-                    bxy += nxy - oxy
-                else:
-                    b1 += nx
-                    b2 += nxx
-                    bf += ny
-                    bxy += nxy
-            self._sums = (a1, a2, af, axy, b1, b2, bf, bxy)
-
+            px, py, pxx, pxy = cum[slot - 1]
+            cx = px + x
+            cy = py + y
+            cxx = pxx + x * x
+            cxy = pxy + x * y
+            cum[slot] = (cx, cy, cxx, cxy)
         if i < a:
-            return _result(t, _NAN, _NAN, _NAN, 0.0, False, False, False, i)
+            return _make_result(SlopeRatioResult, (t, _NAN, _NAN, _NAN, 0.0, False, False, False, i))
+        # window sums are differences of the cumulative sums; C(-1) = 0
+        if i > a:
+            ox, oy, oxx, oxy = cum[(i - a - 1) % cap]
+            a1 = cx - ox
+            a2 = cxx - oxx
+            af = cy - oy
+            axy = cxy - oxy
+        else:
+            a1, a2, af, axy = cx, cxx, cy, cxy
         # Eq. 8 from the centred sums (inlined: this is the hot path)
         mean_x = a1 * inv_na
         sxx = a2 - a1 * mean_x
         k_anew = (axy - af * mean_x) / sxx if sxx > 0.0 else _NAN
         if i < a + b:
-            return _result(t, k_anew, _NAN, _NAN, 0.0, False, False, False, i)
+            return _make_result(SlopeRatioResult, (t, k_anew, _NAN, _NAN, 0.0, False, False, False, i))
+        nx, ny, nxx, nxy = cum[(i - a) % cap]
+        if i > a + b:
+            ox, oy, oxx, oxy = cum[(i - a - b - 1) % cap]
+            b1 = nx - ox
+            b2 = nxx - oxx
+            bf = ny - oy
+            bxy = nxy - oxy
+        else:
+            b1, b2, bf, bxy = nx, nxx, ny, nxy
         mean_x = b1 * inv_nb
         sxx = b2 - b1 * mean_x
         k_ba = (bxy - bf * mean_x) / sxx if sxx > 0.0 else _NAN
@@ -302,34 +263,33 @@ class SlopeRatioDetector:
         else:
             kr_opt = kr
         level = kr_opt if optimized else kr
-        return _result(t, k_anew, k_ba, kr, kr_opt, level >= threshold, True, blanked, i)
+        return _make_result(SlopeRatioResult, (t, k_anew, k_ba, kr, kr_opt, level >= threshold, True, blanked, i))
 
     def _refuse(self, t: float, f: float) -> NoReturn:
         if not (math.isfinite(f) and math.isfinite(t)):
             raise InvalidSampleError(f"sample at t = {t!r} s: non-finite value (t_s = {t!r}, force_n = {f!r})")
         raise InvalidSampleError(f"sample at t = {t!r} s is not after the previous sample at {self._t_last!r} s")
 
-    def _rebase(self, i: int) -> tuple[float, float, float, float, float, float, float, float]:
-        """Make sample ``i`` the reference, recompute both windows' sums exactly, return them."""
+    def _rebase(self, i: int) -> None:
+        """Make sample ``i`` the reference and recompute the cumulative sums of the ring.
+
+        Cumulative sums restart at the oldest sample still needed
+        (``i − a − b − 1``), so every window difference after this rebase and
+        before the next one is between entries computed from that start.
+        """
         a, b, cap = self._cfg[:3]
-        ts, fs, buf = self._t, self._f, self._buf
+        ts, fs = self._t, self._f
         t_ref = self._t_ref = ts[i % cap]
         f_ref = self._f_ref = fs[i % cap]
-        first = max(0, i - a - b - 1)
-        slots = [j % cap for j in range(first, i + 1)]
+        slots = [j % cap for j in range(max(0, i - a - b - 1), i + 1)]
         xs = [ts[s] - t_ref for s in slots]
         ys = [fs[s] - f_ref for s in slots]
-        xxs = [x * x for x in xs]
-        xys = [x * y for x, y in zip(xs, ys)]
-        for s, row in zip(slots, zip(xs, ys, xxs, xys)):
-            buf[s] = row
-        fsum = math.fsum
-        lo = max(0, i - a) - first  # newest window: samples max(0, i-a) … i
-        sums = (fsum(xs[lo:]), fsum(xxs[lo:]), fsum(ys[lo:]), fsum(xys[lo:]))
-        if i >= a:  # older window: samples max(0, i-a-b) … i-a
-            lo, hi = max(0, i - a - b) - first, i - a - first + 1
-            sums += (fsum(xs[lo:hi]), fsum(xxs[lo:hi]), fsum(ys[lo:hi]), fsum(xys[lo:hi]))
-        else:
-            sums += (0.0, 0.0, 0.0, 0.0)
-        self._sums = sums
-        return sums
+        rows = zip(
+            accumulate(xs),
+            accumulate(ys),
+            accumulate([x * x for x in xs]),
+            accumulate([x * y for x, y in zip(xs, ys)]),
+        )
+        cum = self._cum
+        for s, row in zip(slots, rows):
+            cum[s] = row

@@ -63,7 +63,7 @@ def test_long_stream_at_unix_time_with_large_offset_stays_exact():
     ref = reference_curves(t[tail], f[tail], 5, 40, 0.1)
     assert s["k_anew"][-1] == pytest.approx(ref["k_anew"][-1], rel=1e-9)
     assert s["k_ba"][-1] == pytest.approx(ref["k_ba"][-1], rel=1e-9)
-    assert len(det._buf) == 5 + 40 + 2  # fixed ring, no growth
+    assert len(det._cum) == 5 + 40 + 2  # fixed ring, no growth
 
 
 def test_ready_and_not_ready_values():
@@ -141,15 +141,17 @@ def test_unoptimized_detector_thresholds_kr():
     assert raw["collision"].any() and not opt["collision"].any()
 
 
-def test_result_is_immutable_and_equals_dataclass_construction():
+def test_result_is_immutable_and_equals_keyword_construction():
     det = SlopeRatioDetector(a=2, b=2)
     for i in range(5):
         r = det.update(i * 0.1, -float(i))
     assert isinstance(r, SlopeRatioResult)
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(AttributeError):
         r.kr_opt = 99.0  # type: ignore[misc]
-    assert r == SlopeRatioResult(**{f.name: getattr(r, f.name) for f in dataclasses.fields(r)})
+    assert r == SlopeRatioResult(**r._asdict())
     assert not hasattr(r, "__dict__")
+    assert set(SlopeRatioResult._fields) >= {"t_s", "k_anew", "k_ba", "kr", "kr_opt", "collision", "ready"}
+    assert type(r.collision) is bool and type(r.ready) is bool and type(r.index) is int
 
 
 def test_params_and_construction():
