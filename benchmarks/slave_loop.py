@@ -16,7 +16,7 @@ import time
 
 from plant.interface import AxisMode, AxisState, ForceSample, Received
 from teleop.messages import Heartbeat, OperatorCommand
-from teleop.realtime import DeadlineLoop
+from teleop.realtime import DeadlineLoop, quiet_gc, set_realtime_priority
 from teleop.slave import SlaveConfig, SlaveCore
 
 
@@ -24,6 +24,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--periods", type=int, default=5000)
     ap.add_argument("--spin-ms", type=float, default=0.2)
+    ap.add_argument("--rt-priority", type=int, default=20,
+                    help="also run under SCHED_FIFO at this priority (0: skip that run)")
     args = ap.parse_args()
     cfg = SlaveConfig()
     core = SlaveCore(cfg)
@@ -43,8 +45,16 @@ def main() -> None:
     cost = (time.perf_counter() - t0) / 5000
     print(f"SlaveCore.step: {cost * 1e6:.1f} µs per period (mean over 5000, unpaced, state {core.state.name})")
 
+    paced(cfg, args, "normal priority")
+    if args.rt_priority > 0:
+        paced(cfg, args, set_realtime_priority(args.rt_priority))
+
+
+def paced(cfg: SlaveConfig, args: argparse.Namespace, label: str) -> None:
+    T = cfg.control_period_s
     core = SlaveCore(cfg)
     loop = DeadlineLoop(T, spin_s=args.spin_ms * 1e-3)
+    no_gc = quiet_gc()
     start = loop.start()
     pos = 0.0
     seq = 0
@@ -58,10 +68,12 @@ def main() -> None:
         out = core.step(t, OperatorCommand(t, k, 10.0 if k > 100 else 0.0, k > 50), Heartbeat(t, k, "m"), tel)
         if out.command.mode == AxisMode.VELOCITY:
             pos += out.command.setpoint * T
+    no_gc.close()
     s = loop.stats.summary()
-    print(f"1 kHz DeadlineLoop, {s.periods} periods, spin {args.spin_ms} ms: {s.line()}")
+    print(f"1 kHz DeadlineLoop, {s.periods} periods, spin {args.spin_ms} ms, {label}, cyclic GC off:")
     print(f"  period p50 {s.period_p50_s * 1e3:.4f} ms  p99 {s.period_p99_s * 1e3:.4f} ms  "
-          f"max {s.period_max_s * 1e3:.4f} ms  |error| p99 {s.error_p99_s * 1e3:.4f} ms  overruns {s.overruns}")
+          f"max {s.period_max_s * 1e3:.4f} ms  |error| p99 {s.error_p99_s * 1e3:.4f} ms  overruns {s.overruns}  "
+          f"step p99 {s.step_p99_s * 1e3:.4f} ms")
 
 
 if __name__ == "__main__":

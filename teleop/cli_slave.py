@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--status-period", type=float, default=1.0, metavar="S", help="status line period")
     parser.add_argument("--spin-ms", type=float, default=0.2, help="busy-wait before each deadline (ms)")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); 0 = normal")
     parser.add_argument("--json", action="store_true", help="print a JSON report at the end")
 
 
@@ -49,13 +51,15 @@ def run(args: argparse.Namespace) -> int:
     from plant.interface import AxisCommand, AxisMode
     from plant.link import PlantLink
     from teleop.messages import Heartbeat, OperatorCommand, SafetyState
-    from teleop.realtime import DeadlineLoop
+    from teleop.realtime import DeadlineLoop, quiet_gc, set_realtime_priority
     from teleop.session.operators import OPERATORS, OperatorProfile, make_operator
     from teleop.slave import SlaveConfig, SlaveCore, load_config
     from teleop.slave.stability import require_stable
 
     if not (args.duration > 0.0):
         raise UserError(f"--duration {args.duration}: must be > 0 s")
+    if not 0 <= args.rt_priority <= 99:
+        raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     if not (args.status_period > 0.0):
         raise UserError(f"--status-period {args.status_period}: must be > 0 s")
     if args.operator != "none" and args.operator not in OPERATORS:
@@ -72,10 +76,14 @@ def run(args: argparse.Namespace) -> int:
     link = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=clock)
     report: dict[str, Any] = {"plant": args.plant, "operator": args.operator, "states": [], "faults": [],
                               "detections": []}
+    if args.rt_priority:
+        report["scheduling"] = set_realtime_priority(args.rt_priority)
+        print(f"slave: {report['scheduling']}", file=sys.stderr)
     last_cmd: AxisCommand | None = None
     try:
         first = _await_telemetry(link, clock, 5.0)
         loop = DeadlineLoop(T, spin_s=args.spin_ms * 1e-3, clock=clock)
+        gc_guard = quiet_gc()  # no cyclic-GC pause inside a period (nothing in the loop forms cycles)
         t0 = loop.start()
         next_status = t0 + args.status_period
         hb_every = max(1, round(0.01 / T))
@@ -120,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if "gc_guard" in locals():
+            gc_guard.close()
         _hold(link, last_cmd, clock)
         health = link.health()
         link.close()

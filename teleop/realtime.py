@@ -23,7 +23,57 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["DeadlineLoop", "LoopStats", "LoopSummary"]
+__all__ = ["DeadlineLoop", "LoopStats", "LoopSummary", "quiet_gc", "set_realtime_priority"]
+
+
+class quiet_gc:  # noqa: N801 - used like a function: ``g = quiet_gc(); …; g.close()``
+    """Freeze what exists and switch the cyclic garbage collector off until :meth:`close`.
+
+    A generation-0 collection lands at a random period and can take longer
+    than the whole period; the slave's per-period objects (commands, samples,
+    messages) hold no reference cycles, so reference counting frees them and
+    the collector is not needed while the loop runs.
+    """
+
+    def __init__(self) -> None:
+        import gc
+
+        self._gc = gc
+        self._was = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
+    def close(self) -> None:
+        if self._was:
+            self._gc.enable()
+        self._gc.unfreeze()
+
+    def __enter__(self) -> quiet_gc:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def set_realtime_priority(priority: int) -> str:
+    """Run this process under ``SCHED_FIFO`` at ``priority`` (1–99); returns what was done.
+
+    On a shared 2-core machine the loop's worst periods come from being
+    descheduled, not from the sleep: a real-time policy removes most of them.
+    The loop still sleeps most of each period, so it cannot starve the other
+    processes. Needs CAP_SYS_NICE (or root); without it the loop runs at
+    normal priority and the message says so.
+    """
+    import os
+
+    if not 1 <= priority <= 99:
+        raise ValueError(f"priority = {priority}: must be 1 … 99")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, PermissionError, OSError) as exc:
+        return f"SCHED_FIFO {priority} not available ({exc}); normal priority"
+    return f"SCHED_FIFO priority {priority}"
 
 
 @dataclass(frozen=True, slots=True)
