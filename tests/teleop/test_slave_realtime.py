@@ -1,0 +1,65 @@
+"""DeadlineLoop and LoopStats with an injected clock (behaviour, not speed)."""
+
+from __future__ import annotations
+
+import pytest
+
+from teleop.realtime import DeadlineLoop, LoopStats, quiet_gc
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        self.t += 1e-6  # every reading costs a microsecond: the spin terminates
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.sleeps.append(dt)
+        self.t += dt
+
+
+def test_wakes_on_absolute_deadlines_sleeping_then_spinning() -> None:
+    clk = FakeClock()
+    loop = DeadlineLoop(0.001, spin_s=0.0002, clock=clk, sleep=clk.sleep)
+    t0 = loop.start()
+    wakes = [loop.wait() for _ in range(5)]
+    for k, w in enumerate(wakes, start=1):
+        assert w == pytest.approx(t0 + k * 0.001, abs=3e-6)  # no drift: absolute deadlines
+    assert all(s == pytest.approx(0.0008, abs=5e-6) for s in clk.sleeps[1:])  # sleep to 0.2 ms before
+
+
+def test_an_overrun_is_counted_and_the_phase_kept() -> None:
+    clk = FakeClock()
+    loop = DeadlineLoop(0.001, spin_s=0.0002, clock=clk, sleep=clk.sleep)
+    t0 = loop.start()
+    loop.wait()
+    clk.t += 0.0035  # a step that took 3.5 periods
+    w = loop.wait()
+    assert loop.stats.overruns == 3
+    assert w == pytest.approx(t0 + 5 * 0.001, abs=3e-6)
+    s = loop.stats.summary()
+    assert s.periods == 2 and s.period_max_s == pytest.approx(0.004, abs=1e-5)
+    assert s.overruns == 3 and s.step_max_s >= 0.0035
+
+
+def test_stats_percentiles_and_ring() -> None:
+    st = LoopStats(0.001, capacity=100)
+    for i in range(1000):
+        st.add_period(0.001 + (0.0005 if i % 100 == 0 else 0.0))
+    s = st.summary()
+    assert s.periods == 1000
+    assert s.period_p50_s == pytest.approx(0.001)
+    assert s.period_max_s == pytest.approx(0.0015)
+    assert LoopStats(0.001).summary().periods == 0
+
+
+def test_quiet_gc_restores_the_collector() -> None:
+    import gc
+
+    assert gc.isenabled()
+    with quiet_gc():
+        assert not gc.isenabled()
+    assert gc.isenabled()
