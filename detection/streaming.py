@@ -5,16 +5,16 @@ sample, for the slave's force stream.
 
 Numerics
 --------
-Both windows are kept as sliding sums of centred values ``x = t − t_ref``,
-``y = F − F_ref`` (Σx, Σx², Σy, Σxy), so each sample costs a constant number
-of additions whatever a and b are. The reference is rebased to the newest
-sample every ``a+b+2`` samples, and the sums are then recomputed exactly from
-the ring buffer. Rebasing keeps ``|x|`` within about two window spans (so Eq. 8
-never cancels catastrophically, even with ``t`` near 1e9 s or a force offset
-of kilonewtons), and the exact recompute stops rounding errors of the
-add/subtract updates from accumulating over hours of data. The recompute
-costs O(a+b) once per a+b+2 samples: amortised O(1), worst case ~47 extra
-multiply-adds for the default windows.
+The ring buffer (a+b+2 samples) holds, per sample, cumulative sums of the
+*centred* values ``x = t − t_ref``, ``y = F − F_ref`` (Σx, Σy, Σx², Σxy);
+a window's sums are the difference of two entries, so each sample costs a
+constant number of additions whatever a and b are. Every a+b+2 samples the
+reference moves to the newest sample and the cumulative sums of the ring are
+recomputed from its raw samples. This keeps ``|x|`` within about two window
+spans, so Eq. 8 never cancels catastrophically (even with ``t`` near 1e9 s or
+a force offset of kilonewtons), and the cumulative sums never run over more
+than 2(a+b+2) samples, so rounding cannot accumulate over hours of data. The
+recompute costs O(a+b) once per a+b+2 samples: amortised O(1).
 """
 
 from __future__ import annotations
