@@ -10,7 +10,22 @@ also on Ctrl-C, children first — and a summary is printed (``--json``: one
 object).
 
 Times in the summary are seconds from the start of the master's loop
-(``t = 0``), all on the host's one wall clock.
+(``t = 0``), all on the host's one wall clock:
+
+``contact_time_s``
+    the simulated rig's ground truth: first rig step with the bone gap closed;
+``detection_time_s``
+    start of the slave's control period in which the detector fired;
+``clamp_time_s``
+    start of the first control period whose axis setpoint obeyed the clamp.
+    The slave clamps in the period that detects, so this normally *equals*
+    ``detection_time_s`` (same clock, same stamp) and is never earlier;
+``event_sent_time_s``
+    when the slave published the collision event (later in that period);
+``cue_time_s``
+    when the master commanded the collision cue to its device.
+
+So ``contact <= detection <= clamp`` and ``detection <= event_sent <= cue``.
 """
 
 from __future__ import annotations
@@ -302,6 +317,7 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
         "detection_time_s": rel(s.get("detection_wall_s")),
         "cue_time_s": rel(m.get("cue_wall_s")),
         "clamp_time_s": rel(s.get("clamp_wall_s")),
+        "event_sent_time_s": rel(s.get("event_sent_wall_s")),
         "peak_contact_force_n": p.get("peak_contact_force_n"),
         # the state when the operator stopped (afterwards the slave holds: its master is gone)
         "final_state": next((st for t, st in reversed(s.get("states", [])) if t < end), s.get("final_state")),

@@ -66,8 +66,12 @@ class SlaveReport:
     node_id: str = ""
     start_wall_s: float = math.nan
     stop_wall_s: float = math.nan
-    detection_wall_s: float = math.nan  #: first collision event
-    clamp_wall_s: float = math.nan  #: first control period whose setpoint obeyed the clamp
+    #: the control period in which the detector first fired (its start, on the loop's clock)
+    detection_wall_s: float = math.nan
+    #: the first control period whose setpoint obeyed the clamp (same clock: never before detection)
+    clamp_wall_s: float = math.nan
+    #: when that first collision event was published to zenoh (its wire stamp; after detection)
+    event_sent_wall_s: float = math.nan
     detections: int = 0
     states: list[tuple[float, str]] = field(default_factory=list)
     faults: list[tuple[float, str]] = field(default_factory=list)  #: (wall time, fault) each time it is raised
@@ -237,7 +241,12 @@ class SlaveNode:
                 sent = link.publish(ev)
                 rep.detections += 1
                 if math.isnan(rep.detection_wall_s):
-                    rep.detection_wall_s = sent.t_s
+                    # ev.t_s is the core's period time: the clamp of the same
+                    # period carries the same stamp, so the report can never show
+                    # a clamp before the detection that caused it. The wire stamp
+                    # (later in the period) is kept apart for the link latency.
+                    rep.detection_wall_s = ev.t_s + offset
+                    rep.event_sent_wall_s = sent.t_s
                 log.info("%s: collision detected, KR_opt %.2f, force %.3f N", link.node_id, ev.kr_opt, ev.force_n)
             if out.status is not None:
                 link.publish(out.status)

@@ -64,8 +64,9 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     # the operator enables, pushes, touches bone; the slave detects and clamps; the master cues
     assert 0.0 < s["enable_time_s"] < s["contact_time_s"] < s["detection_time_s"]
     assert s["detection_time_s"] - s["contact_time_s"] < 0.5
-    assert s["clamp_time_s"] <= s["detection_time_s"] + 0.002  # clamped in the detecting period
-    assert s["detection_time_s"] <= s["cue_time_s"] < s["detection_time_s"] + 0.1
+    # clamped in the detecting period: same clock, same stamp, never before the detection
+    assert s["detection_time_s"] <= s["clamp_time_s"] <= s["detection_time_s"] + 0.002
+    assert s["detection_time_s"] <= s["event_sent_time_s"] <= s["cue_time_s"] < s["detection_time_s"] + 0.1
     assert 0.0 < s["peak_contact_force_n"] <= 10.0
     assert s["link_latency_ms"]["p50"] > 0.0 and s["link_latency_ms"]["p99"] >= s["link_latency_ms"]["p50"]
     assert isinstance(s["faults"], list)
