@@ -120,6 +120,8 @@ class VirtualOperatorConfig:
             raise ConfigError(f"acknowledge_after_s must be > 0 s (inf: never), got {self.acknowledge_after_s}")
         if self.axis_index not in (0, 1):
             raise ConfigError(f"axis_index must be 0 or 1 (the stick has two axes), got {self.axis_index}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ConfigError(f"seed must be a non-negative integer, got {self.seed!r}")
 
 
 @dataclass(frozen=True, slots=True)

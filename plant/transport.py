@@ -109,8 +109,34 @@ class Transport(Protocol):
         ...
 
 
-def _udp_socket(host: str) -> socket.socket:
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+def resolve_udp(host: str, port: int, *, what: str, family: int | None = None) -> tuple[int, tuple[str, int]]:
+    """Resolve ``host`` once, up front: ``(address family, (ip, port))``.
+
+    A name is looked up here and never again: ``sendto`` with a host *name*
+    would ask the resolver on every datagram (milliseconds each, at 1 kHz), and
+    a name that does not resolve must be a one-line error at start-up, not
+    silently lost telemetry.
+
+    Raises
+    ------
+    UserError
+        The name does not resolve to an address of ``family`` (default: IPv4,
+        or IPv6 for a literal with colons).
+    """
+    if family is None:
+        # IPv4 unless the host is an IPv6 literal: "localhost" must not turn into ::1
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        infos = socket.getaddrinfo(host, port, family, socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        reason = exc.strerror if isinstance(exc, socket.gaierror) else str(exc)
+        version = "IPv6" if family == socket.AF_INET6 else "IPv4"
+        raise UserError(f"{what} udp:{host}:{port}: cannot resolve {host!r} to an {version} address: {reason}") from None
+    fam, _, _, _, addr = infos[0]
+    return fam, (str(addr[0]), int(addr[1]))
+
+
+def _udp_socket(family: int) -> socket.socket:
     sock = socket.socket(family, socket.SOCK_DGRAM)
     sock.setblocking(False)
     # room for bursts between two polls of a slow loop (the kernel may cap it lower)
@@ -143,9 +169,12 @@ class UdpClient:
     datagrams = True
 
     def __init__(self, host: str, port: int) -> None:
-        self._sock = _udp_socket(host)
+        if port == 0:
+            raise UserError(f"udp:{host}:{port}: the rig's port cannot be 0")
+        family, addr = resolve_udp(host, port, what="link")
+        self._sock = _udp_socket(family)
         try:
-            self._sock.connect((host, port))
+            self._sock.connect(addr)
         except OSError as exc:
             self._sock.close()
             raise UserError(f"udp:{host}:{port}: {exc.strerror or exc}") from None
@@ -190,13 +219,20 @@ class UdpListener:
         outputs: tuple[tuple[str, int], ...] = (),
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._sock = _udp_socket(host)
+        family, local = resolve_udp(host, port, what="--listen")
+        # --out destinations in the listener's address family (one socket sends to all)
+        outs = []
+        for out_host, out_port in outputs:
+            if out_port == 0:
+                raise UserError(f"--out udp:{out_host}:{out_port}: the port cannot be 0")
+            outs.append(resolve_udp(out_host, out_port, what="--out", family=family)[1])
+        self._sock = _udp_socket(family)
         try:
-            self._sock.bind((host, port))
+            self._sock.bind(local)
         except OSError as exc:
             self._sock.close()
             raise UserError(f"cannot listen on udp:{host}:{port}: {exc.strerror or exc}") from None
-        self._outputs = tuple(outputs)
+        self._outputs = tuple(outs)
         self._peers: dict[tuple[str, int], float] = {}
         self._clock = clock
         self.joined = 0  #: peers that appeared (or came back after going stale) so far

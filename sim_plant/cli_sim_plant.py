@@ -70,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
     from sim_plant.rig import SimRig
     from sim_plant.server import ServerConfig, SimPlantServer
 
+    from teleop.errors import UserError
+
+    if args.duration is not None and not args.duration > 0.0:  # also NaN
+        raise UserError(f"--duration {args.duration} s: must be > 0 (omit it to run until Ctrl-C)")
     config = ServerConfig(speedup=args.speedup)
     params = _rig_params(args)
     start = None if args.start_pos_mm is None else args.start_pos_mm * 1e-3

@@ -112,11 +112,13 @@ def rig_initial_state(params: RigParams, seed: int = 0, start_pos_m: float | Non
 
     The tissue strips are drawn from ``seed`` and rest at their initial tension.
     """
+    from teleop.errors import ConfigError
+
     seed = int(seed)
+    if seed < 0:  # numpy's SeedSequence takes only non-negative integers
+        raise ConfigError(f"seed = {seed}: must be a non-negative integer")
     pos = params.contact.contact_pos_m if start_pos_m is None else float(start_pos_m)
     if not params.axis.travel_min_m <= pos <= params.axis.travel_max_m:
-        from teleop.errors import ConfigError
-
         raise ConfigError(f"start_pos_m = {pos:g} m: outside the axis travel")
     spec = make_specimen(params.tissue, seed, start_pos_m=pos)
     res = params.axis.encoder_resolution_m

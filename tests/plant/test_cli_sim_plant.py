@@ -70,3 +70,59 @@ def test_scenario_rig_is_served(capsys):
     assert main(["sim-plant", "--listen", "udp:127.0.0.1:0", "--scenario", name, "--duration", "0.05"]) == 0
     assert name in capsys.readouterr().err
     assert main(["sim-plant", "--scenario", "no-such-rig", "--duration", "0.05"]) == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--out", "udp:no-such-host.invalid:14550"], "--out udp:no-such-host.invalid:14550: cannot resolve"),
+        (["--out", "udp:127.0.0.1:0"], "--out udp:127.0.0.1:0: the port cannot be 0"),
+        (["--listen", "udp:no-such-host.invalid:0"], "--listen udp:no-such-host.invalid:0: cannot resolve"),
+        (["--duration", "-1"], "--duration -1.0 s: must be > 0"),
+        (["--seed", "-1"], "seed = -1: must be a non-negative integer"),
+    ],
+)
+def test_bad_options_are_one_line_errors(argv, needle, capsys):
+    base = ["sim-plant", "--listen", "udp:127.0.0.1:0", "--duration", "0.05"]
+    assert main([*base, *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+
+
+def test_busy_port_is_a_one_line_error(capsys):
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        assert main(["sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--duration", "0.05"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"fracture-teleop sim-plant: error: cannot listen on udp:127.0.0.1:{port}: Address already in use"]
+
+
+def test_bad_key_file_and_record_path_are_one_line_errors(tmp_path, capsys):
+    short = tmp_path / "short.key"
+    short.write_bytes(os.urandom(31))
+    os.chmod(short, 0o600)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for extra, needle in (
+        (["--signing-key", str(short)], "31 bytes, need exactly 32"),
+        (["--signing-key", str(tmp_path / "missing.key")], "No such file or directory"),
+        (["--record", str(blocker / "x.tlog")], "cannot record to"),
+        (["--record", str(blocker)], "already exists"),
+    ):
+        assert main(["sim-plant", "--listen", "udp:127.0.0.1:0", "--duration", "0.05", *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+
+
+def test_out_hostname_is_resolved_once(capsys):
+    """A --out name is looked up at start (never per datagram): the loop keeps real time."""
+    from plant.transport import UdpListener
+
+    listener = UdpListener("127.0.0.1", 0, outputs=(("localhost", 14550),))
+    try:
+        assert "+out 127.0.0.1:14550" in listener.description
+    finally:
+        listener.close()
