@@ -42,10 +42,12 @@ def frame_length(head: bytes | bytearray) -> int | None:
 
 
 class TlogWriter:
-    """Append timestamped raw frames to a ``.tlog``.
+    """Write timestamped raw frames to a new ``.tlog``.
 
     Records are buffered and flushed at most ``flush_period_s`` apart (and on
-    :meth:`close`), so a crash loses at most that much of the recording.
+    :meth:`close`), so a crash loses at most that much of the recording. An
+    existing file is never overwritten unless ``overwrite`` is set: a session
+    recording is evidence, and re-running a command must not destroy it.
     """
 
     def __init__(
@@ -54,10 +56,16 @@ class TlogWriter:
         *,
         flush_period_s: float = 0.25,
         wall_clock: Callable[[], float] = time.time,
+        overwrite: bool = False,
     ) -> None:
         self.path = Path(path)
         try:
-            self._file: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 -- lives as long as the link
+            self._file: BinaryIO | None = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115
+        except FileExistsError:
+            raise UserError(
+                f"cannot record to {self.path}: it already exists (a recording is never overwritten: "
+                "choose another name or remove it)"
+            ) from None
         except OSError as exc:
             raise UserError(f"cannot record to {self.path}: {exc.strerror or exc}") from None
         self._wall_clock = wall_clock

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
-from teleop.errors import ConfigError
+from teleop.errors import ConfigError, UserError
 from teleop.link import HEARTBEAT_PERIOD_S, LinkError, SlaveLink, Ticker, wire_clock
 from teleop.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import SlaveConfig, SlaveCore
@@ -133,7 +133,10 @@ class SlaveNode:
         csv_file: TextIO | None = None
         try:
             if self.node.record_csv is not None:
-                csv_file = open(self.node.record_csv, "w", newline="", encoding="utf-8")  # noqa: SIM115
+                try:  # never over an earlier recording
+                    csv_file = open(self.node.record_csv, "x", newline="", encoding="utf-8")  # noqa: SIM115
+                except OSError as exc:
+                    raise UserError(f"cannot record to {self.node.record_csv}: {exc.strerror or exc}") from None
             rows = None
             if csv_file is not None:
                 rows = csv.writer(csv_file)

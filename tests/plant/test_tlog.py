@@ -109,3 +109,16 @@ def _pack(value):
 
     mav = load()
     return convert.encode(value).pack(mav.MAVLink(None, 1, 1))
+
+
+def test_an_existing_recording_is_never_overwritten(tmp_path):
+    from teleop.errors import UserError
+
+    path = tmp_path / "session.tlog"
+    path.write_bytes(b"an earlier session")
+    with pytest.raises(UserError, match="already exists"):
+        TlogWriter(path)
+    assert path.read_bytes() == b"an earlier session"
+    with TlogWriter(path, overwrite=True) as w:  # only when asked for
+        w.write(b"\xfd", unix_s=1.0)
+    assert path.read_bytes() != b"an earlier session"
