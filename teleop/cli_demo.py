@@ -46,6 +46,8 @@ from typing import Any
 HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
 
 _PROFILES = ("steady", "hurried", "irregular", "tremor")
+#: what ``--record DIR`` writes
+RECORD_FILES = ("session.tlog", "feedback.csv", "summary.json", "demo.png", "plant.log", "slave.log", "master.log")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -198,12 +200,21 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--duration {args.duration} s: expected 2..600 s")
     if not 0.5 <= args.gap_mm <= 20.0:
         raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0.5..20 mm")
+    if args.seed < 0:
+        raise UserError(f"--seed {args.seed}: must be a non-negative integer")
+    from sim_plant.params import RigParams
+
+    RigParams.from_experiment(args.experiment)  # an unknown id fails here, not in a child process
     record = Path(args.record) if args.record else None
     if record is not None:
         try:
             record.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise UserError(f"--record {record}: {exc.strerror or exc}") from None
+        earlier = [name for name in RECORD_FILES if (record / name).exists()]
+        if earlier:  # a recorded session is evidence: never overwrite it
+            raise UserError(f"--record {record}: already holds a recorded session ({', '.join(earlier)}); "
+                            "choose a new folder")
     tmp = tempfile.TemporaryDirectory(prefix="fracture-demo-")
     logs = record if record is not None else Path(tmp.name)
     try:

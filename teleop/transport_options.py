@@ -86,7 +86,8 @@ class TransportOptions:
         if not 100 <= self.lease_ms <= 600_000:
             raise ConfigError(f"lease_ms {self.lease_ms} ms: expected 100..600000 ms")
         if self.config_file is not None and not Path(self.config_file).is_file():
-            raise ConfigError(f"config_file {str(self.config_file)!r}: no such file")
+            what = "a directory, not a file" if Path(self.config_file).is_dir() else "no such file"
+            raise ConfigError(f"config_file {str(self.config_file)!r}: {what}")
         if (
             self.mode == "client"
             and not self.connect

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 
 import zenoh
@@ -12,6 +13,24 @@ from teleop.transport_options import TransportOptions
 
 
 _RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
+
+# zenoh's errors end with the Rust source location, and its JSON5 parser (pest)
+# draws a multi-line caret diagram: neither belongs in a one-line CLI error.
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?\s*$")
+_PEST = re.compile(r"-->\s*(\d+):(\d+).*?=\s*(.+)$", re.S)
+_SERDE = re.compile(r'msg:\s*"(.*?)",\s*location:\s*Some\(Location\s*\{\s*line:\s*(\d+),\s*column:\s*(\d+)', re.S)
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """One readable line from a zenoh error: ``line L, column C: what``, no Rust source path."""
+    text = _RUST_LOCATION.sub("", str(exc)).strip()
+    m = _PEST.search(text)
+    if m:
+        return f"line {m.group(1)}, column {m.group(2)}: {' '.join(m.group(3).split())}"
+    m = _SERDE.search(text)
+    if m:
+        return f"line {m.group(2)}, column {m.group(3)}: {m.group(1)}"
+    return " ".join(text.split())
 
 
 def zenoh_config(options: TransportOptions) -> zenoh.Config:
@@ -48,7 +67,7 @@ def zenoh_config(options: TransportOptions) -> zenoh.Config:
             cfg.insert_json5("connect/retry", _RETRY)
     except zenoh.ZError as exc:
         where = f" in {options.config_file}" if options.config_file else ""
-        raise UserError(f"zenoh configuration{where}: {exc}") from None
+        raise UserError(f"zenoh configuration{where}: {zenoh_error_text(exc)}") from None
     return cfg
 
 
@@ -66,7 +85,9 @@ def open_session(options: TransportOptions) -> zenoh.Session:
         return zenoh.open(cfg)
     except zenoh.ZError as exc:
         eps = ", ".join([*(f"listen {e}" for e in options.listen), *(f"connect {e}" for e in options.connect)])
-        raise UserError(f"cannot open the zenoh session ({eps or 'default endpoints'}): {exc}") from None
+        if not eps:
+            eps = f"endpoints of {options.config_file}" if options.config_file else "default endpoints"
+        raise UserError(f"cannot open the zenoh session ({eps}): {zenoh_error_text(exc)}") from None
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:

@@ -59,6 +59,7 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
                and (s["contact_time_s"] is None or f["t_s"] < s["contact_time_s"])]
     if starved:  # one retry on an overloaded host; the second run must be clean
         print(f"first run starved of CPU: {starved}; loops {s['loops']}")
+        rec = tmp_path / "session-2"  # a recorded session is never overwritten
         s = _demo(rec)
     assert all(k in s for k in KEYS)
     # the operator enables, pushes, touches bone; the slave detects and clamps; the master cues
