@@ -80,9 +80,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _detector_keys(values: list[str] | None) -> list[str]:
-    if not values:
+    if values is None:
         return list(DETECTOR_KEYS)
     keys = [k.strip() for v in values for k in v.split(",") if k.strip()]
+    if not keys:
+        raise UserError(f"--detectors: no detector named; known: {', '.join(DETECTOR_KEYS)}")
     unknown = [k for k in keys if k not in DETECTOR_KEYS]
     if unknown:
         raise UserError(f"--detectors: unknown {', '.join(unknown)}; known: {', '.join(DETECTOR_KEYS)}")
@@ -113,8 +115,17 @@ def run(args: argparse.Namespace) -> int:
     from detection.metrics import AlarmPolicy
 
     out_dir = Path(args.out) if args.out else None
-    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out {args.out}: exists and is not a directory")
+    if out_dir is not None:
+        # before minutes of simulation, not after: the folder must exist and take files
+        if out_dir.exists() and not out_dir.is_dir():
+            raise UserError(f"--out {args.out}: exists and is not a directory")
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            probe = out_dir / ".write-test"
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            raise UserError(f"--out {args.out}: cannot write there: {exc.strerror or exc}") from None
     t0 = time.perf_counter()
 
     def progress(msg: str) -> None:

@@ -170,8 +170,15 @@ def _print_list(listing: dict[str, list[dict[str, Any]]]) -> None:
 def run(args: argparse.Namespace) -> int:
     from teleop.errors import UserError
 
-    if args.watch < 0 or args.max_force <= 0 or args.cue_seconds <= 0:
-        raise UserError("--watch must be >= 0 s, --max-force > 0 N and --cue-seconds > 0 s")
+    import math
+
+    for option, value, unit, zero_ok in (
+        ("--watch", args.watch, "s", True),
+        ("--max-force", args.max_force, "N", False),
+        ("--cue-seconds", args.cue_seconds, "s", False),
+    ):
+        if not (math.isfinite(value) and (value >= 0.0 if zero_ok else value > 0.0)):
+            raise UserError(f"{option} {value:g} {unit}: must be {'>= 0' if zero_ok else '> 0'} {unit}")
     if not args.watch and not args.pulse:
         listing = {"sdl": _sdl_list(), "evdev": _evdev_list()}
         if args.json:

@@ -39,6 +39,7 @@ def test_quick_suite_runs_end_to_end(tmp_path, capsys):
         (["--max-delay-s", "0"], "--max-delay-s"),
         (["--fa-target-per-h", "-1"], "--fa-target-per-h"),
         (["--suite", "huge"], "invalid choice"),
+        (["--detectors", ","], "no detector named"),
     ],
 )
 def test_bad_options_are_one_line_exit_2(argv, needle, capsys):
@@ -55,3 +56,13 @@ class _no_raise:
 
     def __exit__(self, *exc: object) -> bool:
         return False
+
+
+def test_unwritable_out_fails_before_the_suite_runs(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    assert main(["evaluate", "--out", str(blocker / "report")]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.strip().splitlines() == [
+        f"fracture-teleop evaluate: error: --out {blocker / 'report'}: cannot write there: Not a directory"
+    ]  # one line, and no "simulating" progress: nothing was computed and thrown away

@@ -37,8 +37,16 @@ def test_pulse_on_a_rumble_only_stick_plays_both_cues(stick: VirtualStick, capsy
     assert stick.rumble[-1] == (0, 0)
 
 
-def test_bad_arguments_are_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["haptics-probe", "--watch", "-1"]) == 2
-    assert capsys.readouterr().err.strip() == (
-        "fracture-teleop haptics-probe: error: --watch must be >= 0 s, --max-force > 0 N and --cue-seconds > 0 s"
-    )
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--watch", "-1"], "--watch -1 s: must be >= 0 s"),
+        (["--max-force", "nan", "--pulse"], "--max-force nan N: must be > 0 N"),
+        (["--cue-seconds", "0", "--pulse"], "--cue-seconds 0 s: must be > 0 s"),
+    ],
+)
+def test_bad_arguments_are_one_line_errors_naming_the_option(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["haptics-probe", *argv]) == 2
+    assert capsys.readouterr().err.strip() == f"fracture-teleop haptics-probe: error: {message}"
