@@ -2,7 +2,7 @@
 
 ``fracture-teleop simulate --experiment all --speed-mm-s paper,9`` covers all
 19 experiments at their speeds and at 9 mm/s; here the runs that came out
-worst there (highest force: 1.1 at 9 mm/s; longest travel: 3.1 at 9 mm/s; the
+worst there (highest force: 1.4 at 9 mm/s; longest travel: 3.1 at 9 mm/s; the
 heaviest tissue 1.6; the paper's lowest slope ratio 3.1 at 1 mm/s) plus the
 contrast without detector and the release/re-arm cycle.
 """
@@ -16,7 +16,7 @@ from teleop.session import SessionSpec, run_session
 T = 0.001
 
 
-@pytest.mark.parametrize(("experiment", "speed"), [("1.1", 9.0), ("3.1", 9.0), ("1.6", 9.0), ("4.5", None)])
+@pytest.mark.parametrize(("experiment", "speed"), [("1.4", 9.0), ("3.1", 9.0), ("1.6", 9.0), ("4.5", None)])
 def test_collision_clamped_fast_with_low_force(experiment: str, speed: float | None) -> None:
     r = run_session(SessionSpec(experiment=experiment, speed_mm_s=speed))
     assert r.detected and r.false_detections == 0
