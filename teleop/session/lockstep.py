@@ -103,7 +103,20 @@ class SessionSpec:
 
 @dataclass
 class RunResult:
-    """What one run measured (JSON field names of ``fracture-teleop simulate``)."""
+    """What one run measured (JSON field names of ``fracture-teleop simulate``).
+
+    Times are on the session clock (s). ``contact_time_s``: the approach's
+    contact — the gap closing after the push began, located inside the period
+    (the protocol starts *at* contact, so the start does not count).
+    ``detection_time_s``: the period whose sample made the detector fire;
+    ``clamp_time_s``: the first period whose setpoint obeyed the clamp;
+    ``standstill_time_s``: first period after the clamp (or, without one,
+    after contact) with |true velocity| ≤ ``standstill_speed_mps``.
+    ``travel_after_contact_mm``: deepest true position past the contact
+    position; ``peak_contact_force_n``: largest true bone-on-bone force of the
+    run. ``faults``: every fault raised once the operator had enabled, in
+    order of appearance. ``false_detections``: detections before the contact.
+    """
 
     experiment: str
     speed_mm_s: float
