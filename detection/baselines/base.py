@@ -128,13 +128,21 @@ def relative_time(t: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 class WindowedStream:
-    """Streaming over the last ``n`` samples: a thin base for window detectors.
+    """A statistic of the last ``n`` samples, streaming and offline from one function.
 
-    Subclasses implement ``_score(t_window, f_window)`` (arrays of length
-    ``n``, oldest first) and ``score_curve``. A NaN/inf force or a
+    Subclasses implement ``_statistic(t, f)``: rows of windows (shape
+    ``(R, n)``, oldest sample first, times relative to the recording's first
+    sample) to one value per row. This class runs it both ways -- on the
+    newest window in :meth:`update`, and chunked over every window of a
+    recording in :meth:`score_curve` -- so the two agree by construction. A
+    detector that accumulates over windows (CUSUM) overrides both around
+    :meth:`_newest` and :meth:`window_statistics`. A NaN/inf force or a
     non-increasing time raises ``ValueError``: the caller decides the safe
     reaction, the detector never guesses.
     """
+
+    #: memory weight of one window row in ``_statistic`` (rows per chunk scale with 1/weight)
+    _row_weight = 1
 
     def __init__(self, n: int) -> None:
         if n < 2:
@@ -167,3 +175,36 @@ class WindowedStream:
 
     def _window(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return np.fromiter(self._t, float, self._n), np.fromiter(self._f, float, self._n)
+
+    def _statistic(self, t: NDArray[np.float64], f: NDArray[np.float64]) -> NDArray[np.float64]:
+        raise NotImplementedError
+
+    def _newest(self, t_s: float, force_n: float) -> float:
+        """Take one sample; the statistic of the newest window, NaN until ``n`` samples."""
+        if not self._push(t_s, force_n):
+            return math.nan
+        t, f = self._window()
+        return float(self._statistic(t[None, :], f[None, :])[0])
+
+    def window_statistics(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
+        """The statistic of the window ending at each sample of a recording (NaN before ``n``)."""
+        from detection.baselines._lsq import chunk_rows, windows
+
+        t, f = as_float_arrays(t_s, force_n)
+        t = relative_time(t)
+        n = self._n
+        out = np.full(t.size, math.nan)
+        if t.size < n:
+            return out
+        tw, fw = windows(t, n), windows(f, n)
+        step = chunk_rows(n * self._row_weight)
+        for lo in range(0, tw.shape[0], step):
+            hi = min(lo + step, tw.shape[0])
+            out[n - 1 + lo : n - 1 + hi] = self._statistic(tw[lo:hi], fw[lo:hi])
+        return out
+
+    def update(self, t_s: float, force_n: float) -> float:
+        return self._newest(t_s, force_n)
+
+    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
+        return self.window_statistics(t_s, force_n)

@@ -19,8 +19,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from detection.baselines._lsq import chunk_rows, fit_lines, windows
-from detection.baselines.base import SensorContext, WindowedStream, as_float_arrays, relative_time
+from detection.baselines._lsq import fit_lines
+from detection.baselines.base import SensorContext, WindowedStream
 from teleop.errors import ConfigError
 
 #: default reference window: 0.4 s, the paper's b = 40 samples at 100 Hz
@@ -55,29 +55,24 @@ class LineCusumDetector(WindowedStream):
         super().reset()
         self._s = 0.0
 
+    def _statistic(self, t: NDArray[np.float64], f: NDArray[np.float64]) -> NDArray[np.float64]:
+        return _z(t, f, self._sigma)
+
     def update(self, t_s: float, force_n: float) -> float:
-        if not self._push(t_s, force_n):
+        z = self._newest(t_s, force_n)
+        if math.isnan(z):
             return math.nan
-        t, f = self._window()
-        z = float(_z(t, f, self._sigma))
         self._s = max(0.0, self._s + z - self._drift)
         return self._s
 
     def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
-        t, f = as_float_arrays(t_s, force_n)
-        t = relative_time(t)
+        out = self.window_statistics(t_s, force_n)
         n = self._n
-        out = np.full(t.size, math.nan)
-        if t.size < n:
+        if out.size < n:
             return out
-        tw, fw = windows(t, n), windows(f, n)
-        z = np.empty(tw.shape[0])
-        step = chunk_rows(n)
-        for lo in range(0, tw.shape[0], step):
-            z[lo : lo + step] = _z(tw[lo : lo + step], fw[lo : lo + step], self._sigma)
         # Lindley's recursion S_i = max(0, S_{i-1} + x_i) in closed form:
         # S_i = C_i - min(0, min_{k<=i} C_k) with C the running sum of x.
-        c = np.cumsum(z - self._drift)
+        c = np.cumsum(out[n - 1 :] - self._drift)
         out[n - 1 :] = c - np.minimum(np.minimum.accumulate(c), 0.0)
         return out
 

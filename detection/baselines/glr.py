@@ -24,10 +24,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from detection.baselines._lsq import chunk_rows, windows
-from detection.baselines.base import SensorContext, WindowedStream, as_float_arrays, relative_time
+from detection.baselines.base import SensorContext, WindowedStream
 from teleop.errors import ConfigError
 
 #: default window: 0.3 s
@@ -89,6 +88,8 @@ def _glr(
 class RampGlrDetector(WindowedStream):
     """GLR for a downward ramp change within the newest window; score = log-LR."""
 
+    _row_weight = 8  # _glr holds about eight (R, n) temporaries
+
     def __init__(
         self,
         n: int,
@@ -111,27 +112,8 @@ class RampGlrDetector(WindowedStream):
         self._g_min = float(min_slope_change)
         self._m = int(min_segment)
 
-    def update(self, t_s: float, force_n: float) -> float:
-        if not self._push(t_s, force_n):
-            return math.nan
-        t, f = self._window()
-        return float(_glr(t[None, :], f[None, :], self._sigma, self._g_min, self._m, self._post)[0])
-
-    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
-        t, f = as_float_arrays(t_s, force_n)
-        t = relative_time(t)
-        n = self._n
-        out = np.full(t.size, math.nan)
-        if t.size < n:
-            return out
-        tw, fw = windows(t, n), windows(f, n)
-        step = chunk_rows(n * 8)
-        for lo in range(0, tw.shape[0], step):
-            hi = min(lo + step, tw.shape[0])
-            out[n - 1 + lo : n - 1 + hi] = _glr(
-                tw[lo:hi], fw[lo:hi], self._sigma, self._g_min, self._m, self._post
-            )
-        return out
+    def _statistic(self, t: NDArray[np.float64], f: NDArray[np.float64]) -> NDArray[np.float64]:
+        return _glr(t, f, self._sigma, self._g_min, self._m, self._post)
 
 
 def make(
