@@ -30,6 +30,16 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+def _wait_for_children(pid: int, n: int, timeout_s: float = 15.0) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    kids: list[int] = []
+    while len(kids) < n and time.monotonic() < deadline:
+        time.sleep(0.1)
+        kids = _children(pid)
+    assert len(kids) == n, kids
+    return kids
+
+
 def _gone(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -85,12 +95,7 @@ def test_ctrl_c_stops_every_process(tmp_path: Path) -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        deadline = time.monotonic() + 15.0
-        kids: list[int] = []
-        while len(kids) < 3 and time.monotonic() < deadline:
-            time.sleep(0.1)
-            kids = _children(demo.pid)
-        assert len(kids) == 3
+        kids = _wait_for_children(demo.pid, 3)
         time.sleep(1.0)
         demo.send_signal(signal.SIGINT)
         out, err = demo.communicate(timeout=15.0)
@@ -110,12 +115,7 @@ def test_children_do_not_outlive_a_killed_demo() -> None:
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     try:
-        deadline = time.monotonic() + 15.0
-        kids: list[int] = []
-        while len(kids) < 3 and time.monotonic() < deadline:
-            time.sleep(0.1)
-            kids = _children(demo.pid)
-        assert len(kids) == 3
+        kids = _wait_for_children(demo.pid, 3)
         demo.kill()  # SIGKILL: no chance to clean up; the kernel tells the children
         demo.wait(5.0)
         deadline = time.monotonic() + 5.0
