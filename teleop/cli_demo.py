@@ -311,8 +311,12 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
         {"node": "slave", "fault": f, "t_s": rel(t)}
         for t, f in s.get("faults", []) if enabled is not None and enabled < t < end
     ]
-    if m.get("link_lost"):
-        faults.append({"node": "master", "fault": "LINK_LOST", "count": m["link_lost"]})
+    # The master's LINK_LOST cue also shows while it waits for the slave's first
+    # feedback (the slave's loop starts once the rig answers): only a loss
+    # during the reduction is a fault.
+    lost = [t for t, c in m.get("cues", []) if c == "LINK_LOST" and enabled is not None and enabled < t < end]
+    if lost:
+        faults.append({"node": "master", "fault": "LINK_LOST", "t_s": rel(lost[0]), "count": len(lost)})
     if p.get("command_timeouts"):
         faults.append({"node": "plant", "fault": "COMMAND_TIMEOUT", "count": p["command_timeouts"]})
     fb = m.get("streams", {}).get("feedback", {})
