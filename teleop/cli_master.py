@@ -90,6 +90,9 @@ def json_safe(x: Any) -> Any:
 
 
 def _print_human(rep: dict[str, Any]) -> None:
+    if not math.isfinite(rep["start_wall_s"]):
+        print(f"master {rep['node_id']}: stopped before a slave appeared")
+        return
     dur = rep["stop_wall_s"] - rep["start_wall_s"]
     print(f"master {rep['node_id']}: {dur:.1f} s")
     loop = rep["loop"]

@@ -161,7 +161,9 @@ class MasterNode:
             raise
         rep.node_id = link.node_id
         try:
-            if not link.wait_for_slave(cfg.slave_wait_s):
+            if not link.wait_for_slave(cfg.slave_wait_s, stop=self.stop_event):
+                if self.stop_event.is_set():  # Ctrl-C while waiting: stop now, not after slave_wait_s
+                    return rep
                 raise LinkError(
                     f"no slave on rig {self.options.rig_id} within {cfg.slave_wait_s:g} s "
                     f"(connect {', '.join(self.options.connect) or '-'}, listen {', '.join(self.options.listen) or '-'})"

@@ -119,10 +119,10 @@ class MasterLink(LinkBase):
         except LinkError:
             return False
 
-    def wait_for_slave(self, timeout_s: float) -> bool:
-        """Block until a slave's liveliness token is seen (True) or the timeout passes."""
+    def wait_for_slave(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """Block until a slave's liveliness token is seen (True), the timeout passes or ``stop`` is set."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
             if self.slave_present:
                 return True
             time.sleep(0.005)

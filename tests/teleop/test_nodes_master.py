@@ -82,6 +82,23 @@ def test_master_without_a_slave_fails_in_one_line() -> None:
     assert proc.stderr.count("\n") == 1
 
 
+def test_ctrl_c_while_waiting_for_a_slave_stops_at_once() -> None:
+    proc = _master(free_tcp_endpoint(), "rig-nobody", "--slave-wait", "20")
+    try:
+        time.sleep(1.5)  # zenoh session open, waiting for a slave
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+        waited = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "stopped before a slave appeared" in out and "Traceback" not in err
+    assert waited < 5.0  # not the 20 s --slave-wait
+
+
 def test_master_rejects_bad_transport_options() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "teleop", "master", "--connect", "127.0.0.1:7447"],
