@@ -232,6 +232,13 @@ class SlaveConfig:
 
         if not isinstance(self.detector, SlopeRatioParams):
             raise ConfigError("detector: must be a detection.SlopeRatioParams")
+        for name in ("heartbeat_timeout_s", "command_timeout_s"):
+            # the watchdog reacts in the last period inside the timeout: it needs at least two
+            if getattr(self.watchdog, name) < 2.0 / self.control_rate_hz:
+                raise ConfigError(
+                    f"{name} = {getattr(self.watchdog, name)} s: must be at least two control "
+                    f"periods ({2.0 / self.control_rate_hz} s at {self.control_rate_hz} Hz)"
+                )
         if self.clamp.clamp_speed_mps > self.limits.max_speed_mps:
             raise ConfigError(
                 f"clamp_speed_mps = {self.clamp.clamp_speed_mps} m/s: must not exceed "

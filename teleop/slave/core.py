@@ -222,7 +222,9 @@ class SlaveCore:
             else:
                 self.latched.add(Fault.COMMAND_INVALID)
         cmd = self._cmd
-        cmd_fresh = cmd is not None and t - self._cmd_rx <= cfg.watchdog.command_timeout_s
+        # A timeout bounds the reaction: the fault is raised in the last control
+        # period that still meets it, not in the first one after it has passed.
+        cmd_fresh = cmd is not None and t - self._cmd_rx <= cfg.watchdog.command_timeout_s - self._T
         deadman = cmd_fresh and cmd.deadman  # type: ignore[union-attr]
         deadman_edge = deadman and not self._deadman_prev
         self._deadman_prev = deadman
@@ -240,7 +242,7 @@ class SlaveCore:
 
         # 3. watchdogs and limits
         faults = self.faults
-        self._set(Fault.HEARTBEAT_LOST, t - self._hb_rx > cfg.watchdog.heartbeat_timeout_s)
+        self._set(Fault.HEARTBEAT_LOST, t - self._hb_rx > cfg.watchdog.heartbeat_timeout_s - self._T)
         self._set(Fault.COMMAND_LOST, not cmd_fresh)
         self._set(Fault.DEADMAN_RELEASED, cmd_fresh and not deadman)
         self._set(Fault.FORCE_STALE, t - self._force_rx > cfg.force_stale_s)
