@@ -112,6 +112,7 @@ class SimPlantServer:
         self.command_timeouts = 0
         self.last_refused_seq = 0
         self.overruns = 0
+        self.max_loop_gap_s = 0.0  #: longest wall time between two loop iterations (a starved host shows here)
         self.not_for_us = 0  #: commands addressed to another system (ignored)
         self._timed_out = bool(rig.state.faults & DriveFault.COMMAND_TIMEOUT)
         self._statustext_id = 0
@@ -283,10 +284,13 @@ class SimPlantServer:
         period = self.config.loop_period_s
         start = clock()
         deadline = start
+        last = start
         while not stop.is_set():
             now = clock()
             if duration_s is not None and now - start >= duration_s:
                 break
+            self.max_loop_gap_s = max(self.max_loop_gap_s, now - last)
+            last = now
             self.step(now)
             deadline += period
             delay = deadline - clock()

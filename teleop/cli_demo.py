@@ -185,6 +185,7 @@ def _plant_main(argv: list[str]) -> int:
     truth.update(
         commands_accepted=server.commands_accepted, commands_refused=server.commands_refused,
         command_timeouts=server.command_timeouts, overruns=server.overruns, final_pos_m=rig.truth.pos_m,
+        max_loop_gap_ms=server.max_loop_gap_s * 1e3,
     )
     print(json.dumps(truth), flush=True)
     return 0
@@ -376,6 +377,10 @@ def _print_summary(s: dict[str, Any]) -> None:
     print(f"  slave state at end {s['final_state']}")
     faults = ", ".join(f"{f['node']}:{f['fault']}" for f in s["faults"]) or "none"
     print(f"  faults             {faults}")
+    # Watchdogs act at 30-50 ms: a process that stalled that long explains a fault.
+    stalls = {"master": s["loops"]["master"].get("period_max_ms"), "slave": s["loops"]["slave"].get("period_max_ms"),
+              "rig": s["plant"].get("max_loop_gap_ms")}
+    print("  longest loop stall " + ", ".join(f"{k} {_fmt(v, 'ms', digits=1)}" for k, v in stalls.items()))
     if s.get("record"):
         print(f"  recorded in        {s['record']}")
 

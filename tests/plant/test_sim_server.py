@@ -175,3 +175,20 @@ def test_telemetry_copied_to_out_endpoints_and_recorded_then_detected(tmp_path, 
     assert main(["detect", str(rec), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["n_samples"] == len(t)
+
+
+def test_longest_loop_stall_is_measured():
+    """A host that starves the rig's loop shows in max_loop_gap_s (the demo reports it beside faults)."""
+    listener = UdpListener("127.0.0.1", 0)
+    ep = MavEndpoint(listener, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID)
+    server = SimPlantServer(SimRig(_params(), seed=1), ep, ServerConfig())
+    now = [100.0]
+
+    def sleep(dt: float) -> None:
+        now[0] += dt + (0.04 if 100.0049 < now[0] < 100.0061 else 0.0)  # one 40 ms stall
+
+    try:
+        server.run(threading.Event(), duration_s=0.1, clock=lambda: now[0], sleep=sleep)
+    finally:
+        server.close()
+    assert server.max_loop_gap_s == pytest.approx(0.041, abs=1e-6)

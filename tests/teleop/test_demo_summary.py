@@ -32,3 +32,15 @@ def test_detection_clamp_and_cue_times_share_one_origin() -> None:
     s = summarise(master, slave, {"contact_wall_s": 101.98}, ARGS)
     assert s["contact_time_s"] < s["detection_time_s"] == s["clamp_time_s"]
     assert s["detection_time_s"] < s["event_sent_time_s"] < s["cue_time_s"]
+
+
+def test_text_summary_names_the_longest_stall(capsys) -> None:
+    from teleop.cli_demo import _print_summary
+
+    master = {"start_wall_s": 100.0, "stop_wall_s": 112.0, "loop": {"period_max_ms": 47.8}}
+    slave = {"states": [], "loop": {"period_max_ms": 7.4}}
+    _print_summary(summarise(master, slave, {"max_loop_gap_ms": 31.0}, ARGS))
+    out = capsys.readouterr().out
+    assert "longest loop stall master 47.8 ms, slave 7.4 ms, rig 31.0 ms" in out
+    _print_summary(summarise(master, slave, {}, ARGS))  # an older or silent rig: no number, no crash
+    assert capsys.readouterr().out.rstrip().endswith("rig —")
