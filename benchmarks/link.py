@@ -92,7 +92,8 @@ def _event_to_callback(n: int, rate_hz: float) -> None:
 def _event_to_cue(n: int, rate_hz: float) -> None:
     from haptics.master import MasterHaptics
     from haptics.open import open_device
-    from teleop.link import MasterLink, Ticker, free_tcp_endpoint, wire_clock
+    from teleop.link import MasterLink, free_tcp_endpoint, wire_clock
+    from teleop.realtime import DeadlineLoop
     from teleop.transport_options import TransportOptions
 
     ctx = mp.get_context("spawn")
@@ -111,7 +112,7 @@ def _event_to_cue(n: int, rate_hz: float) -> None:
     proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start), daemon=True)
     proc.start()
     link = MasterLink(TransportOptions(rig_id=rig, connect=(endpoint,)), "bench-master2", on_event=on_event)
-    ticker = Ticker(0.001)
+    ticker = DeadlineLoop(0.001, spin_s=0.0)  # as the master node: sleep only
     try:
         link.wait_for_slave(10.0)
         time.sleep(0.2)
@@ -133,11 +134,7 @@ def _event_to_cue(n: int, rate_hz: float) -> None:
         haptics.close()
         proc.join(5.0)
     print(f"event -> cue commanded to the device (1 kHz render loop): {_pct(np.array(played))}")
-    s = ticker.stats()
-    print(
-        f"master render loop at 1 kHz: ticks={s.ticks} p50={s.period_p50_ms:.3f} ms p99={s.period_p99_ms:.3f} ms "
-        f"max={s.period_max_ms:.3f} ms  |period-1ms| p99={s.error_p99_ms:.3f} ms  overruns={s.overruns}"
-    )
+    print(f"master render loop at 1 kHz: {ticker.stats.summary().line()}")
 
 
 def main(argv: list[str] | None = None) -> int:

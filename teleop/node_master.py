@@ -1,6 +1,6 @@
 """The master node: operator device + renderer at 1 kHz, joined to the slave over zenoh.
 
-One loop, paced by :class:`~teleop.link.rate.Ticker`:
+One loop, paced by :class:`~teleop.realtime.DeadlineLoop` (sleep only, no spin):
 
 1. take what the link's callbacks stored since the last period (newest
    feedback, newest status, the latest collision event);
@@ -29,8 +29,9 @@ from haptics.device import HapticDevice
 from haptics.master import MasterHaptics
 from haptics.renderer import RendererConfig
 from teleop.errors import ConfigError
-from teleop.link import LinkError, MasterLink, Ticker, wire_clock
+from teleop.link import LinkError, MasterLink, wire_clock
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.realtime import DeadlineLoop
 from teleop.transport_options import TransportOptions
 
 log = logging.getLogger("teleop.master")
@@ -180,7 +181,8 @@ class MasterNode:
 
     def _loop(self, link: MasterLink) -> None:
         cfg, rep = self.config, self.report
-        ticker = Ticker(1.0 / cfg.render_rate_hz)
+        # sleep only: spinning would cost a fifth of a core, which the slave and rig on the same host need
+        ticker = DeadlineLoop(1.0 / cfg.render_rate_hz, spin_s=0.0)
         cmd_every = max(1, round(cfg.render_rate_hz / cfg.command_rate_hz))
         hb_every = max(1, round(cfg.render_rate_hz / cfg.heartbeat_rate_hz))
         start = ticker.start()
@@ -228,4 +230,4 @@ class MasterNode:
                 link.send_heartbeat()
             i += 1
         rep.peak_feedback_force_n = peak if math.isfinite(peak) else math.nan
-        rep.loop = ticker.stats().as_dict()
+        rep.loop = ticker.stats.summary().to_json_dict()

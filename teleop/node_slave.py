@@ -1,6 +1,6 @@
 """The slave node: :class:`teleop.slave.SlaveCore` between zenoh and the rig's MAVLink link.
 
-One loop at the control rate (1 kHz), paced by :class:`~teleop.link.rate.Ticker`:
+One loop at the control rate (1 kHz), paced by :class:`~teleop.realtime.DeadlineLoop`:
 
 1. ``SlaveLink.inputs(now)``: the claim holder's newest command and heartbeat
    (commands from any other master are dropped by the link);
@@ -34,8 +34,9 @@ from typing import Any, TextIO
 
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
 from teleop.errors import ConfigError, UserError
-from teleop.link import HEARTBEAT_PERIOD_S, LinkError, SlaveLink, Ticker, wire_clock
+from teleop.link import HEARTBEAT_PERIOD_S, LinkError, SlaveLink, wire_clock
 from teleop.messages import Heartbeat, OperatorCommand, SafetyState
+from teleop.realtime import DeadlineLoop
 from teleop.slave import SlaveConfig, SlaveCore
 from teleop.transport_options import TransportOptions
 
@@ -195,7 +196,7 @@ class SlaveNode:
     def _loop(self, link: SlaveLink, rows: Any) -> None:
         rep, core = self.report, self.core
         pending = self._await_telemetry(self.node.telemetry_wait_s)
-        ticker = Ticker(self.config.control_period_s)
+        ticker = DeadlineLoop(self.config.control_period_s, spin_s=0.0)
         hb_every = max(1, round(HEARTBEAT_PERIOD_S / self.config.control_period_s))
         start = ticker.start()
         offset = wire_clock() - start  # monotonic -> wall, for the report
@@ -268,7 +269,7 @@ class SlaveNode:
             i += 1
         rep.final_state = core.state.name
         rep.peak_force_n = peak if math.isfinite(peak) else math.nan
-        rep.loop = ticker.stats().as_dict()
+        rep.loop = ticker.stats.summary().to_json_dict()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,19 +1,31 @@
-"""Pacing a control loop on a general-purpose OS, and measuring how well it keeps time.
+"""Pacing a real-time loop on a general-purpose OS, and measuring how well it keeps time.
 
-:class:`DeadlineLoop` waits for absolute deadlines ``t0 + k·T`` (never
-``sleep(T)``, which accumulates drift): it sleeps until ``spin_s`` before the
-deadline and busy-waits the rest. Measured on this kind of 2-core machine
-(docs/DEPENDENCY-NOTES): ``sleep(0.001)`` gives a median period of 1.10 ms;
+The one pacing module of the project: the slave's 1 kHz control loop, the
+master's 1 kHz render loop and the benchmarks all run on :class:`DeadlineLoop`.
+
+It waits for absolute deadlines ``t0 + k·T`` (never ``sleep(T)``, which
+accumulates drift): it sleeps until ``spin_s`` before the deadline and
+busy-waits the rest. Measured on this kind of 2-core machine
+(DEPENDENCY-NOTES): ``sleep(0.001)`` gives a median period of 1.10 ms;
 sleeping to an absolute deadline p99 1.063 ms; sleep to 0.2 ms before, then
-spin, p99 1.029 ms — without burning a whole core like pure spinning.
+spin, p99 1.029 ms. Spinning costs about a fifth of a core per loop, so on a
+host that runs plant, slave and master together the nodes sleep only
+(``spin_s=0``) unless told otherwise.
 
-A missed deadline (the step took longer than the period) is an *overrun*: the
-loop does not try to catch up with a burst of steps (the slave's time is
-passed in, so a late step simply sees a longer period); it re-phases to the
-next future deadline and counts the periods it skipped.
+A late wake-up never starts a burst of catch-up periods (a control loop must
+not run several steps back to back on stale inputs; the time is passed in,
+so a late step simply sees a longer period):
 
-:class:`LoopStats` keeps every period in a fixed ring (no allocation in the
-loop) and reports p50/p99/max of the period and of its error.
+- work that ended after its deadline but less than one period late runs the
+  next step at once and keeps the phase (counted as ``late``);
+- a loop one period or more behind (a long step, the process descheduled or
+  stopped) is an *overrun*: it runs at once and re-bases the schedule on that
+  wake-up, counting the event (``overruns``) and the deadlines it skipped
+  (``missed_periods``).
+
+:class:`LoopStats` keeps every period and step duration in a fixed ring (no
+allocation in the loop) and reports p50/p99/max of the period, p99/max of its
+error and p99/max of the step.
 """
 
 from __future__ import annotations
@@ -86,9 +98,11 @@ class LoopSummary:
     period_max_s: float
     error_p99_s: float  #: p99 of |period − nominal|
     error_max_s: float
-    overruns: int  #: deadlines missed (the loop re-phased)
+    overruns: int  #: times the loop fell a period or more behind and re-based its schedule
     step_p99_s: float  #: p99 of the work done per period
     step_max_s: float
+    missed_periods: int = 0  #: deadlines skipped by those overruns
+    late: int = 0  #: steps that started after their deadline by less than a period (phase kept)
 
     def to_json_dict(self) -> dict[str, float | int]:
         ms = 1e3
@@ -100,6 +114,8 @@ class LoopSummary:
             "error_p99_ms": round(self.error_p99_s * ms, 4),
             "error_max_ms": round(self.error_max_s * ms, 4),
             "overruns": self.overruns,
+            "missed_periods": self.missed_periods,
+            "late": self.late,
             "step_p99_ms": round(self.step_p99_s * ms, 4),
             "step_max_ms": round(self.step_max_s * ms, 4),
         }
@@ -122,6 +138,8 @@ class LoopStats:
         self._n = 0
         self._ns = 0
         self.overruns = 0
+        self.missed_periods = 0
+        self.late = 0
 
     def add_period(self, period_s: float) -> None:
         self._periods[self._n % self._periods.size] = period_s
@@ -138,7 +156,7 @@ class LoopStats:
         s = self._steps[: min(self._ns, self._steps.size)]
         if p.size == 0:
             nan = math.nan
-            return LoopSummary(0, nan, nan, nan, nan, nan, self.overruns, nan, nan)
+            return LoopSummary(0, nan, nan, nan, nan, nan, self.overruns, nan, nan, self.missed_periods, self.late)
         err = np.abs(p - self.nominal_s)
         return LoopSummary(
             periods=int(self._n),
@@ -150,6 +168,8 @@ class LoopStats:
             overruns=self.overruns,
             step_p99_s=float(np.percentile(s, 99)) if s.size else math.nan,
             step_max_s=float(s.max()) if s.size else math.nan,
+            missed_periods=self.missed_periods,
+            late=self.late,
         )
 
 
@@ -159,23 +179,29 @@ class DeadlineLoop:
     Parameters
     ----------
     period_s
-        The loop period (1 ms for the slave).
+        The loop period (1 ms for the slave and the master), at most 10 s.
     spin_s
-        How long before the deadline to stop sleeping and busy-wait.
+        How long before the deadline to stop sleeping and busy-wait
+        (0: sleep only), at most one period.
+    window
+        Periods kept for the statistics (60 s at 1 kHz).
     clock, sleep
-        Injected for tests (defaults: ``time.perf_counter``, ``time.sleep``).
+        Injected for tests (defaults: ``time.monotonic``, the clock the
+        slave core and the rig link share; ``time.sleep``).
     """
 
-    def __init__(self, period_s: float, spin_s: float = 0.0002,
-                 clock: Callable[[], float] = time.perf_counter,
+    def __init__(self, period_s: float, spin_s: float = 0.0002, *, window: int = 60_000,
+                 clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep) -> None:
-        if not (period_s > 0.0 and math.isfinite(period_s)):
-            raise ValueError(f"period_s = {period_s!r} s: must be > 0")
+        if not (0.0 < period_s <= 10.0):
+            raise ValueError(f"period_s = {period_s!r} s: must be in (0, 10] s")
+        if not (0.0 <= spin_s <= period_s):
+            raise ValueError(f"spin_s = {spin_s!r} s: must be in [0, period_s = {period_s}] s")
         self.period_s = period_s
         self.spin_s = spin_s
         self._clock = clock
         self._sleep = sleep
-        self.stats = LoopStats(period_s)
+        self.stats = LoopStats(period_s, capacity=window)
         self._next = math.nan
         self._last_wake = math.nan
         self._work_start = math.nan
@@ -192,22 +218,27 @@ class DeadlineLoop:
         """Block until the next deadline; returns the wake-up time (the clock's seconds)."""
         if math.isnan(self._next):
             self.start()
-        clock = self._clock
+        clock, stats, period = self._clock, self.stats, self.period_s
         now = clock()
-        self.stats.add_step(now - self._work_start)
-        if now > self._next:
-            # overrun: skip the deadlines already gone, keep the phase
-            missed = int((now - self._next) // self.period_s) + 1
-            self.stats.overruns += missed
-            self._next += missed * self.period_s
-        remaining = self._next - now - self.spin_s
-        if remaining > 0.0:
-            self._sleep(remaining)
-        while clock() < self._next:
-            pass
-        wake = clock()
-        self.stats.add_period(wake - self._last_wake)
-        self._last_wake = wake
-        self._work_start = wake
-        self._next += self.period_s
-        return wake
+        stats.add_step(now - self._work_start)
+        behind = now - self._next
+        if behind < 0.0:
+            remaining = -behind - self.spin_s
+            if remaining > 0.0:
+                self._sleep(remaining)
+            target = self._next
+            now = clock()
+            while now < target:
+                now = clock()
+            self._next = target + period
+        elif behind < period:
+            self._next += period  # late, but the next deadline is still ahead: keep the phase
+            stats.late += 1
+        else:
+            stats.overruns += 1
+            stats.missed_periods += int(behind // period)
+            self._next = now + period  # re-base: never burst to catch up
+        stats.add_period(now - self._last_wake)
+        self._last_wake = now
+        self._work_start = now
+        return now

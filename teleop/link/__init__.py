@@ -12,7 +12,6 @@ from teleop.link.claim import ClaimArbiter, ClaimDecision
 from teleop.link.config import free_tcp_endpoint, open_session, zenoh_config
 from teleop.link.heartbeat import HEARTBEAT_PERIOD_S, HeartbeatMonitor, HeartbeatView
 from teleop.link.keys import RigKeys
-from teleop.link.rate import LoopStats, Ticker
 from teleop.link.master import MasterLink
 from teleop.link.slave import MasterInputs, SlaveLink
 from teleop.link.stats import StreamStats, StreamSummary
@@ -25,14 +24,12 @@ __all__ = [
     "HeartbeatMonitor",
     "HeartbeatView",
     "LinkError",
-    "LoopStats",
     "MasterInputs",
     "MasterLink",
     "RigKeys",
     "SlaveLink",
     "StreamStats",
     "StreamSummary",
-    "Ticker",
     "default_node_id",
     "free_tcp_endpoint",
     "local_clock",

@@ -149,33 +149,3 @@ def test_stream_stats_jitter_follows_rfc3550() -> None:
     st.observe(0.0, 0.001, 0)
     st.observe(0.01, 0.013, 1)  # transit grew by 2 ms: J = 2/16 ms
     assert st.summary().jitter_ms == pytest.approx(2.0 / 16.0)
-
-
-class _FakeTime:
-    def __init__(self) -> None:
-        self.now = 100.0
-
-    def clock(self) -> float:
-        return self.now
-
-    def sleep(self, dt: float) -> None:
-        self.now += dt
-
-
-def test_ticker_keeps_absolute_deadlines_and_rebases_after_an_overrun() -> None:
-    from teleop.link import Ticker
-
-    ft = _FakeTime()
-    tick = Ticker(0.001, clock=ft.clock, sleep=ft.sleep)
-    start = tick.start()
-    wakes = []
-    for i in range(10):
-        if i == 5:
-            ft.now += 0.0035  # the loop body overran by 3.5 periods
-        wakes.append(tick.wait())
-    assert wakes[:5] == pytest.approx([start + 0.001 * k for k in range(1, 6)])
-    assert tick.overruns == 1
-    # after the overrun the schedule restarts from the late wake-up: no burst of catch-up ticks
-    assert wakes[6] - wakes[5] == pytest.approx(0.001)
-    s = tick.stats()
-    assert s.ticks == 10 and s.period_p50_ms == pytest.approx(1.0) and s.period_max_ms == pytest.approx(3.5)

@@ -69,7 +69,7 @@ def test_master_claims_commands_cues_and_a_second_master_is_refused() -> None:
     assert "COLLISION" in [c for _, c in rep["cues"]]
     assert rep["cue_wall_s"] >= event.t_s and rep["event_to_cue_ms"] and rep["event_to_cue_ms"][0] < 100.0
     assert rep["streams"]["feedback"]["received"] > 100 and rep["streams"]["feedback"]["decode_errors"] == 0
-    assert rep["loop"]["ticks"] > 1000
+    assert rep["loop"]["periods"] > 1000
 
 
 def test_master_without_a_slave_fails_in_one_line() -> None:

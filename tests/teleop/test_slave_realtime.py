@@ -1,4 +1,4 @@
-"""DeadlineLoop and LoopStats with an injected clock (behaviour, not speed)."""
+"""teleop.realtime: DeadlineLoop and LoopStats with an injected clock (behaviour, not speed)."""
 
 from __future__ import annotations
 
@@ -31,18 +31,45 @@ def test_wakes_on_absolute_deadlines_sleeping_then_spinning() -> None:
     assert all(s == pytest.approx(0.0008, abs=5e-6) for s in clk.sleeps[1:])  # sleep to 0.2 ms before
 
 
-def test_an_overrun_is_counted_and_the_phase_kept() -> None:
+def test_an_overrun_is_counted_and_the_schedule_rebased_without_a_burst() -> None:
     clk = FakeClock()
     loop = DeadlineLoop(0.001, spin_s=0.0002, clock=clk, sleep=clk.sleep)
     t0 = loop.start()
     loop.wait()
     clk.t += 0.0035  # a step that took 3.5 periods
     w = loop.wait()
-    assert loop.stats.overruns == 3
-    assert w == pytest.approx(t0 + 5 * 0.001, abs=3e-6)
+    assert w == pytest.approx(t0 + 0.001 + 0.0035, abs=5e-6)  # runs at once, late
+    assert loop.stats.overruns == 1 and loop.stats.missed_periods == 2
+    # after the overrun the schedule restarts from the late wake-up: no catch-up steps
+    nxt = loop.wait()
+    assert nxt - w == pytest.approx(0.001, abs=5e-6)
     s = loop.stats.summary()
-    assert s.periods == 2 and s.period_max_s == pytest.approx(0.004, abs=1e-5)
-    assert s.overruns == 3 and s.step_max_s >= 0.0035
+    assert s.periods == 3 and s.period_max_s == pytest.approx(0.0035, abs=1e-5)
+    assert s.overruns == 1 and s.missed_periods == 2 and s.step_max_s >= 0.0035
+    assert s.to_json_dict()["overruns"] == 1
+
+
+def test_a_slightly_late_step_runs_at_once_and_keeps_the_phase() -> None:
+    clk = FakeClock()
+    loop = DeadlineLoop(0.001, spin_s=0.0, clock=clk, sleep=clk.sleep)
+    t0 = loop.start()
+    loop.wait()
+    clk.t += 0.0013  # 0.3 ms past the second deadline
+    w = loop.wait()
+    assert w == pytest.approx(t0 + 0.0023, abs=5e-6)
+    assert loop.stats.late == 1 and loop.stats.overruns == 0
+    assert loop.wait() == pytest.approx(t0 + 0.003, abs=5e-6)  # back on the grid
+
+
+def test_sleep_only_and_bad_arguments() -> None:
+    clk = FakeClock()
+    loop = DeadlineLoop(0.001, spin_s=0.0, clock=clk, sleep=clk.sleep)
+    t0 = loop.start()
+    assert [loop.wait() for _ in range(3)] == pytest.approx([t0 + 0.001 * k for k in (1, 2, 3)], abs=5e-6)
+    with pytest.raises(ValueError, match="period_s"):
+        DeadlineLoop(0.0)
+    with pytest.raises(ValueError, match="spin_s"):
+        DeadlineLoop(0.001, spin_s=0.002)
 
 
 def test_stats_percentiles_and_ring() -> None:
