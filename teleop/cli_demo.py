@@ -251,7 +251,8 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
             "--gap-mm", str(args.gap_mm), "--seed", str(args.seed), "--duration", str(d + 20.0),
         ])
         slave_argv = [
-            "-m", "teleop.node_slave", "--plant", udp, "--listen", zenoh_ep, "--rig-id", rig_id,
+            # sleep-only pacing: three processes share the host's cores
+            "-m", "teleop", "slave", "--plant", udp, "--listen", zenoh_ep, "--rig-id", rig_id, "--spin-ms", "0",
             "--duration", str(d + 15.0), "--json", *verbose,
         ]
         if record is not None:

@@ -1,16 +1,23 @@
-"""``fracture-teleop slave``: the slave core at the control rate against a rig over MAVLink 2.
+"""``fracture-teleop slave``: the slave process — the slave core at the control rate against a rig over MAVLink 2.
 
-The same :class:`~teleop.slave.SlaveCore` as the lockstep session, now paced
-by :class:`~teleop.realtime.DeadlineLoop` on the slave's monotonic clock and
-talking to a real rig or to ``fracture-teleop sim-plant`` through
-:class:`plant.link.PlantLink`. The operator is either a scripted operator in
-this process (``--operator hurried``, bench tests of the whole real-time
-chain) or none: then the axis stays DISABLED, and a master drives the rig
-through the zenoh slave node (``python -m teleop.node_slave``), which runs
-this same core.
+One process, one loop (:class:`teleop.node_slave.SlaveNode`), one
+:class:`~teleop.slave.SlaveCore` — the same object as the lockstep session —
+paced by :class:`~teleop.realtime.DeadlineLoop` on the slave's monotonic clock
+and talking to a real rig or to ``fracture-teleop sim-plant`` through
+:class:`plant.link.PlantLink`. The operator's input comes from
+
+- the master over zenoh (default): the exclusive claim, the 50 ms heartbeat
+  watchdog, feedback/events/status published to ``fracture/<rig>/…``
+  (transport options as on every node; the zenoh JSON5 file is
+  ``--zenoh-config`` here, since ``--config`` is the slave's own
+  configuration), or
+- ``--operator PROFILE``: a scripted operator in this process instead of the
+  master (bench tests of the real-time chain, no network).
 
 Status lines on stderr every ``--status-period`` seconds carry the safety
-state, the active faults and the loop timing (period p50/p99/max, overruns).
+state, the active faults and the loop timing over that interval (period
+p50/p99/max, overruns); the report (``--json``: one object on stdout) ends
+with the loop timing over the whole run.
 """
 
 from __future__ import annotations
@@ -20,11 +27,12 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
 
 from teleop.errors import UserError
+from teleop.transport_options import add_transport_arguments
 
-HELP = "run the slave (admittance, clamp, supervisor) at the control rate against a rig over MAVLink"
+HELP = ("run the slave process: the master's commands over zenoh (or a scripted --operator) through admittance, "
+        "clamp and supervisor to a rig over MAVLink, at the control rate")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,28 +41,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
     parser.add_argument("--signing-key", metavar="FILE", help="32-byte MAVLink signing key")
     parser.add_argument("--tlog", metavar="FILE.tlog", help="record the rig traffic")
-    parser.add_argument("--operator", default="none",
-                        help="scripted operator in this process (hurried, steady, cautious) or none")
+    parser.add_argument("--record-csv", type=Path, metavar="FILE.csv",
+                        help="record every feedback sample (force, position, KR_opt, state)")
+    parser.add_argument("--operator", default=None, metavar="PROFILE",
+                        help="scripted operator in this process instead of the zenoh master "
+                             "(hurried, steady, cautious)")
     parser.add_argument("--speed-mm-s", type=float, default=9.0, help="scripted operator's speed (mm/s)")
     parser.add_argument("--detector", default="paper", choices=("paper", "none"))
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--status-period", type=float, default=1.0, metavar="S", help="status line period")
-    parser.add_argument("--spin-ms", type=float, default=0.2, help="busy-wait before each deadline (ms)")
+    parser.add_argument("--spin-ms", type=float, default=0.2,
+                        help="busy-wait before each deadline (ms; 0 = sleep only, for a host shared with "
+                             "master and rig)")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); 0 = normal")
-    parser.add_argument("--json", action="store_true", help="print a JSON report at the end")
+    parser.add_argument("--node-id", default=None, help="zenoh node id (default slave-<host>-<pid>)")
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON object on stdout")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log claims, states and detections")
+    add_transport_arguments(parser, config_flags=("--zenoh-config",))
 
 
 def run(args: argparse.Namespace) -> int:
-    import time
+    import logging
+    import signal
 
-    from plant.interface import AxisCommand, AxisMode
     from plant.link import PlantLink
-    from teleop.messages import Heartbeat, OperatorCommand, SafetyState
-    from teleop.realtime import DeadlineLoop, quiet_gc, set_realtime_priority
+    from teleop.node_slave import SlaveNode, SlaveNodeConfig
+    from teleop.operator_source import LocalOperator, ZenohMaster
+    from teleop.realtime import set_realtime_priority
     from teleop.session.operators import OPERATORS, OperatorProfile, make_operator
-    from teleop.slave import SlaveConfig, SlaveCore, load_config
+    from teleop.slave import SlaveConfig, load_config
     from teleop.slave.stability import require_stable
+    from teleop.transport_options import TransportOptions
 
     if not (args.duration > 0.0):
         raise UserError(f"--duration {args.duration}: must be > 0 s")
@@ -62,112 +80,57 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     if not (args.status_period > 0.0):
         raise UserError(f"--status-period {args.status_period}: must be > 0 s")
-    if args.operator != "none" and args.operator not in OPERATORS:
-        raise UserError(f"--operator {args.operator!r}: expected none or one of {', '.join(OPERATORS)}")
+    if not 0.0 <= args.spin_ms <= 1.0:
+        raise UserError(f"--spin-ms {args.spin_ms}: must be 0 … 1 ms")
+    if args.operator is not None and args.operator not in OPERATORS:
+        raise UserError(f"--operator {args.operator!r}: expected one of {', '.join(OPERATORS)} "
+                        "(or no --operator: the master over zenoh)")
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s slave %(levelname)s %(message)s", stream=sys.stderr)
     config = load_config(args.config) if args.config else SlaveConfig()
     require_stable(config)
-    core = SlaveCore(config, detector="paper" if args.detector == "paper" else None)
-    operator = None
-    if args.operator != "none":
-        operator = make_operator(args.operator, OperatorProfile(
-            speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=config.admittance.damping_n_s_per_m))
-    T = config.control_period_s
-    clock = time.monotonic
-    link = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=clock)
-    report: dict[str, Any] = {"plant": args.plant, "operator": args.operator, "states": [], "faults": [],
-                              "detections": []}
-    if args.rt_priority:
-        report["scheduling"] = set_realtime_priority(args.rt_priority)
-        print(f"slave: {report['scheduling']}", file=sys.stderr)
-    last_cmd: AxisCommand | None = None
-    try:
-        first = _await_telemetry(link, clock, 5.0)
-        loop = DeadlineLoop(T, spin_s=args.spin_ms * 1e-3, clock=clock)
-        gc_guard = quiet_gc()  # no cyclic-GC pause inside a period (nothing in the loop forms cycles)
-        t0 = loop.start()
-        next_status = t0 + args.status_period
-        hb_every = max(1, round(0.01 / T))
-        k = 0
-        fb = st = None
-        evs: tuple[Any, ...] = ()
-        peak = 0.0
-        pending = first
-        while True:
-            now = loop.wait()
-            if now - t0 >= args.duration:
-                break
-            k += 1
-            telemetry = pending + list(link.poll())
-            pending = []
-            cmd = hb = None
-            if operator is not None:
-                operator.observe(now - t0, fb, st, evs)
-                a = operator.act(now - t0, T)
-                cmd = OperatorCommand(now, k, a.force_cmd_n, a.deadman, a.acknowledge)
-                if k % hb_every == 0:
-                    hb = Heartbeat(now, k // hb_every, "local-operator")
-            out = core.step(now, cmd, hb, telemetry)
-            link.send(out.command)
-            last_cmd = out.command
-            fb, st, evs = out.feedback or fb, out.status, out.events
-            if math.isfinite(core.force_n):
-                peak = max(peak, abs(core.force_n))
-            for ev in out.events:
-                report["detections"].append({"t_s": round(ev.t_s - t0, 4), "kr_opt": ev.kr_opt,
-                                             "force_n": ev.force_n, "pos_m": ev.pos_m})
-            if out.status is not None:
-                if not report["states"] or report["states"][-1][1] != out.status.state.name:
-                    report["states"].append([round(now - t0, 4), out.status.state.name])
-                for f in out.status.faults:
-                    if f not in report["faults"] and core.state != SafetyState.DISABLED:
-                        report["faults"].append(f)
-            if now >= next_status:
-                next_status += args.status_period
-                print(f"slave t={now - t0:7.2f}s {core.state.name} faults=[{', '.join(core.active_faults)}] "
-                      f"| {loop.stats.summary().line()}", file=sys.stderr)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if "gc_guard" in locals():
-            gc_guard.close()
-        _hold(link, last_cmd, clock)
-        health = link.health()
-        link.close()
-    report["final_state"] = core.state.name
-    report["peak_abs_force_n"] = round(peak, 3)
-    report["loop"] = loop.stats.summary().to_json_dict() if "loop" in locals() else {}
-    report["link"] = {"force_rate_hz": round(health.force_rate_hz, 2), "state_rate_hz": round(health.state_rate_hz, 2),
-                      "force_gaps": health.force_gaps, "errors": health.errors}
-    if args.json:
-        json.dump(report, sys.stdout, indent=1)
-        sys.stdout.write("\n")
+    node_cfg = SlaveNodeConfig(duration_s=args.duration, node_id=args.node_id, record_csv=args.record_csv,
+                               spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period)
+    if args.operator is not None:
+        given = [f for f, v in (("--connect", args.connect), ("--listen", args.listen), ("--mode", args.mode),
+                                ("--zenoh-config", args.zenoh_config)) if v]
+        if given:
+            raise UserError(f"--operator {args.operator} replaces the zenoh master: {', '.join(given)} not used")
+        source: object = LocalOperator(make_operator(args.operator, OperatorProfile(
+            speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=config.admittance.damping_n_s_per_m)),
+            config.control_period_s)
     else:
-        print(f"slave: final state {report['final_state']}, {len(report['detections'])} detection(s), "
-              f"faults {report['faults'] or 'none'}; loop {report['loop']}")
-    return 0
-
-
-def _await_telemetry(link: Any, clock: Any, timeout_s: float) -> list[Any]:
+        source = ZenohMaster(TransportOptions.from_args(args), args.node_id)
+    scheduling = set_realtime_priority(args.rt_priority) if args.rt_priority else "normal priority"
+    if args.rt_priority:
+        print(f"slave: {scheduling}", file=sys.stderr)
     import time
 
-    deadline = clock() + timeout_s
-    while clock() < deadline:
-        got = list(link.poll())
-        if got:
-            return got
-        time.sleep(0.005)
-    raise UserError(f"no telemetry from the rig within {timeout_s:g} s: is it running and reachable?")
-
-
-def _hold(link: Any, last: Any, clock: Any) -> None:
-    """On exit: a zero-velocity command, so the drive decelerates and holds (its timeout backs this up)."""
-    from dataclasses import replace
-
-    from plant.interface import AxisMode
-
-    if last is None or last.mode == AxisMode.DISABLED:
-        return
+    plant = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=time.monotonic)
+    node = SlaveNode(source, plant, config, node_cfg, detector="paper" if args.detector == "paper" else None,
+                     status_out=sys.stderr)
+    node.report.scheduling = scheduling
+    # SIGINT/SIGTERM end the loop cleanly: the drive is left holding and the report printed
+    previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        link.send(replace(last, t_s=clock(), mode=AxisMode.VELOCITY, setpoint=0.0, seq=last.seq + 1))
-    except OSError:
-        pass
+        report = node.run().as_dict()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    report["plant_url"] = args.plant
+    if args.json:
+        from teleop.cli_master import json_safe
+
+        json.dump(json_safe(report), sys.stdout)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    else:
+        loop = report["loop"]
+        faults = ", ".join(sorted({f for _, f in report["faults"]})) or "none"
+        print(f"slave {report['node_id']} ({report['operator']}): final state {report['final_state']}, "
+              f"{report['detections']} detection(s), faults {faults}")
+        if loop.get("periods"):
+            print(f"  loop: {loop['periods']} periods, p50 {loop['period_p50_ms']:.3f} ms, "
+                  f"p99 {loop['period_p99_ms']:.3f} ms, max {loop['period_max_ms']:.3f} ms, "
+                  f"|error| p99 {loop['error_p99_ms']:.3f} ms, overruns {loop['overruns']}")
+    return 0

@@ -1,31 +1,33 @@
-"""The slave node: :class:`teleop.slave.SlaveCore` between zenoh and the rig's MAVLink link.
+"""The slave process: :class:`teleop.slave.SlaveCore` between the operator and the rig's MAVLink link.
 
-One loop at the control rate (1 kHz), paced by :class:`~teleop.realtime.DeadlineLoop`:
+``fracture-teleop slave`` (:mod:`teleop.cli_slave`) runs :class:`SlaveNode`:
+one loop at the control rate (1 kHz), paced by
+:class:`~teleop.realtime.DeadlineLoop`, with the cyclic garbage collector
+frozen while it runs:
 
-1. ``SlaveLink.inputs(now)``: the claim holder's newest command and heartbeat
-   (commands from any other master are dropped by the link);
+1. ``source.inputs(now)``: the operator's newest command and heartbeat from an
+   :class:`~teleop.operator_source.OperatorSource` — the claim holder over zenoh
+   (:class:`~teleop.operator_source.ZenohMaster`; commands from any other
+   master are dropped by the link) or a scripted operator in this process
+   (:class:`~teleop.operator_source.LocalOperator`);
 2. ``SlaveCore.step(now, new_command, new_heartbeat, plant.poll())``: admittance,
    estimator, detector, clamp, supervisor — the heartbeat watchdog (50 ms)
    and every other fault reaction live in the core;
-3. the axis command to the rig; feedback, collision events and status to zenoh;
-   the slave heartbeat at 100 Hz.
+3. the axis command to the rig; feedback, collision events and status to the
+   source; the slave heartbeat at 100 Hz.
 
 The core and the rig link share the slave's monotonic clock. If this process
 dies, the rig's drive holds on its own command timeout; if the master dies or
 freezes, the core holds within the heartbeat timeout.
-
-Run directly (the demo does)::
-
-    python -m teleop.node_slave --plant udp:127.0.0.1:14560 --listen tcp/127.0.0.1:7447 [--json]
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import logging
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -34,11 +36,12 @@ from typing import Any, TextIO
 
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
 from teleop.errors import ConfigError, UserError
-from teleop.link import HEARTBEAT_PERIOD_S, LinkError, SlaveLink, wire_clock
-from teleop.messages import Heartbeat, OperatorCommand, SafetyState
-from teleop.realtime import DeadlineLoop
+from teleop.link.base import LinkError, wire_clock
+from teleop.link.heartbeat import HEARTBEAT_PERIOD_S
+from teleop.messages import SafetyState
+from teleop.operator_source import OperatorSource, ZenohMaster
+from teleop.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
-from teleop.transport_options import TransportOptions
 
 log = logging.getLogger("teleop.slave.node")
 
@@ -53,11 +56,17 @@ class SlaveNodeConfig:
     node_id: str | None = None
     record_csv: Path | None = None  #: every feedback sample: force, position, KR_opt, state
     telemetry_wait_s: float = 5.0  #: how long to wait for the rig's first telemetry
+    #: busy-wait before each deadline (0: sleep only, the right choice when
+    #: master, slave and rig share a small host; 0.2 ms on a dedicated one)
+    spin_s: float = 0.0
+    status_period_s: float = math.inf  #: a status line (state, faults, loop timing) this often
 
     def __post_init__(self) -> None:
-        for name in ("duration_s", "telemetry_wait_s"):
+        for name in ("duration_s", "telemetry_wait_s", "status_period_s"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name} must be > 0 s, got {getattr(self, name)}")
+        if not 0.0 <= self.spin_s <= 0.001:
+            raise ConfigError(f"spin_s must be in [0, 0.001] s, got {self.spin_s}")
 
 
 @dataclass(slots=True)
@@ -65,6 +74,8 @@ class SlaveReport:
     """What happened at the slave; times on the wall clock (seconds since the epoch)."""
 
     node_id: str = ""
+    operator: str = ""  #: the operator source: "zenoh" or "local:<profile>"
+    scheduling: str = "normal priority"
     start_wall_s: float = math.nan
     stop_wall_s: float = math.nan
     #: the control period in which the detector first fired (its start, on the loop's clock)
@@ -74,10 +85,13 @@ class SlaveReport:
     #: when that first collision event was published to zenoh (its wire stamp; after detection)
     event_sent_wall_s: float = math.nan
     detections: int = 0
+    #: every collision event: wall time, KR_opt, force (N), position (m)
+    events: list[dict[str, float]] = field(default_factory=list)
     states: list[tuple[float, str]] = field(default_factory=list)
     faults: list[tuple[float, str]] = field(default_factory=list)  #: (wall time, fault) each time it is raised
     final_state: str = ""
     peak_force_n: float = math.nan  #: largest |Fz| the slave measured
+    #: the control loop's timing (teleop.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
@@ -91,8 +105,10 @@ class SlaveNode:
 
     Parameters
     ----------
-    options
-        Shared transport options.
+    source
+        The operator's side: :class:`~teleop.operator_source.ZenohMaster`
+        (a :class:`~teleop.transport_options.TransportOptions` is taken as
+        one) or :class:`~teleop.operator_source.LocalOperator`.
     plant
         An open :class:`plant.interface.Plant` (owned: closed when the node stops).
     config
@@ -101,20 +117,28 @@ class SlaveNode:
         I/O settings.
     detector
         ``"paper"`` or None (no detection: contrast runs only).
+    status_out
+        Where the status lines go (every ``node.status_period_s``).
     """
 
     def __init__(
         self,
-        options: TransportOptions,
+        source: OperatorSource | Any,
         plant: Plant,
         config: SlaveConfig | None = None,
         node: SlaveNodeConfig | None = None,
         detector: str | None = "paper",
+        status_out: TextIO | None = None,
     ) -> None:
-        self.options = options
+        from teleop.transport_options import TransportOptions
+
+        self.node = node or SlaveNodeConfig()
+        self.source: OperatorSource = (
+            ZenohMaster(source, self.node.node_id) if isinstance(source, TransportOptions) else source
+        )
+        self.status_out = status_out if status_out is not None else sys.stderr
         self.plant = plant
         self.config = config or SlaveConfig()
-        self.node = node or SlaveNodeConfig()
         self.core = SlaveCore(self.config, detector=detector)
         self.stop_event = threading.Event()
         self.report = SlaveReport()
@@ -125,12 +149,13 @@ class SlaveNode:
     def run(self) -> SlaveReport:
         """Join the network, run the loop; always leave the drive holding and close everything."""
         rep = self.report
+        source = self.source
+        rep.operator = source.name
         try:
-            link = SlaveLink(self.options, self.node.node_id)
+            rep.node_id = source.open()
         except BaseException:
             self.plant.close()
             raise
-        rep.node_id = link.node_id
         csv_file: TextIO | None = None
         try:
             if self.node.record_csv is not None:
@@ -142,17 +167,17 @@ class SlaveNode:
             if csv_file is not None:
                 rows = csv.writer(csv_file)
                 rows.writerow(CSV_COLUMNS)
-            self._loop(link, rows)
+            self._loop(source, rows)
         finally:
             rep.stop_wall_s = wire_clock()
             self._hold()
-            rep.streams = {k: v.as_dict() for k, v in link.stats().items()}
+            rep.streams = source.stats()
             try:
                 h = self.plant.health()
                 rep.plant = dataclasses.asdict(h)
             except Exception:  # health is a report, never a reason to fail the shutdown
                 rep.plant = {}
-            link.close()
+            source.close()
             self.plant.close()
             if csv_file is not None:
                 csv_file.close()
@@ -161,8 +186,8 @@ class SlaveNode:
     def _hold(self) -> None:
         """Leave the drive at standstill (it would also hold on its command timeout)."""
         last = getattr(self, "_last_command", None)
-        if last is None:
-            return
+        if last is None or last.mode == AxisMode.DISABLED:
+            return  # never enable a disabled drive on the way out
         try:
             self.plant.send(
                 dataclasses.replace(last, t_s=time.monotonic(), mode=AxisMode.VELOCITY, setpoint=0.0, seq=last.seq + 1)
@@ -193,133 +218,116 @@ class SlaveNode:
             f"({'no force samples' if ForceSample not in kinds else 'no axis state'}): is the rig (or sim-plant) running?"
         )
 
-    def _loop(self, link: SlaveLink, rows: Any) -> None:
+    def _loop(self, source: OperatorSource, rows: Any) -> None:
         rep, core = self.report, self.core
         pending = self._await_telemetry(self.node.telemetry_wait_s)
-        ticker = DeadlineLoop(self.config.control_period_s, spin_s=0.0)
+        if self.stop_event.is_set():
+            return
+        loop = DeadlineLoop(self.config.control_period_s, spin_s=self.node.spin_s)
         hb_every = max(1, round(HEARTBEAT_PERIOD_S / self.config.control_period_s))
-        start = ticker.start()
-        offset = wire_clock() - start  # monotonic -> wall, for the report
-        rep.start_wall_s = start + offset
         seen_faults: set[str] = set()
         state: SafetyState | None = None
         peak = -math.inf
-        last_command: OperatorCommand | None = None
-        last_beat: Heartbeat | None = None
-        holder = ""
         i = 0
-        while not self.stop_event.is_set():
-            now = ticker.wait()
-            if now - start >= self.node.duration_s:
-                break
-            inputs = link.inputs(now)
-            telemetry = self.plant.poll()
-            if pending:
-                telemetry, pending = [*pending, *telemetry], []
-            # The core takes what arrived *since the last period* (None if
-            # nothing): it re-accepts a repeated message once its watchdog has
-            # expired (a restarted master's sequence starts again), so handing
-            # it the same stale heartbeat every period would keep it alive.
-            command = inputs.command if inputs.command is not last_command else None
-            beat = inputs.last_heartbeat if inputs.last_heartbeat is not last_beat else None
-            if holder and not inputs.master_id and last_command is not None:
-                # The holder's session is gone (killed: its TCP connection
-                # closed). Nobody holds the deadman any more: say so now
-                # rather than wait out the heartbeat watchdog.
-                command = dataclasses.replace(last_command, seq=last_command.seq + 1, deadman=False,
-                                              acknowledge=False, force_cmd_n=0.0)
-                log.warning("%s: master %s gone: deadman released", link.node_id, holder)
-            holder = inputs.master_id
-            last_command, last_beat = inputs.command, inputs.last_heartbeat
-            out = core.step(now, command, beat, telemetry)
-            self.plant.send(out.command)
-            self._last_command = out.command
-            if out.feedback is not None:
-                fb = link.publish(out.feedback)
-                if math.isfinite(out.feedback.force_n):
-                    peak = max(peak, abs(out.feedback.force_n))
-                if rows is not None:
+        gc_guard = quiet_gc()  # no cyclic-GC pause inside a period (nothing in the loop forms cycles)
+        try:
+            start = loop.start()
+            rep.start_wall_s = start + _wall_offset()
+            source.start(start)
+            next_status = start + self.node.status_period_s
+            while not self.stop_event.is_set():
+                now = loop.wait()
+                if now - start >= self.node.duration_s:
+                    break
+                off: float | None = None  # this period's wall-clock offset, read once when first needed
+                command, beat = source.inputs(now)
+                telemetry = self.plant.poll()
+                if pending:
+                    telemetry, pending = [*pending, *telemetry], []
+                out = core.step(now, command, beat, telemetry)
+                self.plant.send(out.command)
+                self._last_command = out.command
+                if out.feedback is not None:
                     f = out.feedback
-                    rows.writerow((f"{fb.t_s:.6f}", f"{f.t_s:.6f}", f.force_n, f.pos_m, f.vel_mps, f.kr_opt, f.state.name))
-            for ev in out.events:
-                sent = link.publish(ev)
-                rep.detections += 1
-                if math.isnan(rep.detection_wall_s):
-                    # ev.t_s is the core's period time: the clamp of the same
-                    # period carries the same stamp, so the report can never show
-                    # a clamp before the detection that caused it. The wire stamp
-                    # (later in the period) is kept apart for the link latency.
-                    rep.detection_wall_s = ev.t_s + offset
-                    rep.event_sent_wall_s = sent.t_s
-                log.info("%s: collision detected, KR_opt %.2f, force %.3f N", link.node_id, ev.kr_opt, ev.force_n)
-            if out.status is not None:
-                link.publish(out.status)
-                active = set(out.status.faults)
-                for name in sorted(active - seen_faults):  # rising edges only
-                    rep.faults.append((now + offset, name))
-                seen_faults = active
-            if core.state != state:
-                state = core.state
-                rep.states.append((now + offset, state.name))
-                log.info("%s: state %s %s", link.node_id, state.name, core.detail)
-            if math.isnan(rep.clamp_wall_s) and math.isfinite(core.clamp_applied_t_s):
-                rep.clamp_wall_s = core.clamp_applied_t_s + offset
-            if i % hb_every == 0:
-                link.send_heartbeat()
-            i += 1
-        rep.final_state = core.state.name
-        rep.peak_force_n = peak if math.isfinite(peak) else math.nan
-        rep.loop = ticker.stats.summary().to_json_dict()
+                    sent = source.publish(f)
+                    if math.isfinite(f.force_n):
+                        peak = max(peak, abs(f.force_n))
+                    if rows is not None:
+                        rows.writerow((f"{sent:.6f}", f"{f.t_s:.6f}", f.force_n, f.pos_m, f.vel_mps, f.kr_opt, f.state.name))
+                for ev in out.events:
+                    sent = source.publish(ev)
+                    rep.detections += 1
+                    off = _wall_offset() if off is None else off
+                    rep.events.append({"wall_s": ev.t_s + off, "kr_opt": ev.kr_opt, "force_n": ev.force_n,
+                                       "pos_m": ev.pos_m})
+                    if math.isnan(rep.detection_wall_s):
+                        # ev.t_s is the core's period time: the clamp of the same
+                        # period carries the same stamp, so the report can never show
+                        # a clamp before the detection that caused it. The send stamp
+                        # (later in the period) is kept apart for the link latency.
+                        rep.detection_wall_s = ev.t_s + off
+                        rep.event_sent_wall_s = sent
+                    log.info("%s: collision detected, KR_opt %.2f, force %.3f N", rep.node_id, ev.kr_opt, ev.force_n)
+                if out.status is not None:
+                    source.publish(out.status)
+                    active = set(out.status.faults)
+                    for name in sorted(active - seen_faults):  # rising edges only
+                        off = _wall_offset() if off is None else off
+                        rep.faults.append((now + off, name))
+                    seen_faults = active
+                if core.state != state:
+                    state = core.state
+                    off = _wall_offset() if off is None else off
+                    rep.states.append((now + off, state.name))
+                    log.info("%s: state %s %s", rep.node_id, state.name, core.detail)
+                if math.isnan(rep.clamp_wall_s) and math.isfinite(core.clamp_applied_t_s):
+                    off = _wall_offset() if off is None else off  # the detection's, in the same period
+                    rep.clamp_wall_s = core.clamp_applied_t_s + off
+                if i % hb_every == 0:
+                    source.send_heartbeat()
+                i += 1
+                if now >= next_status:
+                    next_status += self.node.status_period_s
+                    self._status_line(now - start, loop)
+        finally:
+            gc_guard.close()
+            rep.final_state = core.state.name
+            rep.peak_force_n = peak if math.isfinite(peak) else math.nan
+            rep.loop = loop.stats.summary().to_json_dict()
+
+    def _status_line(self, t_s: float, loop: DeadlineLoop) -> None:
+        # the recent periods only: a summary of the whole ring would itself stall the loop
+        recent = max(1, round(min(self.node.status_period_s, 10.0) / self.config.control_period_s))
+        try:
+            print(f"slave t={t_s:7.2f}s {self.core.state.name} faults=[{', '.join(self.core.active_faults)}] "
+                  f"| last {recent} periods: {loop.stats.summary(last=recent).line()}", file=self.status_out,
+                  flush=True)
+        except (OSError, ValueError):  # a closed or broken stderr never stops the control loop
+            pass
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Process entry point (the demo's slave process)."""
-    import json
-    import signal
-    import sys
+def _wall_offset() -> float:
+    """Wall clock minus the loop's monotonic clock, read now (for the report's wall times).
 
-    from plant.link import PlantLink
-    from teleop.cli_master import json_safe
-    from teleop.errors import UserError
-    from teleop.slave import load_config
-    from teleop.transport_options import add_transport_arguments
-
-    parser = argparse.ArgumentParser(prog="python -m teleop.node_slave", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--plant", default="udp:127.0.0.1:14560", metavar="URL", help="the rig's MAVLink endpoint")
-    parser.add_argument("--slave-config", metavar="FILE", help="slave configuration (TOML/JSON)")
-    parser.add_argument("--signing-key", metavar="FILE", help="MAVLink signing key")
-    parser.add_argument("--tlog", metavar="FILE", help="record the rig traffic to a .tlog")
-    parser.add_argument("--record-csv", metavar="FILE", help="record feedback (force, KR_opt, state) as CSV")
-    parser.add_argument("--detector", choices=("paper", "none"), default="paper")
-    parser.add_argument("--duration", type=float, default=math.inf, metavar="S")
-    parser.add_argument("--node-id", default=None)
-    parser.add_argument("--json", action="store_true", help="print the session report as one JSON object")
-    parser.add_argument("-v", "--verbose", action="store_true")
-    add_transport_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s slave %(levelname)s %(message)s", stream=sys.stderr,
-    )
-    try:
-        options = TransportOptions.from_args(args)
-        config = load_config(args.slave_config) if args.slave_config else SlaveConfig()
-        node_cfg = SlaveNodeConfig(
-            duration_s=args.duration, node_id=args.node_id,
-            record_csv=Path(args.record_csv) if args.record_csv else None,
-        )
-        plant = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog)
-        node = SlaveNode(options, plant, config, node_cfg, detector=None if args.detector == "none" else "paper")
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: node.stop())
-        report = node.run()
-    except UserError as exc:
-        print(f"slave: error: {exc}", file=sys.stderr)
-        return exc.exit_status
-    if args.json:
-        print(json.dumps(json_safe(report.as_dict())), flush=True)
-    return 0
+    Read when needed rather than once at start: the wall clock may be slewed
+    (NTP, PTP) against the monotonic one during a session, and a stamp must
+    never come out later than a wall-clock stamp taken after it (the event's
+    send stamp). The tightest of three bracketed readings: a preemption
+    between the two clock reads would otherwise shift the offset.
+    """
+    best, width = 0.0, math.inf
+    for _ in range(3):
+        m0 = time.monotonic()
+        w = wire_clock()
+        m1 = time.monotonic()
+        if m1 - m0 < width:
+            best, width = w - 0.5 * (m0 + m1), m1 - m0
+    return best
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # The former zenoh-only entry point; its --config meant the zenoh file and
+    # --slave-config the slave's, so forwarding its flags silently would be wrong.
+    print("python -m teleop.node_slave is now `fracture-teleop slave --plant URL [transport options]` "
+          "(--config: slave configuration, --zenoh-config: zenoh JSON5)", file=sys.stderr)
+    raise SystemExit(2)

@@ -34,6 +34,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 __all__ = ["DeadlineLoop", "LoopStats", "LoopSummary", "quiet_gc", "set_realtime_priority"]
 
@@ -126,6 +127,14 @@ class LoopSummary:
                 f"overruns {self.overruns}; step p99 {self.step_p99_s * 1e3:.3f} ms")
 
 
+def _percentile(ascending: Any, q: float) -> float:
+    """``numpy.percentile(x, q)`` (linear method) of an already sorted array, without its ~0.1 ms overhead."""
+    pos = q / 100.0 * (ascending.size - 1)
+    lo = int(pos)
+    hi = min(lo + 1, ascending.size - 1)
+    return float(ascending[lo] + (ascending[hi] - ascending[lo]) * (pos - lo))
+
+
 class LoopStats:
     """Ring buffer of periods and step durations."""
 
@@ -149,28 +158,46 @@ class LoopStats:
         self._steps[self._ns % self._steps.size] = step_s
         self._ns += 1
 
-    def summary(self) -> LoopSummary:
+    def summary(self, last: int | None = None) -> LoopSummary:
+        """Statistics over the ring, or over only the ``last`` periods.
+
+        A summary of the whole 60 000-period ring takes milliseconds (the
+        percentiles sort it): a loop that reports while it runs asks for its
+        recent periods only (``last=1000`` is well under 0.1 ms) and keeps
+        the full summary for the end.
+        """
         import numpy as np
 
-        p = self._periods[: min(self._n, self._periods.size)]
-        s = self._steps[: min(self._ns, self._steps.size)]
+        p = self._recent(self._periods, self._n, last)
+        s = self._recent(self._steps, self._ns, last)
         if p.size == 0:
             nan = math.nan
             return LoopSummary(0, nan, nan, nan, nan, nan, self.overruns, nan, nan, self.missed_periods, self.late)
-        err = np.abs(p - self.nominal_s)
+        p = np.sort(p)
+        err = np.sort(np.abs(p - self.nominal_s))
+        s = np.sort(s)
         return LoopSummary(
             periods=int(self._n),
-            period_p50_s=float(np.percentile(p, 50)),
-            period_p99_s=float(np.percentile(p, 99)),
-            period_max_s=float(p.max()),
-            error_p99_s=float(np.percentile(err, 99)),
-            error_max_s=float(err.max()),
+            period_p50_s=_percentile(p, 50.0),
+            period_p99_s=_percentile(p, 99.0),
+            period_max_s=float(p[-1]),
+            error_p99_s=_percentile(err, 99.0),
+            error_max_s=float(err[-1]),
             overruns=self.overruns,
-            step_p99_s=float(np.percentile(s, 99)) if s.size else math.nan,
-            step_max_s=float(s.max()) if s.size else math.nan,
+            step_p99_s=_percentile(s, 99.0) if s.size else math.nan,
+            step_max_s=float(s[-1]) if s.size else math.nan,
             missed_periods=self.missed_periods,
             late=self.late,
         )
+
+    @staticmethod
+    def _recent(ring: Any, n: int, last: int | None) -> Any:
+        import numpy as np
+
+        kept = min(n, ring.size)
+        if last is None or last >= kept:
+            return ring[:kept]
+        return ring[np.arange(n - max(last, 0), n) % ring.size]
 
 
 class DeadlineLoop:

@@ -7,12 +7,13 @@ any observer accept exactly the same flags::
     --mode peer|client|router   zenoh role (default: peer)
     --connect ENDPOINT          e.g. tcp/10.0.0.2:7447 (repeat or comma-separate)
     --listen ENDPOINT           e.g. tcp/0.0.0.0:7447
-    --config FILE               a zenoh JSON5 configuration file
+    --zenoh-config FILE         a zenoh JSON5 configuration file (``--config`` on nodes
+                                where it is free: the slave's ``--config`` is its own)
     --rig-id ID                 key prefix fracture/<ID>/… (default: rig0)
     --lease-ms MS               transport lease: a frozen peer is declared gone after it
     --multicast-scouting        also discover peers by UDP multicast (off by default)
 
-A ``--config`` file is loaded first; the flags given on the command line then
+A zenoh configuration file is loaded first; the flags given on the command line then
 override its values. This module imports nothing heavy (the CLI's ``--help``
 must stay fast); :mod:`teleop.link.config` turns the options into a
 ``zenoh.Config``.
@@ -95,7 +96,7 @@ class TransportOptions:
             and not self.multicast_scouting
         ):
             raise ConfigError(
-                "mode 'client' needs --connect ROUTER_ENDPOINT (or --config, or --multicast-scouting)"
+                "mode 'client' needs --connect ROUTER_ENDPOINT (or a zenoh config file, or --multicast-scouting)"
             )
 
     @property
@@ -111,7 +112,7 @@ class TransportOptions:
             mode=args.mode,
             connect=_split(args.connect),
             listen=_split(args.listen),
-            config_file=Path(args.config) if args.config else None,
+            config_file=Path(args.zenoh_config) if args.zenoh_config else None,
             lease_ms=args.lease_ms,
             multicast_scouting=args.multicast_scouting,
         )
@@ -140,7 +141,7 @@ class TransportOptions:
         for ep in self.listen:
             argv += ["--listen", ep]
         if self.config_file is not None:
-            argv += ["--config", str(self.config_file)]
+            argv += ["--zenoh-config", str(self.config_file)]  # every node accepts this spelling
         if self.multicast_scouting:
             argv.append("--multicast-scouting")
         return argv
@@ -153,11 +154,18 @@ def _split(values: Sequence[str] | None) -> tuple[str, ...]:
     return tuple(out)
 
 
-def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
-    """Declare the shared transport flags on a subcommand's parser."""
+def add_transport_arguments(
+    parser: argparse.ArgumentParser, config_flags: Sequence[str] = ("--config", "--zenoh-config")
+) -> None:
+    """Declare the shared transport flags on a subcommand's parser.
+
+    ``config_flags`` spell the zenoh configuration option; a node whose
+    ``--config`` already means something else (the slave: its control
+    configuration) declares only ``--zenoh-config``.
+    """
     group = parser.add_argument_group("zenoh transport (shared by every node)")
     group.add_argument(
-        "--mode", choices=MODES, default=None, help="zenoh role (default: peer, or the --config file's)"
+        "--mode", choices=MODES, default=None, help="zenoh role (default: peer, or the zenoh config file's)"
     )
     group.add_argument(
         "--connect", action="append", metavar="ENDPOINT",
@@ -167,7 +175,8 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
         "--listen", action="append", metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable, or comma-separated)",
     )
-    group.add_argument("--config", metavar="FILE", help="zenoh JSON5 configuration, loaded before these flags")
+    group.add_argument(*config_flags, dest="zenoh_config", metavar="FILE",
+                       help="zenoh JSON5 configuration, loaded before these flags")
     group.add_argument(
         "--rig-id", default=DEFAULT_RIG_ID, metavar="ID",
         help=f"rig name in the key expressions fracture/<ID>/... (default: {DEFAULT_RIG_ID})",

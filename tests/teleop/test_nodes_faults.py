@@ -135,7 +135,7 @@ def rig(tmp_path) -> Iterator[Rig]:  # noqa: ANN001
     rig_id, endpoint, udp = f"f{os.getpid()}", free_tcp_endpoint(), f"udp:127.0.0.1:{_udp_port()}"
     plant = _spawn(["-m", "teleop.cli_demo", "plant", "--listen", udp, "--experiment", "4.5",
                     "--gap-mm", "6", "--duration", "60"], str(tmp_path / "plant.log"))
-    slave = _spawn(["-m", "teleop.node_slave", "--plant", udp, "--listen", endpoint, "--rig-id", rig_id,
+    slave = _spawn(["-m", "teleop", "slave", "--plant", udp, "--listen", endpoint, "--rig-id", rig_id, "--spin-ms", "0",
                     "--duration", "60"], str(tmp_path / "slave.log"))
     observer = Observer(rig_id, endpoint)
     master = _spawn(["-m", "teleop", "master", "--connect", endpoint, "--rig-id", rig_id, "--operator", "steady",

@@ -90,3 +90,30 @@ def test_quiet_gc_restores_the_collector() -> None:
     with quiet_gc():
         assert not gc.isenabled()
     assert gc.isenabled()
+
+
+def test_summary_of_the_recent_periods_only() -> None:
+    st = LoopStats(0.001, capacity=100)
+    for i in range(150):  # the ring wrapped: the newest ten are 2 ms, the rest 1 ms
+        st.add_period(0.002 if i >= 140 else 0.001)
+    assert st.summary(last=10).period_p50_s == pytest.approx(0.002)
+    assert st.summary(last=20).period_p50_s == pytest.approx(0.0015)
+    assert st.summary().period_p50_s == pytest.approx(0.001)
+    assert st.summary(last=1000).periods == 150
+
+
+def test_percentiles_equal_numpy() -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    st = LoopStats(0.001, capacity=500)
+    x = 0.001 + rng.exponential(1e-4, 777)
+    for v in x:
+        st.add_period(float(v))
+        st.add_step(float(v) / 3)
+    s = st.summary()
+    ring = x[-500:]
+    assert s.period_p50_s == pytest.approx(np.percentile(ring, 50), rel=1e-12)
+    assert s.period_p99_s == pytest.approx(np.percentile(ring, 99), rel=1e-12)
+    assert s.error_p99_s == pytest.approx(np.percentile(np.abs(ring - 0.001), 99), rel=1e-12)
+    assert s.step_p99_s == pytest.approx(np.percentile(ring / 3, 99), rel=1e-12)
