@@ -1,4 +1,4 @@
-"""Real-time slave loop: 1 kHz DeadlineLoop around SlaveCore.step (prints numbers, asserts nothing).
+"""Real-time slave loop: 1 kHz teleop.realtime.DeadlineLoop around SlaveCore.step (prints numbers, asserts nothing).
 
     python benchmarks/slave_loop.py [--periods 5000] [--spin-ms 0.2]
 
@@ -72,7 +72,7 @@ def paced(cfg: SlaveConfig, args: argparse.Namespace, label: str) -> None:
     s = loop.stats.summary()
     print(f"1 kHz DeadlineLoop, {s.periods} periods, spin {args.spin_ms} ms, {label}, cyclic GC off:")
     print(f"  period p50 {s.period_p50_s * 1e3:.4f} ms  p99 {s.period_p99_s * 1e3:.4f} ms  "
-          f"max {s.period_max_s * 1e3:.4f} ms  |error| p99 {s.error_p99_s * 1e3:.4f} ms  overruns {s.overruns}  "
+          f"max {s.period_max_s * 1e3:.4f} ms  |error| p99 {s.error_p99_s * 1e3:.4f} ms  overruns {s.overruns}  late {s.late}  "
           f"step p99 {s.step_p99_s * 1e3:.4f} ms")
 
 
