@@ -74,15 +74,16 @@ def run(args: argparse.Namespace) -> int:
         if total > 1:
             print(f"experiments: {line} ({time.perf_counter() - started:.1f} s)", file=sys.stderr, flush=True)
 
-    results = run_experiments(presets, seeds=args.seeds, settings=settings, sensor_rate_hz=args.sensor_rate,
-                              progress=progress, keep=True)
     csv_files: list[str] = []
-    if not args.no_csv:
-        for r in results:
-            for s in r.seeds:
-                path = os.path.join(args.out, f"experiment-{r.id}-seed{s.seed}.csv")
-                _write(s.record, path)
-                csv_files.append(path)
+
+    def write_csv(preset: Any, seed: int, record: Any) -> None:
+        # as each run finishes: Ctrl-C during a long run keeps every finished curve
+        path = os.path.join(args.out, f"experiment-{preset.id}-seed{seed}.csv")
+        _write(record, path)
+        csv_files.append(path)
+
+    results = run_experiments(presets, seeds=args.seeds, settings=settings, sensor_rate_hz=args.sensor_rate,
+                              progress=progress, keep=True, on_record=None if args.no_csv else write_csv)
     irregular = None
     figures: list[str] = []
     if args.plot or (args.table == "all" and not args.experiment):

@@ -149,8 +149,13 @@ def select(table: str = "all") -> list[ExperimentPreset]:
 
 def run_experiments(presets: Iterable[ExperimentPreset], seeds: int = 1,
                     settings: DetectorSettings = DetectorSettings(), sensor_rate_hz: float = 100.0,
-                    progress: Callable[[str], None] | None = None, keep: bool = False) -> list[ExperimentResult]:
-    """Simulate and evaluate every preset for seeds 0 … seeds−1."""
+                    progress: Callable[[str], None] | None = None, keep: bool = False,
+                    on_record: Callable[[ExperimentPreset, int, Any], None] | None = None) -> list[ExperimentResult]:
+    """Simulate and evaluate every preset for seeds 0 … seeds−1.
+
+    ``on_record(preset, seed, record)`` is called as each run finishes (the CLI
+    writes its CSV there, so an interrupted run keeps every finished curve).
+    """
     presets = list(presets)
     results = []
     total = len(presets) * seeds
@@ -159,6 +164,8 @@ def run_experiments(presets: Iterable[ExperimentPreset], seeds: int = 1,
         per_seed = []
         for seed in range(seeds):
             record = run_protocol(p, seed=seed, sensor_rate_hz=sensor_rate_hz)
+            if on_record is not None:
+                on_record(p, seed, record)
             per_seed.append(evaluate_record(record, settings, keep=keep))
             done += 1
             if progress is not None:

@@ -125,3 +125,22 @@ def test_experiments_cli_custom_factors(tmp_path, capsys):
     (e,) = json.loads(capsys.readouterr().out)["experiments"]
     assert e["id"] == "custom-1.1" and e["tissue_mass_g"] == 12 and e["speed_mm_s"] == 2
     assert e["paper"] is None and e["detected"]
+
+
+def test_interrupted_run_keeps_every_finished_curve(tmp_path, capsys, monkeypatch):
+    """Ctrl-C in a long run: the curves simulated so far are on disk, the exit status is 130."""
+    import sim_plant.report as report
+
+    real = report.run_protocol
+    calls = []
+
+    def interrupted_on_the_third(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(report, "run_protocol", interrupted_on_the_third)
+    assert main(["experiments", "--experiment", "1.1", "--seeds", "5", "--out", str(tmp_path)]) == 130
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["experiment-1.1-seed0.csv", "experiment-1.1-seed1.csv"]
+    assert capsys.readouterr().err.strip().endswith("fracture-teleop experiments: interrupted")
