@@ -43,6 +43,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from teleop.cli_master import json_safe
+
 HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
 
 _PROFILES = ("steady", "hurried", "irregular", "tremor")
@@ -223,11 +225,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         tmp.cleanup()
     if args.json:
-        print(json.dumps(_json_safe(summary)))
+        print(json.dumps(json_safe(summary)))
     else:
         _print_summary(summary)
     if record is not None:
-        (record / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+        (record / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     if summary["interrupted"]:
         print("fracture-teleop demo: interrupted; every process stopped", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -349,16 +351,6 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
         "states": [(rel(t), st) for t, st in s.get("states", [])],
         "cues": [(rel(t), c) for t, c in m.get("cues", [])],
     }
-
-
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    return x
 
 
 def _fmt(x: Any, unit: str = "s", scale: float = 1.0, digits: int = 3) -> str:
