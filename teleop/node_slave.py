@@ -220,17 +220,20 @@ class SlaveNode:
 
     def _loop(self, source: OperatorSource, rows: Any) -> None:
         rep, core = self.report, self.core
-        pending = self._await_telemetry(self.node.telemetry_wait_s)
-        if self.stop_event.is_set():
-            return
         loop = DeadlineLoop(self.config.control_period_s, spin_s=self.node.spin_s)
         hb_every = max(1, round(HEARTBEAT_PERIOD_S / self.config.control_period_s))
         seen_faults: set[str] = set()
         state: SafetyState | None = None
         peak = -math.inf
         i = 0
-        gc_guard = quiet_gc()  # no cyclic-GC pause inside a period (nothing in the loop forms cycles)
+        # No cyclic-GC pause inside a period (nothing in the loop forms cycles);
+        # the collection it starts with runs before the rig's first telemetry
+        # is awaited, so it never ages the telemetry the first period consumes.
+        gc_guard = quiet_gc()
         try:
+            pending = self._await_telemetry(self.node.telemetry_wait_s)
+            if self.stop_event.is_set():
+                return
             start = loop.start()
             rep.start_wall_s = start + _wall_offset()
             source.start(start)
