@@ -16,7 +16,7 @@ _RETRY = "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}"
 
 # zenoh's errors end with the Rust source location, and its JSON5 parser (pest)
 # draws a multi-line caret diagram: neither belongs in a one-line CLI error.
-_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?\s*$")
+_RUST_LOCATION = re.compile(r"\s+at\s+[^\s\]]+\.rs:\d+\.?")
 _PEST = re.compile(r"-->\s*(\d+):(\d+).*?=\s*(.+)$", re.S)
 _SERDE = re.compile(r'msg:\s*"(.*?)",\s*location:\s*Some\(Location\s*\{\s*line:\s*(\d+),\s*column:\s*(\d+)', re.S)
 

@@ -89,6 +89,21 @@ def test_zenoh_error_text_drops_the_rust_location() -> None:
         pass
 
     assert zenoh_error_text(Fake("invalid socket address at /x/y/src/lib.rs:62.")) == "invalid socket address"
+    nested = "Can not create a listener: [127.0.0.1:7447: Address already in use (os error 98) at /x/tcp.rs:61.]"
+    assert zenoh_error_text(Fake(nested)) == (
+        "Can not create a listener: [127.0.0.1:7447: Address already in use (os error 98)]"
+    )
+
+
+def test_zenoh_port_in_use_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["master", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "0.2", "--slave-wait", "0.2"]) == 2
+    assert "Address already in use" in _one_line(capsys)
 
 
 def test_demo_never_records_over_an_earlier_session(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
