@@ -410,7 +410,18 @@ def _plot(record: Path, summary: dict[str, Any]) -> None:
     plt.close(fig)
 
 
+def _plant_entry(argv: list[str]) -> int:
+    """The plant child's entry: a user error is one line in its log (the demo quotes it)."""
+    from teleop.errors import UserError
+
+    try:
+        return _plant_main(argv)
+    except UserError as exc:
+        print(f"sim-plant: error: {exc}", file=sys.stderr, flush=True)
+        return exc.exit_status
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "plant":
-        raise SystemExit(_plant_main(sys.argv[2:]))
+        raise SystemExit(_plant_entry(sys.argv[2:]))
     raise SystemExit("usage: fracture-teleop demo (this module's own entry is for the demo's plant process)")

@@ -111,3 +111,17 @@ def test_demo_never_records_over_an_earlier_session(tmp_path: Path, capsys: pyte
     assert main(["demo", "--record", str(tmp_path)]) == 2
     assert "already holds a recorded session (session.tlog)" in _one_line(capsys)
     assert (tmp_path / "session.tlog").read_bytes() == b"earlier"
+
+
+def test_demo_plant_child_reports_a_user_error_in_one_line() -> None:
+    """What the demo quotes when its rig process fails: one line, no traceback."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "teleop.cli_demo", "plant", "--listen", "udp:nonsense", "--experiment", "4.5",
+         "--gap-mm", "4", "--duration", "1"],
+        capture_output=True, text=True, timeout=30,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["sim-plant: error: link 'udp:nonsense': expected udp:HOST:PORT"]
