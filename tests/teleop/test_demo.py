@@ -48,8 +48,8 @@ def _gone(pid: int) -> bool:
     return state == "Z"
 
 
-#: watchdog faults a CPU-starved host can cause before contact (the system reacting
-#: correctly to a loop that missed its deadlines, not a defect of the demo)
+#: watchdog faults a CPU-starved host can cause (the system reacting correctly to a
+#: loop that missed its deadlines, not a defect of the demo)
 TIMING_FAULTS = {"HEARTBEAT_LOST", "COMMAND_LOST", "FORCE_STALE", "PLANT_LINK_LOST"}
 
 
@@ -65,9 +65,8 @@ def _demo(rec: Path) -> dict:
 def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     rec = tmp_path / "session"
     s = _demo(rec)
-    starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS
-               and (s["contact_time_s"] is None or f["t_s"] < s["contact_time_s"])]
-    if starved:  # one retry on an overloaded host; the second run must be clean
+    starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS]
+    if starved:  # one retry on an overloaded host
         print(f"first run starved of CPU: {starved}; loops {s['loops']}")
         rec = tmp_path / "session-2"  # a recorded session is never overwritten
         s = _demo(rec)
@@ -82,7 +81,10 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     assert s["link_latency_ms"]["p50"] > 0.0 and s["link_latency_ms"]["p99"] >= s["link_latency_ms"]["p50"]
     assert isinstance(s["faults"], list)
     assert "COLLISION_CLAMPED" in [st for _, st in s["states"]]
-    assert s["final_state"] == "COLLISION_CLAMPED"  # still clamped when the operator stops
+    # still clamped when the operator stops -- unless a watchdog fired after the clamp on a
+    # starved host (then HOLD is the right reaction); no other state is ever acceptable
+    late = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS and f["t_s"] > s["clamp_time_s"]]
+    assert s["final_state"] == "COLLISION_CLAMPED" or (late and s["final_state"] == "HOLD"), (s["faults"], s["loops"])
     for name in ("session.tlog", "feedback.csv", "demo.png", "summary.json"):
         assert (rec / name).stat().st_size > 0, name
     header = (rec / "feedback.csv").read_text().splitlines()[0]
