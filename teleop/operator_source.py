@@ -166,7 +166,17 @@ class LocalOperator:
         if math.isnan(self._t0):
             self._t0 = now_s
         t = now_s - self._t0
-        self.operator.observe(t, self._feedback, self._status, tuple(self._events))
+        # The scripted operator keeps time from the loop's start (its protocol
+        # phases and reaction delay are relative); the core stamps its messages
+        # on the slave's monotonic clock: shift them into the operator's frame.
+        t0 = self._t0
+        fb = self._feedback
+        self.operator.observe(
+            t,
+            dataclasses.replace(fb, t_s=fb.t_s - t0) if fb is not None else None,
+            dataclasses.replace(self._status, t_s=self._status.t_s - t0) if self._status is not None else None,
+            tuple(dataclasses.replace(ev, t_s=ev.t_s - t0) for ev in self._events),
+        )
         self._status, self._events = None, []
         a = self.operator.act(t, self.period_s)
         self._k += 1

@@ -56,8 +56,8 @@ def test_local_operator_sees_newest_feedback_and_one_periods_status_and_events()
     src.inputs(0.002)
     src.inputs(0.003)
     (_, f1, s1, e1), (t2, f2, s2, e2) = op.seen[1], op.seen[2]
-    assert f1 is fb and s1 is st and e1 == (ev,)
-    assert f2 is fb and s2 is None and e2 == ()  # feedback persists; status and events are per period
+    assert f1 == fb and s1 == st and e1 == (ev,)
+    assert f2 == fb and s2 is None and e2 == ()  # feedback persists; status and events are per period
     assert t2 == pytest.approx(0.003)
 
 
@@ -83,3 +83,17 @@ def test_slave_spells_the_zenoh_file_zenoh_config_and_keeps_config_for_itself(tm
     add_transport_arguments(master)
     assert TransportOptions.from_args(master.parse_args(["--config", str(zcfg)])).config_file == zcfg
     assert TransportOptions.from_args(master.parse_args(opts.to_argv())) == opts
+
+
+def test_local_operator_sees_the_slaves_messages_on_its_own_time_base() -> None:
+    """The slave's clock is monotonic (e.g. 4567 s); the operator's starts with the loop."""
+    op = _Recorder()
+    src = LocalOperator(op, 0.001)
+    src.start(4567.0)
+    src.publish(Feedback(4567.25, 1, 2.0, -0.001, 0.0, 1.0, SafetyState.FOLLOWING))
+    src.publish(SafetyStatus(4567.25, 1, SafetyState.FOLLOWING, (), ""))
+    src.publish(CollisionEvent(4567.25, 1, 14.0, 2.0, -0.001))
+    src.inputs(4567.3)
+    t, fb, st, evs = op.seen[-1]
+    assert t == pytest.approx(0.3)
+    assert fb.t_s == pytest.approx(0.25) and st.t_s == pytest.approx(0.25) and evs[0].t_s == pytest.approx(0.25)

@@ -42,13 +42,15 @@ def test_slave_process_runs_the_core_against_the_simulated_rig(env) -> None:
         assert "listening" in line, line
         slave = subprocess.run(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator", "hurried",
-             "--speed-mm-s", "9", "--duration", "2.5", "--json", "--status-period", "0.5"],
+             "--speed-mm-s", "9", "--duration", "6", "--json", "--status-period", "0.5"],
             capture_output=True, text=True, timeout=60, env=env,
         )
         assert slave.returncode == 0, slave.stderr
         report = json.loads(slave.stdout)
         states = [s for _, s in report["states"]]
         assert states[0] == "DISABLED" and "FOLLOWING" in states
+        # the scripted operator pulls 4 mm away and pushes back into the bone: detected and clamped
+        assert report["detections"] >= 1 and report["final_state"] == "COLLISION_CLAMPED", report
         assert report["loop"]["periods"] > 1000
         assert report["loop"]["period_p50_ms"] == pytest.approx(1.0, abs=0.05)
         assert report["plant"]["force_rate_hz"] > 50.0 and report["operator"] == "local:hurried"
