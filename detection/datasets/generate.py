@@ -17,6 +17,7 @@ import math
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -160,6 +161,31 @@ def _generate_item(suite_name: str, index: int) -> Case:
     return generate(sc, split, seed)
 
 
+def _generate_indexed(job: tuple[str, int]) -> tuple[int, Case]:
+    return job[1], _generate_item(*job)
+
+
+def _worker_ignores_sigint() -> None:
+    # A terminal's Ctrl-C reaches the whole process group: only the parent acts on it.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def process_pool(jobs: int) -> Any:
+    """A ``multiprocessing.Pool`` whose ``with`` ends by terminating its workers.
+
+    Not ``concurrent.futures.ProcessPoolExecutor``: its ``with`` waits for every
+    submitted item on the way out, and even ``shutdown(cancel_futures=True)``
+    left this suite's workers running after Ctrl-C (the interpreter then hung at
+    exit). ``Pool.terminate`` stops them at once; workers ignore SIGINT so only
+    the parent decides.
+    """
+    import multiprocessing
+
+    return multiprocessing.Pool(jobs, initializer=_worker_ignores_sigint)
+
+
 def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int = 1) -> list[Case]:
     """Every case of a suite, in a stable order (independent of ``jobs``).
 
@@ -181,16 +207,11 @@ def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int 
                 progress(f"[{n}/{len(items)}] simulating {sc.name} ({split}, seed {seed})")
             cases.append(generate(sc, split, seed))
         return cases
-    from concurrent.futures import ProcessPoolExecutor
-
     out: list[Case | None] = [None] * len(items)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_generate_item, spec.name, i): i for i in range(len(items))}
-        from concurrent.futures import as_completed
-
-        for n, fut in enumerate(as_completed(futures), 1):
-            i = futures[fut]
-            out[i] = fut.result()
+    with process_pool(jobs) as pool:
+        jobs_in = [(spec.name, i) for i in range(len(items))]
+        for n, (i, case) in enumerate(pool.imap_unordered(_generate_indexed, jobs_in), 1):
+            out[i] = case
             if progress:
                 sc, split, seed = items[i]
                 progress(f"[{n}/{len(items)}] simulated {sc.name} ({split}, seed {seed})")

@@ -66,9 +66,9 @@ def closed_loop_results(
         progress(f"closed loop: {len(items)} lockstep sessions (hurried operator, slave detector vs none)")
     try:
         if jobs > 1:
-            from concurrent.futures import ProcessPoolExecutor
+            from detection.datasets.generate import process_pool
 
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with process_pool(jobs) as pool:
                 runs = list(pool.map(_run_one, items))
         else:
             runs = [_run_one(it) for it in items]
