@@ -1,0 +1,107 @@
+"""One range check for the numeric fields of frozen configuration dataclasses.
+
+Every configuration dataclass of the project validates itself in
+``__post_init__``; :func:`check_number` is the shared check for the common case
+"this field is a real number inside these bounds", so that every package
+refuses the same inputs (bools, NaN, strings) with the same kind of one-line
+:class:`~teleop.errors.ConfigError`::
+
+    AdmittanceParams.mass_kg = -1 kg: must be > 0
+
+Cross-field rules, enumerations and patterns stay with the dataclass that owns
+them.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import operator
+
+from teleop.errors import ConfigError
+
+__all__ = ["check_number"]
+
+
+def _fmt(value: float) -> str:
+    # shortest round-trip text, without a trailing ".0": "0", "0.002", "1e-08", "inf"
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def check_number(
+    obj: object,
+    name: str,
+    unit: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    allow_inf: bool = False,
+    integer: bool = False,
+) -> float:
+    """Validate the numeric field ``obj.name`` and store it back coerced.
+
+    Parameters
+    ----------
+    obj : object
+        The (usually frozen) dataclass instance, inside its ``__post_init__``.
+    name : str
+        Field name; the error message says ``ClassName.name``.
+    unit : str
+        Unit for the message, e.g. ``"m/s"``, ``"Hz"``, ``"(fraction)"``.
+    lo, hi : float, optional
+        Bounds; ``None`` means unbounded on that side.
+    lo_open, hi_open : bool
+        Make the lower / upper bound exclusive (``>`` / ``<``) instead of
+        inclusive (``>=`` / ``<=``).
+    allow_inf : bool
+        Accept ±inf (still subject to the bounds); NaN is always refused.
+    integer : bool
+        Require an integer (``int`` or a numpy integer; ``5.0`` is refused) and
+        store an ``int``; otherwise any real number is accepted and stored as
+        ``float``.
+
+    Returns
+    -------
+    float or int
+        The coerced value, as stored on ``obj``.
+
+    Raises
+    ------
+    ConfigError
+        The value is a bool, not a real number (not an integer with
+        ``integer=True``), NaN, infinite without ``allow_inf``, or outside the
+        bounds. The one-line message names ``ClassName.field``, the value, the
+        unit and the violated bound.
+    """
+    value = getattr(obj, name)
+    label = f"{type(obj).__name__}.{name}"
+    unit_text = f" {unit}" if unit else ""
+    number: float | int
+    # bool is an int subclass: True would silently pass as 1
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        kind = "an integer" if integer else "a number"
+        raise ConfigError(f"{label} = {value!r}{unit_text}: must be {kind}")
+    if integer:
+        try:
+            number = operator.index(value)  # numpy integers yes, 5.0 no
+        except TypeError:
+            raise ConfigError(f"{label} = {value!r}{unit_text}: must be an integer") from None
+        shown = str(number)
+    else:
+        number = float(value)
+        if math.isnan(number) or (math.isinf(number) and not allow_inf):
+            what = "must not be NaN" if allow_inf else "must be a finite number"
+            raise ConfigError(f"{label} = {value!r}{unit_text}: {what}")
+        shown = _fmt(number)
+    span = ""
+    if lo is not None and hi is not None:
+        span = f" (range {'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}{')' if hi_open else ']'}{unit_text})"
+    if lo is not None and (number <= lo if lo_open else number < lo):
+        raise ConfigError(f"{label} = {shown}{unit_text}: must be {'>' if lo_open else '>='} {_fmt(lo)}{span}")
+    if hi is not None and (number >= hi if hi_open else number > hi):
+        raise ConfigError(f"{label} = {shown}{unit_text}: must be {'<' if hi_open else '<='} {_fmt(hi)}{span}")
+    object.__setattr__(obj, name, number)
+    return number
