@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import numbers
 import operator
+from typing import NoReturn
 
 from teleop.errors import ConfigError
 
@@ -77,31 +78,35 @@ def check_number(
         unit and the violated bound.
     """
     value = getattr(obj, name)
-    label = f"{type(obj).__name__}.{name}"
-    unit_text = f" {unit}" if unit else ""
     number: float | int
-    # bool is an int subclass: True would silently pass as 1
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        kind = "an integer" if integer else "a number"
-        raise ConfigError(f"{label} = {value!r}{unit_text}: must be {kind}")
+    # bool is an int subclass: True would silently pass as 1; a plain float skips the ABC check
+    if type(value) is not float and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
+        _fail(obj, name, unit, repr(value), "must be an integer" if integer else "must be a number")
     if integer:
-        try:
-            number = operator.index(value)  # numpy integers yes, 5.0 no
-        except TypeError:
-            raise ConfigError(f"{label} = {value!r}{unit_text}: must be an integer") from None
-        shown = str(number)
+        if not hasattr(type(value), "__index__"):  # numpy integers yes, 5.0 no
+            _fail(obj, name, unit, repr(value), "must be an integer")
+        number = operator.index(value)
     else:
         number = float(value)
         if math.isnan(number) or (math.isinf(number) and not allow_inf):
-            what = "must not be NaN" if allow_inf else "must be a finite number"
-            raise ConfigError(f"{label} = {value!r}{unit_text}: {what}")
-        shown = _fmt(number)
-    span = ""
-    if lo is not None and hi is not None:
-        span = f" (range {'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}{')' if hi_open else ']'}{unit_text})"
+            _fail(obj, name, unit, repr(value), "must not be NaN" if allow_inf else "must be a finite number")
+    # messages are built only on failure: effects are validated on the render path
     if lo is not None and (number <= lo if lo_open else number < lo):
-        raise ConfigError(f"{label} = {shown}{unit_text}: must be {'>' if lo_open else '>='} {_fmt(lo)}{span}")
+        _fail(obj, name, unit, _fmt(number), f"must be {'>' if lo_open else '>='} {_fmt(lo)}",
+              _span(lo, hi, lo_open, hi_open, unit))
     if hi is not None and (number >= hi if hi_open else number > hi):
-        raise ConfigError(f"{label} = {shown}{unit_text}: must be {'<' if hi_open else '<='} {_fmt(hi)}{span}")
+        _fail(obj, name, unit, _fmt(number), f"must be {'<' if hi_open else '<='} {_fmt(hi)}",
+              _span(lo, hi, lo_open, hi_open, unit))
     object.__setattr__(obj, name, number)
     return number
+
+
+def _span(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, unit: str) -> str:
+    if lo is None or hi is None:
+        return ""
+    return f" (range {'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}{')' if hi_open else ']'}{' ' + unit if unit else ''})"
+
+
+def _fail(obj: object, name: str, unit: str, shown: str, rule: str, span: str = "") -> NoReturn:
+    unit_text = f" {unit}" if unit else ""
+    raise ConfigError(f"{type(obj).__name__}.{name} = {shown}{unit_text}: {rule}{span}")
