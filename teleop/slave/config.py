@@ -18,13 +18,13 @@ heavier check: :func:`teleop.slave.stability.require_stable`.
 from __future__ import annotations
 
 import json
-import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 __all__ = [
     "AdmittanceParams",
@@ -35,19 +35,6 @@ __all__ = [
     "WatchdogParams",
     "load_config",
 ]
-
-
-def _finite(obj: object, name: str, unit: str, *, lo: float | None = None, lo_open: bool = False,
-            hi: float | None = None) -> None:
-    """Check ``obj.name`` is a finite number within [lo, hi] (or (lo, hi])."""
-    value = getattr(obj, name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r} {unit}: must be a finite number")
-    if lo is not None and (value <= lo if lo_open else value < lo):
-        raise ConfigError(f"{name} = {value} {unit}: must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and value > hi:
-        raise ConfigError(f"{name} = {value} {unit}: must be <= {hi}")
-    object.__setattr__(obj, name, float(value))
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,9 +52,9 @@ class AdmittanceParams:
     stiffness_n_per_m: float = 0.0  #: K_d, optional virtual spring to the tare position
 
     def __post_init__(self) -> None:
-        _finite(self, "mass_kg", "kg", lo=0.0, lo_open=True)
-        _finite(self, "damping_n_s_per_m", "N·s/m", lo=0.0, lo_open=True)
-        _finite(self, "stiffness_n_per_m", "N/m", lo=0.0)
+        check_number(self, "mass_kg", "kg", lo=0.0, lo_open=True)
+        check_number(self, "damping_n_s_per_m", "N·s/m", lo=0.0, lo_open=True)
+        check_number(self, "stiffness_n_per_m", "N/m", lo=0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,8 +71,8 @@ class EstimatorParams:
     extrapolate: bool = True  #: predict to "now" (compensates sample hold and latency)
 
     def __post_init__(self) -> None:
-        _finite(self, "noise_n", "N", lo=0.0, lo_open=True)
-        _finite(self, "jerk_psd_n2_s3", "N²/s³", lo=0.0, lo_open=True)
+        check_number(self, "noise_n", "N", lo=0.0, lo_open=True)
+        check_number(self, "jerk_psd_n2_s3", "N²/s³", lo=0.0, lo_open=True)
         if not isinstance(self.extrapolate, bool):
             raise ConfigError(f"extrapolate = {self.extrapolate!r}: must be true or false")
 
@@ -105,15 +92,15 @@ class LimitParams:
     drive_force_limit_n: float = 80.0  #: motor force limit sent to the drive with each command
 
     def __post_init__(self) -> None:
-        _finite(self, "max_speed_mps", "m/s", lo=0.0, lo_open=True, hi=1.0)
-        _finite(self, "max_accel_mps2", "m/s²", lo=0.0, lo_open=True)
-        _finite(self, "max_decel_mps2", "m/s²", lo=0.0, lo_open=True)
-        _finite(self, "pos_min_m", "m")
-        _finite(self, "pos_max_m", "m")
-        _finite(self, "pos_limit_tolerance_m", "m", lo=0.0)
-        _finite(self, "force_limit_n", "N", lo=0.0, lo_open=True)
-        _finite(self, "force_limit_hysteresis_n", "N", lo=0.0)
-        _finite(self, "drive_force_limit_n", "N", lo=0.0, lo_open=True)
+        check_number(self, "max_speed_mps", "m/s", lo=0.0, lo_open=True, hi=1.0)
+        check_number(self, "max_accel_mps2", "m/s²", lo=0.0, lo_open=True)
+        check_number(self, "max_decel_mps2", "m/s²", lo=0.0, lo_open=True)
+        check_number(self, "pos_min_m", "m")
+        check_number(self, "pos_max_m", "m")
+        check_number(self, "pos_limit_tolerance_m", "m", lo=0.0)
+        check_number(self, "force_limit_n", "N", lo=0.0, lo_open=True)
+        check_number(self, "force_limit_hysteresis_n", "N", lo=0.0)
+        check_number(self, "drive_force_limit_n", "N", lo=0.0, lo_open=True)
         if self.pos_max_m <= self.pos_min_m:
             raise ConfigError(
                 f"pos_max_m = {self.pos_max_m} m: must be greater than pos_min_m = {self.pos_min_m} m"
@@ -149,11 +136,11 @@ class ClampParams:
     approach_speed_ratio: float = 3.0  #: max speed-up within one detector span (a+b samples)
 
     def __post_init__(self) -> None:
-        _finite(self, "clamp_speed_mps", "m/s", lo=0.0, hi=0.002)
-        _finite(self, "release_retract_m", "m", lo=0.0, lo_open=True, hi=0.05)
-        _finite(self, "unarmed_speed_mps", "m/s", lo=0.0, hi=0.002)
-        _finite(self, "onset_speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.005)
-        _finite(self, "approach_speed_ratio", "(ratio)", lo=1.0, hi=5.0)
+        check_number(self, "clamp_speed_mps", "m/s", lo=0.0, hi=0.002)
+        check_number(self, "release_retract_m", "m", lo=0.0, lo_open=True, hi=0.05)
+        check_number(self, "unarmed_speed_mps", "m/s", lo=0.0, hi=0.002)
+        check_number(self, "onset_speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.005)
+        check_number(self, "approach_speed_ratio", "(ratio)", lo=1.0, hi=5.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,12 +155,12 @@ class WatchdogParams:
     fault_disable_after_s: float = 0.2  #: FAULT: hold this long after standstill, then disable
 
     def __post_init__(self) -> None:
-        _finite(self, "heartbeat_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
-        _finite(self, "command_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
-        _finite(self, "stale_sensor_periods", "sensor periods", lo=1.0, hi=10.0)
-        _finite(self, "axis_state_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
-        _finite(self, "standstill_speed_mps", "m/s", lo=0.0, lo_open=True)
-        _finite(self, "fault_disable_after_s", "s", lo=0.0)
+        check_number(self, "heartbeat_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
+        check_number(self, "command_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
+        check_number(self, "stale_sensor_periods", "sensor periods", lo=1.0, hi=10.0)
+        check_number(self, "axis_state_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
+        check_number(self, "standstill_speed_mps", "m/s", lo=0.0, lo_open=True)
+        check_number(self, "fault_disable_after_s", "s", lo=0.0)
 
 
 def _default_detector() -> Any:
@@ -202,13 +189,13 @@ class SlaveConfig:
     detector: Any = field(default_factory=_default_detector)  #: detection.SlopeRatioParams
 
     def __post_init__(self) -> None:
-        _finite(self, "control_rate_hz", "Hz", lo=50.0, hi=20000.0)
-        _finite(self, "sensor_rate_hz", "Hz", lo=10.0, hi=20000.0)
-        _finite(self, "sensor_latency_s", "s", lo=0.0, hi=0.1)
-        _finite(self, "sensor_latency_max_s", "s", lo=0.0, hi=0.1)
-        _finite(self, "neutral_band_n", "N", lo=0.0)
-        _finite(self, "feedback_rate_hz", "Hz", lo=0.0, lo_open=True)
-        _finite(self, "status_rate_hz", "Hz", lo=0.0, lo_open=True)
+        check_number(self, "control_rate_hz", "Hz", lo=50.0, hi=20000.0)
+        check_number(self, "sensor_rate_hz", "Hz", lo=10.0, hi=20000.0)
+        check_number(self, "sensor_latency_s", "s", lo=0.0, hi=0.1)
+        check_number(self, "sensor_latency_max_s", "s", lo=0.0, hi=0.1)
+        check_number(self, "neutral_band_n", "N", lo=0.0)
+        check_number(self, "feedback_rate_hz", "Hz", lo=0.0, lo_open=True)
+        check_number(self, "status_rate_hz", "Hz", lo=0.0, lo_open=True)
         if self.hold_mode not in ("position", "velocity"):
             raise ConfigError(f"hold_mode = {self.hold_mode!r}: must be 'position' or 'velocity'")
         ratio = self.control_rate_hz / self.sensor_rate_hz
@@ -302,13 +289,15 @@ class SlaveConfig:
                 try:
                     kwargs[key] = section(**value)
                 except ConfigError as exc:
-                    raise ConfigError(f"{source}: {key}.{exc}") from None
+                    # the file says "limits.max_decel_mps2", not "LimitParams.max_decel_mps2"
+                    msg = str(exc).removeprefix(f"{section.__name__}.")
+                    raise ConfigError(f"{source}: {key}.{msg}") from None
             else:
                 kwargs[key] = value
         try:
             return cls(**kwargs)
         except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
+            raise ConfigError(f"{source}: {str(exc).removeprefix(f'{cls.__name__}.')}") from None
 
 
 def load_config(path: str | Path) -> SlaveConfig:
