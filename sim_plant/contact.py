@@ -38,8 +38,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_plant.params import ContactParams, _check
+from sim_plant.params import ContactParams
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,16 +76,14 @@ class BoneGeometry:
     relaxation_time_s: float = 0.02
 
     def __post_init__(self) -> None:
-        _check(self, "bone_modulus_pa", "Pa", lo=1e6, hi=1e12)
-        _check(self, "wall_thickness_m", "m", lo=1e-4, hi=0.05)
-        _check(self, "boss_height_m", "m", lo=1e-3, hi=0.5)
-        _check(self, "kwire_diameter_m", "m", lo=1e-4, hi=0.02)
-        _check(self, "kwire_modulus_pa", "Pa", lo=1e6, hi=1e12)
-        if isinstance(self.kwires_per_fragment, bool) or not isinstance(self.kwires_per_fragment, int) \
-                or not 1 <= self.kwires_per_fragment <= 16:
-            raise ConfigError(f"BoneGeometry.kwires_per_fragment = {self.kwires_per_fragment!r}: must be 1 … 16")
-        _check(self, "kwire_free_length_m", "m", lo=1e-3, hi=0.5)
-        _check(self, "relaxation_time_s", "s", lo=1e-5, hi=10.0)
+        check_number(self, "bone_modulus_pa", "Pa", lo=1e6, hi=1e12)
+        check_number(self, "wall_thickness_m", "m", lo=1e-4, hi=0.05)
+        check_number(self, "boss_height_m", "m", lo=1e-3, hi=0.5)
+        check_number(self, "kwire_diameter_m", "m", lo=1e-4, hi=0.02)
+        check_number(self, "kwire_modulus_pa", "Pa", lo=1e6, hi=1e12)
+        check_number(self, "kwires_per_fragment", "K-wires", lo=1, hi=16, integer=True)
+        check_number(self, "kwire_free_length_m", "m", lo=1e-3, hi=0.5)
+        check_number(self, "relaxation_time_s", "s", lo=1e-5, hi=10.0)
 
 
 #: the paper's ranges of the two contact factors (Tables 2 and 3)

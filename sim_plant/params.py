@@ -13,28 +13,12 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 #: mass of one muscle strip in the paper's bench (Sec. 3.1: 6 ± 0.2 g)
 STRIP_MASS_KG = 0.006
 #: initial tension per strip (Sec. 3.3: F_start = 0.8 n_t N)
 STRIP_TENSION_N = 0.8
-
-
-def _check(obj: Any, name: str, unit: str, *, lo: float | None = None, hi: float | None = None,
-           lo_open: bool = False, allow_inf: bool = False) -> None:
-    """Validate one numeric field: finite (unless allowed), within [lo, hi]."""
-    value = getattr(obj, name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{type(obj).__name__}.{name} = {value!r} {unit}: must be a number")
-    value = float(value)
-    if math.isnan(value) or (math.isinf(value) and not allow_inf):
-        raise ConfigError(f"{type(obj).__name__}.{name} = {value!r} {unit}: must be finite")
-    if lo is not None and (value < lo or (lo_open and value <= lo)):
-        op = ">" if lo_open else ">="
-        raise ConfigError(f"{type(obj).__name__}.{name} = {value:g} {unit}: must be {op} {lo:g}")
-    if hi is not None and value > hi:
-        raise ConfigError(f"{type(obj).__name__}.{name} = {value:g} {unit}: must be <= {hi:g}")
-    object.__setattr__(obj, name, value)
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,14 +59,13 @@ class TissueParams:
     prior_cycles: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_strips, bool) or not isinstance(self.n_strips, int) or not 1 <= self.n_strips <= 64:
-            raise ConfigError(f"TissueParams.n_strips = {self.n_strips!r} strips: must be an integer 1 … 64")
-        _check(self, "k_series_n_per_m", "N/m", lo=0.0, lo_open=True)
-        _check(self, "k_kelvin_n_per_m", "N/m", lo=0.0, lo_open=True)
-        _check(self, "eta_n_s_per_m", "N·s/m", lo=0.0, lo_open=True)
-        _check(self, "initial_tension_n", "N", lo=0.0)
-        _check(self, "variability_cv", "(fraction)", lo=0.0, hi=0.5)
-        _check(self, "softening_per_cycle", "(fraction per cycle)", lo=0.0, hi=0.5)
+        check_number(self, "n_strips", "strips", lo=1, hi=64, integer=True)
+        check_number(self, "k_series_n_per_m", "N/m", lo=0.0, lo_open=True)
+        check_number(self, "k_kelvin_n_per_m", "N/m", lo=0.0, lo_open=True)
+        check_number(self, "eta_n_s_per_m", "N·s/m", lo=0.0, lo_open=True)
+        check_number(self, "initial_tension_n", "N", lo=0.0)
+        check_number(self, "variability_cv", "(fraction)", lo=0.0, hi=0.5)
+        check_number(self, "softening_per_cycle", "(fraction per cycle)", lo=0.0, hi=0.5)
         cycles = tuple(self.prior_cycles)
         if cycles and (len(cycles) != self.n_strips or any(
                 isinstance(c, bool) or not isinstance(c, int) or c < 0 for c in cycles)):
@@ -119,10 +102,10 @@ class ContactParams:
     eta_n_s_per_m: float = 2.4e3
 
     def __post_init__(self) -> None:
-        _check(self, "contact_pos_m", "m", lo=-1.0, hi=1.0)
-        _check(self, "k_elastic_n_per_m", "N/m", lo=0.0, lo_open=True, hi=1e9)
-        _check(self, "k_kelvin_n_per_m", "N/m", lo=0.0, lo_open=True, hi=1e9)
-        _check(self, "eta_n_s_per_m", "N·s/m", lo=0.0, lo_open=True, hi=1e9)
+        check_number(self, "contact_pos_m", "m", lo=-1.0, hi=1.0)
+        check_number(self, "k_elastic_n_per_m", "N/m", lo=0.0, lo_open=True, hi=1e9)
+        check_number(self, "k_kelvin_n_per_m", "N/m", lo=0.0, lo_open=True, hi=1e9)
+        check_number(self, "eta_n_s_per_m", "N·s/m", lo=0.0, lo_open=True, hi=1e9)
 
     @property
     def tau_s(self) -> float:
@@ -165,34 +148,32 @@ class AxisParams:
     kinematic: bool = False
 
     def __post_init__(self) -> None:
-        _check(self, "carriage_mass_kg", "kg", lo=0.0, lo_open=True, hi=1e3)
-        _check(self, "payload_mass_kg", "kg", lo=0.0, hi=1e3)
-        _check(self, "viscous_n_s_per_m", "N·s/m", lo=0.0)
-        _check(self, "coulomb_n", "N", lo=0.0)
-        _check(self, "static_friction_n", "N", lo=0.0)
+        check_number(self, "carriage_mass_kg", "kg", lo=0.0, lo_open=True, hi=1e3)
+        check_number(self, "payload_mass_kg", "kg", lo=0.0, hi=1e3)
+        check_number(self, "viscous_n_s_per_m", "N·s/m", lo=0.0)
+        check_number(self, "coulomb_n", "N", lo=0.0)
+        check_number(self, "static_friction_n", "N", lo=0.0)
         if self.static_friction_n < self.coulomb_n:
             raise ConfigError(
                 f"AxisParams.static_friction_n = {self.static_friction_n:g} N: must be >= coulomb_n "
                 f"({self.coulomb_n:g} N)")
-        _check(self, "motor_force_limit_n", "N", lo=0.0, lo_open=True)
-        _check(self, "max_vel_mps", "m/s", lo=0.0, lo_open=True)
-        _check(self, "accel_limit_mps2", "m/s²", lo=0.0, lo_open=True, allow_inf=True)
-        _check(self, "decel_limit_mps2", "m/s²", lo=0.0, lo_open=True, allow_inf=True)
-        _check(self, "encoder_resolution_m", "m", lo=0.0, hi=1e-3)
-        _check(self, "servo_rate_hz", "Hz", lo=100.0, hi=100_000.0)
-        _check(self, "bandwidth_hz", "Hz", lo=0.1, hi=self.servo_rate_hz / 10.0)
-        _check(self, "vel_filter_hz", "Hz", lo=1.0, hi=self.servo_rate_hz)
-        _check(self, "travel_min_m", "m", lo=-10.0, hi=10.0)
-        _check(self, "travel_max_m", "m", lo=-10.0, hi=10.0)
+        check_number(self, "motor_force_limit_n", "N", lo=0.0, lo_open=True)
+        check_number(self, "max_vel_mps", "m/s", lo=0.0, lo_open=True)
+        check_number(self, "accel_limit_mps2", "m/s²", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "decel_limit_mps2", "m/s²", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "encoder_resolution_m", "m", lo=0.0, hi=1e-3)
+        check_number(self, "servo_rate_hz", "Hz", lo=100.0, hi=100_000.0)
+        check_number(self, "bandwidth_hz", "Hz", lo=0.1, hi=self.servo_rate_hz / 10.0)
+        check_number(self, "vel_filter_hz", "Hz", lo=1.0, hi=self.servo_rate_hz)
+        check_number(self, "travel_min_m", "m", lo=-10.0, hi=10.0)
+        check_number(self, "travel_max_m", "m", lo=-10.0, hi=10.0)
         if self.travel_min_m >= self.travel_max_m:
             raise ConfigError(f"AxisParams.travel_min_m = {self.travel_min_m:g} m: must be < travel_max_m")
-        _check(self, "command_timeout_s", "s", lo=0.0, lo_open=True, hi=60.0)
-        _check(self, "following_error_limit_m", "m", lo=0.0, lo_open=True)
-        _check(self, "brake_force_n", "N", lo=0.0)
-        _check(self, "state_rate_hz", "Hz", lo=1.0, hi=self.servo_rate_hz)
-        if isinstance(self.contact_substeps, bool) or not isinstance(self.contact_substeps, int) \
-                or not 1 <= self.contact_substeps <= 64:
-            raise ConfigError(f"AxisParams.contact_substeps = {self.contact_substeps!r} (count): must be 1 … 64")
+        check_number(self, "command_timeout_s", "s", lo=0.0, lo_open=True, hi=60.0)
+        check_number(self, "following_error_limit_m", "m", lo=0.0, lo_open=True)
+        check_number(self, "brake_force_n", "N", lo=0.0)
+        check_number(self, "state_rate_hz", "Hz", lo=1.0, hi=self.servo_rate_hz)
+        check_number(self, "contact_substeps", "(count)", lo=1, hi=64, integer=True)
         if not isinstance(self.kinematic, bool):
             raise ConfigError(f"AxisParams.kinematic = {self.kinematic!r}: must be a bool")
 
@@ -227,16 +208,16 @@ class SensorParams:
     lowpass_hz: float = 0.0  #: first-order anti-aliasing filter of the electronics; 0 = off
 
     def __post_init__(self) -> None:
-        _check(self, "range_n", "N", lo=0.0, lo_open=True)
-        _check(self, "resolution_n", "N", lo=0.0)
-        _check(self, "noise_std_n", "N", lo=0.0)
-        _check(self, "bias_std_n", "N", lo=0.0)
-        _check(self, "drift_rate_n_per_s", "N/s")
-        _check(self, "drift_walk_n_per_sqrt_s", "N/√s", lo=0.0)
-        _check(self, "rate_hz", "Hz", lo=1.0, hi=20_000.0)
-        _check(self, "latency_s", "s", lo=0.0, hi=10.0)
-        _check(self, "drop_probability", "(probability)", lo=0.0, hi=0.5)
-        _check(self, "lowpass_hz", "Hz", lo=0.0, hi=1e5)
+        check_number(self, "range_n", "N", lo=0.0, lo_open=True)
+        check_number(self, "resolution_n", "N", lo=0.0)
+        check_number(self, "noise_std_n", "N", lo=0.0)
+        check_number(self, "bias_std_n", "N", lo=0.0)
+        check_number(self, "drift_rate_n_per_s", "N/s")
+        check_number(self, "drift_walk_n_per_sqrt_s", "N/√s", lo=0.0)
+        check_number(self, "rate_hz", "Hz", lo=1.0, hi=20_000.0)
+        check_number(self, "latency_s", "s", lo=0.0, hi=10.0)
+        check_number(self, "drop_probability", "(probability)", lo=0.0, hi=0.5)
+        check_number(self, "lowpass_hz", "Hz", lo=0.0, hi=1e5)
 
     def ideal(self) -> SensorParams:
         """The same sensor without noise, bias, drift, quantisation, latency or loss."""
