@@ -30,6 +30,7 @@ from functools import lru_cache
 
 from haptics.device import PeriodicEffect, Waveform
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 class CueKind(IntEnum):
@@ -74,9 +75,7 @@ class CueConfig:
 
     def __post_init__(self) -> None:
         for name in ("collision_frequency_hz", "alert_frequency_hz"):
-            f = getattr(self, name)
-            if not (10.0 <= f <= 500.0):
-                raise ConfigError(f"{name} must be in [10, 500] Hz, got {f}")
+            check_number(self, name, "Hz", lo=10.0, hi=500.0)
         ratio = self.collision_frequency_hz / self.alert_frequency_hz
         if 1.0 / 1.5 < ratio < 1.5:
             raise ConfigError(
@@ -84,15 +83,10 @@ class CueConfig:
                 f"to be told apart, got {self.collision_frequency_hz} Hz and {self.alert_frequency_hz} Hz"
             )
         for name in ("collision_burst_level", "collision_hold_level", "hold_level", "fault_level", "link_lost_level"):
-            level = getattr(self, name)
-            if not (0.0 < level <= 1.0):
-                raise ConfigError(f"{name} must be in (0, 1] (fraction of the device's max force), got {level}")
-        if not (0.05 <= self.collision_burst_s <= 2.0):
-            raise ConfigError(f"collision_burst_s must be in [0.05, 2] s, got {self.collision_burst_s}")
-        if not (0.0 <= self.collision_event_grace_s <= 5.0):
-            raise ConfigError(f"collision_event_grace_s must be in [0, 5] s, got {self.collision_event_grace_s}")
-        if not (0.0 <= self.wall_stiffness_n_m <= 1e5):
-            raise ConfigError(f"wall_stiffness_n_m must be in [0, 1e5] N/m, got {self.wall_stiffness_n_m}")
+            check_number(self, name, "(fraction of the device's max force)", lo=0.0, lo_open=True, hi=1.0)
+        check_number(self, "collision_burst_s", "s", lo=0.05, hi=2.0)
+        check_number(self, "collision_event_grace_s", "s", lo=0.0, hi=5.0)
+        check_number(self, "wall_stiffness_n_m", "N/m", lo=0.0, hi=1e5)
         _check_pattern("hold_pattern_s", self.hold_pattern_s)
         _check_pattern("fault_pattern_s", self.fault_pattern_s)
         _check_pattern("link_lost_pattern_s", self.link_lost_pattern_s)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol, runtime_checkable
 
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,16 +103,11 @@ class PeriodicEffect:
     fade_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.frequency_hz <= 1000.0):
-            raise ConfigError(f"frequency_hz must be in (0, 1000] Hz, got {self.frequency_hz}")
-        if not (math.isfinite(self.magnitude_n) and self.magnitude_n >= 0.0):
-            raise ConfigError(f"magnitude_n must be >= 0 N, got {self.magnitude_n}")
-        if not (self.duration_s > 0.0):
-            raise ConfigError(f"duration_s must be > 0 s (inf = until stopped), got {self.duration_s}")
+        check_number(self, "frequency_hz", "Hz", lo=0.0, lo_open=True, hi=1000.0)
+        check_number(self, "magnitude_n", "N", lo=0.0)
+        check_number(self, "duration_s", "s (inf = until stopped)", lo=0.0, lo_open=True, allow_inf=True)
         for name in ("attack_s", "fade_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= 30.0):
-                raise ConfigError(f"{name} must be in [0, 30] s, got {value}")
+            check_number(self, name, "s", lo=0.0, hi=30.0)
 
     @property
     def period_s(self) -> float:

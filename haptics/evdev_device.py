@@ -32,7 +32,8 @@ from types import ModuleType
 from typing import Any
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, Waveform, clip_force, to_level
-from teleop.errors import ConfigError, UserError
+from teleop.errors import UserError
+from teleop.validation import check_number
 
 log = logging.getLogger(__name__)
 
@@ -136,16 +137,12 @@ class EvdevConfig:
     button_codes: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.max_force_n <= 100.0):
-            raise ConfigError(f"max_force_n must be in (0, 100] N, got {self.max_force_n}")
-        if not (1.0 <= self.update_rate_hz <= 10000.0):
-            raise ConfigError(f"update_rate_hz must be in [1, 10000] Hz, got {self.update_rate_hz}")
-        if not (0 <= self.direction <= 0xFFFF):
-            raise ConfigError(f"direction must be a 16-bit Linux direction word, got {self.direction}")
+        check_number(self, "max_force_n", "N", lo=0.0, lo_open=True, hi=100.0)
+        check_number(self, "update_rate_hz", "Hz", lo=1.0, hi=10000.0)
+        check_number(self, "direction", "(16-bit Linux direction word)", lo=0, hi=0xFFFF, integer=True)
         for name in ("gain", "autocenter"):
-            value = getattr(self, name)
-            if value is not None and not (0.0 <= value <= 1.0):
-                raise ConfigError(f"{name} must be in [0, 1] or None, got {value}")
+            if getattr(self, name) is not None:  # None: leave the device's setting as is
+                check_number(self, name, "(fraction)", lo=0.0, hi=1.0)
 
 
 def _open_path(path: str) -> Any:

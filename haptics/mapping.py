@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from haptics.device import DeviceInput
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,22 +62,17 @@ class CommandMapping:
     stick_half_travel_m: float = 0.03
 
     def __post_init__(self) -> None:
-        if self.axis_index < 0:
-            raise ConfigError(f"axis_index must be >= 0, got {self.axis_index}")
-        if not (0.0 <= self.deadband < 0.5):
-            raise ConfigError(f"deadband must be in [0, 0.5) (fraction of full deflection), got {self.deadband}")
-        if not (0.0 <= self.expo <= 1.0):
-            raise ConfigError(f"expo must be in [0, 1], got {self.expo}")
-        if not (0.0 < self.max_force_cmd_n <= 200.0):
-            raise ConfigError(f"max_force_cmd_n must be in (0, 200] N, got {self.max_force_cmd_n}")
-        if self.deadman_button < 0 or self.acknowledge_button < 0:
-            raise ConfigError("deadman_button and acknowledge_button must be >= 0")
+        check_number(self, "axis_index", "(index)", lo=0, integer=True)
+        check_number(self, "deadband", "(fraction of full deflection)", lo=0.0, hi=0.5, hi_open=True)
+        check_number(self, "expo", "(cubic share)", lo=0.0, hi=1.0)
+        check_number(self, "max_force_cmd_n", "N", lo=0.0, lo_open=True, hi=200.0)
+        check_number(self, "deadman_button", "(button index)", lo=0, integer=True)
+        check_number(self, "acknowledge_button", "(button index)", lo=0, integer=True)
         if self.deadman_button == self.acknowledge_button:
             raise ConfigError(
                 f"deadman_button and acknowledge_button must differ, both are {self.deadman_button}"
             )
-        if not (0.001 <= self.stick_half_travel_m <= 0.5):
-            raise ConfigError(f"stick_half_travel_m must be in [0.001, 0.5] m, got {self.stick_half_travel_m}")
+        check_number(self, "stick_half_travel_m", "m", lo=0.001, hi=0.5)
 
 
 def deflection(device: DeviceInput, mapping: CommandMapping) -> float:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,14 +69,10 @@ class PassivityConfig:
     min_speed_mps: float = 1e-4
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.recovery_s <= 5.0):
-            raise ConfigError(f"recovery_s must be in (0, 5] s, got {self.recovery_s}")
-        if not (0.0 <= self.energy_cap_j <= 10.0):
-            raise ConfigError(f"energy_cap_j must be in [0, 10] J, got {self.energy_cap_j}")
-        if not (0.0 < self.velocity_tau_s <= 0.1):
-            raise ConfigError(f"velocity_tau_s must be in (0, 0.1] s, got {self.velocity_tau_s}")
-        if not (0.0 < self.min_speed_mps <= 0.01):
-            raise ConfigError(f"min_speed_mps must be in (0, 0.01] m/s, got {self.min_speed_mps}")
+        check_number(self, "recovery_s", "s", lo=0.0, lo_open=True, hi=5.0)
+        check_number(self, "energy_cap_j", "J", lo=0.0, hi=10.0)
+        check_number(self, "velocity_tau_s", "s", lo=0.0, lo_open=True, hi=0.1)
+        check_number(self, "min_speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.01)
 
 
 @dataclass(frozen=True, slots=True)

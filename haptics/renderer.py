@@ -36,6 +36,7 @@ from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from haptics.mapping import CommandMapping, deflection, map_command
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 from teleop.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
 
 #: longest step the filters integrate; a longer gap (a paused process) is not
@@ -63,20 +64,13 @@ class RendererConfig:
     cues: CueConfig = field(default_factory=CueConfig)
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.device_max_force_n <= 100.0):
-            raise ConfigError(f"device_max_force_n must be in (0, 100] N, got {self.device_max_force_n}")
-        if not (0.0 <= self.force_scale <= 10.0):
-            raise ConfigError(f"force_scale must be in [0, 10] (device N per slave N), got {self.force_scale}")
-        if not math.isfinite(self.feedback_bias_n):
-            raise ConfigError(f"feedback_bias_n must be finite (N), got {self.feedback_bias_n}")
-        if not (0.0005 <= self.smoothing_tau_s <= 0.2):
-            raise ConfigError(f"smoothing_tau_s must be in [0.0005, 0.2] s, got {self.smoothing_tau_s}")
+        check_number(self, "device_max_force_n", "N", lo=0.0, lo_open=True, hi=100.0)
+        check_number(self, "force_scale", "(device N per slave N)", lo=0.0, hi=10.0)
+        check_number(self, "feedback_bias_n", "N")
+        check_number(self, "smoothing_tau_s", "s", lo=0.0005, hi=0.2)
         for name in ("fade_in_s", "fade_out_s", "stale_fade_s"):
-            value = getattr(self, name)
-            if not (0.001 <= value <= 10.0):
-                raise ConfigError(f"{name} must be in [0.001, 10] s, got {value}")
-        if not (0.005 <= self.feedback_timeout_s <= 5.0):
-            raise ConfigError(f"feedback_timeout_s must be in [0.005, 5] s, got {self.feedback_timeout_s}")
+            check_number(self, name, "s", lo=0.001, hi=10.0)
+        check_number(self, "feedback_timeout_s", "s", lo=0.005, hi=5.0)
         # The cue must sit clearly above the force band to be unmistakable.
         if self.cues.lowest_frequency_hz < 2.0 * self.force_band_hz:
             raise ConfigError(

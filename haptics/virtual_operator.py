@@ -46,6 +46,7 @@ import numpy as np
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 PROFILES = ("steady", "hurried", "irregular", "tremor")
 
@@ -89,8 +90,7 @@ class VirtualOperatorConfig:
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
             raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {self.profile!r}")
-        if not (0.0 <= self.push_deflection <= 1.0):
-            raise ConfigError(f"push_deflection must be in [0, 1], got {self.push_deflection}")
+        check_number(self, "push_deflection", "(fraction of full deflection)", lo=0.0, hi=1.0)
         positive = (
             ("ramp_s", "s"), ("hand_mass_kg", "kg"), ("hand_damping_n_s_m", "N s/m"),
             ("hand_stiffness_n_m", "N/m"), ("half_travel_m", "m"), ("max_force_n", "N"),
@@ -98,30 +98,23 @@ class VirtualOperatorConfig:
             ("acknowledge_hold_s", "s"),
         )  # fmt: skip
         for name, unit in positive:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ConfigError(f"{name} must be > 0 {unit}, got {value}")
+            check_number(self, name, unit, lo=0.0, lo_open=True)
         nonneg = (
             ("stick_stiffness_n_m", "N/m"), ("tremor_amplitude_n", "N"), ("reaction_sd_s", "s"),
             ("hurried_overrun_s", "s"), ("start_s", "s"),
         )  # fmt: skip
         for name, unit in nonneg:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ConfigError(f"{name} must be >= 0 {unit}, got {value}")
+            check_number(self, name, unit, lo=0.0)
         lo, hi = self.tremor_band_hz
         if not (0.0 < lo <= hi <= 50.0):
             raise ConfigError(f"tremor_band_hz must be 0 < low <= high <= 50 Hz, got {self.tremor_band_hz}")
-        if not (0.05 <= self.reaction_time_s <= 2.0):
-            raise ConfigError(f"reaction_time_s must be in [0.05, 2] s, got {self.reaction_time_s}")
+        check_number(self, "reaction_time_s", "s", lo=0.05, hi=2.0)
         if self.enable_at_s < 0.0 or self.release_at_s < self.enable_at_s:
             raise ConfigError("enable_at_s must be >= 0 s and release_at_s >= enable_at_s")
-        if not (self.acknowledge_after_s > 0.0):
-            raise ConfigError(f"acknowledge_after_s must be > 0 s (inf: never), got {self.acknowledge_after_s}")
+        check_number(self, "acknowledge_after_s", "s (inf: never)", lo=0.0, lo_open=True, allow_inf=True)
         if self.axis_index not in (0, 1):
             raise ConfigError(f"axis_index must be 0 or 1 (the stick has two axes), got {self.axis_index}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ConfigError(f"seed must be a non-negative integer, got {self.seed!r}")
+        check_number(self, "seed", "(integer)", lo=0, integer=True)
 
 
 @dataclass(frozen=True, slots=True)
