@@ -65,7 +65,7 @@ def params_from(a: int, b: int, args: argparse.Namespace) -> SlopeRatioParams:
             a=a, b=b, min_slope_n_s=args.min_slope, threshold=args.threshold, optimized=not args.unoptimized
         )
     except ConfigError as exc:
-        field = str(exc).split(" ", 1)[0]
+        field = str(exc).split(" ", 1)[0].removeprefix("SlopeRatioParams.")
         option = _OPTION_OF_FIELD.get(field)
         raise ConfigError(f"{option}: {exc}" if option else str(exc)) from None
 

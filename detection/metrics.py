@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 __all__ = [
     "AlarmPolicy",
@@ -70,10 +70,8 @@ class AlarmPolicy:
     max_delay_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.refractory_s) and self.refractory_s >= 0.0):
-            raise ConfigError(f"refractory_s must be >= 0 s, got {self.refractory_s!r}")
-        if not (math.isfinite(self.max_delay_s) and self.max_delay_s > 0.0):
-            raise ConfigError(f"max_delay_s must be > 0 s, got {self.max_delay_s!r}")
+        check_number(self, "refractory_s", "s", lo=0.0)
+        check_number(self, "max_delay_s", "s", lo=0.0, lo_open=True)
 
 
 @dataclass(frozen=True)

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import math
-import numbers
-import operator
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,26 +41,9 @@ class SlopeRatioParams:
 
     def __post_init__(self) -> None:
         for name in ("a", "b"):
-            value = getattr(self, name)
-            try:
-                if isinstance(value, bool):
-                    raise TypeError
-                value = operator.index(value)  # accepts numpy integers, refuses 5.0
-            except TypeError:
-                raise ConfigError(f"{name} = {value!r} samples: must be an integer") from None
-            object.__setattr__(self, name, value)
-            if value < 2:
-                raise ConfigError(f"{name} = {value} samples: must be at least 2")
-        if not _finite_real(self.min_slope_n_s):
-            raise ConfigError(f"min_slope_n_s = {self.min_slope_n_s!r} N/s: must be a finite number")
-        object.__setattr__(self, "min_slope_n_s", float(self.min_slope_n_s))
-        if self.min_slope_n_s < 0:
-            raise ConfigError(f"min_slope_n_s = {self.min_slope_n_s} N/s: must be >= 0")
-        if not _finite_real(self.threshold):
-            raise ConfigError(f"threshold = {self.threshold!r} (dimensionless): must be a finite number")
-        object.__setattr__(self, "threshold", float(self.threshold))
-        if self.threshold <= 0:
-            raise ConfigError(f"threshold = {self.threshold} (dimensionless): must be > 0")
+            check_number(self, name, "samples", lo=2, integer=True)
+        check_number(self, "min_slope_n_s", "N/s", lo=0.0)
+        check_number(self, "threshold", "(dimensionless)", lo=0.0, lo_open=True)
         object.__setattr__(self, "optimized", bool(self.optimized))
 
     @property
@@ -75,6 +55,3 @@ class SlopeRatioParams:
         """The parameters as plain JSON values (units in the key names)."""
         return asdict(self)
 
-
-def _finite_real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)

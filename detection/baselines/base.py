@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @runtime_checkable
@@ -67,10 +68,8 @@ class SensorContext:
     noise_sigma_n: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
-            raise ConfigError(f"sample_rate_hz must be > 0 Hz, got {self.sample_rate_hz!r}")
-        if not (math.isfinite(self.noise_sigma_n) and self.noise_sigma_n > 0):
-            raise ConfigError(f"noise_sigma_n must be > 0 N, got {self.noise_sigma_n!r}")
+        check_number(self, "sample_rate_hz", "Hz", lo=0.0, lo_open=True)
+        check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
 
     def samples(self, seconds: float, minimum: int = 2) -> int:
         """A duration in seconds as a whole number of samples (at least ``minimum``)."""

@@ -14,14 +14,13 @@ time axis is slightly warped, which only makes the bound looser.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from detection.baselines.base import as_float_arrays
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 #: label used in tables
 LABEL = "hindsight bound (ruptures Dynp, clinear)"
@@ -49,11 +48,8 @@ class HindsightBound:
 
     def __post_init__(self) -> None:
         for name in ("before_s", "after_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"{name} must be > 0 s, got {v!r}")
-        if self.min_size < 2:
-            raise ConfigError(f"min_size must be >= 2 samples, got {self.min_size}")
+            check_number(self, name, "s", lo=0.0, lo_open=True)
+        check_number(self, "min_size", "samples", lo=2, integer=True)
 
     def locate(self, t_s: ArrayLike, force_n: ArrayLike, contact_time_s: float) -> int:
         """Index of the first sample after the best kink near ``contact_time_s``."""

@@ -8,13 +8,12 @@ samples, and a sudden offset (a cable knock, a re-zeroing glitch).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 
 @dataclass(frozen=True)
@@ -51,15 +50,10 @@ class SensorFaults:
             ("spike_amplitude_n", "N"),
             ("dropout_rate_hz", "1/s"),
         ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"{name} must be >= 0 {unit}, got {v!r}")
-        if self.dropout_max_samples < 1:
-            raise ConfigError(f"dropout_max_samples must be >= 1 sample, got {self.dropout_max_samples}")
-        if not math.isfinite(self.bias_step_n):
-            raise ConfigError(f"bias_step_n must be finite N, got {self.bias_step_n!r}")
-        if not 0.0 <= self.bias_step_at <= 1.0:
-            raise ConfigError(f"bias_step_at must be in 0..1 (fraction), got {self.bias_step_at!r}")
+            check_number(self, name, unit, lo=0.0)
+        check_number(self, "dropout_max_samples", "samples", lo=1, integer=True)
+        check_number(self, "bias_step_n", "N")
+        check_number(self, "bias_step_at", "(fraction of the record)", lo=0.0, hi=1.0)
 
     @property
     def any(self) -> bool:

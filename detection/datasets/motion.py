@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 MM = 1e-3
 
@@ -29,10 +30,8 @@ class Segment:
     vel_mps: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ConfigError(f"duration_s must be > 0 s, got {self.duration_s!r}")
-        if not math.isfinite(self.vel_mps):
-            raise ConfigError(f"vel_mps must be finite m/s, got {self.vel_mps!r}")
+        check_number(self, "duration_s", "s", lo=0.0, lo_open=True)
+        check_number(self, "vel_mps", "m/s")
 
 
 @dataclass(frozen=True)
@@ -63,12 +62,9 @@ class MotionProfile:
     def __post_init__(self) -> None:
         if not self.segments:
             raise ConfigError("segments must not be empty")
-        if not (math.isfinite(self.tremor_amplitude_m) and self.tremor_amplitude_m >= 0):
-            raise ConfigError(f"tremor_amplitude_m must be >= 0 m, got {self.tremor_amplitude_m!r}")
-        if not (math.isfinite(self.tremor_freq_hz) and self.tremor_freq_hz > 0):
-            raise ConfigError(f"tremor_freq_hz must be > 0 Hz, got {self.tremor_freq_hz!r}")
-        if not (math.isfinite(self.tremor_from_s) and self.tremor_from_s >= 0):
-            raise ConfigError(f"tremor_from_s must be >= 0 s, got {self.tremor_from_s!r}")
+        check_number(self, "tremor_amplitude_m", "m", lo=0.0)
+        check_number(self, "tremor_freq_hz", "Hz", lo=0.0, lo_open=True)
+        check_number(self, "tremor_from_s", "s", lo=0.0)
 
     @staticmethod
     def of(pairs: Sequence[tuple[float, float]], **kw: float) -> MotionProfile:

@@ -34,6 +34,7 @@ from detection.metrics import (
     threshold_sweep,
 )
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 Progress = Callable[[str], None]
 
@@ -61,10 +62,8 @@ class EvalConfig:
     sweep_points: int = 40
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.fa_target_per_h) and self.fa_target_per_h >= 0):
-            raise ConfigError(f"fa_target_per_h must be >= 0 per hour, got {self.fa_target_per_h!r}")
-        if self.sweep_points < 2:
-            raise ConfigError(f"sweep_points must be >= 2 (count), got {self.sweep_points}")
+        check_number(self, "fa_target_per_h", "per hour", lo=0.0)
+        check_number(self, "sweep_points", "(count)", lo=2, integer=True)
 
 
 @dataclass(frozen=True)

@@ -71,7 +71,7 @@ def test_bad_files(tmp_path, capsys, case, command):
 @pytest.mark.parametrize(
     "extra, needles",
     [
-        (["--a", "1"], ["--a", "a = 1", "at least 2"]),
+        (["--a", "1"], ["--a", "a = 1", "samples", ">= 2"]),
         (["--b", "0"], ["--b", "b = 0"]),
         (["--min-slope", "-0.1"], ["--min-slope", "N/s", ">= 0"]),
         (["--threshold", "-1"], ["--threshold", "> 0"]),
