@@ -33,6 +33,7 @@ from teleop.link import LinkError, MasterLink, wire_clock
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.realtime import DeadlineLoop
 from teleop.transport_options import TransportOptions
+from teleop.validation import check_number
 
 log = logging.getLogger("teleop.master")
 
@@ -50,8 +51,7 @@ class MasterNodeConfig:
     node_id: str | None = None
 
     def __post_init__(self) -> None:
-        if not 50.0 <= self.render_rate_hz <= 5000.0:
-            raise ConfigError(f"render_rate_hz {self.render_rate_hz} Hz: expected 50..5000 Hz")
+        check_number(self, "render_rate_hz", "Hz", lo=50.0, hi=5000.0)
         if not 10.0 <= self.command_rate_hz <= self.render_rate_hz:
             raise ConfigError(
                 f"command_rate_hz {self.command_rate_hz} Hz: expected 10 Hz..render_rate_hz ({self.render_rate_hz} Hz)"
@@ -60,8 +60,7 @@ class MasterNodeConfig:
             # 20 Hz is the floor: the slave's 50 ms watchdog needs > 1 beat per window.
             raise ConfigError(f"heartbeat_rate_hz {self.heartbeat_rate_hz} Hz: expected 20 Hz..render_rate_hz")
         for name in ("slave_wait_s", "claim_timeout_s", "duration_s"):
-            if not getattr(self, name) > 0.0:
-                raise ConfigError(f"{name} must be > 0 s, got {getattr(self, name)}")
+            check_number(self, name, "s", lo=0.0, lo_open=True, allow_inf=True)
 
 
 @dataclass(slots=True)

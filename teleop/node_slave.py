@@ -35,13 +35,14 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
-from teleop.errors import ConfigError, UserError
+from teleop.errors import UserError
 from teleop.link.base import LinkError, wire_clock
 from teleop.link.heartbeat import HEARTBEAT_PERIOD_S
 from teleop.messages import SafetyState
 from teleop.operator_source import OperatorSource, ZenohMaster
 from teleop.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
+from teleop.validation import check_number
 
 log = logging.getLogger("teleop.slave.node")
 
@@ -63,10 +64,8 @@ class SlaveNodeConfig:
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "telemetry_wait_s", "status_period_s"):
-            if not getattr(self, name) > 0.0:
-                raise ConfigError(f"{name} must be > 0 s, got {getattr(self, name)}")
-        if not 0.0 <= self.spin_s <= 0.001:
-            raise ConfigError(f"spin_s must be in [0, 0.001] s, got {self.spin_s}")
+            check_number(self, name, "s", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "spin_s", "s", lo=0.0, hi=0.001)
 
 
 @dataclass(slots=True)

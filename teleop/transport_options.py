@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 MODES = ("peer", "client", "router")
 DEFAULT_RIG_ID = "rig0"
@@ -84,8 +85,7 @@ class TransportOptions:
                     raise ConfigError(
                         f"{field} endpoint {ep!r}: expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
                     )
-        if not 100 <= self.lease_ms <= 600_000:
-            raise ConfigError(f"lease_ms {self.lease_ms} ms: expected 100..600000 ms")
+        check_number(self, "lease_ms", "ms", lo=100, hi=600_000, integer=True)
         if self.config_file is not None and not Path(self.config_file).is_file():
             what = "a directory, not a file" if Path(self.config_file).is_dir() else "no such file"
             raise ConfigError(f"config_file {str(self.config_file)!r}: {what}")

@@ -50,8 +50,8 @@ def test_config_that_is_a_directory_is_named(tmp_path: Path, capsys: pytest.Capt
         (["--listen", "tcp/127.0.0.1:99999"], "cannot open the zenoh session (listen tcp/127.0.0.1:99999): invalid port"),
         (["--connect", "nonsense"], "connect endpoint 'nonsense'"),
         (["--seed", "-1"], "VirtualOperatorConfig.seed = -1"),
-        (["--render-rate-hz", "0"], "render_rate_hz 0.0 Hz"),
-        (["--lease-ms", "5"], "lease_ms 5 ms"),
+        (["--render-rate-hz", "0"], "MasterNodeConfig.render_rate_hz = 0 Hz"),
+        (["--lease-ms", "5"], "TransportOptions.lease_ms = 5 ms"),
     ],
 )
 def test_bad_master_options(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:

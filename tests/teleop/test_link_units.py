@@ -37,7 +37,7 @@ def test_transport_flags_parse_and_round_trip_through_argv() -> None:
         ({"rig_id": ""}, "rig_id ''"),
         ({"mode": "server"}, "mode 'server'"),
         ({"connect": ("127.0.0.1:7447",)}, "connect endpoint '127.0.0.1:7447'.*PROTOCOL/ADDRESS"),
-        ({"lease_ms": 10}, r"lease_ms 10 ms"),
+        ({"lease_ms": 10}, r"TransportOptions\.lease_ms = 10 ms: must be >= 100"),
         ({"mode": "client"}, "mode 'client' needs --connect"),
         ({"config_file": "/nonexistent/z.json5"}, "config_file '/nonexistent/z.json5'"),
     ],
