@@ -44,7 +44,7 @@ from plant.endpoint import MavEndpoint
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample
 from sim_plant.axis import check_command
 from sim_plant.rig import SimRig
-from teleop.errors import ConfigError
+from teleop.validation import check_number
 
 _STATUSTEXT_LEN = 50
 _U32 = 0xFFFFFFFF
@@ -71,9 +71,7 @@ class ServerConfig:
             ("status_period_s", 0.01, 60.0, "s"),
             ("config_period_s", 0.01, 600.0, "s"),
         ):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or not lo <= value <= hi:
-                raise ConfigError(f"ServerConfig.{name} = {value!r} {unit}: must be {lo:g} … {hi:g}")
+            check_number(self, name, unit, lo=lo, hi=hi)
 
 
 class SimPlantServer:
