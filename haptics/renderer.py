@@ -36,8 +36,8 @@ from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from haptics.mapping import CommandMapping, deflection, map_command
 from teleop.errors import ConfigError
-from teleop.validation import check_number
 from teleop.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
+from teleop.validation import check_number
 
 #: longest step the filters integrate; a longer gap (a paused process) is not
 #: extrapolated over
