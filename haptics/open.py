@@ -17,6 +17,7 @@ def open_device(
     *,
     config: Any = None,
     clock: Callable[[], float] = time.monotonic,
+    on_wait: Callable[[str], None] | None = None,
 ) -> HapticDevice:
     """Open a ``"sdl"``, ``"evdev"`` or ``"virtual"`` device.
 
@@ -25,6 +26,10 @@ def open_device(
     :class:`~haptics.virtual_operator.VirtualOperatorConfig`); None uses its
     defaults. Backends import their libraries only here, so a master that uses
     the virtual operator never needs SDL or evdev.
+
+    ``on_wait`` gets the one "waiting for a force-feedback joystick" line when
+    the SDL backend waits for hot-plug (``SdlConfig.wait_s`` > 0) because no
+    joystick is there yet; other backends never wait.
     """
     if kind == "virtual":
         from haptics.virtual_operator import VirtualOperatorDevice
@@ -33,7 +38,7 @@ def open_device(
     if kind == "sdl":
         from haptics.sdl_device import SdlDevice
 
-        return SdlDevice(config, clock=clock)
+        return SdlDevice(config, clock=clock, on_wait=on_wait)
     if kind == "evdev":
         from haptics.evdev_device import EvdevDevice
 

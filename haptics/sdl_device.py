@@ -1,7 +1,8 @@
 """SDL2 backend (pysdl2 + pysdl2-dll, extra ``sdl``): joystick + SDL_Haptic.
 
 - Axes and buttons of one joystick, selected by index or by a substring of its
-  name; hot-plug through ``SDL_JOYDEVICEADDED`` / ``SDL_JOYDEVICEREMOVED``
+  name; at start, :func:`wait_for_joystick` waits up to ``SdlConfig.wait_s``
+  for it to be plugged in; hot-plug through ``SDL_JOYDEVICEADDED`` / ``SDL_JOYDEVICEREMOVED``
   (unplugged: :class:`~haptics.device.DeviceInput` with ``connected=False``,
   neutral axes, released buttons -- the deadman drops and the slave holds).
 - Forces through SDL_Haptic: one ``SDL_HAPTIC_CONSTANT`` effect of infinite
@@ -151,7 +152,11 @@ class SdlConfig:
     gain_percent, autocenter_percent
         Device gain and autocentre spring (None: leave the device's setting).
     require_present
-        Raise if the joystick is not there at start; False waits for hot-plug.
+        Raise if the joystick is not there at start (after ``wait_s``); False
+        starts without it (reads ``connected=False``) and picks it up on hot-plug.
+    wait_s
+        How long to wait at start for the joystick to be plugged in, s
+        (0: look once; ``math.inf``: until it appears or Ctrl-C).
     """
 
     joystick: int | str = 0
@@ -162,8 +167,11 @@ class SdlConfig:
     gain_percent: int | None = 100
     autocenter_percent: int | None = None
     require_present: bool = True
+    wait_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not self.wait_s >= 0.0:
+            raise ConfigError(f"wait_s must be >= 0 s (inf: wait until plugged in), got {self.wait_s}")
         if isinstance(self.joystick, int) and self.joystick < 0:
             raise ConfigError(f"joystick index must be >= 0, got {self.joystick}")
         if not (0.0 < self.max_force_n <= 100.0):
@@ -276,12 +284,104 @@ def _name(sdl: ModuleType, index: int) -> str:
     return raw.decode(errors="replace") if raw else f"joystick {index}"
 
 
+def find_joystick(sdl: ModuleType | Any, want: int | str) -> int | None:
+    """Index of the joystick ``want`` (an index, or a case-insensitive name substring), None if absent."""
+    n = int(sdl.SDL_NumJoysticks())
+    if isinstance(want, int):
+        return want if want < n else None
+    for i in range(n):
+        if want.lower() in _name(sdl, i).lower():
+            return i
+    return None
+
+
+#: what the operator reads while the master waits for a device
+WAITING_MESSAGE = "waiting for a force-feedback joystick (plug one in; Ctrl-C to stop)"
+#: longest a single SDL wait blocks, s: bounds how late Ctrl-C (checked between C calls) is acted on
+WAIT_SLICE_S = 0.05
+
+
+def wait_for_joystick(
+    sdl: ModuleType | Any,
+    want: int | str,
+    timeout_s: float,
+    *,
+    clock: Callable[[], float] = time.monotonic,
+    on_wait: Callable[[str], None] | None = None,
+) -> int | None:
+    """Block until the joystick ``want`` is plugged in; its index, or None after ``timeout_s``.
+
+    Driven by SDL's ``SDL_JOYDEVICEADDED`` events (``SDL_WaitEventTimeout`` in
+    slices of :data:`WAIT_SLICE_S`, so Ctrl-C's KeyboardInterrupt is raised
+    within one slice). The joystick subsystem must be initialised. Other events
+    are discarded: nothing else reads SDL's queue before a device is open.
+
+    Parameters
+    ----------
+    sdl
+        The pysdl2 module (or a double with the same names).
+    want
+        Device index, or a case-insensitive substring of its name.
+    timeout_s
+        How long to wait, s (0: look once; ``math.inf``: until plugged in).
+    clock
+        Monotonic time source, s.
+    on_wait
+        Called once with :data:`WAITING_MESSAGE` (or its time-limited form)
+        if the joystick is not there at the first look.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        SDL reported ``SDL_QUIT`` (its own SIGINT/SIGTERM handler, installed
+        when Python left the signal at its default).
+    """
+    if timeout_s < 0.0 or math.isnan(timeout_s):
+        raise ConfigError(f"joystick wait must be >= 0 s, got {timeout_s}")
+    index = find_joystick(sdl, want)
+    if index is not None or timeout_s == 0.0:
+        return index
+    if on_wait is not None:
+        limit = "" if math.isinf(timeout_s) else f" up to {timeout_s:g} s"
+        on_wait(WAITING_MESSAGE.replace("waiting", "waiting" + limit, 1))
+    deadline = clock() + timeout_s
+    ev = sdl.SDL_Event()
+    while True:
+        remaining = deadline - clock()
+        if remaining <= 0.0:
+            return find_joystick(sdl, want)
+        if sdl.SDL_WaitEventTimeout(ctypes.byref(ev), max(1, _ms(min(remaining, WAIT_SLICE_S), 1000))):
+            if ev.type == sdl.SDL_QUIT:
+                raise KeyboardInterrupt
+            if ev.type != sdl.SDL_JOYDEVICEADDED:
+                continue
+        # an added device, or a quiet slice: look again (cheap, and robust to a missed event)
+        index = find_joystick(sdl, want)
+        if index is not None:
+            # Drain what is left, SDL's poll sentinel included: with it still queued, the
+            # device's first SDL_PollEvent would not pump and its first reading would be stale.
+            while sdl.SDL_PollEvent(ctypes.byref(ev)):
+                pass
+            return index
+
+
 class SdlDevice:
     """A joystick (with or without force feedback) through SDL2."""
 
     _SUBSYSTEMS = ("SDL_INIT_JOYSTICK", "SDL_INIT_HAPTIC")
 
-    def __init__(self, config: SdlConfig | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        config: SdlConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        on_wait: Callable[[str], None] | None = None,
+    ) -> None:
+        """Open the joystick, waiting up to ``config.wait_s`` for it to be plugged in.
+
+        ``on_wait`` receives the one "waiting for a joystick" line (default: a
+        log warning). Ctrl-C while waiting raises KeyboardInterrupt at once,
+        with SDL shut down again.
+        """
         self.config = config or SdlConfig()
         self._clock = clock
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # we never open a window
@@ -305,11 +405,18 @@ class SdlDevice:
         self._wanted_effect: PeriodicEffect | None = None  # replayed after a hot-plug
         #: the one-line explanation of what this joystick cannot display ("" if all is well)
         self.notice = ""
-        index = self._find()
+        try:
+            index = wait_for_joystick(
+                sdl, self.config.joystick, self.config.wait_s, clock=clock,
+                on_wait=on_wait or (lambda msg: log.warning("%s", msg)),
+            )
+        except BaseException:  # Ctrl-C while waiting: leave SDL as we found it
+            self._quit()
+            raise
         if index is None:
             if self.config.require_present:
                 self._quit()
-                raise UserError(self._not_found())
+                raise UserError(self._not_found(self.config.wait_s))
             log.warning("%s; waiting for it to be plugged in", self._not_found())
         else:
             try:
@@ -321,20 +428,14 @@ class SdlDevice:
 
     # -- discovery -------------------------------------------------------------
     def _find(self) -> int | None:
-        sdl, want = self._sdl, self.config.joystick
-        n = sdl.SDL_NumJoysticks()
-        if isinstance(want, int):
-            return want if want < n else None
-        for i in range(n):
-            if want.lower() in _name(sdl, i).lower():
-                return i
-        return None
+        return find_joystick(self._sdl, self.config.joystick)
 
-    def _not_found(self) -> str:
+    def _not_found(self, waited_s: float = 0.0) -> str:
         sdl = self._sdl
         names = [_name(sdl, i) for i in range(sdl.SDL_NumJoysticks())]
         seen = ", ".join(repr(n) for n in names) if names else "none"
-        return f"no joystick {self.config.joystick!r} found (SDL sees: {seen})"
+        within = f" within {waited_s:g} s" if waited_s > 0.0 else ""
+        return f"no joystick {self.config.joystick!r} found{within} (SDL sees: {seen})"
 
     def _open(self, index: int) -> None:
         sdl = self._sdl

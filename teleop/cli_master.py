@@ -15,6 +15,25 @@ HELP = "run the master: force-feedback device (or virtual operator) joined to th
 
 DEVICES = ("sdl", "evdev", "virtual")
 PROFILES = ("steady", "hurried", "irregular", "tremor")  # haptics.virtual_operator.PROFILES
+#: --device-wait default when nobody is at a terminal to plug a joystick in (a service, a script), s
+DEVICE_WAIT_UNATTENDED_S = 30.0
+
+
+def _wait_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds (a number >= 0, or inf), got {text!r}") from None
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 s (or inf), got {text!r}")
+    return value
+
+
+def device_wait_s(requested: float | None, interactive: bool) -> float:
+    """The joystick wait, s: as requested, else unbounded at a terminal and bounded unattended."""
+    if requested is not None:
+        return requested
+    return math.inf if interactive else DEVICE_WAIT_UNATTENDED_S
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--render-rate-hz", type=float, default=1000.0, metavar="HZ", help="render loop rate")
     parser.add_argument("--command-rate-hz", type=float, default=500.0, metavar="HZ", help="command publish rate")
+    parser.add_argument(
+        "--device-wait", type=_wait_seconds, default=None, metavar="S",
+        help="wait this long for the joystick to be plugged in (sdl; 0: fail at once, inf: until it appears; "
+        f"default: until it appears when run from a terminal, else {DEVICE_WAIT_UNATTENDED_S:g} s)",
+    )
     parser.add_argument("--slave-wait", type=float, default=10.0, metavar="S", help="wait this long for a slave")
     parser.add_argument("--node-id", default=None, help="this master's id (default: master-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the session report as one JSON object")
@@ -42,7 +66,15 @@ def _device(args: argparse.Namespace) -> Any:
         from haptics.virtual_operator import VirtualOperatorConfig
 
         config = VirtualOperatorConfig(profile=args.operator, seed=args.seed)
-    return open_device(args.device, config=config)
+    elif args.device == "sdl":
+        from haptics.sdl_device import SdlConfig
+
+        # Waiting happens here, before any zenoh session exists: without a device
+        # the master neither claims the rig nor sends a command, so the slave holds.
+        config = SdlConfig(wait_s=device_wait_s(args.device_wait, sys.stdin is not None and sys.stdin.isatty()))
+    return open_device(
+        args.device, config=config, on_wait=lambda msg: print(f"fracture-teleop master: {msg}", file=sys.stderr)
+    )
 
 
 def run(args: argparse.Namespace) -> int:
