@@ -137,3 +137,18 @@ def test_device_wait_default() -> None:
     assert device_wait_s(None, interactive=True) == math.inf
     assert device_wait_s(None, interactive=False) == DEVICE_WAIT_UNATTENDED_S == 30.0
     assert device_wait_s(0.0, interactive=True) == 0.0
+
+
+def test_master_starts_its_link_only_once_the_joystick_is_plugged_in(
+    sdl_up: list[VirtualStick], capsys: pytest.CaptureFixture[str]
+) -> None:
+    # No slave here: the master gets as far as looking for one, which proves the
+    # device came first and the zenoh session (hence any claim or command) after it.
+    thread = _plug_in_later(sdl_up, 0.2)
+    argv = ["master", "--device", "sdl", "--device-wait", "5", "--slave-wait", "0.2", "--listen", "tcp/127.0.0.1:0"]
+    assert main(argv) == 2
+    thread.join()
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "fracture-teleop master: " + WAITING_MESSAGE.replace("waiting", "waiting up to 5 s")
+    assert err[-1].startswith("fracture-teleop master: error: no slave on rig ")
+    assert len(err) == 2
