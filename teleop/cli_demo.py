@@ -61,6 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--operator", choices=_PROFILES, default="hurried", metavar="PROFILE",
         help=f"virtual operator: {', '.join(_PROFILES)} (default: hurried, keeps pushing after contact)",
     )
+    parser.add_argument(
+        "--device", choices=("virtual", "sdl", "evdev"), default="virtual",
+        help="the master's device: the virtual operator (default) or a real force-feedback joystick, "
+             "so a trainee drives the simulated rig (use a longer --duration)",
+    )
+    parser.add_argument("--device-wait", type=float, default=30.0, metavar="S",
+                        help="with a real device: how long the master waits for it to be plugged in (default 30 s)")
     parser.add_argument("--gap-mm", type=float, default=4.0, metavar="MM",
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
@@ -199,6 +206,8 @@ def _plant_main(argv: list[str]) -> int:
 def run(args: argparse.Namespace) -> int:
     from teleop.errors import EXIT_INTERRUPTED, UserError
 
+    if not 0.0 <= args.device_wait <= 600.0:
+        raise UserError(f"--device-wait {args.device_wait} s: expected 0..600 s")
     if not 2.0 <= args.duration <= 600.0:
         raise UserError(f"--duration {args.duration} s: expected 2..600 s")
     if not 0.5 <= args.gap_mm <= 20.0:
@@ -260,13 +269,19 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
         if record is not None:
             slave_argv += ["--tlog", str(record / "session.tlog"), "--record-csv", str(record / "feedback.csv")]
         slave = children.start("slave", slave_argv)
+        if args.device == "virtual":
+            device_argv = ["--device", "virtual", "--operator", args.operator, "--seed", str(args.seed)]
+            device_wait = 0.0
+        else:  # a trainee's joystick: the master waits for it before it connects
+            device_wait = args.device_wait
+            device_argv = ["--device", args.device, "--device-wait", str(device_wait)]
         master = children.start("master", [
-            "-m", "teleop", "master", "--device", "virtual", "--operator", args.operator, "--seed", str(args.seed),
+            "-m", "teleop", "master", *device_argv,
             "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json", *verbose,
         ])
         print(f"demo: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
               file=sys.stderr, flush=True)
-        deadline = time.monotonic() + d + 25.0
+        deadline = time.monotonic() + d + 25.0 + device_wait
         while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
             children.check_alive()
             time.sleep(0.05)
@@ -328,7 +343,7 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
     cue = m.get("event_to_cue_ms") or []
     return {
         "experiment": args.experiment,
-        "operator": args.operator,
+        "operator": args.operator if args.device == "virtual" else f"{args.device} device",
         "t0_wall_s": t0,
         "duration_s": (m.get("stop_wall_s") or t0) - t0,
         "enable_time_s": rel(enabled),
@@ -359,7 +374,8 @@ def _fmt(x: Any, unit: str = "s", scale: float = 1.0, digits: int = 3) -> str:
 
 def _print_summary(s: dict[str, Any]) -> None:
     lat = s["link_latency_ms"]
-    print(f"demo: experiment {s['experiment']}, {s['operator']} virtual operator, {s['duration_s']:.1f} s")
+    who = f"{s['operator']} virtual operator" if not s["operator"].endswith(" device") else s["operator"]
+    print(f"demo: experiment {s['experiment']}, {who}, {s['duration_s']:.1f} s")
     print(f"  enabled            {_fmt(s['enable_time_s'])}")
     print(f"  bone contact       {_fmt(s['contact_time_s'])}   (simulated rig's ground truth)")
     print(f"  detection          {_fmt(s['detection_time_s'])}")

@@ -66,6 +66,7 @@ def test_bad_master_options(argv: list[str], needle: str, capsys: pytest.Capture
         (["--seed", "-2"], "--seed -2: must be a non-negative integer"),
         (["--duration", "0"], "--duration 0.0 s"),
         (["--gap-mm", "nan"], "--gap-mm nan mm"),
+        (["--device-wait", "-1"], "--device-wait -1.0 s"),
     ],
 )
 def test_bad_demo_options_fail_before_any_process_starts(
@@ -125,3 +126,17 @@ def test_demo_plant_child_reports_a_user_error_in_one_line() -> None:
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == ["sim-plant: error: link 'udp:nonsense': expected udp:HOST:PORT"]
+
+
+@pytest.mark.multiprocess
+def test_demo_with_a_joystick_that_never_comes_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A trainee's demo (``--device sdl``) with no joystick plugged in: the master waits, then the demo says why."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    assert main(["demo", "--device", "sdl", "--device-wait", "0.5", "--duration", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].startswith("demo: rig ")  # the demo's start line, then the error, nothing else
+    assert len(err) == 2 and "Traceback" not in err[1]
+    assert err[1].startswith("fracture-teleop demo: error: the master process gave no report")
+    assert "no joystick 0 found within 0.5 s" in err[1]
