@@ -180,8 +180,9 @@ def _blanking_spans(starts_candidates: NDArray[np.intp], b: int, size: int) -> N
     if starts_candidates.size == 0:
         return blanked
     # memoryviews index to Python ints without converting every candidate
-    following = memoryview(np.searchsorted(starts_candidates, starts_candidates + b))
-    candidates = memoryview(starts_candidates)
+    # numpy stub gap: ndarray supports the buffer protocol but is not typed as Buffer
+    following = memoryview(np.searchsorted(starts_candidates, starts_candidates + b))  # type: ignore[arg-type]
+    candidates = memoryview(starts_candidates)  # type: ignore[arg-type]
     chosen = []
     k = 0
     count = len(candidates)

@@ -270,7 +270,8 @@ def summarize(outcomes: Sequence[CaseOutcome]) -> Summary:
         non_collision_h=nc_h,
         false_alarms_per_h=fa / nc_h if nc_h > 0 else math.nan,
         delay=DelayStats.of(
-            [o.delay_samples for o in detected], [o.delay_s for o in detected]
+            [o.delay_samples for o in detected if o.delay_samples is not None],
+            [o.delay_s for o in detected if o.delay_s is not None],
         ),
     )
 

@@ -16,6 +16,7 @@ a couple of digits, independent of the absolute time or force level.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -76,6 +77,18 @@ def ls_slope_std(t_s: ArrayLike, force_n: ArrayLike) -> float:
     return float(np.sqrt(np.dot(residual, residual) / ((n - 2) * sxx)))
 
 
+@overload
+def windowed_slopes(
+    t_s: ArrayLike, force_n: ArrayLike, lengths: Sequence[int], *, with_std: Literal[False] = False
+) -> list[FloatArray]: ...
+@overload
+def windowed_slopes(
+    t_s: ArrayLike, force_n: ArrayLike, lengths: Sequence[int], *, with_std: Literal[True]
+) -> list[tuple[FloatArray, FloatArray]]: ...
+@overload
+def windowed_slopes(
+    t_s: ArrayLike, force_n: ArrayLike, lengths: Sequence[int], *, with_std: bool
+) -> list[FloatArray] | list[tuple[FloatArray, FloatArray]]: ...
 def windowed_slopes(
     t_s: ArrayLike,
     force_n: ArrayLike,

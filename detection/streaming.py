@@ -67,7 +67,9 @@ class SlopeRatioResult(NamedTuple):
     collision: bool
     ready: bool
     blanked: bool
-    index: int
+    # The field shadows tuple.index(); it is the public name and read by name only,
+    # so mypy's NamedTuple-vs-tuple override check is silenced for this one line.
+    index: int  # type: ignore[assignment]
 
 
 #: builds a result from a tuple without NamedTuple.__new__'s argument handling

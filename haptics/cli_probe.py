@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Sequence
 from typing import Any
 
 HELP = "list force-feedback devices, watch their axes/buttons, test force direction and cues"
@@ -71,8 +72,8 @@ def _sdl_list() -> list[dict[str, Any]]:
     return found
 
 
-def _ff_name(name: str | list[str]) -> str:
-    return name if isinstance(name, str) else name[0]  # ecodes lists aliases for some codes
+def _ff_name(name: str | Sequence[str]) -> str:
+    return name if isinstance(name, str) else name[0]  # ecodes gives a sequence of aliases for some codes
 
 
 def _evdev_list() -> list[dict[str, Any]]:

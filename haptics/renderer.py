@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from haptics import passivity as pc
 from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
@@ -86,9 +87,9 @@ class RendererConfig:
     @classmethod
     def for_device(cls, caps: DeviceCapabilities, **overrides: object) -> RendererConfig:
         """A configuration for ``caps``'s max force (``overrides`` win)."""
-        values: dict[str, object] = {"device_max_force_n": caps.max_force_n}
+        values: dict[str, Any] = {"device_max_force_n": caps.max_force_n}
         values.update(overrides)
-        return cls(**values)  # type: ignore[arg-type]
+        return cls(**values)
 
 
 @dataclass(frozen=True, slots=True)

@@ -296,7 +296,7 @@ class SerialTransport:
 
     def __init__(self, device: str, baud: int) -> None:
         try:
-            import serial  # type: ignore[import-untyped]
+            import serial
         except ImportError:
             raise UserError(
                 "serial links need pyserial: pip install 'fracture-teleop[serial]'"

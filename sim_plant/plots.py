@@ -74,9 +74,12 @@ def save_fig11(results: list[ExperimentResult], path: str | os.PathLike[str], th
             continue
         worst = min(rows, key=lambda r: r.mean("kr") or np.inf)
         s = worst.seeds[0]
-        t = s.record.t_s - s.contact_time_s
-        ax_f.plot(t, s.record.force_n, label=f"Experiment {worst.id}")
-        ax_k.plot(t, s.analysis.curves.kr_opt, label=f"Experiment {worst.id}")
+        rec, curves = s.record, s.analysis.curves if s.analysis is not None else None
+        if rec is None or curves is None:  # kept together (keep=True), so never in practice
+            continue
+        t = rec.t_s - s.contact_time_s
+        ax_f.plot(t, rec.force_n, label=f"Experiment {worst.id}")
+        ax_k.plot(t, curves.kr_opt, label=f"Experiment {worst.id}")
     for ax in (ax_f, ax_k):
         ax.axvline(0.0, color="k", lw=0.8, ls=":")
         ax.set_xlim(-1.0, 1.0)
@@ -96,14 +99,16 @@ def save_fig12(record: ProtocolRecord, settings: DetectorSettings, path: str | o
     from detection.analysis import analyse_curve
 
     an = analyse_curve(record.t_s, record.force_n, settings.params(True), record.contact_time_s)
+    curves = an.curves
+    assert curves is not None  # analyse_curve always keeps its curves
     fig = Figure(figsize=(9, 6), layout="constrained")
     ax_f, ax_k = fig.subplots(2, 1, sharex=True)
     ax_f.plot(record.t_s, record.force_n, lw=1)
     ax_f.set_ylabel("Fz (N)")
     ax_f.axvline(record.contact_time_s, color="k", lw=0.8, ls=":")
-    kr = np.nan_to_num(an.curves.kr, nan=0.0, posinf=0.0, neginf=0.0)
+    kr = np.nan_to_num(curves.kr, nan=0.0, posinf=0.0, neginf=0.0)
     ax_k.plot(record.t_s, np.clip(kr, -200, 400), lw=1, label="KR before optimisation (Eq. 10)")
-    ax_k.plot(record.t_s, an.curves.kr_opt + 40.0, lw=1, label="KR_opt after optimisation + 40 (Eq. 11)")
+    ax_k.plot(record.t_s, curves.kr_opt + 40.0, lw=1, label="KR_opt after optimisation + 40 (Eq. 11)")
     ax_k.axvline(record.contact_time_s, color="k", lw=0.8, ls=":")
     ax_k.set_xlabel("time (s)")
     ax_k.set_ylabel("slope ratio")

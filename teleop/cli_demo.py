@@ -294,8 +294,8 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
             master.kill()
         children.stop()
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         children.stop(grace_s=1.0)
     m, s, p = children.output(master), children.output(slave), children.output(plant)
     from teleop.errors import UserError

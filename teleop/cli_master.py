@@ -61,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _device(args: argparse.Namespace) -> Any:
     from haptics.open import open_device
 
-    config = None
+    config: Any = None  # each device kind has its own config class
     if args.device == "virtual":
         from haptics.virtual_operator import VirtualOperatorConfig
 

@@ -16,6 +16,7 @@ import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TypeVar, overload
 
 #: Bumped on any incompatible change of a message layout.
 SCHEMA_VERSION = 1
@@ -135,6 +136,9 @@ Message = (
     | ClaimRequest
     | ClaimReply
 )
+
+#: Any one message class; lets :func:`decode` return the ``expected`` type.
+M = TypeVar("M", bound=Message)
 
 # ---------------------------------------------------------------------------
 # Wire encoding
@@ -343,6 +347,10 @@ def message_type(data: bytes) -> MessageType:
         raise MalformedMessage(f"unknown message type {kind}") from None
 
 
+@overload
+def decode(data: bytes | bytearray | memoryview, expected: type[M]) -> M: ...
+@overload
+def decode(data: bytes | bytearray | memoryview, expected: None = None) -> Message: ...
 def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -> Message:
     """Parse one payload written by :func:`encode`.
 

@@ -30,6 +30,7 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -243,7 +244,7 @@ class SlaveNode:
                     break
                 off: float | None = None  # this period's wall-clock offset, read once when first needed
                 command, beat = source.inputs(now)
-                telemetry = self.plant.poll()
+                telemetry: Iterable[Received] = self.plant.poll()
                 if pending:
                     telemetry, pending = [*pending, *telemetry], []
                 out = core.step(now, command, beat, telemetry)

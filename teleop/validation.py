@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import numbers
 import operator
-from typing import NoReturn
+from typing import NoReturn, SupportsIndex, cast
 
 from teleop.errors import ConfigError
 
@@ -85,7 +85,7 @@ def check_number(
     if integer:
         if not hasattr(type(value), "__index__"):  # numpy integers yes, 5.0 no
             _fail(obj, name, unit, repr(value), "must be an integer")
-        number = operator.index(value)
+        number = operator.index(cast(SupportsIndex, value))  # the __index__ check above narrows it
     else:
         number = float(value)
         if math.isnan(number) or (math.isinf(number) and not allow_inf):

@@ -11,6 +11,8 @@ method from its sample-count choice.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -49,7 +51,7 @@ class SlopeRatioScore:
         return np.asarray(curves.detection_curve(p.optimized), dtype=float)
 
 
-def make_paper(a: int, b: int, optimized: bool = True):  # noqa: ANN201 - factory of factories
+def make_paper(a: int, b: int, optimized: bool = True) -> Callable[[SensorContext], SlopeRatioScore]:
     """Factory for the paper's detector with sample-count windows."""
 
     def factory(ctx: SensorContext) -> SlopeRatioScore:

@@ -17,7 +17,7 @@ import math
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,10 @@ from detection.datasets.case import Case
 from detection.datasets.faults import apply_faults
 from detection.datasets.motion import MotionProfile
 from detection.datasets.scenarios import POST_CONTACT_S, Scenario, SuiteSpec
+
+if TYPE_CHECKING:  # imported lazily at run time: sim_plant is heavy
+    from plant.interface import AxisCommand
+    from sim_plant.rig import RigState
 
 #: force limit the scripted operator's slave requests from the drive (N), as the paper's protocol
 FORCE_LIMIT_N = 120.0
@@ -60,12 +64,12 @@ class _Operator:
         self.contact_s = math.nan
         self.seq = 0
 
-    def watch(self, state) -> None:  # noqa: ANN001 - sim_plant.rig.RigState
+    def watch(self, state: RigState) -> None:
         onset = state.contact_onset_s
         if self.contact_s != self.contact_s and onset == onset and onset >= self.armed_after:
             self.contact_s = float(onset)
 
-    def __call__(self, t: float, state):  # noqa: ANN001, ANN204 - RigState -> AxisCommand
+    def __call__(self, t: float, state: RigState) -> AxisCommand:
         from plant.interface import AxisCommand, AxisMode
 
         self.watch(state)

@@ -37,7 +37,8 @@ class ThresholdChoice:
 
 def _peaks(recs: Sequence[Recording], max_delay_s: float) -> tuple[list[float], list[float]]:
     """Per recording: highest finite score before contact, highest in the detection window."""
-    pre, post = [], []
+    pre: list[float] = []
+    post: list[float] = []
     for t, s, tc in recs:
         if tc is None:
             part, win = s, s[:0]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -307,7 +308,7 @@ def to_rig_status(msg: Any) -> RigStatus:
     )
 
 
-_DECODERS = {
+_DECODERS: dict[str, Callable[[Any], ForceSample | AxisState | AxisCommand | SensorConfig | AxisConfig | RigStatus]] = {
     "RIG_AXIS_COMMAND": to_axis_command,
     "RIG_AXIS_STATE": to_axis_state,
     "RIG_FORCE_SAMPLE": to_force_sample,

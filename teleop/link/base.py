@@ -17,7 +17,7 @@ from teleop.errors import UserError
 from teleop.link.config import open_session
 from teleop.link.keys import RigKeys
 from teleop.link.stats import StreamStats, StreamSummary
-from teleop.messages import Heartbeat, Message, WireError, decode, encode
+from teleop.messages import Heartbeat, M, Message, WireError, decode, encode
 from teleop.transport_options import NAME_PATTERN, TransportOptions
 
 log = logging.getLogger("teleop.link")
@@ -85,7 +85,7 @@ class LinkBase:
             reliability=zenoh.Reliability.RELIABLE,
         )
 
-    def publish(self, message: Message) -> Message:
+    def publish(self, message: M) -> M:
         """Stamp ``message`` with this node's wire clock and next sequence number, and send it.
 
         Returns the message as sent (for recording).
@@ -97,13 +97,13 @@ class LinkBase:
         with self._lock:
             seq = self._seq.get(cls, 0)
             self._seq[cls] = seq + 1
-        sent = dataclasses.replace(message, t_s=wire_clock(), seq=seq)  # type: ignore[type-var]
+        sent = dataclasses.replace(message, t_s=wire_clock(), seq=seq)
         pub.put(encode(sent))
         return sent
 
     def send_heartbeat(self) -> Heartbeat:
         """One heartbeat (call every :data:`~teleop.link.heartbeat.HEARTBEAT_PERIOD_S`)."""
-        return self.publish(Heartbeat(0.0, 0, self.node_id))  # type: ignore[return-value]
+        return self.publish(Heartbeat(0.0, 0, self.node_id))
 
     # -- receiving -------------------------------------------------------
     def _stream(self, name: str) -> StreamStats:
@@ -119,7 +119,7 @@ class LinkBase:
             rx_local = local_clock()
             rx_wire = wire_clock()
             try:
-                msg = decode(sample.payload.to_bytes(), expected=cls)
+                msg: Message = decode(sample.payload.to_bytes(), expected=cls)
             except WireError as exc:
                 with self._lock:
                     stats.decode_errors += 1

@@ -134,11 +134,14 @@ class MasterLink(LinkBase):
         replies = self.session.get(self.keys.claim, payload=encode(req), timeout=timeout_s)
         errors: list[str] = []
         for reply in replies:
-            if reply.ok is None:
-                errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+            ok, err = reply.ok, reply.err
+            if ok is None:
+                # zenoh sets exactly one of ok/err; the guard only satisfies the stubs.
+                if err is not None:
+                    errors.append(err.payload.to_bytes().decode("utf-8", "replace"))
                 continue
             try:
-                return decode(reply.ok.payload.to_bytes(), expected=ClaimReply)  # type: ignore[return-value]
+                return decode(ok.payload.to_bytes(), expected=ClaimReply)
             except WireError as exc:
                 errors.append(str(exc))
         detail = f" ({'; '.join(errors)})" if errors else ""
@@ -152,7 +155,7 @@ class MasterLink(LinkBase):
         """Publish the operator's command, carrying the claim token."""
         if not math.isfinite(force_cmd_n):
             raise ValueError(f"force_cmd_n is {force_cmd_n!r}, not a finite force in N")
-        return self.publish(  # type: ignore[return-value]
+        return self.publish(
             OperatorCommand(0.0, 0, force_cmd_n, deadman, acknowledge, self.token)
         )
 
@@ -160,7 +163,7 @@ class MasterLink(LinkBase):
         """Publish a command built elsewhere (e.g. the renderer's), with this claim's token."""
         if command.token != self.token:
             command = dataclasses.replace(command, token=self.token)
-        return self.publish(command)  # type: ignore[return-value]
+        return self.publish(command)
 
     # -- receiving -------------------------------------------------------
     @property

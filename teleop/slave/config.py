@@ -328,6 +328,6 @@ def replace_nested(config: SlaveConfig, **changes: Any) -> SlaveConfig:
             top[key] = value
     for section, subs in nested.items():
         current = getattr(config, section)
-        assert is_dataclass(current)
+        assert is_dataclass(current) and not isinstance(current, type)
         top[section] = replace(current, **subs)
     return replace(config, **top)

@@ -225,10 +225,10 @@ class SlaveCore:
         # A timeout bounds the reaction: the fault is raised in the last control
         # period that still meets it, not in the first one after it has passed.
         cmd_fresh = cmd is not None and t - self._cmd_rx <= cfg.watchdog.command_timeout_s - self._T
-        deadman = cmd_fresh and cmd.deadman  # type: ignore[union-attr]
+        deadman = cmd_fresh and cmd is not None and cmd.deadman
         deadman_edge = deadman and not self._deadman_prev
         self._deadman_prev = deadman
-        ack = cmd_fresh and cmd.acknowledge  # type: ignore[union-attr]
+        ack = cmd_fresh and cmd is not None and cmd.acknowledge
         ack_edge = ack and not self._ack_prev
         self._ack_prev = ack
 
@@ -263,7 +263,7 @@ class SlaveCore:
             self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
 
         active = faults | self.latched
-        pushing = cmd_fresh and deadman and cmd.force_cmd_n > cfg.neutral_band_n  # type: ignore[union-attr]
+        pushing = cmd_fresh and deadman and cmd is not None and cmd.force_cmd_n > cfg.neutral_band_n
 
         # clamp release: a deliberate operator action, then re-arm the detector
         if self.clamp.engaged and self.state != SafetyState.DISABLED:
@@ -501,8 +501,8 @@ class SlaveCore:
         if v != 0.0:
             self._hold_pos = None
             self._standstill_since = math.nan
-        elif stopped and self._hold_pos is None:
-            self._hold_pos = axis.pos_m  # type: ignore[union-attr]
+        elif stopped and axis is not None and self._hold_pos is None:
+            self._hold_pos = axis.pos_m
             self._standstill_since = t
         if self.state == S.FAULT and self._hold_pos is not None and math.isnan(self._standstill_since):
             self._standstill_since = t  # already standing still when the fault came
@@ -521,8 +521,9 @@ class SlaveCore:
             parts.append("collision detection DISABLED")
         elif not self.armed:
             parts.append("detector warming up: +x blocked")
-        if self.clamp.engaged:
-            parts.append(f"clamped at {self.clamp.latch.pos_m * 1e3:.2f} mm")  # type: ignore[union-attr]
+        latch = self.clamp.latch
+        if latch is not None:  # i.e. self.clamp.engaged
+            parts.append(f"clamped at {latch.pos_m * 1e3:.2f} mm")
         if self.detail:
             parts.append(self.detail)
         return "; ".join(parts)

@@ -391,8 +391,8 @@ def check_stability(
     if envs is None:
         envs = environments(k_max_n_per_m, stiffness_margin)
     latencies = sorted({0.0, config.sensor_latency_s, config.sensor_latency_max_s})
-    cases = []
-    reasons = []
+    cases: list[StabilityCase] = []
+    reasons: list[str] = []
     for env in envs:
         for lat in latencies:
             L = lifted_loop(config, axis, env, lat)
