@@ -6,7 +6,7 @@ import argparse
 
 from teleop.cli_demo import summarise
 
-ARGS = argparse.Namespace(experiment="4.5", operator="hurried")
+ARGS = argparse.Namespace(experiment="4.5", operator="hurried", device="virtual")
 
 
 def test_faults_count_only_during_the_reduction() -> None:

@@ -35,7 +35,7 @@ def test_garbage_and_wrong_versions_are_counted_not_fatal() -> None:
         rogue.put(f"fracture/{rig}/command", wrong_type)  # a valid message on the wrong key
         assert _until(lambda: slave.stats()["command"].decode_errors == 5)
         assert _until(lambda: master.stats()["feedback"].decode_errors == 4)
-        assert slave.stats()["heartbeat_master"].decode_errors == 4
+        assert _until(lambda: slave.stats()["heartbeat_master"].decode_errors == 4)
         assert _until(lambda: master.stats()["status"].decode_errors == 4)
         # still working both ways
         master.send_command(2.0, deadman=True)
@@ -75,7 +75,8 @@ def test_the_master_claims_a_restarted_slave_again() -> None:
         assert _until(lambda: not master.slave_present)
         slave = SlaveLink(TransportOptions(rig_id=rig, listen=(ep,)), "slave-2")
         assert _until(lambda: slave.holder == "m", timeout_s=5.0)
-        assert master.reclaims == 1 and master.token not in (0, first_token)
+        # the master's reclaim thread counts the reclaim after the slave has granted it
+        assert _until(lambda: master.reclaims == 1 and master.token not in (0, first_token))
         master.send_command(1.0, deadman=True)
         assert _until(lambda: slave.inputs().command is not None)  # the new token is accepted
     finally:
