@@ -66,10 +66,19 @@ class LinkBase:
         self.session = open_session(options)
         self._publishers: dict[type, zenoh.Publisher] = {}
         self._declared: list[Any] = []
+        self._token: Any = None
+
+    def _announce(self) -> None:
+        """Declare this node's liveliness token.
+
+        Subclasses call it last, once every key a peer may use on seeing the
+        token is declared: a master reclaims a restarted slave as soon as its
+        token appears, so the slave's claim queryable must already answer.
+        """
         try:
             self._token = self.session.liveliness().declare_token(self.keys.alive(self.role, self.node_id))
         except zenoh.ZError as exc:
-            self.session.close()
+            self.close()
             raise LinkError(f"cannot declare liveliness for {self.node_id}: {exc}") from None
 
     # -- sending ---------------------------------------------------------

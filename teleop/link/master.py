@@ -87,6 +87,7 @@ class MasterLink(LinkBase):
         except zenoh.ZError as exc:
             self.close()
             raise LinkError(f"cannot declare the master's keys on {self.keys.prefix}: {exc}") from None
+        self._announce()
 
     # -- claim -----------------------------------------------------------
     def claim(self, timeout_s: float = 2.0) -> ClaimReply:
@@ -226,13 +227,23 @@ class MasterLink(LinkBase):
         if self._on_presence is not None:
             self._on_presence(node, alive)
 
-    def _reclaim(self) -> None:
-        try:
-            reply = self.claim()
+    def _reclaim(self, attempts: int = 5) -> None:
+        # A few tries: a slave on the far side of a router may answer its
+        # claim queryable a moment after its liveliness token arrives.
+        for attempt in range(1, attempts + 1):
+            try:
+                reply = self.claim(timeout_s=1.0)
+            except ClaimRefused as exc:
+                log.error("%s: slave back but the claim was refused: %s", self.node_id, exc)
+                return
+            except LinkError as exc:
+                if attempt == attempts or self._closed or not self.slave_present:
+                    log.error("%s: slave back but the claim failed: %s", self.node_id, exc)
+                    return
+                continue
             self.reclaims += 1
             log.warning("%s: slave back; claim renewed (%s)", self.node_id, reply.reason)
-        except LinkError as exc:
-            log.error("%s: slave back but the claim failed: %s", self.node_id, exc)
+            return
 
     def close(self) -> None:
         if not self._closed and self.token:

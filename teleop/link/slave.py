@@ -98,6 +98,7 @@ class SlaveLink(LinkBase):
         except zenoh.ZError as exc:
             self.close()
             raise LinkError(f"cannot declare the slave's keys on {self.keys.prefix}: {exc}") from None
+        self._announce()
 
     # -- inputs ----------------------------------------------------------
     def inputs(self, now_s: float | None = None) -> MasterInputs:

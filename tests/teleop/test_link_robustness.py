@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint, open_session
-from teleop.messages import SCHEMA_VERSION, Feedback, Heartbeat, SafetyState, encode
+from teleop.messages import SCHEMA_VERSION, Feedback, Heartbeat, SafetyState, SafetyStatus, encode
 from teleop.transport_options import TransportOptions
 
 
@@ -26,6 +26,11 @@ def test_garbage_and_wrong_versions_are_counted_not_fatal() -> None:
     try:
         assert master.wait_for_slave(5.0)
         master.claim()
+        # The rogue reaches the master only once zenoh's gossip has joined the two peers
+        # directly (peers do not forward): probe that path with a valid status first.
+        probe = encode(SafetyStatus(1.0, 0, SafetyState.HOLD))
+        assert _until(lambda: rogue.put(f"fracture/{rig}/status", probe) or master.latest_status() is not None,
+                      timeout_s=10.0)
         old = bytearray(encode(Heartbeat(1.0, 1, "m")))
         old[0] = SCHEMA_VERSION + 1
         for key in ("command", "heartbeat/master", "feedback", "events", "status", "heartbeat/slave"):
