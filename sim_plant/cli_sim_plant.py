@@ -7,9 +7,11 @@ The slave connects to it exactly as to the real rig
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
+import time
 from typing import Any
 
 HELP = "run the simulated rig as a MAVLink 2 server that stands in for the real rig (like SITL)"
@@ -31,14 +33,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--state-rate", type=float, default=None, metavar="HZ",
                         help="RIG_AXIS_STATE rate (default: the drive's, 1000 Hz)")
     parser.add_argument("--seed", type=int, default=0, help="tissue variability and sensor noise seed")
-    parser.add_argument("--start-pos-mm", type=float, default=None, metavar="MM",
-                        help="initial axis position (default: at contact)")
+    start = parser.add_mutually_exclusive_group()
+    start.add_argument("--start-pos-mm", type=float, default=None, metavar="MM",
+                       help="initial axis position (default: at contact)")
+    start.add_argument("--gap-mm", type=float, default=None, metavar="MM",
+                       help="start this far from bone contact (e.g. 4, the paper's pull)")
     parser.add_argument("--signing-key", metavar="FILE",
                         help="32-byte key file (mode 0600): require signed commands, sign telemetry")
     parser.add_argument("--record", metavar="FILE.tlog", help="record all traffic to a .tlog")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds of wall time (default: run until SIGINT/SIGTERM)")
     parser.add_argument("--quiet", action="store_true", help="no event lines on stderr")
+    parser.add_argument("--json", action="store_true",
+                        help="on exit print one JSON object: the rig's ground truth (first bone contact on the "
+                             "wall clock, peak contact force) and the drive's command counters")
 
 
 def _rig_params(args: argparse.Namespace) -> Any:
@@ -67,7 +75,6 @@ def run(args: argparse.Namespace) -> int:
     from plant.signing import load_key
     from plant.tlog import TlogWriter
     from plant.transport import open_transport
-    from sim_plant.rig import SimRig
     from sim_plant.server import ServerConfig, SimPlantServer
 
     from teleop.errors import UserError
@@ -76,8 +83,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--duration {args.duration} s: must be > 0 (omit it to run until Ctrl-C)")
     config = ServerConfig(speedup=args.speedup)
     params = _rig_params(args)
+    if args.gap_mm is not None and not 0.0 <= args.gap_mm <= 50.0:  # also NaN
+        raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0..50 mm")
     start = None if args.start_pos_mm is None else args.start_pos_mm * 1e-3
-    rig = SimRig(params, seed=args.seed, start_pos_m=start)
+    if args.gap_mm is not None:
+        start = params.contact.contact_pos_m - args.gap_mm * 1e-3
+    truth = _GroundTruth()
+    rig = truth.rig_class()(params, seed=args.seed, start_pos_m=start)
     key = load_key(args.signing_key) if args.signing_key else None
     transport = open_transport(args.listen, udp_means="udpin", outputs=tuple(args.out))
     try:
@@ -118,4 +130,34 @@ def run(args: argparse.Namespace) -> int:
         f"{server.commands_refused} refused, {server.command_timeouts} timeouts, {c.errors} bad frames, "
         f"{server.overruns} overruns"
     )
+    if args.json:
+        print(json.dumps({
+            **truth.report,
+            "commands_accepted": server.commands_accepted, "commands_refused": server.commands_refused,
+            "command_timeouts": server.command_timeouts, "overruns": server.overruns,
+            "final_pos_m": rig.truth.pos_m, "max_loop_gap_ms": server.max_loop_gap_s * 1e3,
+        }), flush=True)
     return 0
+
+
+class _GroundTruth:
+    """What only a simulated rig knows (the demo reports it): first contact and peak contact force."""
+
+    def __init__(self) -> None:
+        self.report: dict[str, Any] = {"contact_wall_s": None, "peak_contact_force_n": 0.0}
+
+    def rig_class(self) -> Any:
+        from sim_plant.rig import SimRig
+
+        report = self.report
+
+        class TruthRig(SimRig):
+            def advance(self, t_s: float, command: Any = None) -> list[Any]:
+                out = super().advance(t_s, command)
+                tr = self.truth
+                if tr.in_contact and report["contact_wall_s"] is None:
+                    report["contact_wall_s"] = time.time()
+                report["peak_contact_force_n"] = max(report["peak_contact_force_n"], tr.contact_force_n)
+                return out
+
+        return TruthRig

@@ -147,60 +147,6 @@ class _Children:
 
 
 # ---------------------------------------------------------------------------
-# the plant child: sim-plant's server, plus the ground truth the demo reports
-# ---------------------------------------------------------------------------
-def _plant_main(argv: list[str]) -> int:
-    """Serve the simulated rig like ``fracture-teleop sim-plant`` and write its ground truth as JSON."""
-    import threading
-
-    from plant.dialect import RIG_COMPONENT_ID, RIG_SYSTEM_ID
-    from plant.endpoint import MavEndpoint
-    from plant.transport import open_transport
-    from sim_plant.params import RigParams
-    from sim_plant.rig import SimRig
-    from sim_plant.server import ServerConfig, SimPlantServer
-
-    p = argparse.ArgumentParser(prog="demo-plant")
-    p.add_argument("--listen", required=True)
-    p.add_argument("--experiment", required=True)
-    p.add_argument("--gap-mm", type=float, required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, required=True)
-    a = p.parse_args(argv)
-    params = RigParams.from_experiment(a.experiment)
-    truth: dict[str, Any] = {"contact_wall_s": None, "peak_contact_force_n": 0.0}
-
-    class TruthRig(SimRig):
-        def advance(self, t_s: float, command: Any = None) -> list[Any]:
-            out = super().advance(t_s, command)
-            tr = self.truth
-            if tr.in_contact and truth["contact_wall_s"] is None:
-                truth["contact_wall_s"] = time.time()
-            truth["peak_contact_force_n"] = max(truth["peak_contact_force_n"], tr.contact_force_n)
-            return out
-
-    rig = TruthRig(params, seed=a.seed, start_pos_m=params.contact.contact_pos_m - a.gap_mm * 1e-3)
-    transport = open_transport(a.listen, udp_means="udpin")
-    endpoint = MavEndpoint(transport, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID)
-    server = SimPlantServer(rig, endpoint, ServerConfig(), log=lambda line: print(f"sim-plant: {line}", file=sys.stderr))
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    print("sim-plant: ready", file=sys.stderr, flush=True)
-    try:
-        server.run(stop, duration_s=a.duration)
-    finally:
-        server.close()
-    truth.update(
-        commands_accepted=server.commands_accepted, commands_refused=server.commands_refused,
-        command_timeouts=server.command_timeouts, overruns=server.overruns, final_pos_m=rig.truth.pos_m,
-        max_loop_gap_ms=server.max_loop_gap_s * 1e3,
-    )
-    print(json.dumps(truth), flush=True)
-    return 0
-
-
-# ---------------------------------------------------------------------------
 # the demo
 # ---------------------------------------------------------------------------
 def run(args: argparse.Namespace) -> int:
@@ -258,8 +204,8 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
     previous = {s: signal.signal(s, lambda *_: stop.update(flag=True)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         plant = children.start("plant", [
-            "-m", "teleop.cli_demo", "plant", "--listen", udp, "--experiment", args.experiment,
-            "--gap-mm", str(args.gap_mm), "--seed", str(args.seed), "--duration", str(d + 20.0),
+            "-m", "teleop", "sim-plant", "--listen", udp, "--experiment", args.experiment,
+            "--gap-mm", str(args.gap_mm), "--seed", str(args.seed), "--duration", str(d + 20.0), "--json",
         ])
         slave_argv = [
             # sleep-only pacing: three processes share the host's cores
@@ -424,20 +370,3 @@ def _plot(record: Path, summary: dict[str, Any]) -> None:
     fig.tight_layout()
     fig.savefig(record / "demo.png", dpi=120)
     plt.close(fig)
-
-
-def _plant_entry(argv: list[str]) -> int:
-    """The plant child's entry: a user error is one line in its log (the demo quotes it)."""
-    from teleop.errors import UserError
-
-    try:
-        return _plant_main(argv)
-    except UserError as exc:
-        print(f"sim-plant: error: {exc}", file=sys.stderr, flush=True)
-        return exc.exit_status
-
-
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "plant":
-        raise SystemExit(_plant_entry(sys.argv[2:]))
-    raise SystemExit("usage: fracture-teleop demo (this module's own entry is for the demo's plant process)")

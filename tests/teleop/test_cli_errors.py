@@ -120,12 +120,14 @@ def test_demo_plant_child_reports_a_user_error_in_one_line() -> None:
     import sys
 
     proc = subprocess.run(
-        [sys.executable, "-m", "teleop.cli_demo", "plant", "--listen", "udp:nonsense", "--experiment", "4.5",
+        [sys.executable, "-m", "teleop", "sim-plant", "--listen", "udp:nonsense", "--experiment", "4.5",
          "--gap-mm", "4", "--duration", "1"],
         capture_output=True, text=True, timeout=30,
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == ["sim-plant: error: link 'udp:nonsense': expected udp:HOST:PORT"]
+    assert proc.stderr.strip().splitlines() == [
+        "fracture-teleop sim-plant: error: link 'udp:nonsense': expected udp:HOST:PORT"
+    ]
 
 
 @pytest.mark.multiprocess

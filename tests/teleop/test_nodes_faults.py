@@ -133,7 +133,7 @@ class Rig:
 @pytest.fixture
 def rig(tmp_path) -> Iterator[Rig]:  # noqa: ANN001
     rig_id, endpoint, udp = f"f{os.getpid()}", free_tcp_endpoint(), f"udp:127.0.0.1:{_udp_port()}"
-    plant = _spawn(["-m", "teleop.cli_demo", "plant", "--listen", udp, "--experiment", "4.5",
+    plant = _spawn(["-m", "teleop", "sim-plant", "--listen", udp, "--experiment", "4.5", "--json",
                     "--gap-mm", "6", "--duration", "60"], str(tmp_path / "plant.log"))
     slave = _spawn(["-m", "teleop", "slave", "--plant", udp, "--listen", endpoint, "--rig-id", rig_id, "--spin-ms", "0",
                     "--duration", "60"], str(tmp_path / "slave.log"))
