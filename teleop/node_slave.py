@@ -326,11 +326,3 @@ def _wall_offset() -> float:
         if m1 - m0 < width:
             best, width = w - 0.5 * (m0 + m1), m1 - m0
     return best
-
-
-if __name__ == "__main__":
-    # The former zenoh-only entry point; its --config meant the zenoh file and
-    # --slave-config the slave's, so forwarding its flags silently would be wrong.
-    print("python -m teleop.node_slave is now `fracture-teleop slave --plant URL [transport options]` "
-          "(--config: slave configuration, --zenoh-config: zenoh JSON5)", file=sys.stderr)
-    raise SystemExit(2)
