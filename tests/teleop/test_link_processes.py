@@ -119,7 +119,10 @@ def test_commands_and_feedback_flow_between_processes(rig: tuple[str, str]) -> N
         assert inputs.heartbeat_age_s(time.monotonic()) < WATCHDOG_S
         _, sent, fb, ev, lost = _wait(report, "done")
         stats = slave.stats()["command"]
-        assert stats.received >= 0.9 * sent and stats.lost == 0 and stats.decode_errors == 0
+        # Publishers DROP rather than block under congestion (a frozen peer must not stall
+        # a 1 kHz loop), so a scheduling stall may lose a few commands: they must be counted.
+        assert stats.received >= 0.9 * sent and stats.decode_errors == 0
+        assert stats.lost <= 0.05 * sent and stats.received + stats.lost <= sent
         assert 0.0 < stats.latency_p50_ms < 50.0  # one host, one clock
         assert fb == 100 and ev == 1 and lost == 0
     finally:
