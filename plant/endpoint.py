@@ -19,7 +19,7 @@ from typing import Any
 
 from plant.dialect import load
 from plant.signing import SignatureVerifier, Verdict, is_signed, signing_timestamp
-from plant.tlog import TlogWriter
+from plant.tlog import FrameRecorder
 from plant.transport import Transport
 
 MSG_ID_HEARTBEAT = 0
@@ -105,7 +105,9 @@ class MavEndpoint:
     allow_unsigned
         Message ids accepted unsigned when ``key`` is set.
     tlog
-        Records every frame sent and every frame accepted.
+        Records every frame sent and every frame accepted (a
+        :class:`plant.tlog.TlogWriter`, or a :class:`plant.tlog.FrameTee` that
+        also hands each frame to the node's telemetry).
     clock
         Receive-time clock (``rx_s`` of :meth:`receive`).
     """
@@ -119,7 +121,7 @@ class MavEndpoint:
         key: bytes | None = None,
         link_id: int = 0,
         allow_unsigned: frozenset[int] = DEFAULT_ALLOW_UNSIGNED,
-        tlog: TlogWriter | None = None,
+        tlog: FrameRecorder | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         mav = load()

@@ -48,7 +48,7 @@ from plant.endpoint import LinkStats, MavEndpoint
 from plant.health import HealthMeter
 from plant.interface import AxisCommand, ForceSample, LinkHealth, Received, SensorFlag
 from plant.signing import load_key
-from plant.tlog import TlogWriter
+from plant.tlog import FrameRecorder, FrameTee, TlogWriter
 from plant.transport import open_transport
 
 
@@ -129,6 +129,7 @@ class PlantLink:
         tlog: str | os.PathLike[str] | None = None,
         force_source: ForceSource | None = None,
         clock: Callable[[], float] = time.monotonic,
+        frame_tap: Callable[[bytes, float], None] | None = None,
         source_system: int = SLAVE_SYSTEM_ID,
         source_component: int = SLAVE_COMPONENT_ID,
         link_id: int = 0,
@@ -137,7 +138,9 @@ class PlantLink:
         """Open a link from a URL: ``udp:HOST:PORT`` (rig there), ``udpin:HOST:PORT``, ``serial:DEV:BAUD``.
 
         ``key_file`` enables signing (commands signed, unsigned telemetry
-        other than HEARTBEAT dropped); ``tlog`` records all traffic.
+        other than HEARTBEAT dropped); ``tlog`` records all traffic;
+        ``frame_tap(frame, unix_s)`` is also handed every frame the tlog gets
+        (with or without a tlog: the MCAP recording's raw MAVLink channel).
 
         Raises
         ------
@@ -147,7 +150,9 @@ class PlantLink:
         key = load_key(key_file) if key_file is not None else None
         transport = open_transport(url, udp_means="udp", clock=clock)
         try:
-            writer = TlogWriter(Path(tlog)) if tlog is not None else None
+            writer: FrameRecorder | None = TlogWriter(Path(tlog)) if tlog is not None else None
+            if frame_tap is not None:
+                writer = FrameTee(writer if isinstance(writer, TlogWriter) else None, frame_tap)
         except BaseException:
             transport.close()
             raise

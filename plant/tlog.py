@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Protocol
 
 import numpy as np
 
@@ -39,6 +39,38 @@ def frame_length(head: bytes | bytearray) -> int | None:
     if head[0] == _V1:
         return 8 + head[1]
     return None
+
+
+class FrameRecorder(Protocol):
+    """What a MAVLink endpoint records its frames to (:class:`TlogWriter`, :class:`FrameTee`)."""
+
+    def write(self, frame: bytes | bytearray, unix_s: float | None = None) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class FrameTee:
+    """Every frame to a tlog (if any) *and* to ``tap(frame, unix_s)`` (the MCAP's raw MAVLink channel).
+
+    Both get the same wall-clock stamp, so the MCAP's ``/rig/mavlink`` channel
+    holds exactly the tlog's records.
+    """
+
+    def __init__(self, tlog: TlogWriter | None, tap: Callable[[bytes, float], None],
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        self.tlog = tlog
+        self.tap = tap
+        self._wall_clock = wall_clock
+
+    def write(self, frame: bytes | bytearray, unix_s: float | None = None) -> None:
+        now = self._wall_clock() if unix_s is None else unix_s
+        if self.tlog is not None:
+            self.tlog.write(frame, now)
+        self.tap(bytes(frame), now)
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
 
 
 class TlogWriter:

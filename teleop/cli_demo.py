@@ -49,12 +49,16 @@ HELP = "run the simulated rig, the slave and the master (virtual operator) as th
 
 _PROFILES = ("steady", "hurried", "irregular", "tremor")
 #: what ``--record DIR`` writes
-RECORD_FILES = ("session.tlog", "feedback.csv", "summary.json", "demo.png", "plant.log", "slave.log", "master.log")
+RECORD_FILES = ("session.mcap", "session.tlog", "feedback.csv", "summary.json", "demo.png", "plant.log", "slave.log", "master.log")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    parser.add_argument("--record", metavar="DIR", help="save tlog, feedback CSV, logs, summary and a plot in DIR")
+    parser.add_argument("--record", metavar="DIR",
+                        help="save session.mcap (every channel, raw MAVLink), tlog, feedback CSV, logs, summary "
+                             "and a plot in DIR")
+    parser.add_argument("--foxglove", metavar="HOST:PORT", default=None,
+                        help="serve the slave's Foxglove live view there, e.g. 127.0.0.1:8765 (docs/foxglove.md)")
     parser.add_argument("--duration", type=float, default=12.0, metavar="S", help="reduction length (default 12 s)")
     parser.add_argument("--experiment", default="4.5", metavar="ID", help="paper experiment of the rig (default 4.5)")
     parser.add_argument(
@@ -160,6 +164,15 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0.5..20 mm")
     if args.seed < 0:
         raise UserError(f"--seed {args.seed}: must be a non-negative integer")
+    if args.foxglove is not None:
+        from teleop.telemetry.sinks import parse_host_port
+
+        host, port = parse_host_port(args.foxglove)  # a bad address fails here, not in the slave process
+        if port == 0:  # the slave serves it: choose the port here, so the line below can name it
+            with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+                s.bind((host, 0))
+                port = int(s.getsockname()[1])
+            args.foxglove = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
     from sim_plant.params import RigParams
 
     RigParams.from_experiment(args.experiment)  # an unknown id fails here, not in a child process
@@ -213,7 +226,10 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
             "--duration", str(d + 15.0), "--json", *verbose,
         ]
         if record is not None:
-            slave_argv += ["--tlog", str(record / "session.tlog"), "--record-csv", str(record / "feedback.csv")]
+            slave_argv += ["--tlog", str(record / "session.tlog"), "--record-csv", str(record / "feedback.csv"),
+                           "--record", str(record / "session.mcap")]
+        if args.foxglove is not None:
+            slave_argv += ["--foxglove", args.foxglove]
         slave = children.start("slave", slave_argv)
         if args.device == "virtual":
             device_argv = ["--device", "virtual", "--operator", args.operator, "--seed", str(args.seed)]
@@ -227,6 +243,9 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
         ])
         print(f"demo: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
               file=sys.stderr, flush=True)
+        if args.foxglove is not None:
+            print(f"demo: Foxglove live view on ws://{args.foxglove} (open it in the Foxglove app; "
+                  "layout docs/foxglove-layout.json)", file=sys.stderr, flush=True)
         deadline = time.monotonic() + d + 25.0 + device_wait
         while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
             children.check_alive()

@@ -27,9 +27,14 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from teleop.errors import UserError
+from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
+
+if TYPE_CHECKING:
+    from teleop.telemetry import Telemetry
 
 HELP = ("run the slave process: the master's commands over zenoh (or a scripted --operator) through admittance, "
         "clamp and supervisor to a rig over MAVLink, at the control rate")
@@ -43,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tlog", metavar="FILE.tlog", help="record the rig traffic")
     parser.add_argument("--record-csv", type=Path, metavar="FILE.csv",
                         help="record every feedback sample (force, position, KR_opt, state)")
+    add_telemetry_arguments(parser)
     parser.add_argument("--operator", default=None, metavar="PROFILE",
                         help="scripted operator in this process instead of the zenoh master "
                              "(hurried, steady, cautious)")
@@ -106,9 +112,26 @@ def run(args: argparse.Namespace) -> int:
         print(f"slave: {scheduling}", file=sys.stderr)
     import time
 
-    plant = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=time.monotonic)
+    telemetry = _open_telemetry(args)
+    try:
+        tap = None
+        if telemetry is not None:
+            from teleop.telemetry.channels import RIG_MAVLINK, MavlinkFrame
+
+            emit = telemetry.emit
+
+            def tap(frame: bytes, unix_s: float) -> None:
+                emit(RIG_MAVLINK, MavlinkFrame(unix_s, frame))
+
+        plant = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=time.monotonic,
+                               frame_tap=tap)
+    except BaseException:
+        from teleop.telemetry import close_telemetry
+
+        close_telemetry(telemetry)
+        raise
     node = SlaveNode(source, plant, config, node_cfg, detector="paper" if args.detector == "paper" else None,
-                     status_out=sys.stderr)
+                     status_out=sys.stderr, telemetry=telemetry)
     node.report.scheduling = scheduling
     # SIGINT/SIGTERM end the loop cleanly: the drive is left holding and the report printed
     previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -134,3 +157,23 @@ def run(args: argparse.Namespace) -> int:
                   f"p99 {loop['period_p99_ms']:.3f} ms, max {loop['period_max_ms']:.3f} ms, "
                   f"|error| p99 {loop['error_p99_ms']:.3f} ms, overruns {loop['overruns']}")
     return 0
+
+
+def _open_telemetry(args: argparse.Namespace) -> Telemetry | None:
+    """``--foxglove`` / ``--record``: the slave's channels, with what the recording was made of."""
+    import os
+    import time
+
+    from teleop.telemetry import open_telemetry, server_port
+    from teleop.telemetry.channels import SLAVE_CHANNELS
+
+    meta = {"session": {"node": "slave", "rig_id": str(getattr(args, "rig_id", "")), "plant": args.plant,
+                        "detector": args.detector, "operator": args.operator or "zenoh",
+                        "pid": str(os.getpid()), "start_unix_s": f"{time.time():.6f}"}}
+    telemetry = open_telemetry(SLAVE_CHANNELS, foxglove=args.foxglove, record=args.record,
+                               server_name="fracture-teleop slave", metadata=meta)
+    port = server_port(telemetry)
+    if port is not None:
+        print(f"slave: Foxglove live view on ws://{args.foxglove.rsplit(':', 1)[0]}:{port}", file=sys.stderr,
+              flush=True)
+    return telemetry

@@ -43,6 +43,9 @@ from teleop.messages import SafetyState
 from teleop.operator_source import OperatorSource, ZenohMaster
 from teleop.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
+from teleop.telemetry import channels as tc
+from teleop.telemetry.channels import ChannelSpec
+from teleop.telemetry.hub import Telemetry
 from teleop.validation import check_number
 
 log = logging.getLogger("teleop.slave.node")
@@ -95,6 +98,8 @@ class SlaveReport:
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
+    #: the live view / recording: messages emitted, written, dropped (empty without one)
+    telemetry: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -119,6 +124,10 @@ class SlaveNode:
         ``"paper"`` or None (no detection: contrast runs only).
     status_out
         Where the status lines go (every ``node.status_period_s``).
+    telemetry
+        The live view / MCAP recording (:class:`teleop.telemetry.Telemetry`
+        over :data:`teleop.telemetry.channels.SLAVE_CHANNELS`), or None. The
+        loop only queues values on it; the node starts it and closes it.
     """
 
     def __init__(
@@ -129,6 +138,7 @@ class SlaveNode:
         node: SlaveNodeConfig | None = None,
         detector: str | None = "paper",
         status_out: TextIO | None = None,
+        telemetry: Telemetry | None = None,
     ) -> None:
         from teleop.transport_options import TransportOptions
 
@@ -142,6 +152,9 @@ class SlaveNode:
         self.core = SlaveCore(self.config, detector=detector)
         self.stop_event = threading.Event()
         self.report = SlaveReport()
+        self.telemetry = telemetry
+        if telemetry is not None:
+            telemetry.every(1.0, self._link_latency)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -155,6 +168,10 @@ class SlaveNode:
             rep.node_id = source.open()
         except BaseException:
             self.plant.close()
+            if self.telemetry is not None:
+                from teleop.telemetry import close_telemetry
+
+                close_telemetry(self.telemetry)
             raise
         csv_file: TextIO | None = None
         try:
@@ -181,7 +198,20 @@ class SlaveNode:
             self.plant.close()
             if csv_file is not None:
                 csv_file.close()
+            if self.telemetry is not None:
+                from teleop.telemetry import close_telemetry
+
+                close_telemetry(self.telemetry)
+                rep.telemetry = self.telemetry.stats.as_dict()
         return rep
+
+    def _link_latency(self) -> list[tuple[ChannelSpec, Any]]:
+        """Per-stream latency statistics (called by the telemetry thread, once a second)."""
+        link = getattr(self.source, "link", None)
+        if link is None:
+            return []
+        now = time.monotonic()
+        return [(tc.LINK_LATENCY, tc.LinkLatency(now, name, summary)) for name, summary in link.stats().items()]
 
     def _hold(self) -> None:
         """Leave the drive at standstill (it would also hold on its command timeout)."""
@@ -229,13 +259,20 @@ class SlaveNode:
         # No cyclic-GC pause inside a period (nothing in the loop forms cycles);
         # the collection it starts with runs before the rig's first telemetry
         # is awaited, so it never ages the telemetry the first period consumes.
+        tm = self.telemetry
+        threshold = self.config.detector.threshold
+        last_command: Any = None
         gc_guard = quiet_gc()
         try:
+            if tm is not None:
+                tm.start()
             pending = self._await_telemetry(self.node.telemetry_wait_s)
             if self.stop_event.is_set():
                 return
             start = loop.start()
             rep.start_wall_s = start + _wall_offset()
+            if tm is not None:
+                tm.start(start)  # session_t_s = 0 at the loop's first period
             source.start(start)
             next_status = start + self.node.status_period_s
             while not self.stop_event.is_set():
@@ -247,9 +284,32 @@ class SlaveNode:
                 telemetry: Iterable[Received] = self.plant.poll()
                 if pending:
                     telemetry, pending = [*pending, *telemetry], []
+                sample: ForceSample | None = None
+                if tm is not None:
+                    telemetry = list(telemetry)
+                    for rec in telemetry:  # every sample once, stamped with its arrival
+                        v = rec.value
+                        if isinstance(v, ForceSample):
+                            sample = v
+                            tm.emit(tc.RIG_FORCE, v, rec.rx_s)
+                        else:
+                            tm.emit(tc.RIG_AXIS, v, rec.rx_s)
                 out = core.step(now, command, beat, telemetry)
                 self.plant.send(out.command)
                 self._last_command = out.command
+                if tm is not None:
+                    if command is not None and command is not last_command:
+                        last_command = command
+                        tm.emit(tc.OPERATOR_COMMAND, command, now)
+                    if sample is not None and core.detector is not None:
+                        tm.emit(tc.DETECTOR, tc.DetectorScore(sample.t_s, core.kr_opt, threshold, core.armed,
+                                                              core.clamp.engaged), now)
+                    if out.feedback is not None:
+                        tm.emit(tc.FEEDBACK, out.feedback, now)
+                    for ev in out.events:
+                        tm.emit(tc.COLLISION, ev, now)
+                    if out.status is not None:
+                        tm.emit(tc.SAFETY, out.status, now)
                 if out.feedback is not None:
                     f = out.feedback
                     sent = source.publish(f)
@@ -277,6 +337,11 @@ class SlaveNode:
                     for name in sorted(active - seen_faults):  # rising edges only
                         off = _wall_offset() if off is None else off
                         rep.faults.append((now + off, name))
+                        if tm is not None:
+                            tm.emit(tc.FAULTS, tc.FaultChange(now, name, True), now)
+                    if tm is not None:
+                        for name in sorted(seen_faults - active):
+                            tm.emit(tc.FAULTS, tc.FaultChange(now, name, False), now)
                     seen_faults = active
                 if core.state != state:
                     state = core.state

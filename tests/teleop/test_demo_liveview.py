@@ -1,0 +1,72 @@
+"""Done-when of issue 18: ``demo --record DIR --foxglove HOST:PORT`` seen by a plain Foxglove client, and its MCAP."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from tests.teleop.foxglove_client import capture
+
+pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
+
+#: what a supervisor must see live and find in the recording
+WANTED = {"/rig/force": "fracture.ForceSample", "/slave/detector": "fracture.DetectorScore",
+          "/slave/safety": "fracture.SafetyStatus", "/rig/axis": "fracture.AxisState",
+          "/slave/collision": "fracture.CollisionEvent"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_demo_live_view_and_mcap_recording(tmp_path: Path) -> None:
+    rec = tmp_path / "rec"
+    port = _free_port()
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "demo", "--json", "--record", str(rec), "--foxglove", f"127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        cap = capture(f"ws://127.0.0.1:{port}", 6.0, set(WANTED) - {"/slave/collision"}, connect_timeout_s=30.0)
+    finally:
+        out, err = demo.communicate(timeout=90)
+    assert demo.returncode == 0, err[-2000:]
+    summary = json.loads(out)
+    chans = cap.by_topic()
+    for topic in set(WANTED) - {"/slave/collision"}:
+        assert chans[topic]["schemaName"] == WANTED[topic]
+        assert chans[topic]["schemaEncoding"] == "jsonschema" and json.loads(chans[topic]["schema"])["properties"]
+    assert "/slave/collision" in chans  # advertised up front, even before the first collision
+    print(f"plain client: {len(cap.messages)} messages in 6 s after subscribing ({cap.subprotocol})")
+    assert len(cap.messages) >= 100
+    assert cap.count("/rig/force") >= 100
+
+    with (rec / "session.mcap").open("rb") as f:
+        reader = make_reader(f)
+        s = reader.get_summary()
+        assert s is not None and s.statistics is not None
+        by_topic = {c.topic: (c, s.schemas[c.schema_id]) for c in s.channels.values()}
+        counts = {c.topic: s.statistics.channel_message_counts.get(cid, 0) for cid, c in s.channels.items()}
+        print(f"session.mcap: {counts}")
+        for topic, schema_name in WANTED.items():
+            if topic == "/slave/collision" and summary["detection_time_s"] is None:
+                continue  # a channel is written with its first message
+            channel, schema = by_topic[topic]
+            assert schema.name == schema_name and schema.encoding == "jsonschema" and channel.message_encoding == "json"
+        assert counts["/rig/force"] >= 500
+        force = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/rig/force"])]
+    seqs = [r["seq"] for r in force]
+    assert len(seqs) == len(set(seqs)), "a force sample recorded twice"
+    # nothing from the tlog lost: the raw MAVLink channel holds every tlog record
+    from plant.tlog import _records
+
+    tlog = list(_records((rec / "session.tlog").read_bytes(), "session.tlog"))
+    assert counts["/rig/mavlink"] == len(tlog)
