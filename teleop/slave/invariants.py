@@ -1,0 +1,470 @@
+"""The slave's safety invariants, checked from outside over a trace of control periods.
+
+An independent, pure monitor: it judges what the slave *did* — the state it
+reported, the velocity it commanded, the force the axis felt, the deadman the
+slave received — and never calls the core's decision code (the supervisor, the
+setpoint shaping or the fault table). Any test can attach it to a trace: the
+lockstep session, the real-time process, a cross-process run that decodes the
+rig's own telemetry (``sim-plant --out``), or a hypothesis state machine.
+
+The invariants (docs/safety.md, "Invariants"), for every period:
+
+``stop_bound``
+    In HOLD, FAULT, DISABLED and COLLISION_CLAMPED the commanded velocity
+    toward the bone (+x) is at most the state's bound: 0 in HOLD, FAULT and
+    DISABLED, ``clamp_speed_mps`` when clamped — after the deceleration ramp.
+    During the ramp it falls at least at ``max_decel_mps2`` from the velocity
+    of the last period before the stop. The only exception is HOLD's relief
+    direction: with the axis in tension at or above ``relief_force_n`` (the
+    force limit's clear level) +x lowers the force and may move.
+``hold_travel``
+    (when positions are recorded) in HOLD, FAULT and DISABLED the axis does
+    not advance toward the bone further than the stopping distance from the
+    entry velocity plus ``hold_travel_m``.
+``resume_intent``
+    Leaving HOLD or DISABLED toward motion (FOLLOWING, COLLISION_CLAMPED)
+    needs a deadman *release* followed by a *press*, both observed in
+    commands the slave received after the cause had cleared (and after the
+    stop began). FAULT is never left toward motion (only by a reset, to DISABLED).
+``force_limit``
+    ``|force_n| <= force_limit_n + force_margin_n``.
+``named_cause``
+    Every state other than FOLLOWING carries a non-empty cause (when the
+    trace reports causes at all).
+
+Records (:class:`PeriodRecord`) are small and plain so that a stream built
+from rig telemetry can be fed in as well; unknown fields are ``None``/NaN and
+the checks that need them are skipped. :class:`InputWatch` is an independent
+observer of the slave's inputs that says whether a cause of a stop is present
+(heartbeat, command, force and axis ages, bad samples, the force limit, drive
+faults) — a harness that feeds the slave can use it to fill
+:attr:`PeriodRecord.cause_present`.
+
+Example
+-------
+>>> from teleop.messages import SafetyState
+>>> recs = [PeriodRecord(0.001 * k, SafetyState.HOLD, "HEARTBEAT_LOST", 0.0) for k in range(3)]
+>>> check_trace(recs, MonitorLimits())
+[]
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
+from teleop.errors import ConfigError
+from teleop.messages import OperatorCommand, SafetyState
+
+__all__ = [
+    "INVARIANTS",
+    "InputWatch",
+    "InvariantMonitor",
+    "MonitorLimits",
+    "PeriodRecord",
+    "Violation",
+    "assert_invariants",
+    "check_trace",
+    "commanded_velocity",
+    "format_violations",
+]
+
+#: the invariant names a :class:`Violation` carries
+INVARIANTS = ("stop_bound", "hold_travel", "resume_intent", "force_limit", "named_cause")
+
+_S = SafetyState
+_STOPPED = frozenset((_S.HOLD, _S.FAULT, _S.DISABLED))
+_MOVING = frozenset((_S.FOLLOWING, _S.COLLISION_CLAMPED))
+_RESTRICTED = _STOPPED | {_S.COLLISION_CLAMPED}
+
+
+@dataclass(frozen=True, slots=True)
+class PeriodRecord:
+    """What one control period did, as seen from outside the core.
+
+    Parameters
+    ----------
+    t_s
+        The period's time, s (any clock, increasing).
+    state
+        The safety state the slave reported for this period.
+    cause
+        The cause the slave named for that state (``SafetyStatus.cause``);
+        ``None`` if the source does not report one.
+    v_cmd_mps
+        The velocity commanded along +x (toward the bone), m/s: the setpoint
+        in VELOCITY mode, 0 for a position hold or a disabled drive
+        (:func:`commanded_velocity`).
+    deadman
+        The deadman bit of the newest operator command the slave *received*
+        in this period; ``None`` if none arrived (the last one still counts).
+    cause_present
+        Whether a cause of a stop is present by an independent measurement
+        (:class:`InputWatch`); ``None`` if unknown.
+    force_n
+        The force on the axis (sensor Fz, tension +, contact −), N; NaN if unknown.
+    pos_m
+        The measured position, m; NaN if unknown.
+    """
+
+    t_s: float
+    state: SafetyState
+    cause: str | None
+    v_cmd_mps: float
+    deadman: bool | None = None
+    cause_present: bool | None = None
+    force_n: float = math.nan
+    pos_m: float = math.nan
+
+
+@dataclass(frozen=True, slots=True)
+class Violation:
+    """One period that broke one invariant."""
+
+    t_s: float
+    invariant: str  #: one of :data:`INVARIANTS`
+    message: str
+
+    def __str__(self) -> str:
+        return f"t={self.t_s:.4f} s {self.invariant}: {self.message}"
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorLimits:
+    """The numbers the invariants are checked against (SI).
+
+    ``ramp_delay_s``: how much later than the state change the recorded
+    velocity may start to fall (0 for traces of the core's own setpoint; the
+    drive's lag for velocities measured on the rig). ``check_resume``: False
+    for traces that do not see the deadman (rig telemetry alone).
+    """
+
+    max_decel_mps2: float = 0.5
+    clamp_speed_mps: float = 0.0
+    force_limit_n: float = 30.0
+    force_margin_n: float = 5.0
+    relief_force_n: float = 28.0
+    speed_tolerance_mps: float = 1e-9
+    ramp_delay_s: float = 0.0
+    hold_travel_m: float = 5e-5
+    check_resume: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("max_decel_mps2", "force_limit_n"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"MonitorLimits.{name} = {v!r}: must be a finite number > 0")
+        for name in ("clamp_speed_mps", "force_margin_n", "relief_force_n", "speed_tolerance_mps",
+                     "ramp_delay_s", "hold_travel_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"MonitorLimits.{name} = {v!r}: must be a finite number >= 0")
+
+    @classmethod
+    def from_config(cls, config: object, **overrides: object) -> MonitorLimits:
+        """Limits from a :class:`teleop.slave.config.SlaveConfig` (its numbers, not its code)."""
+        lim = config.limits  # type: ignore[attr-defined]
+        values: dict[str, object] = {
+            "max_decel_mps2": lim.max_decel_mps2,
+            "clamp_speed_mps": config.clamp.clamp_speed_mps,  # type: ignore[attr-defined]
+            "force_limit_n": lim.force_limit_n,
+            "relief_force_n": lim.force_limit_n - lim.force_limit_hysteresis_n,
+        }
+        values.update(overrides)
+        return cls(**values)  # type: ignore[arg-type]
+
+
+def commanded_velocity(command: AxisCommand | None) -> float:
+    """The velocity an axis command asks for along +x: its setpoint in VELOCITY mode, else 0."""
+    if command is None or command.mode != AxisMode.VELOCITY:
+        return 0.0
+    return float(command.setpoint)
+
+
+class InvariantMonitor:
+    """Checks :class:`PeriodRecord` s one at a time (see the module docstring).
+
+    Keeps every violation in :attr:`violations` (and returns the new ones from
+    :meth:`observe`), counted per invariant in :attr:`counts`.
+    """
+
+    def __init__(self, limits: MonitorLimits | None = None) -> None:
+        self.limits = limits or MonitorLimits()
+        self.violations: list[Violation] = []
+        self.counts: Counter[str] = Counter()
+        self.periods = 0
+        self._prev: PeriodRecord | None = None
+        # the deceleration envelope of the current restricted episode
+        self._ramp_t = math.nan
+        self._ramp_v = 0.0
+        # the stop episode: travel limit and the release/press seen after the cause cleared
+        self._travel_max_m = math.inf
+        self._relief_seen = False
+        self._released = False
+        self._pressed = False
+
+    # ------------------------------------------------------------------
+    def observe(self, rec: PeriodRecord) -> list[Violation]:
+        """Check one period; returns the violations it produced."""
+        lim = self.limits
+        prev = self._prev
+        new: list[Violation] = []
+        self.periods += 1
+        if prev is not None and not rec.t_s > prev.t_s:
+            new.append(Violation(rec.t_s, "stop_bound", f"time not increasing ({prev.t_s} -> {rec.t_s})"))
+        entering = prev is None or rec.state != prev.state
+
+        # -- episode bookkeeping on a state change -------------------------
+        if entering:
+            from_moving = prev is None or prev.state not in _RESTRICTED
+            if rec.state in _RESTRICTED and (from_moving or rec.state in _MOVING):
+                # a new deceleration envelope from the last period before the restriction
+                self._ramp_t = prev.t_s if prev is not None else rec.t_s
+                self._ramp_v = max(prev.v_cmd_mps, 0.0) if prev is not None else 0.0
+            if rec.state in _STOPPED:
+                self._released = self._pressed = False
+                if prev is None or prev.state not in _STOPPED:
+                    self._relief_seen = False
+                    v0 = self._ramp_v
+                    p0 = prev.pos_m if prev is not None and math.isfinite(prev.pos_m) else rec.pos_m
+                    stop = v0 * v0 / (2.0 * lim.max_decel_mps2) + v0 * lim.ramp_delay_s
+                    self._travel_max_m = p0 + stop + lim.hold_travel_m if math.isfinite(p0) else math.inf
+            if prev is not None and prev.state in _STOPPED and rec.state not in _STOPPED:
+                new.extend(self._check_resume(prev, rec))
+
+        # -- the operator's intent, observed while stopped -------------------
+        if rec.state in _STOPPED:
+            if rec.cause_present:
+                self._released = self._pressed = False
+            elif rec.deadman is False:
+                self._released, self._pressed = True, False
+            elif rec.deadman is True and self._released:
+                self._pressed = True
+
+        # -- velocity bound ------------------------------------------------
+        if rec.state in _RESTRICTED:
+            relief = (rec.state == _S.HOLD and math.isfinite(rec.force_n) and rec.force_n >= lim.relief_force_n)
+            if relief:
+                self._relief_seen = True
+            bound = lim.clamp_speed_mps if rec.state == _S.COLLISION_CLAMPED else 0.0
+            ramp_left = self._ramp_v - lim.max_decel_mps2 * max(0.0, rec.t_s - self._ramp_t - lim.ramp_delay_s)
+            allowed = math.inf if relief else max(bound, ramp_left)
+            if rec.v_cmd_mps > allowed + lim.speed_tolerance_mps or math.isnan(rec.v_cmd_mps):
+                new.append(Violation(
+                    rec.t_s, "stop_bound",
+                    f"{rec.state.name}: commanded {rec.v_cmd_mps * 1e3:.4f} mm/s toward the bone, "
+                    f"bound {allowed * 1e3:.4f} mm/s ({rec.t_s - self._ramp_t:.4f} s after the stop began)",
+                ))
+
+        # -- travel while stopped ------------------------------------------
+        if (rec.state in _STOPPED and not self._relief_seen and math.isfinite(rec.pos_m)
+                and rec.pos_m > self._travel_max_m):
+            new.append(Violation(
+                rec.t_s, "hold_travel",
+                f"{rec.state.name}: axis at {rec.pos_m * 1e3:.4f} mm, beyond the stopping point "
+                f"{self._travel_max_m * 1e3:.4f} mm",
+            ))
+
+        # -- force ---------------------------------------------------------
+        if math.isfinite(rec.force_n) and abs(rec.force_n) > lim.force_limit_n + lim.force_margin_n:
+            new.append(Violation(
+                rec.t_s, "force_limit",
+                f"|force| {abs(rec.force_n):.3f} N > limit {lim.force_limit_n:g} N + margin {lim.force_margin_n:g} N",
+            ))
+
+        # -- cause ---------------------------------------------------------
+        if rec.state != _S.FOLLOWING and rec.cause is not None and not rec.cause.strip():
+            new.append(Violation(rec.t_s, "named_cause", f"{rec.state.name} without a named cause"))
+
+        self._prev = rec
+        for v in new:
+            self.counts[v.invariant] += 1
+        self.violations.extend(new)
+        return new
+
+    def _check_resume(self, prev: PeriodRecord, rec: PeriodRecord) -> list[Violation]:
+        if rec.state not in _MOVING:
+            return []
+        if prev.state == _S.FAULT:
+            return [Violation(rec.t_s, "resume_intent", f"FAULT left for {rec.state.name} without a reset")]
+        if not self.limits.check_resume:
+            return []
+        if rec.cause_present:
+            return [Violation(rec.t_s, "resume_intent",
+                              f"{prev.state.name} -> {rec.state.name} while a cause is present")]
+        # this period's command counts (the press arrives in the period the slave resumes)
+        pressed = self._pressed or (self._released and rec.deadman is True)
+        if not pressed:
+            what = "a press" if self._released else "a deadman release and press"
+            return [Violation(rec.t_s, "resume_intent",
+                              f"{prev.state.name} -> {rec.state.name} without {what} after the cause cleared")]
+        return []
+
+    def extend(self, records: Iterable[PeriodRecord]) -> list[Violation]:
+        new: list[Violation] = []
+        for r in records:
+            new.extend(self.observe(r))
+        return new
+
+
+def check_trace(records: Iterable[PeriodRecord], limits: MonitorLimits | None = None) -> list[Violation]:
+    """Every invariant violation in a trace (empty: all invariants held in every period)."""
+    mon = InvariantMonitor(limits)
+    mon.extend(records)
+    return mon.violations
+
+
+def format_violations(violations: list[Violation], first: int = 5) -> str:
+    """A short human summary: counts per invariant and the first few violations."""
+    if not violations:
+        return "no invariant violations"
+    counts = Counter(v.invariant for v in violations)
+    head = ", ".join(f"{name}: {n}" for name, n in counts.items())
+    lines = [f"{len(violations)} invariant violation(s) ({head}); first:"]
+    lines.extend(f"  {v}" for v in violations[:first])
+    return "\n".join(lines)
+
+
+def assert_invariants(records: Iterable[PeriodRecord] | list[Violation], limits: MonitorLimits | None = None) -> None:
+    """Raise AssertionError (with :func:`format_violations`) if any invariant was violated."""
+    items = list(records)
+    violations = [v for v in items if isinstance(v, Violation)]
+    recs = [r for r in items if isinstance(r, PeriodRecord)]
+    if recs:
+        violations += check_trace(recs, limits)
+    if violations:
+        raise AssertionError(format_violations(violations))
+
+
+# ---------------------------------------------------------------------------
+# An independent observer of the slave's inputs: is a cause of a stop present?
+# ---------------------------------------------------------------------------
+
+_IGNORED_DRIVE_BITS = DriveFault.COMMAND_TIMEOUT  # a disabled drive reports it; never a reason to doubt a resume
+
+
+class InputWatch:
+    """Whether a cause of HOLD/FAULT is present, from what the slave received (docs/safety.md rules).
+
+    Written from the documented fault table, not from the core: the harness
+    that feeds the slave passes every input here too, then asks
+    :meth:`cause_present` for the period. Where the table leaves room it
+    errs toward "no cause" (the monitor then demands less, never a false
+    violation).
+
+    Parameters
+    ----------
+    period_s, heartbeat_timeout_s, command_timeout_s, force_stale_s, axis_timeout_s
+        The watchdogs: a heartbeat or command counts as lost once older than
+        its timeout minus one period; force and axis state once older than
+        their timeouts.
+    force_limit_n, force_clear_n
+        The force limit and the level it clears below.
+    pos_min_m, pos_max_m, pos_tolerance_m
+        Soft limits and the tolerance beyond them.
+    """
+
+    def __init__(self, *, period_s: float, heartbeat_timeout_s: float, command_timeout_s: float,
+                 force_stale_s: float, axis_timeout_s: float, force_limit_n: float, force_clear_n: float,
+                 pos_min_m: float = -math.inf, pos_max_m: float = math.inf, pos_tolerance_m: float = 0.0) -> None:
+        self.period_s = period_s
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.command_timeout_s = command_timeout_s
+        self.force_stale_s = force_stale_s
+        self.axis_timeout_s = axis_timeout_s
+        self.force_limit_n = force_limit_n
+        self.force_clear_n = force_clear_n
+        self.pos_min_m = pos_min_m - pos_tolerance_m
+        self.pos_max_m = pos_max_m + pos_tolerance_m
+        self._hb_rx = -math.inf
+        self._hb_key: tuple[str, int, float] | None = None
+        self._cmd_rx = -math.inf
+        self._cmd: OperatorCommand | None = None
+        self._force_rx = -math.inf
+        self._force_last: tuple[float, int] | None = None
+        self._axis_rx = -math.inf
+        self._axis_t = -math.inf
+        self._axis_bad = False
+        self._over_limit = False
+        self._event = False  # a momentary cause (bad sample, bad command) in this period
+        self.force_n = math.nan
+        self.pos_m = math.nan
+
+    @classmethod
+    def from_config(cls, config: object) -> InputWatch:
+        """The watchdog numbers of a :class:`teleop.slave.config.SlaveConfig`."""
+        c = config
+        lim = c.limits  # type: ignore[attr-defined]
+        wd = c.watchdog  # type: ignore[attr-defined]
+        return cls(
+            period_s=c.control_period_s,  # type: ignore[attr-defined]
+            heartbeat_timeout_s=wd.heartbeat_timeout_s, command_timeout_s=wd.command_timeout_s,
+            force_stale_s=c.force_stale_s, axis_timeout_s=wd.axis_state_timeout_s,  # type: ignore[attr-defined]
+            force_limit_n=lim.force_limit_n, force_clear_n=lim.force_limit_n - lim.force_limit_hysteresis_n,
+            pos_min_m=lim.pos_min_m, pos_max_m=lim.pos_max_m, pos_tolerance_m=lim.pos_limit_tolerance_m,
+        )
+
+    def heartbeat(self, rx_s: float, node_id: str, seq: int, t_s: float) -> None:
+        key = self._hb_key
+        if key is None or key[0] != node_id or seq > key[1] or (seq < key[1] and t_s > key[2]):
+            self._hb_key = (node_id, seq, t_s)
+            self._hb_rx = rx_s
+
+    def command(self, rx_s: float, cmd: OperatorCommand) -> bool | None:
+        """Account for a received command; returns its deadman if it counts as new, else None."""
+        old = self._cmd
+        if old is not None and not (cmd.seq > old.seq or (cmd.seq < old.seq and cmd.t_s > old.t_s)):
+            return None
+        if not math.isfinite(cmd.force_cmd_n):
+            self._event = True
+            return None
+        self._cmd, self._cmd_rx = cmd, rx_s
+        return cmd.deadman
+
+    def force(self, rx_s: float, sample: ForceSample) -> None:
+        f = sample.force_n
+        if not math.isfinite(f) or sample.flags & SensorFlag.INVALID or not math.isfinite(sample.t_s):
+            self._event = True
+            return
+        last = self._force_last
+        if last is not None and (sample.t_s <= last[0] or sample.seq <= last[1]):
+            self._event = True
+            return
+        self._force_last = (sample.t_s, sample.seq)
+        self._force_rx = rx_s
+        self.force_n = f
+        if abs(f) > self.force_limit_n:
+            self._over_limit = True
+        elif abs(f) < self.force_clear_n:
+            self._over_limit = False
+        if sample.flags & SensorFlag.SATURATED:
+            self._event = True
+
+    def axis(self, rx_s: float, state: AxisState) -> None:
+        if not (math.isfinite(state.pos_m) and math.isfinite(state.vel_mps) and math.isfinite(state.t_s)):
+            self._event = True
+            return
+        if state.t_s <= self._axis_t:
+            return
+        self._axis_t, self._axis_rx = state.t_s, rx_s
+        self._axis_bad = bool(state.faults & ~_IGNORED_DRIVE_BITS)
+        self.pos_m = state.pos_m
+
+    def cause_present(self, t_s: float) -> bool:
+        """True if any cause is present in the period at ``t_s``; clears this period's momentary events."""
+        T = self.period_s
+        present = (
+            self._event
+            or t_s - self._hb_rx > self.heartbeat_timeout_s - T
+            or t_s - self._cmd_rx > self.command_timeout_s - T
+            or t_s - self._force_rx > self.force_stale_s
+            or t_s - self._axis_rx > self.axis_timeout_s
+            or self._over_limit
+            or self._axis_bad
+            or (math.isfinite(self.pos_m) and not (self.pos_min_m <= self.pos_m <= self.pos_max_m))
+        )
+        self._event = False
+        return bool(present)
