@@ -7,7 +7,8 @@ TCP on 127.0.0.1 (free ports chosen here). The operator pushes the distal
 fragment toward the proximal one; the slave detects the bone contact, clamps
 the motion and the master plays the collision cue. Then everything stops —
 also on Ctrl-C, children first — and a summary is printed (``--json``: one
-object).
+object). The processes are run by :func:`teleop.rig_processes.run_rig_session`
+(shared with ``fracture-teleop train``); this module adds the summary and plot.
 
 Times in the summary are seconds from the start of the master's loop
 (``t = 0``), all on the host's one wall clock:
@@ -33,13 +34,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -72,78 +68,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
-
-
-# ---------------------------------------------------------------------------
-# process plumbing
-# ---------------------------------------------------------------------------
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Linux: the child gets SIGTERM if the demo dies (even by SIGKILL): no orphans."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-    os.setpgrp()  # Ctrl-C reaches the demo only; it stops the children in order
-
-
-class _Children:
-    """The demo's child processes; stopped in reverse start order."""
-
-    def __init__(self, logs: Path, verbose: bool) -> None:
-        self.logs = logs
-        self.verbose = verbose
-        self.procs: list[tuple[str, subprocess.Popen[bytes]]] = []
-
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
-        log = open(self.logs / f"{name}.log", "wb")  # noqa: SIM115 - owned by the child
-        env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
-        proc = subprocess.Popen(
-            [sys.executable, *argv], stdout=subprocess.PIPE, stderr=log, env=env,
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
-        )
-        log.close()
-        self.procs.append((name, proc))
-        return proc
-
-    def check_alive(self) -> None:
-        from teleop.errors import UserError
-
-        for name, proc in self.procs:
-            if proc.poll() is not None and proc.returncode != 0:
-                tail = (self.logs / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
-                raise UserError(f"the {name} process exited with status {proc.returncode}: {' | '.join(tail)}")
-
-    def stop(self, grace_s: float = 3.0) -> None:
-        for _name, proc in reversed(self.procs):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + grace_s
-        for _name, proc in self.procs:
-            try:
-                proc.wait(max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(2.0)
-
-    def output(self, proc: subprocess.Popen[bytes]) -> dict[str, Any]:
-        assert proc.stdout is not None
-        text = proc.stdout.read().decode("utf-8", "replace").strip()
-        proc.stdout.close()
-        for line in reversed(text.splitlines()):
-            if line.startswith("{"):
-                try:
-                    return json.loads(line)
-                except ValueError:
-                    break
-        return {}
 
 
 # ---------------------------------------------------------------------------
@@ -192,66 +116,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict[str, Any]:
-    from teleop.link.config import free_tcp_endpoint
+    from teleop.rig_processes import RigSessionSpec, run_rig_session
 
-    udp = f"udp:127.0.0.1:{_free_udp_port()}"
-    zenoh_ep = free_tcp_endpoint()
-    rig_id = f"demo{os.getpid()}"
-    d = args.duration
-    verbose = ["-v"] if args.verbose else []
-    children = _Children(logs, args.verbose)
-    stop = {"flag": False}
-    previous = {s: signal.signal(s, lambda *_: stop.update(flag=True)) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        plant = children.start("plant", [
-            "-m", "teleop", "sim-plant", "--listen", udp, "--experiment", args.experiment,
-            "--gap-mm", str(args.gap_mm), "--seed", str(args.seed), "--duration", str(d + 20.0), "--json",
-        ])
-        slave_argv = [
-            # sleep-only pacing: three processes share the host's cores
-            "-m", "teleop", "slave", "--plant", udp, "--listen", zenoh_ep, "--rig-id", rig_id, "--spin-ms", "0",
-            "--duration", str(d + 15.0), "--json", *verbose,
-        ]
-        if record is not None:
-            slave_argv += ["--tlog", str(record / "session.tlog"), "--record-csv", str(record / "feedback.csv")]
-        slave = children.start("slave", slave_argv)
-        if args.device == "virtual":
-            device_argv = ["--device", "virtual", "--operator", args.operator, "--seed", str(args.seed)]
-            device_wait = 0.0
-        else:  # a trainee's joystick: the master waits for it before it connects
-            device_wait = args.device_wait
-            device_argv = ["--device", args.device, "--device-wait", str(device_wait)]
-        master = children.start("master", [
-            "-m", "teleop", "master", *device_argv,
-            "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json", *verbose,
-        ])
-        print(f"demo: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
-              file=sys.stderr, flush=True)
-        deadline = time.monotonic() + d + 25.0 + device_wait
-        while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
-            children.check_alive()
-            time.sleep(0.05)
-        interrupted = stop["flag"]
-        if master.poll() is None:
-            master.send_signal(signal.SIGTERM)
-        try:
-            master.wait(5.0)
-        except subprocess.TimeoutExpired:
-            master.kill()
-        children.stop()
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        children.stop(grace_s=1.0)
-    m, s, p = children.output(master), children.output(slave), children.output(plant)
-    from teleop.errors import UserError
-
-    if (not m or not s) and not interrupted:
-        missing = "master" if not m else "slave"
-        tail = (logs / f"{missing}.log").read_text(errors="replace").strip().splitlines()[-3:]
-        raise UserError(f"the {missing} process gave no report: {' | '.join(tail) or 'no output'}")
-    summary = summarise(m, s, p, args)
-    summary["interrupted"] = interrupted
+    spec = RigSessionSpec(
+        duration_s=args.duration, rig_argv=("--experiment", args.experiment), gap_mm=args.gap_mm, seed=args.seed,
+        device=args.device, operator=args.operator, device_wait_s=args.device_wait, record=record,
+        label="demo", verbose=args.verbose,
+    )
+    result = run_rig_session(spec, logs)
+    summary = summarise(result.master, result.slave, result.plant, args)
+    summary["interrupted"] = result.interrupted
     if record is not None:
         summary["record"] = str(record)
         try:
