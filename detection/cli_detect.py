@@ -12,7 +12,7 @@ from detection._cli_common import add_detector_arguments, add_input_arguments, f
 if TYPE_CHECKING:
     from detection.analysis import CurveAnalysis
 
-HELP = "run the slope-ratio bone collision detector on a force curve (CSV or .tlog) and report the paper's metrics"
+HELP = "run the slope-ratio bone collision detector on a force curve (CSV, .tlog or .mcap) and report the paper's metrics"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,6 +28,10 @@ def run(args: argparse.Namespace) -> int:
 
     params = params_from(args.a, args.b, args)
     curve, collision = load_input(args, params.min_samples, f"a+b+1 with a={params.a}, b={params.b}")
+    from detection.io import csv_header, stream_warnings
+
+    for warning in stream_warnings(curve, csv_header(curve.source)):
+        print(f"detect: warning: {warning}", file=sys.stderr)
     analysis = analyse_curve(curve.t_s, curve.force_n, params, collision, source=curve.source)
     if args.curve:
         write_curve_csv(analysis, args.curve)

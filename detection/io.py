@@ -1,4 +1,4 @@
-"""Loading force curves from files (CSV, or a MAVLink ``.tlog`` of the rig).
+"""Loading force curves from files (CSV, a MAVLink ``.tlog`` or an MCAP recording of the rig).
 
 Every problem a user can cause raises :class:`teleop.errors.UserError` with a
 one-line message naming the file and, for CSV, the line and column.
@@ -21,6 +21,10 @@ from teleop.errors import UserError
 #: accepted header names (case-insensitive), in order of preference
 TIME_COLUMNS = ("t", "time", "time_s", "t_s")
 FORCE_COLUMNS = ("force", "force_n", "fz")
+#: no force sensor reads more (the paper's Nano-17: +-35 N); beyond it the slopes overflow float64
+MAX_ABS_FORCE_N = 1e6
+#: columns of a stream that is not the force sensor's (the slave's feedback: estimate, KR_opt, state)
+_NOT_SENSOR_COLUMNS = ("kr_opt", "state")
 
 
 class ForceCurve(NamedTuple):
@@ -47,7 +51,9 @@ def load_force_curve(
         A CSV file with a header row (comma-separated; time column ``t``,
         ``time``, ``time_s`` or ``t_s`` in seconds, force column ``force``,
         ``force_n`` or ``fz`` in newtons, unless named explicitly), or a
-        ``.tlog`` recorded from the rig (read by :mod:`plant.tlog`). CSV
+        ``.tlog`` recorded from the rig (read by :mod:`plant.tlog`), or an
+        ``.mcap`` recording (``slave --record``, ``demo --record``: its
+        ``/rig/force`` channel, every sensor sample once). CSV
         cells may also be separated by ``;`` or tabs (taken from the header
         line); blank lines and lines starting with ``#`` are skipped.
     time_col, force_col : str, optional
@@ -74,6 +80,11 @@ def load_force_curve(
         if time_col is not None or force_col is not None:
             raise UserError(f"{name}: --time-col/--force-col apply to CSV files only, not to a .tlog")
         t, f = _read_tlog(p, name)
+        rows = None
+    elif p.suffix.lower() == ".mcap":
+        if time_col is not None or force_col is not None:
+            raise UserError(f"{name}: --time-col/--force-col apply to CSV files only, not to an .mcap")
+        t, f = read_mcap_force(p, name)
         rows = None
     else:
         t, f, rows = _read_csv(p, name, time_col, force_col)
@@ -109,6 +120,11 @@ def validate_force_curve(
         if bad.size:
             i = int(bad[0])
             raise UserError(f"{where(i, which)}: value {float(values[i])!r} is not finite")
+    huge = np.flatnonzero(np.abs(force_n) > MAX_ABS_FORCE_N)
+    if huge.size:
+        i = int(huge[0])
+        raise UserError(f"{where(i, 'force')}: value {float(force_n[i])!r} N is beyond +-{MAX_ABS_FORCE_N:g} N "
+                        "(not a force in newtons; the slopes would overflow)")
     if t_s.size >= 2:
         back = np.flatnonzero(np.diff(t_s) <= 0)
         if back.size:
@@ -136,8 +152,104 @@ def _read_tlog(p: Path, name: str) -> tuple[FloatArray, FloatArray]:
     return np.asarray(t, dtype=np.float64).ravel(), np.asarray(f, dtype=np.float64).ravel()
 
 
+def read_mcap_force(p: Path, name: str) -> tuple[FloatArray, FloatArray]:
+    """The sensor's samples in an MCAP recording: ``/rig/force`` (sensor-clock ``t_s``, each ``seq`` once).
+
+    Raises
+    ------
+    UserError
+        Not an MCAP file, or no ``/rig/force`` channel (an observer's recording
+        holds the slave's feedback, not the sensor's samples: say so).
+    """
+    import json
+
+    try:
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+    except ImportError as exc:  # pragma: no cover - mcap is a base dependency
+        raise UserError(f"{name}: reading MCAP needs the mcap package ({exc})") from None
+    seen: set[int] = set()
+    t: list[float] = []
+    f: list[float] = []
+    topics: set[str] = set()
+    try:
+        with p.open("rb") as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            if summary is not None:
+                topics = {c.topic for c in summary.channels.values()}
+            for _schema, channel, message in reader.iter_messages():
+                topics.add(channel.topic)
+                if channel.topic != "/rig/force":
+                    continue
+                rec = json.loads(message.data)
+                seq = int(rec["seq"])
+                if seq in seen:
+                    continue
+                seen.add(seq)
+                if rec["t_s"] is None or rec["force_n"] is None:
+                    continue  # a non-finite sample (the slave faulted on it): not part of the curve
+                t.append(float(rec["t_s"]))
+                f.append(float(rec["force_n"]))
+    except (McapError, OSError, ValueError, KeyError, TypeError, EOFError) as exc:
+        raise UserError(f"{name}: cannot read the MCAP recording: {exc}") from None
+    if not t:
+        other = " (it holds the slave's feedback stream, not the sensor's samples: record with slave --record)" \
+            if "/slave/feedback" in topics else ""
+        raise UserError(f"{name}: no force-sensor samples (channel /rig/force) in this MCAP{other}")
+    order = np.argsort(np.asarray(t), kind="stable")  # arrival order; the curve is in sensor time
+    return np.asarray(t, dtype=np.float64)[order], np.asarray(f, dtype=np.float64)[order]
+
+
+def stream_warnings(curve: ForceCurve, header: tuple[str, ...] = ()) -> list[str]:
+    """What makes a curve a doubtful input for the detector (printed as warnings by ``detect``).
+
+    - many consecutive samples repeat the previous value exactly: a resampled
+      stream (the slave's 500 Hz feedback repeats each 100 Hz sensor sample),
+      whose slopes are not the sensor's;
+    - the file's columns are those of the slave's feedback (``kr_opt``, ``state``):
+      a force *estimate*, not the sensor's samples.
+    """
+    out: list[str] = []
+    folded = {h.strip().lower() for h in header}
+    if folded and all(c in folded for c in _NOT_SENSOR_COLUMNS):
+        out.append(f"{curve.source}: this is the slave's feedback stream (columns {', '.join(_NOT_SENSOR_COLUMNS)}), "
+                   "a force estimate, not the force sensor's samples; detect session.mcap or session.tlog instead")
+    f = curve.force_n
+    if f.size >= 10:
+        # A quantised sensor repeats values where the force is flat, but most runs of equal
+        # values are single samples; a stream that repeats each sample has runs of 2 or more.
+        changes = np.flatnonzero(np.diff(f) != 0.0)
+        runs = np.diff(np.concatenate(([-1], changes, [f.size - 1])))
+        typical = float(np.median(runs))
+        if typical >= 2.0:
+            out.append(f"{curve.source}: samples come in runs of {typical:g} identical values (median of "
+                       f"{runs.size} runs): a resampled stream, each sensor sample repeated, gives wrong slopes; "
+                       "use the sensor's own samples (session.mcap, session.tlog)")
+    return out
+
+
+def csv_header(path: str | os.PathLike[str]) -> tuple[str, ...]:
+    """The header row of a CSV file (empty for other files or on any problem)."""
+    p = Path(path)
+    if p.suffix.lower() in (".tlog", ".mcap"):
+        return ()
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError):
+        return ()
+    for row in csv.reader(io.StringIO(text, newline=""), delimiter=_delimiter(text)):
+        if not _skip(row):
+            return tuple(row)
+    return ()
+
+
 def _pick(header: list[str], wanted: str | None, defaults: tuple[str, ...], what: str, name: str) -> int:
     folded = [h.strip().lower() for h in header]
+    for key in {k for k in folded if folded.count(k) > 1} & ({wanted.strip().lower()} if wanted else set(defaults)):
+        cols = [str(i + 1) for i, k in enumerate(folded) if k == key]
+        raise UserError(f"{name} line 1: {len(cols)} columns named '{key}' (columns {', '.join(cols)}); "
+                        f"rename one, or name the one to use with --{what}-col")
     if wanted is not None:
         key = wanted.strip().lower()
         if key in folded:
@@ -221,6 +333,8 @@ def _delimiter(text: str) -> str:
 def _number(cell: str, name: str, line: int, column: str, index: int) -> float:
     text = cell.strip()
     try:
+        if "_" in text:  # float() reads "1_000" as 1000: a typo or a locale's grouping, never data
+            raise ValueError(text)
         value = float(text)
     except ValueError:
         shown = text if len(text) <= 40 else text[:37] + "..."
