@@ -54,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", metavar="DIR",
                         help="save session.mcap (every channel, raw MAVLink), tlog, feedback CSV, logs, summary "
                              "and a plot in DIR")
+    parser.add_argument("--status-period", type=float, default=None, metavar="S",
+                        help="a status line (state, force, distance travelled, why it holds) this often on stderr "
+                             "(default: 1 s at a terminal, none otherwise; 0: none)")
     parser.add_argument("--foxglove", metavar="HOST:PORT", default=None,
                         help="serve the slave's Foxglove live view there, e.g. 127.0.0.1:8765 (docs/foxglove.md)")
     parser.add_argument("--duration", type=float, default=12.0, metavar="S", help="reduction length (default 12 s)")
@@ -89,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0.5..20 mm")
     if args.seed < 0:
         raise UserError(f"--seed {args.seed}: must be a non-negative integer")
+    if args.status_period is not None and not (args.status_period >= 0.0 and math.isfinite(args.status_period)):
+        raise UserError(f"--status-period {args.status_period}: must be >= 0 s (0: no status lines)")
     if args.foxglove is not None:
         from teleop.telemetry.sinks import parse_host_port
 
@@ -137,6 +142,8 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
         device=args.device, operator=args.operator, device_wait_s=args.device_wait, record=record,
         label="demo", verbose=args.verbose,
         slave_argv=("--foxglove", args.foxglove) if args.foxglove is not None else (),
+        status_period_s=(args.status_period if args.status_period is not None
+                         else 1.0 if sys.stderr.isatty() else 0.0),
     )
     if args.foxglove is not None:
         print(f"demo: Foxglove live view on ws://{args.foxglove} (open it in the Foxglove app; "

@@ -9,6 +9,8 @@ import signal
 import sys
 from typing import Any
 
+from teleop.errors import UserError
+from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
 
 HELP = "run the master: force-feedback device (or virtual operator) joined to the slave over zenoh"
@@ -54,6 +56,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--slave-wait", type=float, default=10.0, metavar="S", help="wait this long for a slave")
     parser.add_argument("--node-id", default=None, help="this master's id (default: master-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the session report as one JSON object")
+    parser.add_argument("--status-period", type=float, default=None, metavar="S",
+                        help="a status line (slave state, force, distance travelled, why it holds) this often on "
+                             "stderr (default: 1 s at a terminal, none otherwise; 0: none)")
+    add_telemetry_arguments(parser)
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, cues and link changes")
     add_transport_arguments(parser)
 
@@ -96,7 +102,27 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         node_id=args.node_id,
     )
-    node = MasterNode(options, _device(args), config)
+    if args.status_period is not None and not (args.status_period >= 0.0 and math.isfinite(args.status_period)):
+        raise UserError(f"--status-period {args.status_period}: must be >= 0 s (0: no status lines)")
+    period = args.status_period if args.status_period is not None else (1.0 if sys.stderr.isatty() else 0.0)
+    from teleop.telemetry import close_telemetry, open_telemetry, server_port
+    from teleop.telemetry.channels import MASTER_CHANNELS
+
+    telemetry = open_telemetry(MASTER_CHANNELS, foxglove=args.foxglove, record=args.record,
+                               server_name="fracture-teleop master",
+                               metadata={"session": {"node": "master", "rig_id": options.rig_id,
+                                                     "device": args.device}})
+    port = server_port(telemetry)
+    if port is not None:
+        print(f"master: Foxglove live view on ws://{args.foxglove.rsplit(':', 1)[0]}:{port}", file=sys.stderr,
+              flush=True)
+    try:
+        device = _device(args)
+    except BaseException:
+        close_telemetry(telemetry)
+        raise
+    node = MasterNode(options, device, config, telemetry=telemetry, status_out=sys.stderr,
+                      status_period_s=period if period > 0.0 else math.inf)
     previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         report = node.run()

@@ -21,8 +21,9 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 from haptics.cues import CueKind
 from haptics.device import HapticDevice
@@ -33,7 +34,12 @@ from teleop.link import LinkError, MasterLink, wire_clock
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.realtime import DeadlineLoop
 from teleop.transport_options import TransportOptions
+from teleop.observer import RigStatus
+from teleop.telemetry import channels as tc
 from teleop.validation import check_number
+
+if TYPE_CHECKING:
+    from teleop.telemetry.hub import Telemetry
 
 log = logging.getLogger("teleop.master")
 
@@ -80,6 +86,7 @@ class MasterReport:
     peak_feedback_force_n: float = math.nan
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
+    telemetry: dict[str, int] = field(default_factory=dict)  #: live view / recording counts (empty without)
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -98,6 +105,13 @@ class MasterNode:
         Rates and time-outs.
     renderer
         Renderer configuration (None: defaults for the device).
+    telemetry
+        The live view / MCAP recording over
+        :data:`teleop.telemetry.channels.MASTER_CHANNELS` (None: none); the
+        loop only queues values on it; the node closes it.
+    status_out, status_period_s
+        A status line (slave state, force, distance travelled, cause of
+        HOLD/FAULT) this often to ``status_out`` (inf or None: none).
     """
 
     def __init__(
@@ -106,7 +120,14 @@ class MasterNode:
         device: HapticDevice,
         config: MasterNodeConfig | None = None,
         renderer: RendererConfig | None = None,
+        telemetry: Telemetry | None = None,
+        status_out: TextIO | None = None,
+        status_period_s: float = math.inf,
     ) -> None:
+        self.telemetry = telemetry
+        self.status_out = status_out
+        self.status_period_s = status_period_s
+        self.rig_status = RigStatus()
         self.options = options
         self.config = config or MasterNodeConfig()
         self.haptics = MasterHaptics(device, renderer)
@@ -158,8 +179,13 @@ class MasterNode:
             )
         except BaseException:
             self.haptics.close()
+            self._close_telemetry()
             raise
         rep.node_id = link.node_id
+        if self.telemetry is not None:
+            self.telemetry.every(1.0, lambda: [(tc.LINK_LATENCY, tc.LinkLatency(time.monotonic(), name, summary))
+                                               for name, summary in link.stats().items()])
+            self.telemetry.start()
         try:
             if not link.wait_for_slave(cfg.slave_wait_s, stop=self.stop_event):
                 if self.stop_event.is_set():  # Ctrl-C while waiting: stop now, not after slave_wait_s
@@ -176,7 +202,23 @@ class MasterNode:
             rep.streams = {k: v.as_dict() for k, v in link.stats().items()}
             self.haptics.close()
             link.close()
+            self._close_telemetry()
         return rep
+
+    def _close_telemetry(self) -> None:
+        if self.telemetry is not None:
+            from teleop.telemetry import close_telemetry
+
+            close_telemetry(self.telemetry)
+            self.report.telemetry = self.telemetry.stats.as_dict()
+
+    def _status_line(self, elapsed_s: float) -> None:
+        if self.status_out is None:
+            return
+        try:
+            print(self.rig_status.line(elapsed_s, "master"), file=self.status_out, flush=True)
+        except (OSError, ValueError):  # a closed terminal never stops the render loop
+            pass
 
     def _loop(self, link: MasterLink) -> None:
         cfg, rep = self.config, self.report
@@ -192,6 +234,11 @@ class MasterNode:
         seen_faults: set[str] = set()
         peak = -math.inf
         i = 0
+        tm = self.telemetry
+        rs = self.rig_status
+        if tm is not None:
+            tm.start(start)
+        next_status = start + self.status_period_s
         while not self.stop_event.is_set():
             now = ticker.wait()
             if now - start >= cfg.duration_s:
@@ -199,6 +246,29 @@ class MasterNode:
             feedback, event, status = self._take()
             out = self.haptics.step(now, feedback=feedback, collision=event, status=status)
             wall = wire_clock()
+            if feedback is not None:
+                rs.on_feedback(feedback)
+            if event is not None:
+                rs.on_event(event)
+            if status is not None:
+                if tm is not None:
+                    for f in sorted(set(status.faults) - set(rs.faults)):
+                        tm.emit(tc.FAULTS, tc.FaultChange(now, f, True), now)
+                    for f in sorted(set(rs.faults) - set(status.faults)):
+                        tm.emit(tc.FAULTS, tc.FaultChange(now, f, False), now)
+                rs.on_status(status)
+            if tm is not None:
+                if feedback is not None:
+                    tm.emit(tc.FEEDBACK, feedback, now)
+                if event is not None:
+                    tm.emit(tc.COLLISION, event, now)
+                if status is not None:
+                    tm.emit(tc.SAFETY, status, now)
+                if out.cue != cue:
+                    tm.emit(tc.CUE, tc.CueChange(now, out.cue.name), now)
+            if now >= next_status:
+                next_status += self.status_period_s
+                self._status_line(now - start)
             if event is not None:
                 rep.event_to_cue_ms.append((wall - event.t_s) * 1e3)
                 if math.isnan(rep.first_event_wall_s):
@@ -223,8 +293,10 @@ class MasterNode:
                 peak = max(peak, abs(feedback.force_n))
             buttons = (out.command.deadman, out.command.acknowledge)
             if buttons != last_sent or i % cmd_every == 0:
-                link.send(out.command)
+                sent = link.send(out.command)
                 last_sent = buttons
+                if tm is not None:
+                    tm.emit(tc.OPERATOR_COMMAND, sent, now)
             if i % hb_every == 0:
                 link.send_heartbeat()
             i += 1

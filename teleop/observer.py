@@ -63,7 +63,7 @@ class RigStatus:
 
     def line(self, elapsed_s: float, who: str = "rig") -> str:
         """``rig t=  3.0s COLLISION_CLAMPED force -1.234 N travelled 4.12 mm collisions 1``, and why it holds."""
-        state = self.state.name if self.state is not None else "no data"
+        state = self.state.name if self.state is not None else "waiting"
         force = f"{self.force_n:+.3f} N" if math.isfinite(self.force_n) else "— N"
         text = (f"{who} t={elapsed_s:6.1f}s {state:<17} force {force} travelled {self.travelled_m * 1e3:6.2f} mm"
                 f" collisions {self.collisions}")

@@ -14,6 +14,7 @@ thin adapters over it.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -59,7 +60,12 @@ class RigSessionSpec:
     label
         Prefix of the rig id and of the start line on stderr.
     verbose
-        Children log their state changes to stderr (their log files).
+        Children log their state changes to stderr (their log files). With
+        ``record`` they always do, and the master writes a status line a
+        second: the recorded logs are never empty.
+    status_period_s
+        Print a status line this often (0: none), from a passive
+        :class:`teleop.observer.Observer` in this process.
     """
 
     duration_s: float
@@ -75,6 +81,9 @@ class RigSessionSpec:
     master_argv: tuple[str, ...] = ()
     label: str = "demo"
     verbose: bool = False
+    #: a status line (state, force, distance travelled, why it holds) this often on stderr, from a
+    #: passive observer of the rig's zenoh traffic in this process (0: none)
+    status_period_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_number(self, "duration_s", "s", lo=0.5, hi=3600.0)
@@ -187,7 +196,8 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
     zenoh_ep = free_tcp_endpoint()
     rig_id = f"{spec.label}{os.getpid()}"
     d = spec.duration_s
-    verbose = ["-v"] if spec.verbose else []
+    verbose = ["-v"] if spec.verbose or spec.record is not None else []
+    master_status = ["--status-period", "1"] if spec.record is not None else []
     children = Children(logs, spec.verbose)
     stop = {"flag": False}
     previous = {s: signal.signal(s, lambda *_: stop.update(flag=True)) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -216,14 +226,24 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
         master = children.start("master", [
             "-m", "teleop", "master", *device_argv,
             "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json",
-            *verbose, *spec.master_argv,
+            *verbose, *master_status, *spec.master_argv,
         ])
         print(f"{spec.label}: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
               file=sys.stderr, flush=True)
+        observer = _observer(spec, zenoh_ep, rig_id)
+        started = time.monotonic()
+        next_status = started + (spec.status_period_s or math.inf)
         deadline = time.monotonic() + d + 25.0 + device_wait
-        while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
-            children.check_alive()
-            time.sleep(0.05)
+        try:
+            while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
+                children.check_alive()
+                time.sleep(0.05)
+                if observer is not None and time.monotonic() >= next_status:
+                    next_status += spec.status_period_s
+                    print(observer.line(time.monotonic() - started, spec.label), file=sys.stderr, flush=True)
+        finally:
+            if observer is not None:
+                observer.close()
         interrupted = stop["flag"]
         if master.poll() is None:
             master.send_signal(signal.SIGTERM)
@@ -245,3 +265,17 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
         tail = (logs / f"{missing}.log").read_text(errors="replace").strip().splitlines()[-3:]
         raise UserError(f"the {missing} process gave no report: {' | '.join(tail) or 'no output'}")
     return result
+
+
+def _observer(spec: RigSessionSpec, zenoh_ep: str, rig_id: str) -> Any:
+    """A passive observer for the status lines (None without them, or if it cannot join: they are a convenience)."""
+    if not spec.status_period_s > 0.0:
+        return None
+    from teleop.observer import Observer
+    from teleop.transport_options import TransportOptions
+
+    try:
+        return Observer(TransportOptions(rig_id=rig_id, connect=(zenoh_ep,))).open()
+    except UserError as exc:
+        print(f"{spec.label}: no status lines: {exc}", file=sys.stderr, flush=True)
+        return None
