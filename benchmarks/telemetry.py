@@ -16,7 +16,9 @@ period) is run three ways, each paced by the real DeadlineLoop:
 
 and reports the in-loop cost of the emit calls (perf_counter around them)
 and the period statistics of each run. On a host shared with other work the
-absolute numbers move; compare the runs of one invocation.
+absolute numbers move between runs, so a third run alternates blocks of 500
+periods with and without the emits (the hub, server and client stay up):
+both halves see the same load, and the difference is what telemetry costs.
 """
 
 from __future__ import annotations
@@ -68,6 +70,44 @@ def _client(port: int, seconds: float) -> None:
     except Exception:  # noqa: BLE001 - the server went away at the end
         pass
     print(counter[0])
+
+
+def interleaved(periods: int, spin_s: float, telemetry: Telemetry, block: int = 500) -> None:
+    """Blocks of ``block`` periods with and without the emits, alternating: both see the same host load."""
+    cfg = SlaveConfig()
+    core = SlaveCore(cfg)
+    loop = DeadlineLoop(cfg.control_period_s, spin_s=spin_s)
+    no_gc = quiet_gc()
+    start = loop.start()
+    telemetry.start(start)
+    dev: dict[bool, list[float]] = {True: [], False: []}
+    prev = start
+    seq = 0
+    for k in range(1, periods + 1):
+        now = loop.wait()
+        on = (k // block) % 2 == 1
+        dev[on].append(abs(now - prev - cfg.control_period_s))
+        prev = now
+        tel = [Received(now, AxisState(now - start, 0.0, 0.0, 0.0, AxisMode.VELOCITY))]
+        if k % 10 == 0:
+            seq += 1
+            tel.append(Received(now, ForceSample(now - start, 4.8, seq)))
+        cmd = OperatorCommand(now, k, 0.0, False)
+        out = core.step(now, cmd, Heartbeat(now, k, "m"), tel)
+        if on:
+            for rec in tel:
+                telemetry.emit(tc.RIG_FORCE if isinstance(rec.value, ForceSample) else tc.RIG_AXIS, rec.value, rec.rx_s)
+            telemetry.emit(tc.OPERATOR_COMMAND, cmd, now)
+            if out.feedback is not None:
+                telemetry.emit(tc.FEEDBACK, out.feedback, now)
+            unix = time.time()
+            telemetry.emit(tc.RIG_MAVLINK, tc.MavlinkFrame(unix, bytes(40)))
+            telemetry.emit(tc.RIG_MAVLINK, tc.MavlinkFrame(unix, bytes(40)))
+    no_gc.close()
+    for on in (False, True):
+        d = sorted(dev[on])
+        print(f"  interleaved, telemetry {'on ' if on else 'off'}: |period - 1 ms| p50 {d[len(d) // 2] * 1e3:.3f} ms, "
+              f"p99 {d[int(len(d) * 0.99)] * 1e3:.3f} ms, max {d[-1] * 1e3:.3f} ms ({len(d)} periods)")
 
 
 def run(periods: int, spin_s: float, telemetry: Telemetry | None) -> tuple[str, list[float]]:
@@ -136,9 +176,10 @@ def main() -> None:
         server = FoxgloveServerSink("127.0.0.1", 0)
         hub = Telemetry([McapFileSink(Path(tmp) / "b.mcap"), server], tc.SLAVE_CHANNELS)
         client = subprocess.Popen([sys.executable, __file__, "--client", str(server.port), "--periods",
-                                   str(args.periods)], stdout=subprocess.PIPE, text=True)
+                                   str(2 * args.periods)], stdout=subprocess.PIPE, text=True)
         time.sleep(1.5)  # connected and subscribed
         line, costs = run(args.periods, spin, hub)
+        interleaved(args.periods, spin, hub)
         out, _ = client.communicate(timeout=30)
         received = [int(out.strip() or 0)]
         hub.close()

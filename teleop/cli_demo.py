@@ -226,7 +226,7 @@ def _print_summary(s: dict[str, Any]) -> None:
     print(f"  detection          {_fmt(s['detection_time_s'])}")
     print(f"  clamp              {_fmt(s['clamp_time_s'])}")
     print(f"  cue at the master  {_fmt(s['cue_time_s'])}")
-    print(f"  peak contact force {_fmt(s['peak_contact_force_n'], 'N')}")
+    print(f"  peak contact force {_fmt(s['peak_contact_force_n'], 'N')}   (bone on bone, magnitude: it pushes Fz down)")
     print(f"  link latency       p50 {_fmt(lat['p50'], 'ms')}, p99 {_fmt(lat['p99'], 'ms')} (slave -> master feedback)")
     print(f"  slave state at end {s['final_state']}")
     faults = ", ".join(f"{f['node']}:{f['fault']}" for f in s["faults"]) or "none"
@@ -240,32 +240,13 @@ def _print_summary(s: dict[str, Any]) -> None:
 
 
 def _plot(record: Path, summary: dict[str, Any]) -> None:
-    import matplotlib
+    """``demo.png``: the recorded channels (force, KR_opt with threshold, safety state), contact/detection/cue marked."""
+    from teleop.telemetry.render import MARKERS, render_session
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    path = record / "feedback.csv"
-    if not path.exists():
+    mcap = record / "session.mcap"
+    if not mcap.exists():
         return
-    rows = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
-    if rows.size == 0:
-        return
-    t = rows["wall_s"].astype(float) - summary["t0_wall_s"]
-    fig, (ax_f, ax_k, ax_x) = plt.subplots(3, 1, sharex=True, figsize=(9, 7))
-    ax_f.plot(t, rows["force_n"].astype(float), lw=0.8)
-    ax_f.set_ylabel("Fz (N)")
-    ax_k.plot(t, rows["kr_opt"].astype(float), lw=0.8, color="tab:orange")
-    ax_k.set_ylabel("KR_opt")
-    ax_x.plot(t, rows["pos_m"].astype(float) * 1e3, lw=0.8, color="tab:green")
-    ax_x.set_ylabel("position (mm)")
-    ax_x.set_xlabel("time since the master started (s)")
-    for key, style in (("contact_time_s", "k:"), ("detection_time_s", "r--"), ("cue_time_s", "m-.")):
-        if summary.get(key) is not None:
-            for ax in (ax_f, ax_k, ax_x):
-                ax.axvline(summary[key], color=style[0], ls=style[1:], lw=0.8)
-    ax_f.set_title(f"demo: experiment {summary['experiment']} (contact ···, detection – –, cue –·)")
-    fig.tight_layout()
-    fig.savefig(record / "demo.png", dpi=120)
-    plt.close(fig)
+    render_session(mcap, record / "demo.png", t0_wall_s=summary["t0_wall_s"],
+                   markers={k: summary.get(k) for k in MARKERS},
+                   title=f"demo: experiment {summary['experiment']}, {summary['operator']} — force, detector score, "
+                         "safety state")

@@ -20,6 +20,9 @@ from typing import Any
 from teleop.errors import UserError
 from teleop.telemetry.channels import TELEMETRY_VERSION, ChannelSpec
 
+#: MCAP chunk size: compressing one costs well under a millisecond (see McapFileSink)
+CHUNK_SIZE_BYTES = 128 * 1024
+
 _HOST_PORT = re.compile(r"^(?P<host>\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):(?P<port>\d{1,5})$")
 
 
@@ -123,8 +126,17 @@ class McapFileSink:
         if not self.path.parent.is_dir():
             raise UserError(f"cannot record to {self.path}: no folder {self.path.parent}")
         self._context = fox.Context()
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        # The SDK compresses a finished chunk inside the log call that fills it, holding the
+        # interpreter lock: with its defaults (1 MiB chunks, multithreaded zstd) that stalled
+        # another thread for up to tens of ms (measured on a loaded 2-core host). Small chunks
+        # and zstd level 1 on the calling thread keep each stall short (the file is ~10 % larger).
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=1, compression_threads=0,
+                                   chunk_size=CHUNK_SIZE_BYTES)
         try:
-            self.writer = fox.open_mcap(self.path, allow_overwrite=False, context=self._context)
+            self.writer = fox.open_mcap(self.path, allow_overwrite=False, context=self._context,
+                                        writer_options=options)
         except Exception as exc:  # noqa: BLE001 - the SDK's error for an unwritable path
             raise UserError(f"cannot record to {self.path}: {exc}") from None
         for name, values in (metadata or {}).items():
