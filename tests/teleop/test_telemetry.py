@@ -244,3 +244,48 @@ def test_a_plain_websocket_client_sees_every_live_channel_with_its_schema() -> N
     seqs = [r["seq"] for r in forces]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     assert cap.count("/slave/safety") >= 5
+
+
+def test_the_shipped_layout_is_the_generated_one_and_names_real_fields() -> None:
+    from teleop.telemetry.layout import PATHS, layout_json
+
+    shipped = (Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text(encoding="utf-8")
+    assert shipped == layout_json(), "regenerate: python -m teleop.telemetry.layout docs/foxglove-layout.json"
+    for spec, field in PATHS:
+        assert field in spec.schema["properties"], (spec.topic, field)  # type: ignore[index]
+    import re
+
+    used = set(re.findall(r'"(?:value|topicPath|topicToRender)": "(/[a-z_/]+)', shipped))
+    topics = {c.topic for c in tc.SLAVE_CHANNELS}
+    assert used and used <= topics, used - topics
+    def values(node: Any) -> list[str]:
+        if isinstance(node, dict):
+            own = [node["value"]] if isinstance(node.get("value"), str) and node["value"].startswith("/") else []
+            return own + [v for child in node.values() for v in values(child)]
+        return [v for child in node for v in values(child)] if isinstance(node, list) else []
+
+    paths = values(json.loads(shipped))
+    assert len(paths) >= 10
+    for path in paths:
+        topic, field = re.match(r"(/[a-z_/]+)(?:\{[^}]*\})?\.(\w+)$", path).groups()  # type: ignore[union-attr]
+        spec = next(c for c in tc.SLAVE_CHANNELS if c.topic == topic)
+        assert field in spec.schema["properties"], path  # type: ignore[index]
+
+
+def test_render_draws_a_recording(tmp_path: Path) -> None:
+    from teleop.telemetry.render import render_session
+
+    path = tmp_path / "s.mcap"
+    hub = Telemetry([McapFileSink(path)], tc.SLAVE_CHANNELS)
+    for i in range(200):
+        hub.emit(tc.RIG_FORCE, ForceSample(i * 0.01, 1.0 - 0.01 * i, i), i * 0.01)
+        hub.emit(tc.DETECTOR, tc.DetectorScore(i * 0.01, 0.1 * i, 10.0, True, i > 150), i * 0.01)
+    hub.emit(tc.SAFETY, SafetyStatus(0.0, 1, SafetyState.FOLLOWING), 0.0)
+    hub.emit(tc.SAFETY, SafetyStatus(1.5, 2, SafetyState.COLLISION_CLAMPED), 1.5)
+    hub.emit(tc.COLLISION, CollisionEvent(1.5, 1, 15.0, -0.5, 0.004), 1.5)
+    hub.close()
+    out = tmp_path / "v.png"
+    render_session(path, out, markers={"contact_time_s": None})
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(UserError, match="cannot read"):
+        render_session(tmp_path / "v.png", tmp_path / "w.png")
