@@ -12,6 +12,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 HELP = "run the simulated rig as a MAVLink 2 server that stands in for the real rig (like SITL)"
@@ -41,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--signing-key", metavar="FILE",
                         help="32-byte key file (mode 0600): require signed commands, sign telemetry")
     parser.add_argument("--record", metavar="FILE.tlog", help="record all traffic to a .tlog")
+    parser.add_argument("--truth", metavar="FILE.csv",
+                        help="on exit write the rig's ground truth, one row per loop step (wall time, position, "
+                             "contact and tissue force): what only a simulated rig knows, for scoring")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds of wall time (default: run until SIGINT/SIGTERM)")
     parser.add_argument("--quiet", action="store_true", help="no event lines on stderr")
@@ -88,7 +92,9 @@ def run(args: argparse.Namespace) -> int:
     start = None if args.start_pos_mm is None else args.start_pos_mm * 1e-3
     if args.gap_mm is not None:
         start = params.contact.contact_pos_m - args.gap_mm * 1e-3
-    truth = _GroundTruth()
+    truth = _GroundTruth(trace=args.truth is not None)
+    if args.truth is not None and Path(args.truth).exists():  # a recording is evidence: never overwrite it
+        raise UserError(f"--truth {args.truth}: already exists; choose a new file")
     rig = truth.rig_class()(params, seed=args.seed, start_pos_m=start)
     key = load_key(args.signing_key) if args.signing_key else None
     transport = open_transport(args.listen, udp_means="udpin", outputs=tuple(args.out))
@@ -124,6 +130,12 @@ def run(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
         server.close()
+        if args.truth is not None:
+            try:
+                truth.write(Path(args.truth))
+            except OSError as exc:  # the rest of the report still goes out
+                truth.report["truth_error"] = f"{args.truth}: {exc.strerror or exc}"
+                log(f"could not write the ground truth to {args.truth}: {exc.strerror or exc}")
     c = endpoint.counters
     log(
         f"stopped at rig t = {rig.t_s:.3f} s: {server.commands_accepted} commands accepted, "
@@ -140,24 +152,56 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-class _GroundTruth:
-    """What only a simulated rig knows (the demo reports it): first contact and peak contact force."""
+#: columns of ``--truth FILE.csv`` (SI units; wall_s on the host's wall clock)
+TRUTH_COLUMNS = ("wall_s", "t_s", "pos_m", "vel_mps", "contact_gap_m", "contact_force_n", "tissue_force_n",
+                 "in_contact")
 
-    def __init__(self) -> None:
+
+class _GroundTruth:
+    """What only a simulated rig knows (the demo reports it): first contact and peak contact force.
+
+    With ``trace``, every rig step's truth is kept in memory (about 60 bytes a
+    step, 1 kHz: ~4 MB for a minute) and written by :meth:`write` at exit, so
+    the rig's loop never waits on a file.
+    """
+
+    def __init__(self, trace: bool = False) -> None:
         self.report: dict[str, Any] = {"contact_wall_s": None, "peak_contact_force_n": 0.0}
+        self.rows: list[tuple[float, ...]] | None = [] if trace else None
+
+    def write(self, path: Path) -> None:
+        """Write the trace atomically (a partial file never appears under ``path``)."""
+        import csv
+        import os
+
+        tmp = path.with_name(path.name + ".part")
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            out = csv.writer(f)
+            out.writerow(TRUTH_COLUMNS)
+            out.writerows(
+                (f"{r[0]:.6f}", f"{r[1]:.6f}", repr(r[2]), repr(r[3]), repr(r[4]), repr(r[5]), repr(r[6]), int(r[7]))
+                for r in self.rows or ())
+        os.replace(tmp, path)
+        self.report["truth_csv"] = str(path)
+        self.report["truth_rows"] = len(self.rows or ())
 
     def rig_class(self) -> Any:
         from sim_plant.rig import SimRig
 
         report = self.report
+        rows = self.rows
 
         class TruthRig(SimRig):
             def advance(self, t_s: float, command: Any = None) -> list[Any]:
                 out = super().advance(t_s, command)
                 tr = self.truth
+                wall = time.time()
                 if tr.in_contact and report["contact_wall_s"] is None:
-                    report["contact_wall_s"] = time.time()
+                    report["contact_wall_s"] = wall
                 report["peak_contact_force_n"] = max(report["peak_contact_force_n"], tr.contact_force_n)
+                if rows is not None:
+                    rows.append((wall, tr.t_s, tr.pos_m, tr.vel_mps, tr.contact_gap_m, tr.contact_force_n,
+                                 tr.tissue_force_n, tr.in_contact))
                 return out
 
         return TruthRig

@@ -2,7 +2,8 @@
 
 ``paper-<id>`` is the rig of one of the paper's experiments (``paper-1.1`` …
 ``paper-4.5``); the others are paper rigs with one aspect changed, for
-training and robustness work.
+robustness work, and the training cases of :mod:`sim_plant.cases`
+(``fracture-teleop train --list-scenarios``).
 """
 
 from __future__ import annotations
@@ -65,6 +66,10 @@ def _all() -> dict[str, tuple[str, Callable[[], RigParams]]]:
             f"experiment {pid}: {p.tissue_mass_g:g} g tissue, {p.collision_area_mm2:g} mm², "
             f"{p.collision_angle_deg:g}°, {p.speed_mm_s:g} mm/s", _paper(pid))
     out.update(_DESCRIPTIONS)
+    from sim_plant.cases import CASES
+
+    for case in CASES:
+        out[case.name] = (f"training: {case.description}", case.rig_params)
     return out
 
 

@@ -7,6 +7,7 @@ import json
 import math
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 from teleop.transport_options import add_transport_arguments
@@ -54,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--slave-wait", type=float, default=10.0, metavar="S", help="wait this long for a slave")
     parser.add_argument("--node-id", default=None, help="this master's id (default: master-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the session report as one JSON object")
+    parser.add_argument("--record-commands", metavar="FILE.csv", default=None,
+                        help="record every command sent to the slave (wall time, force, deadman, acknowledge)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, cues and link changes")
     add_transport_arguments(parser)
 
@@ -95,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         slave_wait_s=args.slave_wait,
         duration_s=args.duration,
         node_id=args.node_id,
+        record_csv=Path(args.record_commands) if args.record_commands else None,
     )
     node = MasterNode(options, _device(args), config)
     previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}

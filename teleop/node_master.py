@@ -18,17 +18,19 @@ as the renderer's LINK_LOST cue; the slave holds on its own watchdog.
 
 from __future__ import annotations
 
+import csv
 import logging
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, TextIO
 
 from haptics.cues import CueKind
 from haptics.device import HapticDevice
 from haptics.master import MasterHaptics
 from haptics.renderer import RendererConfig
-from teleop.errors import ConfigError
+from teleop.errors import ConfigError, UserError
 from teleop.link import LinkError, MasterLink, wire_clock
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.realtime import DeadlineLoop
@@ -36,6 +38,9 @@ from teleop.transport_options import TransportOptions
 from teleop.validation import check_number
 
 log = logging.getLogger("teleop.master")
+
+#: columns of ``MasterNodeConfig.record_csv``
+COMMAND_CSV_COLUMNS = ("wall_s", "t_s", "seq", "force_cmd_n", "deadman", "acknowledge")
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +54,8 @@ class MasterNodeConfig:
     claim_timeout_s: float = 3.0
     duration_s: float = math.inf  #: stop after this long (inf: until stopped)
     node_id: str | None = None
+    #: every operator command sent to the slave (wall time, force, buttons): the trainee's own input, for scoring
+    record_csv: Path | None = None
 
     def __post_init__(self) -> None:
         check_number(self, "render_rate_hz", "Hz", lo=50.0, hi=5000.0)
@@ -117,6 +124,7 @@ class MasterNode:
         self._status: SafetyStatus | None = None
         self._feedback: Feedback | None = None
         self.link: MasterLink | None = None
+        self._rows: Any = None  # csv writer of record_csv while running
 
     # zenoh threads: store only
     def _on_event(self, ev: CollisionEvent, _rx: float) -> None:
@@ -160,7 +168,15 @@ class MasterNode:
             self.haptics.close()
             raise
         rep.node_id = link.node_id
+        record: TextIO | None = None
         try:
+            if cfg.record_csv is not None:
+                try:  # never over an earlier recording
+                    record = open(cfg.record_csv, "x", newline="", encoding="utf-8")  # noqa: SIM115
+                except OSError as exc:
+                    raise UserError(f"cannot record to {cfg.record_csv}: {exc.strerror or exc}") from None
+                self._rows = csv.writer(record)
+                self._rows.writerow(COMMAND_CSV_COLUMNS)
             if not link.wait_for_slave(cfg.slave_wait_s, stop=self.stop_event):
                 if self.stop_event.is_set():  # Ctrl-C while waiting: stop now, not after slave_wait_s
                     return rep
@@ -176,6 +192,8 @@ class MasterNode:
             rep.streams = {k: v.as_dict() for k, v in link.stats().items()}
             self.haptics.close()
             link.close()
+            if record is not None:
+                record.close()
         return rep
 
     def _loop(self, link: MasterLink) -> None:
@@ -191,6 +209,7 @@ class MasterNode:
         slave_state: SafetyState | None = None
         seen_faults: set[str] = set()
         peak = -math.inf
+        rows = self._rows
         i = 0
         while not self.stop_event.is_set():
             now = ticker.wait()
@@ -225,6 +244,10 @@ class MasterNode:
             if buttons != last_sent or i % cmd_every == 0:
                 link.send(out.command)
                 last_sent = buttons
+                if rows is not None:
+                    c = out.command
+                    rows.writerow((f"{wall:.6f}", f"{c.t_s:.6f}", c.seq, c.force_cmd_n, int(c.deadman),
+                                   int(c.acknowledge)))
             if i % hb_every == 0:
                 link.send_heartbeat()
             i += 1
