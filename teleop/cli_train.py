@@ -58,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.list_scenarios:
         return _list(args)
-    if not args.trainee:
+    if args.trainee is None:
         raise UserError("--trainee NAME is required (or --list-scenarios)")
     trainee = _check_trainee(args.trainee)
     db = Path(args.db) if args.db else _default_db()

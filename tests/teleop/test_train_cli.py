@@ -1,0 +1,160 @@
+"""``fracture-teleop train`` end to end, through the real CLI processes.
+
+One pair of virtual attempts (steady, hurried) on the same case and seed is
+run once for the module: each is the demo's three processes (sim-plant, the
+real slave, the master), scored from the rig's ground truth, stored in a real
+SQLite file; ``train --report`` must list both with the scores they printed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from teleop.training.score import COMPONENTS
+
+pytestmark = pytest.mark.multiprocess
+
+CASE = "first-reduction"
+#: a hurried attempt must lose at least this much against a steady one (measured: ~20 points)
+FAIR_MARGIN = 10.0
+
+
+def _train(*argv: str, timeout: float = 90.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "teleop", "train", *argv], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "FRACTURE_TELEOP_DEBUG": ""})
+
+
+@pytest.fixture(scope="module")
+def attempts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    db = tmp_path_factory.mktemp("training") / "training.sqlite"
+    out: dict[str, Any] = {"db": db}
+    for profile in ("steady", "hurried"):
+        t = time.monotonic()
+        proc = _train("--trainee", "Ada Lovelace", "--scenario", CASE, "--operator", profile, "--seed", "0",
+                      "--db", str(db), "--json")
+        assert proc.returncode == 0, proc.stderr
+        out[profile] = json.loads(proc.stdout)
+        out[f"{profile}_wall_s"] = time.monotonic() - t
+    return out
+
+
+def test_list_scenarios_json_has_at_least_six() -> None:
+    proc = _train("--list-scenarios", "--json", timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    cases = json.loads(proc.stdout)["scenarios"]
+    assert len(cases) >= 6
+    for c in cases:
+        assert set(c) == {"name", "description", "difficulty"} and 1 <= c["difficulty"] <= 5
+
+
+def test_attempt_json_carries_score_and_components(attempts: dict[str, Any]) -> None:
+    for profile in ("steady", "hurried"):
+        a = attempts[profile]
+        for key in ("score", "peak_contact_force_n", "collisions", "duration_s", "components", "feedback",
+                    "attempt_id", "recording"):
+            assert key in a, key
+        assert set(a["components"]) == set(COMPONENTS)
+        assert 0.0 <= a["score"] <= 100.0 and a["reduced"]
+        assert a["scenario"] == CASE and a["operator"] == profile and a["device"] == "virtual"
+        assert 7.5 <= a["duration_s"] <= 8.5
+        assert a["weakest"] in COMPONENTS and len(a["feedback"]) > 20
+        assert Path(a["recording"]).stat().st_size > 0
+        print(f"{profile}: score {a['score']}, peak {a['peak_contact_force_n']:.2f} N, "
+              f"wall {attempts[profile + '_wall_s']:.1f} s, system faults {a['system_faults']}")
+
+
+def test_scored_from_the_rigs_ground_truth(attempts: dict[str, Any]) -> None:
+    for profile in ("steady", "hurried"):
+        a = attempts[profile]
+        folder = Path(a["folder"])
+        plant = json.loads((folder / "reports.json").read_text())["plant"]
+        # the peak is the rig's own (sim-plant --json), not the slave's measured force
+        assert a["peak_contact_force_n"] == pytest.approx(plant["peak_contact_force_n"], rel=1e-9)
+        assert plant["truth_rows"] > 5000 and (folder / "truth.csv").exists() and (folder / "commands.csv").exists()
+        stored = json.loads((folder / "attempt.json").read_text())
+        assert stored["score"] == a["score"] and stored["attempt_id"] == a["attempt_id"]
+
+
+def test_hurried_scores_measurably_below_steady(attempts: dict[str, Any]) -> None:
+    steady, hurried = attempts["steady"], attempts["hurried"]
+    assert hurried["peak_contact_force_n"] > steady["peak_contact_force_n"]
+    assert steady["score"] - hurried["score"] >= FAIR_MARGIN, (steady["score"], hurried["score"])
+
+
+def test_report_lists_both_with_the_printed_scores(attempts: dict[str, Any], tmp_path: Path) -> None:
+    db = attempts["db"]
+    plot = tmp_path / "progress.png"
+    proc = _train("--report", "--trainee", "Ada Lovelace", "--db", str(db), "--json", "--plot", str(plot),
+                  timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    rep = json.loads(proc.stdout)
+    listed = rep["attempts"]
+    assert [a["score"] for a in listed] == [attempts["steady"]["score"], attempts["hurried"]["score"]]  # oldest first
+    assert [a["operator"] for a in listed] == ["steady", "hurried"]
+    assert rep["best"][CASE]["score"] == max(attempts["steady"]["score"], attempts["hurried"]["score"])
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the file is real SQLite, read here without the project's code
+    raw = sqlite3.connect(db)
+    try:
+        rows = raw.execute("SELECT a.score, a.recording FROM attempts a JOIN trainees t ON a.trainee_id = t.id "
+                           "WHERE t.name = 'Ada Lovelace' ORDER BY a.id").fetchall()
+    finally:
+        raw.close()
+    assert [r[0] for r in rows] == [attempts["steady"]["score"], attempts["hurried"]["score"]]
+    assert [r[1] for r in rows] == [attempts["steady"]["recording"], attempts["hurried"]["recording"]]
+    text = _train("--report", "--trainee", "Ada Lovelace", "--db", str(db), timeout=60)
+    assert text.returncode == 0 and f"{attempts['steady']['score']:.1f}" in text.stdout
+
+
+def test_next_follows_the_curriculum(attempts: dict[str, Any]) -> None:
+    # the steady attempt passed the first case, so the next one is the second
+    from sim_plant.cases import CASES
+
+    assert attempts["steady"]["score"] >= 75.0
+    assert attempts["hurried"]["next_scenario"] == CASES[1].name
+
+
+def test_a_database_locked_during_the_attempt_keeps_the_attempt(tmp_path: Path) -> None:
+    db = tmp_path / "training.sqlite"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "train", "--trainee", "Bo", "--scenario", "pause-then-contact",
+         "--duration", "3", "--seed", "0", "--db", str(db), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    holder = None
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()  # printed once the database was checked, as the attempt starts
+        assert "recording in" in first, first
+        holder = sqlite3.connect(db, isolation_level=None)
+        holder.execute("BEGIN EXCLUSIVE")  # another writer holds the file while the trainee is busy
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        if holder is not None:
+            holder.execute("ROLLBACK")
+            holder.close()
+    assert proc.returncode == 2, err
+    lines = [ln for ln in err.strip().splitlines() if "error" in ln]
+    assert len(lines) == 1 and "locked" in lines[0] and "NOT stored" in lines[0]
+    printed = json.loads(out)  # the trainee still sees the score
+    folder = Path(printed["folder"])
+    assert str(folder) in lines[0]
+    kept = json.loads((folder / "attempt.json").read_text())
+    assert kept["score"] == printed["score"] and Path(kept["recording"]).exists()
+    raw = sqlite3.connect(db)
+    try:
+        assert raw.execute("SELECT count(*) FROM attempts").fetchone()[0] == 0
+    finally:
+        raw.close()
