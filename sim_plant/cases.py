@@ -125,19 +125,23 @@ CASES: tuple[TrainingCase, ...] = (
                  1, tissue_mass_g=6, collision_area_mm2=12, collision_angle_deg=90, gap_mm=3.0, prior_cycles=0),
     TrainingCase("broad-contact", "wide fracture faces (48 mm²), stiff frontal contact after a longer pull",
                  2, tissue_mass_g=24, collision_area_mm2=48, collision_angle_deg=90, gap_mm=5.0),
-    TrainingCase("long-approach", "a long way back to the bone through 18 g of tissue: patience near the end",
-                 2, tissue_mass_g=18, collision_area_mm2=24, collision_angle_deg=70, gap_mm=8.0, duration_s=11.0),
     TrainingCase("heavy-tissue", "heavy soft tissue (36 g): its tension masks the moment of contact",
-                 3, tissue_mass_g=36, collision_area_mm2=12, collision_angle_deg=90, gap_mm=4.0, prior_cycles=3),
+                 2, tissue_mass_g=36, collision_area_mm2=12, collision_angle_deg=90, gap_mm=4.0, prior_cycles=3),
     TrainingCase("oblique-contact", "a 30° oblique fracture: the faces slide, the contact builds up softly",
                  3, tissue_mass_g=24, collision_area_mm2=12, collision_angle_deg=30, gap_mm=4.0),
     TrainingCase("noisy-sensor", "a worn force sensor: ten times the usual noise and some lost samples",
                  3, gap_mm=4.0, sensor_noise_std_n=0.03, sensor_drop_probability=0.005),
+    # Measured: the tissue goes slack on the way back, and the slope-ratio
+    # detector then misses the contact (docs/training.md) -- the trainee must feel it.
+    TrainingCase("long-approach", "a long way back through 18 g of tissue: by the bone it has gone slack, and "
+                 "the collision warning may not come", 4, tissue_mass_g=18, collision_area_mm2=24,
+                 collision_angle_deg=70, gap_mm=8.0, duration_s=11.0),
     TrainingCase("pause-then-contact", "surprise: the bone is much closer than it feels, right after you start",
                  4, tissue_mass_g=18, collision_area_mm2=24, collision_angle_deg=90, gap_mm=1.0, gap_jitter=0.2,
                  duration_s=6.0),
-    TrainingCase("slack-tissue", "surprise: slack tissue, almost no tension to warn of the approaching bone",
-                 4, tissue_mass_g=24, collision_area_mm2=12, collision_angle_deg=90, gap_mm=4.0, tension_scale=0.1),
+    TrainingCase("slack-tissue", "surprise: slack tissue, no tension to warn of the approaching bone, and no "
+                 "collision warning either", 4, tissue_mass_g=24, collision_area_mm2=12, collision_angle_deg=90,
+                 gap_mm=4.0, tension_scale=0.1),
     TrainingCase("stiff-fragment", "surprise: a dense, stiff fragment (4x the contact stiffness) under 30 g",
                  5, tissue_mass_g=30, collision_area_mm2=24, collision_angle_deg=90, gap_mm=4.0,
                  contact_stiffness_scale=4.0),

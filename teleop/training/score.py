@@ -411,9 +411,13 @@ def score_attempt(trace: AttemptTrace, config: ScoringConfig | None = None) -> A
     weakest = max(comps, key=lambda c: (round(c.weight - c.points, 9), -list(COMPONENTS).index(c.name)))
     if not reduced:
         weakest = next(c for c in comps if c.name == "time_to_reduce_s")
+    feedback = feedback_for(weakest, reduced, perfect=all(c.subscore >= 100.0 for c in comps))
+    if system and not reduced:
+        feedback = (f"The rig stopped on a fault of the computer, not yours ({', '.join(sorted(set(system)))}), "
+                    "before the fragments met: this attempt says nothing about your handling. Please repeat it.")
     return AttemptScore(
         score=score, components=tuple(comps), reduced=reduced, weakest=weakest.name,
-        feedback=feedback_for(weakest, reduced, perfect=all(c.subscore >= 100.0 for c in comps)),
+        feedback=feedback,
         duration_s=t1 - t0, contact_time_s=contact_wall - t0 if reduced else math.nan,
         system_faults=tuple(system),
     )

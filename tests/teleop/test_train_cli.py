@@ -33,9 +33,11 @@ def _train(*argv: str, timeout: float = 90.0) -> subprocess.CompletedProcess[str
                           timeout=timeout, env={**os.environ, "FRACTURE_TELEOP_DEBUG": ""})
 
 
-@pytest.fixture(scope="module")
-def attempts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    db = tmp_path_factory.mktemp("training") / "training.sqlite"
+#: a pair the host disturbed (a stalled process tripped a watchdog) is run again, this often at most
+RETRIES = 2
+
+
+def _pair(db: Path) -> dict[str, Any]:
     out: dict[str, Any] = {"db": db}
     for profile in ("steady", "hurried"):
         t = time.monotonic()
@@ -44,6 +46,19 @@ def attempts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         assert proc.returncode == 0, proc.stderr
         out[profile] = json.loads(proc.stdout)
         out[f"{profile}_wall_s"] = time.monotonic() - t
+    return out
+
+
+@pytest.fixture(scope="module")
+def attempts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """One steady and one hurried attempt in a fresh database (again on a starved host, see RETRIES)."""
+    for attempt in range(RETRIES + 1):
+        out = _pair(tmp_path_factory.mktemp("training") / "training.sqlite")
+        out["disturbed"] = [p for p in ("steady", "hurried") if out[p]["disturbed"]]
+        if not out["disturbed"]:
+            break
+        print(f"pair {attempt} disturbed by the host: " + "; ".join(
+            f"{p}: {out[p]['system_faults']}" for p in out["disturbed"]))
     return out
 
 
@@ -86,6 +101,10 @@ def test_scored_from_the_rigs_ground_truth(attempts: dict[str, Any]) -> None:
 
 def test_hurried_scores_measurably_below_steady(attempts: dict[str, Any]) -> None:
     steady, hurried = attempts["steady"], attempts["hurried"]
+    if attempts["disturbed"]:
+        # a watchdog tripped by a CPU-starved host can stop an attempt before contact: no skill comparison then
+        pytest.skip(f"host disturbed every pair ({attempts['disturbed']}); "
+                    f"scores steady {steady['score']}, hurried {hurried['score']}")
     assert hurried["peak_contact_force_n"] > steady["peak_contact_force_n"]
     assert steady["score"] - hurried["score"] >= FAIR_MARGIN, (steady["score"], hurried["score"])
 

@@ -93,6 +93,11 @@ def test_host_faults_mark_the_attempt_but_do_not_cost_points() -> None:
     assert own.value("faults") == 1 and own.score < clean.score and not own.disturbed
 
 
+def test_a_host_fault_that_stopped_the_attempt_asks_for_a_repeat() -> None:
+    s = score_attempt(trace(touch_at=None, faults=((T0 + 2.0, "PLANT_LINK_LOST"),)))
+    assert s.disturbed and not s.reduced and "repeat" in s.feedback and "PLANT_LINK_LOST" in s.feedback
+
+
 def test_drive_limit_from_a_command_timeout_is_the_hosts() -> None:
     s = score_attempt(trace(faults=((T0 + 4.0, "DRIVE_LIMIT"),), system=((math.nan, "COMMAND_TIMEOUT"),)))
     assert s.value("faults") == 0 and "DRIVE_LIMIT" in s.system_faults

@@ -194,3 +194,10 @@ def test_cli_refuses_bad_input_with_one_line(tmp_path: Path, capsys: pytest.Capt
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and text in err[0], (argv, err)
+
+
+def test_truth_and_command_recordings_never_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    old = tmp_path / "truth.csv"
+    old.write_text("earlier\n")
+    assert main(["sim-plant", "--listen", "udp:127.0.0.1:0", "--truth", str(old), "--duration", "0.1"]) == 2
+    assert "already exists" in capsys.readouterr().err and old.read_text() == "earlier\n"
