@@ -7,6 +7,7 @@ import json
 import math
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 from teleop.errors import UserError
@@ -60,6 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a status line (slave state, force, distance travelled, why it holds) this often on "
                              "stderr (default: 1 s at a terminal, none otherwise; 0: none)")
     add_telemetry_arguments(parser)
+    parser.add_argument("--record-commands", metavar="FILE.csv", default=None,
+                        help="record every command sent to the slave (wall time, force, deadman, acknowledge)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, cues and link changes")
     add_transport_arguments(parser)
 
@@ -101,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         slave_wait_s=args.slave_wait,
         duration_s=args.duration,
         node_id=args.node_id,
+        record_csv=Path(args.record_commands) if args.record_commands else None,
     )
     if args.status_period is not None and not (args.status_period >= 0.0 and math.isfinite(args.status_period)):
         raise UserError(f"--status-period {args.status_period}: must be >= 0 s (0: no status lines)")

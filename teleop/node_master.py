@@ -18,18 +18,20 @@ as the renderer's LINK_LOST cue; the slave holds on its own watchdog.
 
 from __future__ import annotations
 
+import csv
 import logging
 import math
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 from haptics.cues import CueKind
 from haptics.device import HapticDevice
 from haptics.master import MasterHaptics
 from haptics.renderer import RendererConfig
-from teleop.errors import ConfigError
+from teleop.errors import ConfigError, UserError
 from teleop.link import LinkError, MasterLink, wire_clock
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.realtime import DeadlineLoop
@@ -43,6 +45,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("teleop.master")
 
+#: columns of ``MasterNodeConfig.record_csv``
+COMMAND_CSV_COLUMNS = ("wall_s", "t_s", "seq", "force_cmd_n", "deadman", "acknowledge")
+
 
 @dataclass(frozen=True, slots=True)
 class MasterNodeConfig:
@@ -55,6 +60,8 @@ class MasterNodeConfig:
     claim_timeout_s: float = 3.0
     duration_s: float = math.inf  #: stop after this long (inf: until stopped)
     node_id: str | None = None
+    #: every operator command sent to the slave (wall time, force, buttons): the trainee's own input, for scoring
+    record_csv: Path | None = None
 
     def __post_init__(self) -> None:
         check_number(self, "render_rate_hz", "Hz", lo=50.0, hi=5000.0)
@@ -138,6 +145,7 @@ class MasterNode:
         self._status: SafetyStatus | None = None
         self._feedback: Feedback | None = None
         self.link: MasterLink | None = None
+        self._rows: Any = None  # csv writer of record_csv while running
 
     # zenoh threads: store only
     def _on_event(self, ev: CollisionEvent, _rx: float) -> None:
@@ -186,7 +194,15 @@ class MasterNode:
             self.telemetry.every(1.0, lambda: [(tc.LINK_LATENCY, tc.LinkLatency(time.monotonic(), name, summary))
                                                for name, summary in link.stats().items()])
             self.telemetry.start()
+        record: TextIO | None = None
         try:
+            if cfg.record_csv is not None:
+                try:  # never over an earlier recording
+                    record = open(cfg.record_csv, "x", newline="", encoding="utf-8")  # noqa: SIM115
+                except OSError as exc:
+                    raise UserError(f"cannot record to {cfg.record_csv}: {exc.strerror or exc}") from None
+                self._rows = csv.writer(record)
+                self._rows.writerow(COMMAND_CSV_COLUMNS)
             if not link.wait_for_slave(cfg.slave_wait_s, stop=self.stop_event):
                 if self.stop_event.is_set():  # Ctrl-C while waiting: stop now, not after slave_wait_s
                     return rep
@@ -203,6 +219,8 @@ class MasterNode:
             self.haptics.close()
             link.close()
             self._close_telemetry()
+            if record is not None:
+                record.close()
         return rep
 
     def _close_telemetry(self) -> None:
@@ -233,6 +251,7 @@ class MasterNode:
         slave_state: SafetyState | None = None
         seen_faults: set[str] = set()
         peak = -math.inf
+        rows = self._rows
         i = 0
         tm = self.telemetry
         rs = self.rig_status
@@ -297,6 +316,10 @@ class MasterNode:
                 last_sent = buttons
                 if tm is not None:
                     tm.emit(tc.OPERATOR_COMMAND, sent, now)
+                if rows is not None:
+                    c = out.command
+                    rows.writerow((f"{wall:.6f}", f"{c.t_s:.6f}", c.seq, c.force_cmd_n, int(c.deadman),
+                                   int(c.acknowledge)))
             if i % hb_every == 0:
                 link.send_heartbeat()
             i += 1
