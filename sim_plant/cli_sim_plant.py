@@ -166,7 +166,9 @@ class _GroundTruth:
     """
 
     def __init__(self, trace: bool = False) -> None:
-        self.report: dict[str, Any] = {"contact_wall_s": None, "peak_contact_force_n": 0.0}
+        #: command_timeout_wall_s: when the drive's command timeout began, each time (its counter has no time)
+        self.report: dict[str, Any] = {"contact_wall_s": None, "peak_contact_force_n": 0.0,
+                                       "command_timeout_wall_s": []}
         self.rows: list[tuple[float, ...]] | None = [] if trace else None
 
     def write(self, path: Path) -> None:
@@ -186,10 +188,12 @@ class _GroundTruth:
         self.report["truth_rows"] = len(self.rows or ())
 
     def rig_class(self) -> Any:
+        from plant.interface import DriveFault
         from sim_plant.rig import SimRig
 
         report = self.report
         rows = self.rows
+        timed_out = [False]
 
         class TruthRig(SimRig):
             def advance(self, t_s: float, command: Any = None) -> list[Any]:
@@ -199,6 +203,10 @@ class _GroundTruth:
                 if tr.in_contact and report["contact_wall_s"] is None:
                     report["contact_wall_s"] = wall
                 report["peak_contact_force_n"] = max(report["peak_contact_force_n"], tr.contact_force_n)
+                now_out = bool(self.state.faults & DriveFault.COMMAND_TIMEOUT)
+                if now_out and not timed_out[0]:
+                    report["command_timeout_wall_s"].append(wall)
+                timed_out[0] = now_out
                 if rows is not None:
                     rows.append((wall, tr.t_s, tr.pos_m, tr.vel_mps, tr.contact_gap_m, tr.contact_force_n,
                                  tr.tissue_force_n, tr.in_contact))

@@ -110,7 +110,9 @@ def load_trace(folder: Path, reports: dict[str, Any] | None = None) -> AttemptTr
     system: list[tuple[float, str]] = [
         (float(t), "LINK_LOST") for t, c in m.get("cues", []) if c == "LINK_LOST"
     ]
-    if p.get("command_timeouts"):
+    if "command_timeout_wall_s" in p:  # the drive's timeouts, each with its time
+        system += [(float(t), "COMMAND_TIMEOUT") for t in p["command_timeout_wall_s"]]
+    elif p.get("command_timeouts"):  # an older sim-plant: a count only, attributed to the attempt
         system += [(math.nan, "COMMAND_TIMEOUT")] * int(p["command_timeouts"])
     return AttemptTrace(
         start_wall_s=float(start), stop_wall_s=float(stop),

@@ -273,6 +273,8 @@ class AttemptScore:
     duration_s: float
     contact_time_s: float  #: first contact, s after the attempt's start (NaN: none)
     system_faults: tuple[str, ...]  #: host or link faults during the attempt (not scored)
+    #: when each of ``system_faults`` was raised, s after the attempt's start (NaN: not known)
+    system_fault_times_s: tuple[float, ...] = ()
 
     @property
     def disturbed(self) -> bool:
@@ -293,6 +295,7 @@ class AttemptScore:
             "weakest": self.weakest,
             "feedback": self.feedback,
             "system_faults": list(self.system_faults),
+            "system_fault_times_s": [_finite(round(t, 3)) for t in self.system_fault_times_s],
             "disturbed": self.disturbed,
             "scoring_version": SCORING_VERSION,
         })
@@ -346,8 +349,8 @@ def falling_edges(flags: NDArray[np.bool_]) -> int:
     return int(np.count_nonzero(flags[:-1] & ~flags[1:]))
 
 
-def _in_window(events: Sequence[tuple[float, str]], lo: float, hi: float) -> list[str]:
-    return [name for t, name in events if (math.isnan(t) or lo < t <= hi)]
+def _in_window(events: Sequence[tuple[float, str]], lo: float, hi: float) -> list[tuple[float, str]]:
+    return [(t, name) for t, name in events if (math.isnan(t) or lo < t <= hi)]
 
 
 def score_attempt(trace: AttemptTrace, config: ScoringConfig | None = None) -> AttemptScore:
@@ -377,13 +380,15 @@ def score_attempt(trace: AttemptTrace, config: ScoringConfig | None = None) -> A
     lo = min(following, enable_wall)
     clamps = sum(1 for t, s in trace.slave_states if s == "COLLISION_CLAMPED" and lo < t <= t1)
     raised = _in_window(trace.slave_faults, lo, t1)
-    operator_faults = [f for f in raised if f in OPERATOR_FAULTS]
-    system = [f for f in raised if f not in OPERATOR_FAULTS and f not in _NOT_FAULTS]
-    system += _in_window(trace.system_events, lo, t1)
-    if "COMMAND_TIMEOUT" in system and "DRIVE_LIMIT" in operator_faults:
+    operator_faults = [(t, f) for t, f in raised if f in OPERATOR_FAULTS]
+    system_events = [(t, f) for t, f in raised if f not in OPERATOR_FAULTS and f not in _NOT_FAULTS]
+    system_events += _in_window(trace.system_events, lo, t1)
+    if any(f == "COMMAND_TIMEOUT" for _, f in system_events):
         # the drive's own command timeout shows at the slave as DRIVE_LIMIT: a stall, not the trainee
-        operator_faults.remove("DRIVE_LIMIT")
-        system.append("DRIVE_LIMIT")
+        system_events += [e for e in operator_faults if e[1] == "DRIVE_LIMIT"]
+        operator_faults = [e for e in operator_faults if e[1] != "DRIVE_LIMIT"]
+    system_events.sort(key=lambda e: (math.isnan(e[0]), e[0]))
+    system = [f for _, f in system_events]
 
     values = {
         "peak_contact_force_n": peak,
@@ -419,7 +424,7 @@ def score_attempt(trace: AttemptTrace, config: ScoringConfig | None = None) -> A
         score=score, components=tuple(comps), reduced=reduced, weakest=weakest.name,
         feedback=feedback,
         duration_s=t1 - t0, contact_time_s=contact_wall - t0 if reduced else math.nan,
-        system_faults=tuple(system),
+        system_faults=tuple(system), system_fault_times_s=tuple(t - t0 for t, _ in system_events),
     )
 
 

@@ -24,6 +24,8 @@ from teleop.training.score import COMPONENTS
 pytestmark = pytest.mark.multiprocess
 
 CASE = "first-reduction"
+#: contact comes ~2.7 s (steady) / ~1.8 s (hurried) after the deadman press: 5 s leave the hurried overrun in
+DURATION_S = 5.0
 #: a hurried attempt must lose at least this much against a steady one (measured: ~20 points)
 FAIR_MARGIN = 10.0
 
@@ -37,12 +39,18 @@ def _train(*argv: str, timeout: float = 90.0) -> subprocess.CompletedProcess[str
 RETRIES = 2
 
 
+def _comparable(a: dict[str, Any]) -> bool:
+    """Reduced, and no host fault before contact + 1 s (the approach and the contact force are the skill)."""
+    return bool(a["reduced"]) and all(t is not None and t > a["contact_time_s"] + 1.0
+                                      for t in a["system_fault_times_s"])
+
+
 def _pair(db: Path) -> dict[str, Any]:
     out: dict[str, Any] = {"db": db}
     for profile in ("steady", "hurried"):
         t = time.monotonic()
         proc = _train("--trainee", "Ada Lovelace", "--scenario", CASE, "--operator", profile, "--seed", "0",
-                      "--db", str(db), "--json")
+                      "--duration", str(DURATION_S), "--db", str(db), "--json")
         assert proc.returncode == 0, proc.stderr
         out[profile] = json.loads(proc.stdout)
         out[f"{profile}_wall_s"] = time.monotonic() - t
@@ -54,7 +62,7 @@ def attempts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """One steady and one hurried attempt in a fresh database (again on a starved host, see RETRIES)."""
     for attempt in range(RETRIES + 1):
         out = _pair(tmp_path_factory.mktemp("training") / "training.sqlite")
-        out["disturbed"] = [p for p in ("steady", "hurried") if out[p]["disturbed"]]
+        out["disturbed"] = [p for p in ("steady", "hurried") if not _comparable(out[p])]
         if not out["disturbed"]:
             break
         print(f"pair {attempt} disturbed by the host: " + "; ".join(
@@ -80,7 +88,7 @@ def test_attempt_json_carries_score_and_components(attempts: dict[str, Any]) -> 
         assert set(a["components"]) == set(COMPONENTS)
         assert 0.0 <= a["score"] <= 100.0 and a["reduced"]
         assert a["scenario"] == CASE and a["operator"] == profile and a["device"] == "virtual"
-        assert 7.5 <= a["duration_s"] <= 8.5
+        assert DURATION_S - 0.5 <= a["duration_s"] <= DURATION_S + 0.5
         assert a["weakest"] in COMPONENTS and len(a["feedback"]) > 20
         assert Path(a["recording"]).stat().st_size > 0
         print(f"{profile}: score {a['score']}, peak {a['peak_contact_force_n']:.2f} N, "
@@ -103,7 +111,7 @@ def test_hurried_scores_measurably_below_steady(attempts: dict[str, Any]) -> Non
     steady, hurried = attempts["steady"], attempts["hurried"]
     if attempts["disturbed"]:
         # a watchdog tripped by a CPU-starved host can stop an attempt before contact: no skill comparison then
-        pytest.skip(f"host disturbed every pair ({attempts['disturbed']}); "
+        pytest.skip(f"host disturbed the approach in every pair ({attempts['disturbed']}); "
                     f"scores steady {steady['score']}, hurried {hurried['score']}")
     assert hurried["peak_contact_force_n"] > steady["peak_contact_force_n"]
     assert steady["score"] - hurried["score"] >= FAIR_MARGIN, (steady["score"], hurried["score"])

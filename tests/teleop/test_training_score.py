@@ -88,7 +88,8 @@ def test_host_faults_mark_the_attempt_but_do_not_cost_points() -> None:
     stalled = score_attempt(trace(faults=((T0 + 4.0, "HEARTBEAT_LOST"), (T0 + 4.0, "DEADMAN_RELEASED")),
                                   system=((math.nan, "COMMAND_TIMEOUT"),)))
     assert stalled.score == clean.score and stalled.disturbed
-    assert set(stalled.system_faults) == {"HEARTBEAT_LOST", "COMMAND_TIMEOUT"}
+    assert stalled.system_faults == ("HEARTBEAT_LOST", "COMMAND_TIMEOUT")  # timed first, then untimed
+    assert stalled.system_fault_times_s[0] == pytest.approx(4.0) and math.isnan(stalled.system_fault_times_s[1])
     own = score_attempt(trace(faults=((T0 + 4.0, "FORCE_LIMIT"),)))
     assert own.value("faults") == 1 and own.score < clean.score and not own.disturbed
 
