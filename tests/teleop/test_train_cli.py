@@ -185,3 +185,11 @@ def test_a_database_locked_during_the_attempt_keeps_the_attempt(tmp_path: Path) 
         assert raw.execute("SELECT count(*) FROM attempts").fetchone()[0] == 0
     finally:
         raw.close()
+
+
+def test_a_joystick_that_never_comes_is_one_line(tmp_path: Path) -> None:
+    proc = _train("--trainee", "Cy", "--device", "sdl", "--device-wait", "0", "--db", str(tmp_path / "t.sqlite"),
+                  timeout=60)
+    assert proc.returncode == 2
+    errors = [ln for ln in proc.stderr.strip().splitlines() if "error" in ln]
+    assert len(errors) == 1 and "joystick" in errors[0] and "Traceback" not in proc.stderr
