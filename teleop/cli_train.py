@@ -135,7 +135,10 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
     if run.interrupted:
         print(f"fracture-teleop train: interrupted; not scored; the recording is kept in {folder}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    scored = score_attempt(load_trace(folder, run.reports), scoring)
+    try:
+        scored = score_attempt(load_trace(folder, run.reports), scoring)
+    except UserError as exc:
+        raise UserError(f"{exc}; not scored, the recording is kept in {folder}") from None
     result: dict[str, Any] = {
         "trainee": trainee, "scenario": case.name, "difficulty": case.difficulty, "device": args.device,
         "operator": args.operator if virtual else None, "seed": seed, "started_utc": started_utc,
@@ -143,7 +146,7 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
         "recording": str(run.recording), "folder": str(folder),
     }
     # the result is on disk, beside the recording, before the database is touched
-    (folder / ATTEMPT_FILE).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    kept = _keep(folder / ATTEMPT_FILE, result)
     try:
         with TrainingStore.open(db_path) as store:
             result["attempt_id"] = store.add_attempt(
@@ -152,13 +155,28 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
             best = store.best_scores(trainee)
     except StoreError as exc:
         _print_attempt(result, args.json)
-        raise StoreError(f"{exc}; the attempt was NOT stored: its score and recording are kept in {folder} "
-                         f"({ATTEMPT_FILE})") from None
+        where = f"its score and recording are kept in {folder} ({ATTEMPT_FILE})" if kept else (
+            f"its recording is kept in {folder}, its score is printed above")
+        raise StoreError(f"{exc}; the attempt was NOT stored: {where}") from None
     result["db"] = str(db_path)
     result["next_scenario"] = next_case(best, scoring.pass_score).name
-    (folder / ATTEMPT_FILE).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    _keep(folder / ATTEMPT_FILE, result)
     _print_attempt(result, args.json)
     return 0
+
+
+def _keep(path: Path, result: dict[str, Any]) -> bool:
+    """Write the result beside the recording (atomically); a failure is reported, never fatal."""
+    import os
+
+    tmp = path.with_name(path.name + ".part")
+    try:
+        tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        print(f"fracture-teleop train: warning: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
+        return False
+    return True
 
 
 def _safe(name: str) -> str:

@@ -193,3 +193,33 @@ def test_a_joystick_that_never_comes_is_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 2
     errors = [ln for ln in proc.stderr.strip().splitlines() if "error" in ln]
     assert len(errors) == 1 and "joystick" in errors[0] and "Traceback" not in proc.stderr
+
+
+def test_ctrl_c_stops_the_attempt_keeps_the_recording_and_stores_nothing(tmp_path: Path) -> None:
+    import signal
+
+    db = tmp_path / "training.sqlite"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "train", "--trainee", "Di", "--scenario", CASE, "--db", str(db)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()
+        assert "recording in" in first, first
+        folder = Path(first.rsplit("recording in ", 1)[1].strip())
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert "not scored" in err and str(folder) in err
+    assert (folder / "slave.log").exists() and (folder / "reports.json").exists()
+    raw = sqlite3.connect(db)
+    try:
+        assert raw.execute("SELECT count(*) FROM attempts").fetchone()[0] == 0
+    finally:
+        raw.close()
