@@ -18,7 +18,8 @@ Components (value, unit; default bars and weights in :class:`ScoringConfig`):
     ``collision_separation_s`` and touched again (truth). One is the reduction;
 ``clamps``
     times the slave had to clamp the motion on a detected collision (its
-    state changes into ``COLLISION_CLAMPED``);
+    state changes from ``FOLLOWING`` into ``COLLISION_CLAMPED``; re-entering
+    the clamp after a HOLD is the same clamp);
 ``travel_after_contact_mm``
     forward path of the distal fragment after first contact (sum of its
     motions toward the proximal fragment), mm (truth);
@@ -378,7 +379,9 @@ def score_attempt(trace: AttemptTrace, config: ScoringConfig | None = None) -> A
 
     following = next((t for t, s in trace.slave_states if s == "FOLLOWING"), math.inf)
     lo = min(following, enable_wall)
-    clamps = sum(1 for t, s in trace.slave_states if s == "COLLISION_CLAMPED" and lo < t <= t1)
+    # a clamp engages when following; COLLISION_CLAMPED re-entered from HOLD or DISABLED is the same clamp
+    clamps = sum(1 for (_, before), (t, s) in zip(trace.slave_states, trace.slave_states[1:])
+                 if s == "COLLISION_CLAMPED" and before == "FOLLOWING" and lo < t <= t1)
     raised = _in_window(trace.slave_faults, lo, t1)
     operator_faults = [(t, f) for t, f in raised if f in OPERATOR_FAULTS]
     system_events = [(t, f) for t, f in raised if f not in OPERATOR_FAULTS and f not in _NOT_FAULTS]

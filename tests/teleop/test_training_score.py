@@ -77,6 +77,12 @@ def test_an_attempt_that_never_touches_is_capped() -> None:
     assert s.to_json_dict()["time_to_reduce_s"] is None  # JSON has no inf
 
 
+def test_a_clamp_resumed_after_a_hold_is_the_same_clamp() -> None:
+    states = ((T0 + 3.02, "COLLISION_CLAMPED"), (T0 + 4.0, "HOLD"), (T0 + 4.5, "COLLISION_CLAMPED"),
+              (T0 + 5.0, "FOLLOWING"), (T0 + 6.0, "COLLISION_CLAMPED"))
+    assert score_attempt(trace(states=states)).value("clamps") == 2
+
+
 def test_repeated_collisions_and_deadman_releases_are_counted() -> None:
     s = score_attempt(trace(touches=3, deadman=((0.2, True), (5.0, False), (5.5, True), (6.0, False), (6.2, True))))
     assert s.value("collisions") == 3
