@@ -31,7 +31,8 @@ Components (value, unit; default bars and weights in :class:`ScoringConfig`):
     ``jerk_grid_hz`` grid, N/s². With the admittance (velocity ∝ force) it is
     the jerk of the commanded motion times the damping;
 ``deadman_releases``
-    times the trainee let go of the deadman during the attempt;
+    times the trainee let go of the deadman while the slave was following or
+    clamped (letting go in HOLD to resume is the procedure, not a mistake);
 ``faults``
     faults the trainee's handling caused (force, position or drive limits,
     invalid commands). Faults of the host (watchdogs of a stalled process) are
@@ -350,6 +351,28 @@ def falling_edges(flags: NDArray[np.bool_]) -> int:
     return int(np.count_nonzero(flags[:-1] & ~flags[1:]))
 
 
+#: states in which letting go of the deadman stops a moving reduction (a mistake); in HOLD, FAULT
+#: or DISABLED a release (and press) is the procedure that resumes or resets
+_MOVING_STATES = frozenset({"FOLLOWING", "COLLISION_CLAMPED"})
+
+
+def deadman_releases(wall_s: FloatArray, deadman: NDArray[np.bool_], states: Sequence[tuple[float, str]]) -> int:
+    """Deadman falling edges while the slave was following or clamped (not the release that resumes a HOLD)."""
+    if wall_s.size < 2:
+        return 0
+    edges = np.flatnonzero(deadman[:-1] & ~deadman[1:]) + 1
+    if not states:
+        return int(edges.size)
+    times = np.array([t for t, _ in states])
+    names = [n for _, n in states]
+    count = 0
+    for t in wall_s[edges]:
+        k = int(np.searchsorted(times, t, side="right")) - 1
+        if k < 0 or names[k] in _MOVING_STATES:
+            count += 1
+    return count
+
+
 def _in_window(events: Sequence[tuple[float, str]], lo: float, hi: float) -> list[tuple[float, str]]:
     return [(t, name) for t, name in events if (math.isnan(t) or lo < t <= hi)]
 
@@ -373,7 +396,7 @@ def score_attempt(trace: AttemptTrace, config: ScoringConfig | None = None) -> A
     pressed = np.flatnonzero(trace.command_deadman)
     enable_wall = float(trace.command_wall_s[pressed[0]]) if pressed.size else t0
     during = (trace.command_wall_s >= enable_wall) & (trace.command_wall_s <= t1)
-    releases = falling_edges(trace.command_deadman[during])
+    releases = deadman_releases(trace.command_wall_s[during], trace.command_deadman[during], trace.slave_states)
     jerk = jerk_rms(trace.command_wall_s[during], trace.command_force_n[during], cfg.jerk_grid_hz)
     time_to_reduce = max(0.0, contact_wall - enable_wall) if reduced else math.inf
 

@@ -77,6 +77,13 @@ def test_an_attempt_that_never_touches_is_capped() -> None:
     assert s.to_json_dict()["time_to_reduce_s"] is None  # JSON has no inf
 
 
+def test_releasing_the_deadman_to_resume_a_hold_is_no_mistake() -> None:
+    dm = ((0.2, True), (4.0, False), (4.3, True), (6.0, False), (6.2, True))
+    # 4.0 s: let go while following (a mistake, it causes the HOLD); 6.0 s: let go in a HOLD to resume
+    states = ((T0 + 4.01, "HOLD"), (T0 + 4.31, "FOLLOWING"), (T0 + 5.5, "HOLD"), (T0 + 6.21, "FOLLOWING"))
+    assert score_attempt(trace(deadman=dm, states=states)).value("deadman_releases") == 1
+
+
 def test_a_clamp_resumed_after_a_hold_is_the_same_clamp() -> None:
     states = ((T0 + 3.02, "COLLISION_CLAMPED"), (T0 + 4.0, "HOLD"), (T0 + 4.5, "COLLISION_CLAMPED"),
               (T0 + 5.0, "FOLLOWING"), (T0 + 6.0, "COLLISION_CLAMPED"))
