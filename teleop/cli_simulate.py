@@ -24,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--detector", default="paper", choices=("paper", "none"),
                         help="collision detector (none: contrast run without it)")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
+    parser.add_argument("--controller", metavar="FILE.py:NAME",
+                        help="your own control law in place of the admittance: NAME(period_s) returns a discrete "
+                             "SISO control.StateSpace, force error (N) -> velocity setpoint (m/s); proven first")
     parser.add_argument("--seed", type=int, default=0, help="rig seed (tissue spread, sensor noise)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with a list 'runs'")
@@ -62,9 +65,9 @@ def _experiments(text: str) -> list[str]:
 def _run_one(args: tuple[Any, ...]) -> dict[str, Any]:
     from teleop.session.lockstep import SessionSpec, run_session
 
-    exp, speed, operator, detector, config, seed, record = args
+    exp, speed, operator, detector, config, seed, record, law = args
     r = run_session(SessionSpec(experiment=exp, speed_mm_s=speed, operator=operator, detector=detector,
-                                config=config, seed=seed, record=record))
+                                config=config, seed=seed, record=record, controller=law))
     d = r.to_json_dict()
     if record:
         d["_trace"] = r.trace
@@ -82,11 +85,17 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args.config) if args.config else SlaveConfig()
     from teleop.slave.stability import require_stable
 
-    report = require_stable(config)  # refuses a configuration outside the proven region
     exps = _experiments(args.experiment)
     speeds = _speeds(args.speed_mm_s)
+    law = None
+    if args.controller:
+        from teleop.slave.control_law import load_controller
+
+        law = load_controller(args.controller, config.control_period_s)
+    # refuses (exit 3, one line) a configuration or law outside the proven region, before anything moves
+    report = require_stable(config, law=law)
     record = args.plot is not None or args.out is not None
-    jobs = [(e, s, args.operator, args.detector, config, args.seed, record) for s in speeds for e in exps]
+    jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law) for s in speeds for e in exps]
     results: list[dict[str, Any]] = []
     if args.jobs > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -110,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump({"runs": results, "summary": summary,
                    "stability": {"worst_gain_margin_db": round(report.worst_gain_margin_db, 2),
                                  "worst_phase_margin_deg": round(report.worst_phase_margin_deg, 2)},
+                   "controller": law.to_json_dict() if law is not None else None,
                    "config": config.to_json_dict()}, sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:

@@ -11,6 +11,7 @@ from __future__ import annotations
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
+EXIT_UNSTABLE = 3  #: a configuration or control law outside the proven stable region
 EXIT_INTERRUPTED = 130
 
 
@@ -22,3 +23,9 @@ class UserError(Exception):
 
 class ConfigError(UserError, ValueError):
     """A configuration value is out of range; the message names field and unit."""
+
+
+class StabilityError(ConfigError):
+    """The stability proof refused a configuration or control law: one line naming the case, exit status 3."""
+
+    exit_status = EXIT_UNSTABLE

@@ -32,7 +32,8 @@ from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
 
-__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "run_session"]
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "operator_damping",
+           "run_session"]
 
 #: fault injections the session supports (docs/safety.md, "injected by")
 INJECTIONS = (
@@ -93,6 +94,9 @@ class SessionSpec:
     max_duration_s: float = 60.0
     injections: tuple[Injection, ...] = ()
     record: bool = False  #: keep per-period traces (for plots)
+    #: a user's control law (teleop.slave.control_law.LinearLaw) in place of the built-in admittance;
+    #: the caller proves it first (require_stable(config, law=…))
+    controller: Any = None
 
     def __post_init__(self) -> None:
         if self.detector not in ("paper", "none"):
@@ -215,6 +219,20 @@ class _FaultyDetector:
         self.inner.reset()
 
 
+def operator_damping(config: SlaveConfig, law: Any = None) -> float:
+    """The damping the scripted operator has learned to push against (N·s/m).
+
+    The built-in admittance's ``D_d``; with a user's law, the damping it
+    presents in steady motion (``1/Y(1)``), or ``D_d`` if it has none (an
+    integrating law).
+    """
+    if law is not None:
+        d = float(law.equivalent_damping_n_s_per_m())
+        if math.isfinite(d) and d > 0.0:
+            return d
+    return config.admittance.damping_n_s_per_m
+
+
 def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
     from sim_plant.experiments import get_preset, rig_params_for
 
@@ -244,8 +262,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
 
         faulty = _FaultyDetector(SlopeRatioDetector.from_params(cfg.detector))
         detector = faulty
-    core = SlaveCore(cfg, detector=detector)
-    profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)
+    core = SlaveCore(cfg, detector=detector, law=spec.controller)
+    profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=operator_damping(cfg, spec.controller))
     op = make_operator(spec.operator, profile)
 
     T = cfg.control_period_s

@@ -91,6 +91,10 @@ class Admittance:
         """``v_free`` for the net input force ``F_cmd − F_load``."""
         return self.alpha * self.v + self.beta * (force_n - self.k * self.x_a)
 
+    def neutral_velocity(self) -> float:
+        """``v_free`` while the operator is neutral: the velocity decays (the spring is not applied)."""
+        return self.alpha * self.v
+
     def commit(self, v: float) -> None:
         """Store the velocity actually commanded (after shaping) and integrate it."""
         self.v = v

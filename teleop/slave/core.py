@@ -27,7 +27,7 @@ import math
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
 from teleop.messages import (
@@ -46,7 +46,10 @@ from teleop.slave.faults import FAULTS, Fault, Reaction
 from teleop.slave.limits import shape_velocity
 from teleop.slave.supervisor import hold_bounds, next_state
 
-__all__ = ["Detector", "SlaveCore", "SlaveOutput"]
+if TYPE_CHECKING:
+    from teleop.slave.control_law import LinearLaw
+
+__all__ = ["Detector", "SlaveCore", "SlaveOutput", "VelocityLaw"]
 
 _INF = math.inf
 _PLANT_FAULT_BITS = DriveFault.ESTOP | DriveFault.FOLLOWING_ERROR | DriveFault.COMMAND_REFUSED | DriveFault.INTERNAL
@@ -60,6 +63,18 @@ class Detector(Protocol):
     def update(self, t_s: float, force_n: float) -> Any: ...
 
     def reset(self) -> None: ...
+
+
+class VelocityLaw(Protocol):
+    """The admittance stage: force error → free velocity, conditioned on what was commanded."""
+
+    def reset(self, v: float = 0.0) -> None: ...
+
+    def free_velocity(self, force_n: float) -> float: ...
+
+    def neutral_velocity(self) -> float: ...
+
+    def commit(self, v: float) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,9 +101,16 @@ class SlaveCore:
         ``None``: no collision detection (contrast runs only — the status says
         so); or any object with ``update(t_s, force_n)`` / ``reset()``
         returning results with ``kr_opt``, ``collision`` and ``ready``.
+    law
+        ``None`` (default): the built-in admittance (``config.admittance``);
+        or a :class:`teleop.slave.control_law.LinearLaw` run in its place
+        (``--controller``), conditioned on the commanded velocity. Every
+        stage after it is unchanged. The caller proves it first
+        (``require_stable(config, law=law)``).
     """
 
-    def __init__(self, config: SlaveConfig, detector: str | Detector | None = "paper") -> None:
+    def __init__(self, config: SlaveConfig, detector: str | Detector | None = "paper",
+                 law: LinearLaw | None = None) -> None:
         self.config = config
         if detector == "paper":
             from detection import SlopeRatioDetector
@@ -101,7 +123,14 @@ class SlaveCore:
         else:
             self.detector = detector
         self._T = config.control_period_s
-        self._adm = Admittance(config.admittance, self._T)
+        self._adm: VelocityLaw = Admittance(config.admittance, self._T)
+        if law is not None:
+            from teleop.errors import ConfigError
+            from teleop.slave.control_law import ConditionedLaw
+
+            if abs(law.period_s - self._T) > 1e-9 * self._T:
+                raise ConfigError(f"{law.name}: dt = {law.period_s} s: must equal the control period {self._T} s")
+            self._adm = ConditionedLaw(law)
         self._est = ForceEstimator(config.estimator)
         self.clamp = CollisionClamp(config.clamp)
         self._feedback_every = max(1, round(config.control_rate_hz / config.feedback_rate_hz))
@@ -471,7 +500,7 @@ class SlaveCore:
         f_cmd = cmd.force_cmd_n if (cmd is not None and moving_allowed) else 0.0
         if abs(f_cmd) <= cfg.neutral_band_n:
             # operator neutral: stop and hold; the environment never moves the axis on its own
-            free = adm.alpha * adm.v
+            free = adm.neutral_velocity()
             self._need_tare = True
         else:
             f_hat = self.force_estimate_n

@@ -38,22 +38,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from teleop.errors import ConfigError
+from teleop.errors import ConfigError, StabilityError
 from teleop.slave.admittance import discrete_coefficients
 from teleop.slave.config import SlaveConfig
 
 if TYPE_CHECKING:
     import control
 
+    from teleop.slave.control_law import LinearLaw
+
 __all__ = [
     "Environment",
     "StabilityCase",
     "StabilityReport",
     "check_stability",
+    "describe_case",
+    "law_problems",
     "environments",
     "lifted_loop",
     "passivity",
@@ -135,8 +140,31 @@ def plant_model(axis: Any, env: Environment) -> control.StateSpace:
     return control.series(control.ss(control.tf(num, den)), plant)
 
 
-def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Compose the N control periods of one sensor period into (Φ, Γ, C)."""
+def _law_matrices(config: SlaveConfig, law: LinearLaw | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) of the law as run: ``law``, or the built-in admittance of ``config``."""
+    from teleop.slave.control_law import builtin_law
+
+    if law is None:
+        law = builtin_law(config.admittance, config.control_period_s)
+    return law.matrices()
+
+
+def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int, law: LinearLaw | None = None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compose the N control periods of one sensor period into (Φ, Γ, C).
+
+    Per control period, with the Kalman state ``(f, r)`` (the estimate of
+    ``F_load`` and its rate) and the law ``(A_c, B_c, C_c, D_c)``::
+
+        u   = −(f + h·r)                     (F_cmd = 0 in the incremental loop)
+        v   = C_c x_c + D_c u                (the velocity setpoint, unlimited)
+        x_c = A_c x_c + B_c u
+        x_p = A_p x_p + B_p v
+
+    The built-in admittance is the law ``A_c = C_c = α``, ``B_c = D_c = β``
+    (and a second state ``x_a`` with ``K_d > 0``; with ``K_d = 0`` it feeds
+    nothing and is left out: it would add an uncontrollable pole at z = 1).
+    """
     from teleop.slave.estimator import steady_state_gain
 
     T = config.control_period_s
@@ -144,17 +172,16 @@ def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int) ->
     N = config.substeps
     Ap, Bp, Cp = (np.asarray(plant_d.A), np.asarray(plant_d.B), np.asarray(plant_d.C))
     npl = Ap.shape[0]
-    alpha, beta = discrete_coefficients(config.admittance, T)
-    kd_virtual = config.admittance.stiffness_n_per_m
+    Ac, Bc, Cc, Dc = _law_matrices(config, law)
+    nc = Ac.shape[0]
     K = steady_state_gain(config.estimator, Ts)
     Fs = np.array([[1.0, Ts], [0.0, 1.0]])
     H = np.array([[1.0, 0.0]])
     Mu = (np.eye(2) - np.outer(K, H)) @ Fs
-    # augmented state [x_p, v, f, r, (x_a if K_d > 0), u]; with K_d = 0 the displacement x_a
-    # feeds nothing and is left out (it would add an uncontrollable pole at z = 1)
-    iv, i_f, i_r = npl, npl + 1, npl + 2
-    ia = npl + 3 if kd_virtual > 0.0 else -1
-    n = npl + (5 if kd_virtual > 0.0 else 4)
+    # augmented state [x_p, x_c, f, r, u]
+    ic = slice(npl, npl + nc)
+    i_f, i_r = npl + nc, npl + nc + 1
+    n = npl + nc + 3
     iu = n - 1
     total = np.eye(n)
     for j in range(N):
@@ -168,22 +195,21 @@ def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int) ->
         horizon = min(horizon, config.force_stale_s)
         if not config.estimator.extrapolate:
             horizon = 0.0
-        # v = α·v + β·(−(f + h·r) − K_d·x_a);  x_a += T·v;  x_p = A_p x_p + B_p v
+        g = np.zeros((1, n))
+        g[0, i_f] = -1.0
+        g[0, i_r] = -horizon
+        xc_row = np.zeros((nc, n))
+        xc_row[:, ic] = Ac
+        xc_row += Bc @ g
+        v_row = np.zeros((1, n))
+        v_row[:, ic] = Cc
+        v_row += Dc @ g
         V = np.eye(n)
-        V[iv, :] = 0.0
-        V[iv, iv] = alpha
-        V[iv, i_f] = -beta
-        V[iv, i_r] = -beta * horizon
+        V[ic, :] = xc_row
+        V[:npl, :] = 0.0
+        V[:npl, :npl] = Ap
+        V[:npl, :] += Bp @ v_row
         S = V @ S
-        if ia >= 0:
-            S[iv, :] -= beta * kd_virtual * S[ia, :]  # uses x_a[k-1] (row of S before the update)
-            Xa = np.eye(n)
-            Xa[ia, iv] = T
-            S = Xa @ S
-        P = np.eye(n)
-        P[:npl, :npl] = Ap
-        P[:npl, iv:iv + 1] = Bp
-        S = P @ S
         total = S @ total
     Phi = total[: n - 1, : n - 1]
     Gam = total[: n - 1, n - 1 : n]
@@ -192,8 +218,13 @@ def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int) ->
     return Phi, Gam, Cl
 
 
-def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: float) -> control.StateSpace:
-    """Open loop ``L(z)`` at the sensor period, broken at the force sample (negative-feedback convention)."""
+def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: float, law: LinearLaw | None = None
+                ) -> control.StateSpace:
+    """Open loop ``L(z)`` at the sensor period, broken at the force sample (negative-feedback convention).
+
+    ``law``: a user's :class:`~teleop.slave.control_law.LinearLaw` in place of
+    the built-in admittance of ``config``.
+    """
     import control
 
     T = config.control_period_s
@@ -203,11 +234,33 @@ def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: flo
             f"sensor_latency_max_s = {latency_s} s: the proof covers latencies below one sensor period "
             f"({config.sensor_period_s} s)"
         )
-    plant_d = control.sample_system(plant_model(axis, env), T, method="zoh")
-    Phi, Gam, Cl = _lift(config, plant_d, d)
+    plant_d = _sampled_plant(axis, env, T)
+    Phi, Gam, Cl = _lift(config, plant_d, d, law)
     # closed loop is y[n] = C X[n] fed back with a + sign inside Φ (the admittance's −F_load):
     # that is negative feedback of L = −C (zI − Φ)⁻¹ Γ.
     return control.ss(Phi, -Gam, Cl, np.zeros((1, 1)), config.sensor_period_s)
+
+
+_PLANTS: dict[tuple[Any, ...], Any] = {}
+
+
+def _sampled_plant(axis: Any, env: Environment, period_s: float) -> control.StateSpace:
+    """``plant_model`` sampled with a ZOH at ``period_s``, memoised (the design chart reuses it)."""
+    import control
+
+    try:
+        key: tuple[Any, ...] | None = (axis, env, period_s)
+        hash(key)
+    except TypeError:
+        key = None
+    if key is not None and key in _PLANTS:
+        return _PLANTS[key]
+    plant_d = control.sample_system(plant_model(axis, env), period_s, method="zoh")
+    if key is not None:
+        if len(_PLANTS) > 256:
+            _PLANTS.clear()
+        _PLANTS[key] = plant_d
+    return plant_d
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,6 +290,16 @@ class StabilityReport:
         return min(c.gain_margin_db for c in self.cases)
 
     @property
+    def worst_case(self) -> StabilityCase:
+        """The case closest to (or furthest beyond) the requirements: failing cases first, then the
+        smallest of gain margin / 6 dB and phase margin / 45°."""
+        def key(c: StabilityCase) -> tuple[bool, float, float]:
+            return (c.ok, min(c.gain_margin_db / MIN_GAIN_MARGIN_DB, c.phase_margin_deg / MIN_PHASE_MARGIN_DEG),
+                    -c.spectral_radius)
+
+        return min(self.cases, key=key)
+
+    @property
     def worst_phase_margin_deg(self) -> float:
         return min(c.phase_margin_deg for c in self.cases)
 
@@ -244,6 +307,18 @@ class StabilityReport:
         def num(x: float) -> float | None:
             return None if not math.isfinite(x) else round(x, 4)
 
+        def case(c: StabilityCase) -> dict[str, Any]:
+            return {
+                "environment": c.environment,
+                "stiffness_n_per_m": c.stiffness_n_per_m,
+                "latency_s": c.latency_s,
+                "gain_margin_db": num(c.gain_margin_db),
+                "phase_margin_deg": num(c.phase_margin_deg),
+                "spectral_radius": round(c.spectral_radius, 6),
+                "ok": c.ok,
+            }
+
+        worst = self.worst_case
         return {
             "ok": self.ok,
             "reason": self.reason,
@@ -251,19 +326,15 @@ class StabilityReport:
             "stiffness_margin": self.stiffness_margin,
             "worst_gain_margin_db": num(self.worst_gain_margin_db),
             "worst_phase_margin_deg": num(self.worst_phase_margin_deg),
+            "worst_case": case(worst),
             "passivity_min_re": self.passivity_min_re,
-            "cases": [
-                {
-                    "environment": c.environment,
-                    "stiffness_n_per_m": c.stiffness_n_per_m,
-                    "latency_s": c.latency_s,
-                    "gain_margin_db": num(c.gain_margin_db),
-                    "phase_margin_deg": num(c.phase_margin_deg),
-                    "spectral_radius": round(c.spectral_radius, 6),
-                    "ok": c.ok,
-                }
-                for c in self.cases
-            ],
+            "passivity_min_re_continuous": (self.passivity_min_re_continuous
+                                            if math.isfinite(self.passivity_min_re_continuous) else None),
+            "passive": self.passivity_min_re >= 0.0,
+            "required": {"gain_margin_db": MIN_GAIN_MARGIN_DB, "phase_margin_deg": MIN_PHASE_MARGIN_DEG,
+                         "spectral_radius_below": 1.0},
+            **self.meta,
+            "cases": [case(c) for c in self.cases],
         }
 
 
@@ -297,11 +368,19 @@ def environments(
     return envs
 
 
-def passivity(config: SlaveConfig, n_freq: int = 400) -> tuple[float, float]:
-    """Min over frequency of Re Y of the discrete admittance (as run) and of the continuous Y(s)."""
+def passivity(config: SlaveConfig, n_freq: int = 400, law: LinearLaw | None = None) -> tuple[float, float]:
+    """Min over frequency of Re Y of the discrete admittance (as run) and of the continuous Y(s).
+
+    With a user ``law``: min Re Y(e^{jωT}) of its frequency response over
+    ``(0, π/T]``, and NaN for the continuous value (there is none).
+    """
     from teleop.slave.admittance import admittance_tf
 
     T = config.control_period_s
+    if law is not None:
+        theta_l = np.linspace(1e-4, math.pi, n_freq)
+        y_l = frequency_response(law.statespace(), theta_l / T) if law.n_states else np.full(n_freq, law.d)
+        return float(np.min(y_l.real)), math.nan
     alpha, beta = discrete_coefficients(config.admittance, T)
     k = config.admittance.stiffness_n_per_m
     theta = np.linspace(1e-4, math.pi, n_freq)
@@ -373,12 +452,17 @@ def check_stability(
     k_max_n_per_m: float | None = None,
     stiffness_margin: float = 2.0,
     envs: list[Environment] | None = None,
+    law: LinearLaw | None = None,
+    latencies_s: Sequence[float] | None = None,
 ) -> StabilityReport:
     """Margins of every swept environment at latencies 0, nominal and maximum.
 
     ``axis`` (``sim_plant.params.AxisParams``) and ``k_max_n_per_m`` default
     to the simulated rig's: its axis and its highest contact stiffness
-    (``sim_plant.lti.max_contact_stiffness_n_per_m``).
+    (``sim_plant.lti.max_contact_stiffness_n_per_m``). ``law``: a user's
+    control law in place of the built-in admittance (its own checks — decay,
+    conditioning, passivity — are part of the proof). ``latencies_s``: prove
+    at these sensor latencies instead (each below one sensor period).
     """
     import warnings
 
@@ -390,29 +474,59 @@ def check_stability(
         k_max_n_per_m = rig_max_contact_stiffness()
     if envs is None:
         envs = environments(k_max_n_per_m, stiffness_margin)
-    latencies = sorted({0.0, config.sensor_latency_s, config.sensor_latency_max_s})
+    if latencies_s is None:
+        latencies = sorted({0.0, config.sensor_latency_s, config.sensor_latency_max_s})
+    else:
+        latencies = sorted({float(x) for x in latencies_s})
     cases: list[StabilityCase] = []
-    reasons: list[str] = []
+    reasons: list[str] = list(law_problems(law)) if law is not None else []
     for env in envs:
         for lat in latencies:
-            L = lifted_loop(config, axis, env, lat)
+            L = lifted_loop(config, axis, env, lat, law)
             rho = closed_loop_spectral_radius(L, free=env.fz_tf() is None)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # python-control warns when there is no crossover
                 gm_db, pm_deg = _margins(L)
             ok = rho < 1.0 and gm_db >= MIN_GAIN_MARGIN_DB and pm_deg >= MIN_PHASE_MARGIN_DEG
             cases.append(StabilityCase(env.name, env.stiffness_n_per_m, lat, gm_db, pm_deg, rho, ok))
-            if not ok and len(reasons) < 3:
-                reasons.append(
-                    f"{env.name} at latency {lat * 1e3:.1f} ms: gain margin {gm_db:.1f} dB, phase margin "
-                    f"{pm_deg:.1f}°, closed-loop spectral radius {rho:.4f} (need ≥ {MIN_GAIN_MARGIN_DB} dB, "
-                    f"≥ {MIN_PHASE_MARGIN_DEG}°, < 1)"
-                )
-    p_d, p_c = passivity(config)
+    failing = [c for c in cases if not c.ok]
+    if failing:
+        # the worst failing case first (largest spectral radius, then smallest margins), then how many
+        worst = min(failing, key=lambda c: (-c.spectral_radius, min(c.gain_margin_db / MIN_GAIN_MARGIN_DB,
+                                                                    c.phase_margin_deg / MIN_PHASE_MARGIN_DEG)))
+        reasons.append(
+            f"{describe_case(worst)} (need ≥ {MIN_GAIN_MARGIN_DB} dB, ≥ {MIN_PHASE_MARGIN_DEG}°, < 1)"
+            + (f"; {len(failing)} of {len(cases)} cases fail" if len(failing) > 1 else "")
+        )
+    p_d, p_c = passivity(config, law=law)
     if p_d < 0.0:
-        reasons.append(f"admittance not passive: min Re Y = {p_d:.3g} m/(N·s)")
+        reasons.append(f"{'law' if law is not None else 'admittance'} not passive: min Re Y(e^jωT) = {p_d:.3g} m/(N·s)")
     ok = not reasons
-    return StabilityReport(tuple(cases), p_d, p_c, ok, "; ".join(reasons), k_max_n_per_m, stiffness_margin)
+    meta = {
+        "law": law.to_json_dict() if law is not None else {
+            "name": "built-in admittance", **{k: v for k, v in config.to_json_dict()["admittance"].items()}},
+        "latencies_s": latencies,
+        "stiffness_source": "sim_plant.lti.max_contact_stiffness_n_per_m (the simulated rig's specimens)",
+    }
+    return StabilityReport(tuple(cases), p_d, p_c, ok, "; ".join(reasons), k_max_n_per_m, stiffness_margin, meta)
+
+
+def describe_case(c: StabilityCase) -> str:
+    """One line: environment, latency, margins, spectral radius."""
+    return (f"{c.environment} at latency {c.latency_s * 1e3:.1f} ms: gain margin {c.gain_margin_db:.1f} dB, "
+            f"phase margin {c.phase_margin_deg:.1f}°, closed-loop spectral radius {c.spectral_radius:.4f}")
+
+
+def law_problems(law: LinearLaw) -> list[str]:
+    """What refuses a user's law before any environment is looked at (module doc of control_law)."""
+    problems = list(law.problems)
+    if law.n_states:
+        A = law.matrices()[0]
+        rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if not rho < 1.0:
+            problems.append(f"law {law.name}: its own dynamics do not decay (spectral radius of A = {rho:.6g} ≥ 1): "
+                            "with the operator neutral the axis would not come to a stop")
+    return problems
 
 
 def rig_max_contact_stiffness() -> float:
@@ -430,7 +544,7 @@ def rig_max_contact_stiffness() -> float:
 _CACHE: dict[str, StabilityReport] = {}
 
 
-def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None) -> str:
+def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None, law: LinearLaw | None = None) -> str:
     import hashlib
     import json
     from dataclasses import asdict
@@ -441,8 +555,8 @@ def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None) -> str:
         axis = AxisParams()
     if k_max is None:
         k_max = rig_max_contact_stiffness()
-    blob = json.dumps({"v": 1, "config": config.to_json_dict(), "axis": asdict(axis), "k_max": k_max},
-                      sort_keys=True, default=str)
+    blob = json.dumps({"v": 2, "config": config.to_json_dict(), "axis": asdict(axis), "k_max": k_max,
+                       "law": law.to_json_dict() if law is not None else None}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
@@ -465,13 +579,18 @@ def _from_json(d: dict[str, Any]) -> StabilityReport:
                       f(c["phase_margin_deg"]), c["spectral_radius"], c["ok"])
         for c in d["cases"]
     )
-    return StabilityReport(cases, d["passivity_min_re"], d.get("passivity_min_re_continuous", math.nan), d["ok"],
-                           d["reason"], f(d["k_max_n_per_m"]), d["stiffness_margin"])
+    meta = {k: d[k] for k in ("law", "latencies_s", "stiffness_source") if k in d}
+    p_c = d.get("passivity_min_re_continuous")
+    return StabilityReport(cases, d["passivity_min_re"], math.nan if p_c is None else float(p_c), d["ok"],
+                           d["reason"], f(d["k_max_n_per_m"]), d["stiffness_margin"], meta)
 
 
-def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None
-                   ) -> StabilityReport:
-    """:func:`check_stability`, refusing (ConfigError with the reason) a configuration outside the proven region.
+def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None,
+                   law: LinearLaw | None = None) -> StabilityReport:
+    """:func:`check_stability`, refusing a configuration (or ``law``) outside the proven region.
+
+    The refusal is a :class:`~teleop.errors.StabilityError` (a ConfigError,
+    exit status 3) whose one line names the failing case.
 
     The proof takes several seconds; its result is kept in memory and in
     ``$XDG_CACHE_HOME/fracture-teleop/`` keyed by a hash of everything it
@@ -479,7 +598,7 @@ def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float |
     """
     import json
 
-    key = _cache_key(config, axis, k_max_n_per_m)
+    key = _cache_key(config, axis, k_max_n_per_m, law)
     report = _CACHE.get(key)
     cache = _cache_dir()
     path = cache / f"stability-{key}.json" if cache is not None else None
@@ -489,16 +608,16 @@ def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float |
         except (OSError, ValueError, KeyError, TypeError):
             report = None
     if report is None:
-        report = check_stability(config, axis, k_max_n_per_m)
+        report = check_stability(config, axis, k_max_n_per_m, law=law)
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 d = report.to_json_dict()
-                d["passivity_min_re_continuous"] = report.passivity_min_re_continuous
                 path.write_text(json.dumps(d), encoding="utf-8")
             except OSError:
                 pass  # a cache only
     _CACHE[key] = report
     if not report.ok:
-        raise ConfigError(f"configuration outside the proven stable region: {report.reason}")
+        what = f"control law {law.name}" if law is not None else "configuration"
+        raise StabilityError(f"{what} outside the proven stable region: {report.reason}")
     return report
