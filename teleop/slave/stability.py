@@ -621,3 +621,60 @@ def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float |
         what = f"control law {law.name}" if law is not None else "configuration"
         raise StabilityError(f"{what} outside the proven stable region: {report.reason}")
     return report
+
+
+def case_score(c: StabilityCase) -> float:
+    """``min(gain margin / 6 dB, phase margin / 45°)``, 0 when the closed loop is unstable: ≥ 1 is proven."""
+    if not c.spectral_radius < 1.0:
+        return 0.0
+    return max(0.0, min(c.gain_margin_db / MIN_GAIN_MARGIN_DB, c.phase_margin_deg / MIN_PHASE_MARGIN_DEG))
+
+
+def design_chart(
+    config: SlaveConfig,
+    masses_kg: Sequence[float],
+    dampings_n_s_per_m: Sequence[float],
+    axis: Any = None,
+    k_max_n_per_m: float | None = None,
+    n_contact: int = 4,
+) -> np.ndarray:
+    """Proof score (:func:`case_score`, worst case) of the built-in admittance over a (M_d, D_d) grid.
+
+    Returns an array ``[len(dampings), len(masses)]``; ≥ 1 where the
+    configuration is proven. To stay cheap (a few seconds for 9 × 9) it
+    evaluates the cases that bind for this loop: the softest and the stiffest
+    tissue and the ``n_contact`` stiffest contacts of the full sweep, at
+    latency 0 and the maximum latency — the full proof
+    (:func:`check_stability`) decides for any one point.
+    """
+    import warnings
+    from dataclasses import replace
+
+    if axis is None:
+        from sim_plant.params import AxisParams
+
+        axis = AxisParams()
+    if k_max_n_per_m is None:
+        k_max_n_per_m = rig_max_contact_stiffness()
+    full = environments(k_max_n_per_m)
+    tissue = [e for e in full if e.contact is None and e.tissue is not None]
+    contact = [e for e in full if e.contact is not None]
+    envs = [tissue[0], tissue[-1], *contact[-n_contact:]]
+    latencies = sorted({0.0, config.sensor_latency_max_s})
+    out = np.zeros((len(dampings_n_s_per_m), len(masses_kg)))
+    for i, damping in enumerate(dampings_n_s_per_m):
+        for j, mass in enumerate(masses_kg):
+            cfg = replace(config, admittance=replace(config.admittance, mass_kg=float(mass),
+                                                     damping_n_s_per_m=float(damping)))
+            score = math.inf
+            for env in envs:
+                for lat in latencies:
+                    L = lifted_loop(cfg, axis, env, lat)
+                    rho = closed_loop_spectral_radius(L)
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        gm_db, pm_deg = _margins(L)
+                    score = min(score, case_score(StabilityCase(env.name, env.stiffness_n_per_m, lat, gm_db,
+                                                                pm_deg, rho, True)))
+            out[i, j] = score
+    return out
