@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", required=True, metavar="URL",
                         help="rig link: udp:HOST:PORT (rig there), udpin:HOST:PORT, serial:DEV:BAUD")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
+    parser.add_argument("--controller", metavar="FILE.py:NAME",
+                        help="your own control law in place of the admittance (NAME(period_s) returns a discrete "
+                             "SISO control.StateSpace, force error N -> velocity setpoint m/s); proven before enabling")
     parser.add_argument("--signing-key", metavar="FILE", help="32-byte MAVLink signing key")
     parser.add_argument("--tlog", metavar="FILE.tlog", help="record the rig traffic")
     parser.add_argument("--record-csv", type=Path, metavar="FILE.csv",
@@ -69,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     from teleop.node_slave import SlaveNode, SlaveNodeConfig
     from teleop.operator_source import LocalOperator, ZenohMaster
     from teleop.realtime import set_realtime_priority
+    from teleop.session.lockstep import operator_damping
     from teleop.session.operators import OPERATORS, OperatorProfile, make_operator
     from teleop.slave import SlaveConfig, load_config
     from teleop.slave.stability import require_stable
@@ -88,7 +92,12 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s slave %(levelname)s %(message)s", stream=sys.stderr)
     config = load_config(args.config) if args.config else SlaveConfig()
-    require_stable(config)
+    law = None
+    if args.controller:
+        from teleop.slave.control_law import load_controller
+
+        law = load_controller(args.controller, config.control_period_s)
+    require_stable(config, law=law)  # exit 3, one line, before anything is opened or enabled
     node_cfg = SlaveNodeConfig(duration_s=args.duration, node_id=args.node_id, record_csv=args.record_csv,
                                spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period)
     if args.operator is not None:
@@ -97,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise UserError(f"--operator {args.operator} replaces the zenoh master: {', '.join(given)} not used")
         source: object = LocalOperator(make_operator(args.operator, OperatorProfile(
-            speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=config.admittance.damping_n_s_per_m)),
+            speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=operator_damping(config, law))),
             config.control_period_s)
     else:
         source = ZenohMaster(TransportOptions.from_args(args), args.node_id)
@@ -108,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
     plant = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=time.monotonic)
     node = SlaveNode(source, plant, config, node_cfg, detector="paper" if args.detector == "paper" else None,
-                     status_out=sys.stderr)
+                     status_out=sys.stderr, law=law)
     node.report.scheduling = scheduling
     # SIGINT/SIGTERM end the loop cleanly: the drive is left holding and the report printed
     previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -119,6 +119,10 @@ class SlaveNode:
         ``"paper"`` or None (no detection: contrast runs only).
     status_out
         Where the status lines go (every ``node.status_period_s``).
+    law
+        A user's control law (:class:`teleop.slave.control_law.LinearLaw`,
+        ``--controller``) in place of the built-in admittance; proven by the
+        caller before the node runs.
     """
 
     def __init__(
@@ -129,6 +133,7 @@ class SlaveNode:
         node: SlaveNodeConfig | None = None,
         detector: str | None = "paper",
         status_out: TextIO | None = None,
+        law: Any = None,
     ) -> None:
         from teleop.transport_options import TransportOptions
 
@@ -139,7 +144,7 @@ class SlaveNode:
         self.status_out = status_out if status_out is not None else sys.stderr
         self.plant = plant
         self.config = config or SlaveConfig()
-        self.core = SlaveCore(self.config, detector=detector)
+        self.core = SlaveCore(self.config, detector=detector, law=law)
         self.stop_event = threading.Event()
         self.report = SlaveReport()
 
