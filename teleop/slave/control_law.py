@@ -255,17 +255,18 @@ class ConditionedLaw:
     per-call overhead.
     """
 
-    __slots__ = ("law", "_c", "_d", "_ac", "_bc", "_gain", "_reset", "x", "_u")
+    __slots__ = ("law", "_n", "_c", "_d", "_ac", "_bc", "_gain", "_reset", "x", "_u")
 
     def __init__(self, law: LinearLaw) -> None:
         if law.problems or len(law.gain) != law.n_states:
             raise UserError(f"{law.name}: cannot run: {'; '.join(law.problems) or 'no conditioning gain'}")
         self.law = law
         n = law.n_states
-        A, B, _C, _D = law.matrices()
+        _A, B, _C, _D = law.matrices()
         L = np.array(law.gain, dtype=float).reshape(n, 1)
         Ac = law.conditioned_matrix()
         Bc = B - L * law.d
+        self._n = n
         self._c = law.c
         self._d = law.d
         self._ac = _mat(Ac) if n else ()
@@ -284,6 +285,8 @@ class ConditionedLaw:
     def free_velocity(self, force_n: float) -> float:
         """``y = C x + D u`` for the force error ``u = F_cmd − F_load`` (N)."""
         self._u = force_n
+        if self._n == 1:  # the common case, written out (same operation order as the loop below)
+            return self._d * force_n + self._c[0] * self.x[0]
         y = self._d * force_n
         for ci, xi in zip(self._c, self.x):
             y += ci * xi
@@ -297,8 +300,16 @@ class ConditionedLaw:
         """Condition the state on the commanded velocity ``v``: ``x⁺ = (A − LC) x + (B − LD) u + L v``."""
         x = self.x
         u = self._u
-        self.x = [sum([a * xj for a, xj in zip(row, x)]) + b * u + g * v
-                  for row, b, g in zip(self._ac, self._bc, self._gain)]
+        if self._n == 1:
+            x[0] = self._ac[0][0] * x[0] + self._bc[0] * u + self._gain[0] * v
+            return
+        new = []
+        for row, b, g in zip(self._ac, self._bc, self._gain):
+            acc = b * u + g * v
+            for a, xj in zip(row, x):
+                acc += a * xj
+            new.append(acc)
+        self.x = new
 
 
 def parse_controller_spec(spec: str) -> tuple[Path, str]:

@@ -579,7 +579,7 @@ def _from_json(d: dict[str, Any]) -> StabilityReport:
                       f(c["phase_margin_deg"]), c["spectral_radius"], c["ok"])
         for c in d["cases"]
     )
-    meta = {k: d[k] for k in ("law", "latencies_s", "stiffness_source") if k in d}
+    meta: dict[str, Any] = {k: d[k] for k in ("law", "latencies_s", "stiffness_source") if k in d}
     p_c = d.get("passivity_min_re_continuous")
     return StabilityReport(cases, d["passivity_min_re"], math.nan if p_c is None else float(p_c), d["ok"],
                            d["reason"], f(d["k_max_n_per_m"]), d["stiffness_margin"], meta)
@@ -632,8 +632,8 @@ def case_score(c: StabilityCase) -> float:
 
 def design_chart(
     config: SlaveConfig,
-    masses_kg: Sequence[float],
-    dampings_n_s_per_m: Sequence[float],
+    masses_kg: Sequence[float] | np.ndarray,
+    dampings_n_s_per_m: Sequence[float] | np.ndarray,
     axis: Any = None,
     k_max_n_per_m: float | None = None,
     n_contact: int = 4,
