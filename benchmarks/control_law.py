@@ -13,7 +13,6 @@ whole ``SlaveCore.step`` with the built-in and with the equivalent user law.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -21,8 +20,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from plant.interface import AxisMode, AxisState, ForceSample, Received
-from teleop.messages import Heartbeat, OperatorCommand
+from slave_loop import step_cost  # benchmarks/ is on the path when this script runs
 from teleop.slave import SlaveConfig, SlaveCore
 from teleop.slave.admittance import Admittance
 from teleop.slave.control_law import ConditionedLaw, LinearLaw, load_controller
@@ -40,21 +38,7 @@ def stage_cost(law: object, periods: int) -> float:
 
 
 def core_cost(law: LinearLaw | None, periods: int) -> float:
-    cfg = SlaveConfig()
-    core = SlaveCore(cfg, law=law)
-    T = cfg.control_period_s
-    pos, seq = 0.0, 0
-    t0 = time.perf_counter()
-    for k in range(1, periods + 1):
-        t = k * T
-        tel = [Received(t, AxisState(t, pos, 0.0, 0.0, AxisMode.VELOCITY))]
-        if k % 10 == 0:
-            seq += 1
-            tel.append(Received(t, ForceSample(t - 0.002, 4.8 - 0.1 * t, seq)))
-        out = core.step(t, OperatorCommand(t, k, 10.0 if k > 100 else 0.0, k > 50), Heartbeat(t, k, "m"), tel)
-        if out.command.mode == AxisMode.VELOCITY:
-            pos += out.command.setpoint * T
-    return (time.perf_counter() - t0) / periods
+    return step_cost(SlaveCore(SlaveConfig(), law=law), periods)
 
 
 def main() -> None:

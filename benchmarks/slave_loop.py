@@ -29,11 +29,20 @@ def main() -> None:
     args = ap.parse_args()
     cfg = SlaveConfig()
     core = SlaveCore(cfg)
-    T = cfg.control_period_s
-    # step cost without pacing
-    pos, seq, k = 0.0, 0, 0
+    cost = step_cost(core, 5000)
+    print(f"SlaveCore.step: {cost * 1e6:.1f} µs per period (mean over 5000, unpaced, state {core.state.name})")
+
+    paced(cfg, args, "normal priority")
+    if args.rt_priority > 0:
+        paced(cfg, args, set_realtime_priority(args.rt_priority))
+
+
+def step_cost(core: SlaveCore, periods: int) -> float:
+    """Mean seconds per ``core.step`` without pacing (full path; a kinematic axis follows the setpoint)."""
+    T = core.config.control_period_s
+    pos, seq = 0.0, 0
     t0 = time.perf_counter()
-    for k in range(1, 5001):
+    for k in range(1, periods + 1):
         t = k * T
         tel = [Received(t, AxisState(t, pos, 0.0, 0.0, AxisMode.VELOCITY))]
         if k % 10 == 0:
@@ -42,12 +51,7 @@ def main() -> None:
         out = core.step(t, OperatorCommand(t, k, 10.0 if k > 100 else 0.0, k > 50), Heartbeat(t, k, "m"), tel)
         if out.command.mode == AxisMode.VELOCITY:
             pos += out.command.setpoint * T
-    cost = (time.perf_counter() - t0) / 5000
-    print(f"SlaveCore.step: {cost * 1e6:.1f} µs per period (mean over 5000, unpaced, state {core.state.name})")
-
-    paced(cfg, args, "normal priority")
-    if args.rt_priority > 0:
-        paced(cfg, args, set_realtime_priority(args.rt_priority))
+    return (time.perf_counter() - t0) / periods
 
 
 def paced(cfg: SlaveConfig, args: argparse.Namespace, label: str) -> None:
