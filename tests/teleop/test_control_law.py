@@ -263,3 +263,79 @@ def test_require_stable_caches_per_law(monkeypatch, tmp_path) -> None:
         with pytest.raises(StabilityError):
             st.require_stable(SlaveConfig(), law=_law("underdamped"))
     assert len(list((tmp_path / "fracture-teleop").glob("stability-*.json"))) == 1
+
+
+# ---------------------------------------------------------------- in the slave core: safety stages unchanged
+
+
+def _records(run) -> list:  # type: ignore[no-untyped-def]
+    from teleop.messages import SafetyState
+    from teleop.slave.invariants import PeriodRecord
+
+    tr = run.trace
+    return [PeriodRecord(t, SafetyState(int(s)), None, v, force_n=f, pos_m=p)
+            for t, s, v, f, p in zip(tr["t_s"], tr["state"], tr["v_setpoint_mps"], tr["fz_true_n"], tr["pos_m"])]
+
+
+_HOLD_AFTER_CAUSE = pytest.mark.xfail(
+    strict=False,
+    reason="on main (b63d0f8) HOLD whose cause has cleared (heartbeat back, no re-press) lets +x motion through "
+           "(hold_bounds with no active fault) for the built-in law as well; safety-core's HOLD-bounds work")
+
+
+@pytest.mark.parametrize(("name", "injected"), [
+    ("dual_damping", False), ("underdamped", False), ("delayed_damper", False),
+    pytest.param("dual_damping", True, marks=_HOLD_AFTER_CAUSE),
+    pytest.param("underdamped", True, marks=_HOLD_AFTER_CAUSE),
+])
+def test_every_safety_stage_after_a_user_law_still_holds(name, injected) -> None:
+    """The independent invariant monitor over whole traces: stop bounds, decel ramps, hold travel, force limit —
+    also for laws the proof refuses (run here without it); the clamp, and a heartbeat lost mid-push."""
+    from teleop.session.lockstep import Injection, SessionSpec, run_session
+    from teleop.slave.invariants import MonitorLimits, check_trace
+
+    cfg = SlaveConfig()
+    limits = MonitorLimits.from_config(cfg, check_resume=False)  # the trace does not carry the deadman
+    for injections in ((Injection("heartbeat_loss", 0.15, 0.1),),) if injected else ((),):
+        run = run_session(SessionSpec(experiment="4.5", controller=_law(name), record=True, injections=injections,
+                                      max_duration_s=8.0))
+        assert run.trace is not None
+        v = np.asarray(run.trace["v_setpoint_mps"])
+        assert np.max(np.abs(v)) <= cfg.limits.max_speed_mps + 1e-12
+        step = np.abs(np.diff(v))
+        assert np.max(step) <= max(cfg.limits.max_accel_mps2, cfg.limits.max_decel_mps2) * cfg.control_period_s + 1e-12
+        violations = check_trace(_records(run), limits)
+        assert not violations, [str(x) for x in violations[:5]]
+        if not injections and name != "underdamped":
+            # (the underdamped law, refused by the proof, rings in the contact: the detector does not
+            # fire within 8 s — the invariants above still hold)
+            assert run.detected and run.final_state == "COLLISION_CLAMPED"
+
+
+@settings(max_examples=25, deadline=None)
+@given(hst.lists(hst.tuples(hst.floats(-25.0, 25.0), hst.booleans(), hst.floats(-8.0, 8.0)), min_size=5,
+                 max_size=40))
+def test_core_with_the_built_in_equivalent_law_is_the_built_in_core(segments) -> None:
+    """Generated operator/force sequences (deadman edges, neutral, pushes, force ramps): every output equal."""
+    from plant.interface import AxisMode, AxisState, ForceSample, Received
+    from teleop.messages import Heartbeat, OperatorCommand
+    from teleop.slave.core import SlaveCore
+
+    cfg = SlaveConfig()
+    a, b = SlaveCore(cfg, detector=None), SlaveCore(cfg, detector=None, law=_law("builtin_equivalent"))
+    T = cfg.control_period_s
+    pos, seq, k, force = 0.0, 0, 0, 3.0
+    for f_cmd, deadman, slope in segments:
+        for _ in range(25):
+            k += 1
+            t = k * T
+            tel = [Received(t, AxisState(t, pos, 0.0, 0.0, AxisMode.VELOCITY))]
+            if k % 10 == 0:
+                seq += 1
+                force += slope * 0.01
+                tel.append(Received(t, ForceSample(t - 0.002, force, seq)))
+            cmd, hb = OperatorCommand(t, k, f_cmd, deadman), Heartbeat(t, k, "m")
+            out_a, out_b = a.step(t, cmd, hb, tel), b.step(t, cmd, hb, tel)
+            assert out_a.command == out_b.command
+            if out_a.command.mode == AxisMode.VELOCITY:
+                pos += out_a.command.setpoint * T
