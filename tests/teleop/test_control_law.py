@@ -307,8 +307,8 @@ def test_every_safety_stage_after_a_user_law_still_holds(name, injected) -> None
         violations = check_trace(_records(run), limits)
         assert not violations, [str(x) for x in violations[:5]]
         if not injections and name != "underdamped":
-            # (the underdamped law, refused by the proof, rings in the contact: the detector does not
-            # fire within 8 s — the invariants above still hold)
+            # (with the underdamped law, refused by the proof, the setpoint reverses several times after
+            # contact and the detector does not fire within 8 s — the invariants above still hold)
             assert run.detected and run.final_state == "COLLISION_CLAMPED"
 
 
