@@ -129,7 +129,8 @@ def _print(config: Any, law: Any, report: Any) -> None:
     print(f"passivity: min Re Y(e^jωT) = {report.passivity_min_re:.3g} m/(N·s) over (0, π/T]: "
           f"{'passive' if passive else 'NOT passive'}")
     print(f"required: gain margin ≥ {MIN_GAIN_MARGIN_DB:g} dB, phase margin ≥ {MIN_PHASE_MARGIN_DEG:g}°, "
-          "closed-loop spectral radius < 1 (free motion: the rigid-body mode at z = 1 set aside), passive")
+          "closed-loop spectral radius < 1 (one simple eigenvalue at z = 1, a conserved offset, set aside: free "
+          "motion's position; with K_d > 0 the spring's reference), passive")
 
 
 def _plot(path: Path, config: Any, law: Any, report: Any, grid: int) -> None:

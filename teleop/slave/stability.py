@@ -399,10 +399,23 @@ def closed_loop_spectral_radius(L: control.StateSpace, free: bool = False) -> fl
     pure integrator of the velocity setpoint (one eigenvalue at z = 1, the
     rigid-body mode). That one mode is set aside; every other must be inside
     the unit circle.
+
+    The same holds in contact for a law that integrates the commanded
+    velocity itself — the built-in admittance with ``K_d > 0`` (its ``x_a``):
+    it and the drive's reference ``x_ref = ∫v`` integrate the same velocity,
+    so their offset is a conserved quantity, one *simple* eigenvalue at
+    exactly z = 1 (a family of equilibria, nothing grows). One simple
+    eigenvalue at 1 (within 1e-9, no other within 1e-6) is therefore set
+    aside in every environment; a repeated one (a Jordan chain, which grows)
+    is not.
     """
     A = np.asarray(L.A) - np.asarray(L.B) @ np.asarray(L.C)
     mags = np.sort(np.abs(np.linalg.eigvals(A)))
-    if free and mags.size and abs(mags[-1] - 1.0) < 1e-9:
+    lam = np.linalg.eigvals(A)
+    near = np.abs(lam - 1.0)
+    if np.sum(near < 1e-9) == 1 and np.sum(near < 1e-6) == 1:
+        mags = np.sort(np.abs(np.delete(lam, int(np.argmin(near)))))
+    elif free and mags.size and abs(mags[-1] - 1.0) < 1e-9:
         mags = mags[:-1]
     return float(mags[-1]) if mags.size else 0.0
 

@@ -339,3 +339,20 @@ def test_core_with_the_built_in_equivalent_law_is_the_built_in_core(segments) ->
             assert out_a.command == out_b.command
             if out_a.command.mode == AxisMode.VELOCITY:
                 pos += out_a.command.setpoint * T
+
+
+def test_virtual_spring_configuration_is_proven_its_conserved_offset_set_aside() -> None:
+    """K_d > 0: x_a and the drive's x_ref integrate the same velocity — one simple eigenvalue at z = 1
+    (their offset), set aside; every other mode inside the unit circle and the margins as required."""
+    from sim_plant.params import AxisParams
+
+    cfg = SlaveConfig(admittance=AdmittanceParams(stiffness_n_per_m=500.0))
+    env = st.environments(st.rig_max_contact_stiffness())[-1]
+    L = st.lifted_loop(cfg, AxisParams(), env, cfg.sensor_latency_max_s)
+    lam = np.linalg.eigvals(np.asarray(L.A) - np.asarray(L.B) @ np.asarray(L.C))
+    assert np.sum(np.abs(lam - 1.0) < 1e-9) == 1  # exactly one, simple
+    assert st.closed_loop_spectral_radius(L) < 0.99
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        report = st.check_stability(cfg)
+    assert report.ok, report.reason
