@@ -330,6 +330,7 @@ def load_controller(spec: str, period_s: float) -> LinearLaw:
     raising, wrong return type, not SISO, wrong ``dt``, non-finite matrices.
     """
     import importlib.util
+    import sys
     import warnings
 
     path, name = parse_controller_spec(spec)
@@ -340,11 +341,13 @@ def load_controller(spec: str, period_s: float) -> LinearLaw:
     if loader_spec is None or loader_spec.loader is None:
         raise UserError(f"--controller {spec}: {path} is not a Python file")
     module = importlib.util.module_from_spec(loader_spec)
+    sys.modules[mod_name] = module  # dataclasses and pickling in the user's file look their module up here
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             loader_spec.loader.exec_module(module)
     except Exception as exc:  # noqa: BLE001 - anything the user's file raises is their error, one line
+        sys.modules.pop(mod_name, None)
         raise UserError(f"--controller {spec}: importing {path} failed: {type(exc).__name__}: {exc}") from None
     factory = getattr(module, name, None)
     if factory is None:

@@ -76,6 +76,7 @@ def test_simulate_with_the_built_in_equivalent_law_prints_the_built_in_results(c
     assert b["controller"]["conditioning"] == "hanus"
 
 
+@pytest.mark.slow
 def test_built_in_equivalent_law_gives_the_built_in_results_on_all_19_experiments() -> None:
     """Issue 16's acceptance: peak contact force and travel equal to 1e-6 (they are bit-identical)."""
     from sim_plant.experiments import PAPER_EXPERIMENTS
