@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     import warnings
 
     from teleop.slave.config import SlaveConfig, load_config
-    from teleop.slave.stability import check_stability, describe_case
+    from teleop.slave.stability import describe_case, prove
 
     if not 2 <= args.chart_grid <= 40:
         raise UserError(f"--chart-grid {args.chart_grid}: must be 2 … 40")
@@ -76,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
         law = load_controller(args.controller, config.control_period_s)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        report = check_stability(config, law=law, latencies_s=latencies)
+        # always computed afresh for the command (no file cache); memoised in this process only
+        report = prove(config, law=law, latencies_s=latencies, file_cache=False)
     if args.plot is not None:
         _plot(args.plot, config, law, report, args.chart_grid)
     if args.json:

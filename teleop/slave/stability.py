@@ -63,6 +63,7 @@ __all__ = [
     "lifted_loop",
     "passivity",
     "plant_model",
+    "prove",
     "require_stable",
 ]
 
@@ -557,7 +558,8 @@ def rig_max_contact_stiffness() -> float:
 _CACHE: dict[str, StabilityReport] = {}
 
 
-def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None, law: LinearLaw | None = None) -> str:
+def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None, law: LinearLaw | None = None,
+               latencies_s: Sequence[float] | None = None) -> str:
     import hashlib
     import json
     from dataclasses import asdict
@@ -569,7 +571,9 @@ def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None, law: LinearL
     if k_max is None:
         k_max = rig_max_contact_stiffness()
     blob = json.dumps({"v": 2, "config": config.to_json_dict(), "axis": asdict(axis), "k_max": k_max,
-                       "law": law.to_json_dict() if law is not None else None}, sort_keys=True, default=str)
+                       "law": law.to_json_dict() if law is not None else None,
+                       "latencies_s": sorted(float(x) for x in latencies_s) if latencies_s is not None else None},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
@@ -598,22 +602,17 @@ def _from_json(d: dict[str, Any]) -> StabilityReport:
                            d["reason"], f(d["k_max_n_per_m"]), d["stiffness_margin"], meta)
 
 
-def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None,
-                   law: LinearLaw | None = None) -> StabilityReport:
-    """:func:`check_stability`, refusing a configuration (or ``law``) outside the proven region.
-
-    The refusal is a :class:`~teleop.errors.StabilityError` (a ConfigError,
-    exit status 3) whose one line names the failing case.
-
-    The proof takes several seconds; its result is kept in memory and in
-    ``$XDG_CACHE_HOME/fracture-teleop/`` keyed by a hash of everything it
-    depends on (set ``FRACTURE_TELEOP_NO_CACHE=1`` to always recompute).
-    """
+def prove(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None, law: LinearLaw | None = None,
+          latencies_s: Sequence[float] | None = None, file_cache: bool = True) -> StabilityReport:
+    """:func:`check_stability`, memoised: in memory (this process) and, with ``file_cache``, in
+    ``$XDG_CACHE_HOME/fracture-teleop/``, keyed by a hash of everything the proof depends on
+    (configuration, law, axis, maximum stiffness, latencies; ``FRACTURE_TELEOP_NO_CACHE=1`` turns the
+    file cache off)."""
     import json
 
-    key = _cache_key(config, axis, k_max_n_per_m, law)
+    key = _cache_key(config, axis, k_max_n_per_m, law, latencies_s)
     report = _CACHE.get(key)
-    cache = _cache_dir()
+    cache = _cache_dir() if file_cache else None
     path = cache / f"stability-{key}.json" if cache is not None else None
     if report is None and path is not None and path.is_file():
         try:
@@ -621,15 +620,29 @@ def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float |
         except (OSError, ValueError, KeyError, TypeError):
             report = None
     if report is None:
-        report = check_stability(config, axis, k_max_n_per_m, law=law)
+        report = check_stability(config, axis, k_max_n_per_m, law=law, latencies_s=latencies_s)
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                d = report.to_json_dict()
-                path.write_text(json.dumps(d), encoding="utf-8")
+                path.write_text(json.dumps(report.to_json_dict()), encoding="utf-8")
             except OSError:
                 pass  # a cache only
     _CACHE[key] = report
+    return report
+
+
+def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None,
+                   law: LinearLaw | None = None) -> StabilityReport:
+    """:func:`check_stability` (memoised, :func:`prove`), refusing a configuration or ``law`` outside the
+    proven region.
+
+    The refusal is a :class:`~teleop.errors.StabilityError` (a ConfigError,
+    exit status 3) whose one line names the failing case. The proof takes
+    a second or two; its result is kept in memory and in
+    ``$XDG_CACHE_HOME/fracture-teleop/`` (set ``FRACTURE_TELEOP_NO_CACHE=1``
+    to always recompute).
+    """
+    report = prove(config, axis, k_max_n_per_m, law)
     if not report.ok:
         what = f"control law {law.name}" if law is not None else "configuration"
         raise StabilityError(f"{what} outside the proven stable region: {report.reason}")

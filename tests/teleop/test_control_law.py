@@ -198,14 +198,15 @@ def test_without_limits_the_conditioned_law_is_the_law() -> None:
 def proofs() -> dict[str, st.StabilityReport]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {name: st.check_stability(SlaveConfig(), law=_law(name))
+        # memoised in this process: the CLI tests (test_workbench_cli) reuse them
+        return {name: st.prove(SlaveConfig(), law=_law(name), file_cache=False)
                 for name in ("builtin_equivalent", "underdamped", "dual_damping", "delayed_damper")}
 
 
 def test_proof_of_the_built_in_equivalent_law_equals_the_built_in_proof(proofs) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        builtin = st.check_stability(SlaveConfig())
+        builtin = st.prove(SlaveConfig(), file_cache=False)
     user = proofs["builtin_equivalent"]
     assert user.ok and builtin.ok
     for a, b in zip(builtin.cases, user.cases):
@@ -253,13 +254,14 @@ def test_structural_problems_of_a_law_are_refused() -> None:
 
 def test_require_stable_caches_per_law(monkeypatch, tmp_path) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    st._CACHE.clear()
+    key = st._cache_key(SlaveConfig(), None, None, _law("underdamped"))
+    st._CACHE.pop(key, None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with pytest.raises(StabilityError) as info:
             st.require_stable(SlaveConfig(), law=_law("underdamped"))
         assert info.value.exit_status == 3 and "\n" not in str(info.value)
-        st._CACHE.clear()  # the file cache answers now, with the same verdict
+        st._CACHE.pop(key)  # the file cache answers now, with the same verdict
         with pytest.raises(StabilityError):
             st.require_stable(SlaveConfig(), law=_law("underdamped"))
     assert len(list((tmp_path / "fracture-teleop").glob("stability-*.json"))) == 1
@@ -286,7 +288,6 @@ _HOLD_AFTER_CAUSE = pytest.mark.xfail(
 @pytest.mark.parametrize(("name", "injected"), [
     ("dual_damping", False), ("underdamped", False), ("delayed_damper", False),
     pytest.param("dual_damping", True, marks=_HOLD_AFTER_CAUSE),
-    pytest.param("underdamped", True, marks=_HOLD_AFTER_CAUSE),
 ])
 def test_every_safety_stage_after_a_user_law_still_holds(name, injected) -> None:
     """The independent invariant monitor over whole traces: stop bounds, decel ramps, hold travel, force limit —

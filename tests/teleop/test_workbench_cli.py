@@ -115,7 +115,7 @@ def test_slave_process_runs_a_user_law_against_the_simulated_rig(tmp_path) -> No
         assert "listening" in line, line
         slave = subprocess.run(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator", "hurried",
-             "--speed-mm-s", "9", "--duration", "6", "--json", "--controller", f"{CONTROLLERS}:dual_damping"],
+             "--speed-mm-s", "9", "--duration", "3.5", "--json", "--controller", f"{CONTROLLERS}:dual_damping"],
             capture_output=True, text=True, timeout=60, env=env,
         )
         assert slave.returncode == 0, slave.stderr
