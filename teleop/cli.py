@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "haptics-probe": "haptics.cli_probe",
     "slave": "teleop.cli_slave",
     "stability": "teleop.cli_stability",
+    "train": "teleop.cli_train",
 }
 
 
