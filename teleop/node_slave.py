@@ -128,6 +128,10 @@ class SlaveNode:
         The live view / MCAP recording (:class:`teleop.telemetry.Telemetry`
         over :data:`teleop.telemetry.channels.SLAVE_CHANNELS`), or None. The
         loop only queues values on it; the node starts it and closes it.
+    law
+        A user's control law (:class:`teleop.slave.control_law.LinearLaw`,
+        ``--controller``) in place of the built-in admittance; proven by the
+        caller before the node runs.
     """
 
     def __init__(
@@ -139,6 +143,7 @@ class SlaveNode:
         detector: str | None = "paper",
         status_out: TextIO | None = None,
         telemetry: Telemetry | None = None,
+        law: Any = None,
     ) -> None:
         from teleop.transport_options import TransportOptions
 
@@ -149,7 +154,7 @@ class SlaveNode:
         self.status_out = status_out if status_out is not None else sys.stderr
         self.plant = plant
         self.config = config or SlaveConfig()
-        self.core = SlaveCore(self.config, detector=detector)
+        self.core = SlaveCore(self.config, detector=detector, law=law)
         self.stop_event = threading.Event()
         self.report = SlaveReport()
         self.telemetry = telemetry
