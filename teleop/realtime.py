@@ -23,9 +23,15 @@ so a late step simply sees a longer period):
   wake-up, counting the event (``overruns``) and the deadlines it skipped
   (``missed_periods``).
 
-:class:`LoopStats` keeps every period and step duration in a fixed ring (no
-allocation in the loop) and reports p50/p99/max of the period, p99/max of its
-error and p99/max of the step.
+:class:`LoopStats` keeps the statistics of the **whole run** in constant memory:
+an HDR histogram (the ``hdrhistogram`` package) per quantity — period, its
+|error| against the nominal period, step — at 3 significant digits (every
+percentile within 0.1 %, far inside the 1 % the reports promise) over
+1 ns … 1 h, plus the exact maximum. A stall anywhere in a run of any length
+shows in ``period_max``. A fixed ring of the newest periods (no allocation in
+the loop) serves the status lines' "last N periods" summaries. Recording costs
+about 3 µs per period (three histogram records, measured in
+``benchmarks/slave_loop.py``).
 """
 
 from __future__ import annotations
@@ -135,8 +141,47 @@ def _percentile(ascending: Any, q: float) -> float:
     return float(ascending[lo] + (ascending[hi] - ascending[lo]) * (pos - lo))
 
 
+class _WholeRun:
+    """One quantity over the whole run: an HDR histogram in nanoseconds plus the exact maximum."""
+
+    #: 1 ns … 1 h at 3 significant digits: ≈ 190 kB, whatever the length of the run
+    HIGHEST_NS = 3_600 * 10**9
+    DIGITS = 3
+
+    def __init__(self) -> None:
+        from hdrh.histogram import HdrHistogram
+
+        self._hist = HdrHistogram(1, self.HIGHEST_NS, self.DIGITS)
+        self.count = 0
+        self.max_s = -math.inf
+
+    def add(self, value_s: float) -> None:
+        ns = round(value_s * 1e9) if value_s > 0.0 else 0
+        # beyond an hour the histogram saturates at its top; the exact maximum is kept apart
+        self._hist.record_value(ns if ns <= self.HIGHEST_NS else self.HIGHEST_NS)
+        self.count += 1
+        if value_s > self.max_s:
+            self.max_s = value_s
+
+    def percentile_s(self, q: float) -> float:
+        """The ``q``-th percentile (within 0.1 %), never above the exact maximum."""
+        if self.count == 0:
+            return math.nan
+        hist = self._hist
+        # the middle of the value's equivalence range: half its width from either end
+        raw = hist.get_value_at_percentile(q)
+        mid = 0.5 * (hist.get_lowest_equivalent_value(raw) + hist.get_highest_equivalent_value(raw))
+        return min(mid * 1e-9, self.max_s)
+
+
 class LoopStats:
-    """Ring buffer of periods and step durations."""
+    """Whole-run loop statistics in constant memory, and a ring of the newest periods.
+
+    :meth:`summary` without ``last`` reports the whole run from the HDR
+    histograms (percentiles within 0.1 %, maxima exact); ``summary(last=n)``
+    reports the newest ``n`` periods of the ring exactly (``numpy.percentile``,
+    linear method).
+    """
 
     def __init__(self, nominal_s: float, capacity: int = 60_000) -> None:
         import numpy as np
@@ -146,6 +191,9 @@ class LoopStats:
         self._steps = np.zeros(capacity)
         self._n = 0
         self._ns = 0
+        self._run_period = _WholeRun()
+        self._run_error = _WholeRun()
+        self._run_step = _WholeRun()
         self.overruns = 0
         self.missed_periods = 0
         self.late = 0
@@ -153,19 +201,24 @@ class LoopStats:
     def add_period(self, period_s: float) -> None:
         self._periods[self._n % self._periods.size] = period_s
         self._n += 1
+        self._run_period.add(period_s)
+        self._run_error.add(abs(period_s - self.nominal_s))
 
     def add_step(self, step_s: float) -> None:
         self._steps[self._ns % self._steps.size] = step_s
         self._ns += 1
+        self._run_step.add(step_s)
 
     def summary(self, last: int | None = None) -> LoopSummary:
-        """Statistics over the ring, or over only the ``last`` periods.
+        """Statistics over the whole run, or over only the ``last`` periods (from the ring).
 
-        A summary of the whole 60 000-period ring takes milliseconds (the
-        percentiles sort it): a loop that reports while it runs asks for its
-        recent periods only (``last=1000`` is well under 0.1 ms) and keeps
-        the full summary for the end.
+        The whole-run summary reads three histograms (well under a
+        millisecond); a recent-periods summary sorts that many values
+        (``last=1000`` is well under 0.1 ms), so a loop that reports while
+        it runs can ask for either.
         """
+        if last is None:
+            return self._whole_run()
         import numpy as np
 
         p = self._recent(self._periods, self._n, last)
@@ -186,6 +239,25 @@ class LoopStats:
             overruns=self.overruns,
             step_p99_s=_percentile(s, 99.0) if s.size else math.nan,
             step_max_s=float(s[-1]) if s.size else math.nan,
+            missed_periods=self.missed_periods,
+            late=self.late,
+        )
+
+    def _whole_run(self) -> LoopSummary:
+        per, err, step = self._run_period, self._run_error, self._run_step
+        nan = math.nan
+        if per.count == 0:
+            return LoopSummary(0, nan, nan, nan, nan, nan, self.overruns, nan, nan, self.missed_periods, self.late)
+        return LoopSummary(
+            periods=per.count,
+            period_p50_s=per.percentile_s(50.0),
+            period_p99_s=per.percentile_s(99.0),
+            period_max_s=per.max_s,
+            error_p99_s=err.percentile_s(99.0),
+            error_max_s=err.max_s,
+            overruns=self.overruns,
+            step_p99_s=step.percentile_s(99.0) if step.count else nan,
+            step_max_s=step.max_s if step.count else nan,
             missed_periods=self.missed_periods,
             late=self.late,
         )
@@ -211,7 +283,8 @@ class DeadlineLoop:
         How long before the deadline to stop sleeping and busy-wait
         (0: sleep only), at most one period.
     window
-        Periods kept for the statistics (60 s at 1 kHz).
+        Newest periods kept for ``stats.summary(last=…)`` (60 s at 1 kHz); the
+        whole-run statistics do not depend on it.
     clock, sleep
         Injected for tests (defaults: ``time.monotonic``, the clock the
         slave core and the rig link share; ``time.sleep``).

@@ -77,9 +77,9 @@ def test_stats_percentiles_and_ring() -> None:
     for i in range(1000):
         st.add_period(0.001 + (0.0005 if i % 100 == 0 else 0.0))
     s = st.summary()
-    assert s.periods == 1000
-    assert s.period_p50_s == pytest.approx(0.001)
-    assert s.period_max_s == pytest.approx(0.0015)
+    assert s.periods == 1000  # the whole run, although the ring holds 100
+    assert s.period_p50_s == pytest.approx(0.001, rel=1e-3)  # HDR: within 0.1 %
+    assert s.period_max_s == pytest.approx(0.0015)  # exact
     assert LoopStats(0.001).summary().periods == 0
 
 
@@ -98,11 +98,12 @@ def test_summary_of_the_recent_periods_only() -> None:
         st.add_period(0.002 if i >= 140 else 0.001)
     assert st.summary(last=10).period_p50_s == pytest.approx(0.002)
     assert st.summary(last=20).period_p50_s == pytest.approx(0.0015)
-    assert st.summary().period_p50_s == pytest.approx(0.001)
+    assert st.summary().period_p50_s == pytest.approx(0.001, rel=1e-3)  # the whole run (HDR)
     assert st.summary(last=1000).periods == 150
 
 
 def test_percentiles_equal_numpy() -> None:
+    """The recent-periods summary is exact; the whole-run one (HDR) is within 0.1 % with the exact maximum."""
     import numpy as np
 
     rng = np.random.default_rng(3)
@@ -111,9 +112,58 @@ def test_percentiles_equal_numpy() -> None:
     for v in x:
         st.add_period(float(v))
         st.add_step(float(v) / 3)
-    s = st.summary()
+    s = st.summary(last=500)
     ring = x[-500:]
     assert s.period_p50_s == pytest.approx(np.percentile(ring, 50), rel=1e-12)
     assert s.period_p99_s == pytest.approx(np.percentile(ring, 99), rel=1e-12)
     assert s.error_p99_s == pytest.approx(np.percentile(np.abs(ring - 0.001), 99), rel=1e-12)
     assert s.step_p99_s == pytest.approx(np.percentile(ring / 3, 99), rel=1e-12)
+    whole = st.summary()
+    assert whole.periods == 777
+    assert whole.period_max_s == float(x.max()) and whole.step_max_s == float(x.max() / 3)
+    # a percentile of the whole run lies within 0.1 % of a sample value at that rank
+    for q, got in ((50, whole.period_p50_s), (99, whole.period_p99_s)):
+        lo, hi = np.percentile(x, q, method="lower"), np.percentile(x, q, method="higher")
+        assert lo * 0.999 <= got <= hi * 1.001, (q, got, lo, hi)
+    err = np.abs(x - 0.001)
+    assert np.percentile(err, 99, method="lower") * 0.999 <= whole.error_p99_s <= err.max()
+
+
+def test_a_stall_late_in_a_long_run_is_in_the_whole_run_statistics() -> None:
+    """Issue 10 item 7: a 405 ms stall at 6 s of a 72 s run at 1 kHz must be the run's period_max.
+
+    The former 60 000-period ring had forgotten it by the end of the run
+    (period_max 83.7 ms in the issue's run). Injected clock: 72 000 periods in well under a second.
+    """
+    clk = FakeClock()
+    loop = DeadlineLoop(0.001, spin_s=0.0, clock=clk, sleep=clk.sleep)
+    t0 = loop.start()
+    stalled = False
+    now = t0
+    while now - t0 < 72.0:
+        if not stalled and now - t0 >= 6.0:
+            clk.t += 0.405  # the process was descheduled for 405 ms
+            stalled = True
+        now = loop.wait()
+    s = loop.stats.summary()
+    assert s.periods >= 71_000
+    assert s.period_max_s == pytest.approx(0.405, abs=0.002)
+    assert s.to_json_dict()["period_max_ms"] == pytest.approx(405.0, abs=2.0)
+    assert s.overruns == 1 and s.missed_periods >= 400
+    assert s.period_p50_s == pytest.approx(0.001, rel=0.01)  # percentiles exact to 1 %
+    assert s.error_max_s == pytest.approx(0.404, abs=0.002)
+    # the status lines' recent window does not carry the stall any more: it is 66 s old
+    assert loop.stats.summary(last=10_000).period_max_s < 0.01
+
+
+def test_whole_run_statistics_keep_constant_memory() -> None:
+    import sys
+
+    st = LoopStats(0.001, capacity=1000)
+    before = sys.getsizeof(st._periods) + sum(sys.getsizeof(h._hist.counts) for h in
+                                              (st._run_period, st._run_error, st._run_step))
+    for i in range(200_000):
+        st.add_period(0.001 + 1e-7 * (i % 1000))
+    after = sys.getsizeof(st._periods) + sum(sys.getsizeof(h._hist.counts) for h in
+                                             (st._run_period, st._run_error, st._run_step))
+    assert after == before and st.summary().periods == 200_000
