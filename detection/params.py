@@ -41,7 +41,8 @@ class SlopeRatioParams:
 
     def __post_init__(self) -> None:
         for name in ("a", "b"):
-            check_number(self, name, "samples", lo=2, integer=True)
+            # at most 100 000 samples (1000 s at 100 Hz): a window is allocated at that size
+            check_number(self, name, "samples", lo=2, hi=100_000, integer=True)
         check_number(self, "min_slope_n_s", "N/s", lo=0.0)
         check_number(self, "threshold", "(dimensionless)", lo=0.0, lo_open=True)
         object.__setattr__(self, "optimized", bool(self.optimized))

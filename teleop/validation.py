@@ -79,26 +79,40 @@ def check_number(
     """
     value = getattr(obj, name)
     number: float | int
+    shown = _shown(value)
     # bool is an int subclass: True would silently pass as 1; a plain float skips the ABC check
     if type(value) is not float and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
-        _fail(obj, name, unit, repr(value), "must be an integer" if integer else "must be a number")
+        _fail(obj, name, unit, shown, "must be an integer" if integer else "must be a number")
     if integer:
         if not hasattr(type(value), "__index__"):  # numpy integers yes, 5.0 no
-            _fail(obj, name, unit, repr(value), "must be an integer")
+            _fail(obj, name, unit, shown, "must be an integer")
         number = operator.index(cast(SupportsIndex, value))  # the __index__ check above narrows it
     else:
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond float range, e.g. 10**400 from a JSON or TOML file
+            _fail(obj, name, unit, shown, "must be a finite number")
         if math.isnan(number) or (math.isinf(number) and not allow_inf):
-            _fail(obj, name, unit, repr(value), "must not be NaN" if allow_inf else "must be a finite number")
+            _fail(obj, name, unit, shown, "must not be NaN" if allow_inf else "must be a finite number")
     # messages are built only on failure: effects are validated on the render path
     if lo is not None and (number <= lo if lo_open else number < lo):
-        _fail(obj, name, unit, _fmt(number), f"must be {'>' if lo_open else '>='} {_fmt(lo)}",
+        _fail(obj, name, unit, _fmt(number) if not integer else shown, f"must be {'>' if lo_open else '>='} {_fmt(lo)}",
               _span(lo, hi, lo_open, hi_open, unit))
     if hi is not None and (number >= hi if hi_open else number > hi):
-        _fail(obj, name, unit, _fmt(number), f"must be {'<' if hi_open else '<='} {_fmt(hi)}",
+        _fail(obj, name, unit, _fmt(number) if not integer else shown, f"must be {'<' if hi_open else '<='} {_fmt(hi)}",
               _span(lo, hi, lo_open, hi_open, unit))
     object.__setattr__(obj, name, number)
     return number
+
+
+def _shown(value: object, limit: int = 40) -> str:
+    """``repr(value)``, cut to one short line (a file may hold a 400-digit number or a huge list)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**limit:
+        # not str(value): CPython refuses to format integers of more than 4300 digits
+        digits = int(abs(value).bit_length() * math.log10(2)) + 1
+        return f"{'-' if value < 0 else ''}an integer of ~{digits} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _span(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool, unit: str) -> str:

@@ -275,7 +275,7 @@ class SlaveConfig:
         kwargs: dict[str, Any] = {}
         for key, value in data.items():
             if key not in top:
-                raise ConfigError(f"{source}: unknown setting {key!r} (known: {', '.join(sorted(top))})")
+                raise ConfigError(f"{source}: unknown setting {_one_line(repr(key), 40)} (known: {', '.join(sorted(top))})")
             if key in sections:
                 section = sections[key]
                 if not isinstance(value, dict):
@@ -284,34 +284,51 @@ class SlaveConfig:
                 for sub in value:
                     if sub not in known:
                         raise ConfigError(
-                            f"{source}: unknown setting {key}.{sub} (known: {', '.join(sorted(known))})"
+                            f"{source}: unknown setting {key}.{_one_line(sub, 40)} (known: {', '.join(sorted(known))})"
                         )
                 try:
                     kwargs[key] = section(**value)
                 except ConfigError as exc:
                     # the file says "limits.max_decel_mps2", not "LimitParams.max_decel_mps2"
-                    msg = str(exc).removeprefix(f"{section.__name__}.")
+                    msg = _one_line(str(exc).removeprefix(f"{section.__name__}."), 300)
                     raise ConfigError(f"{source}: {key}.{msg}") from None
+                except (TypeError, ValueError, OverflowError, RecursionError) as exc:
+                    # a value of a type no check foresaw: still one line naming the section, never a traceback
+                    raise ConfigError(f"{source}: [{key}]: {type(exc).__name__}: {_one_line(str(exc))}") from None
             else:
                 kwargs[key] = value
         try:
             return cls(**kwargs)
         except ConfigError as exc:
-            raise ConfigError(f"{source}: {str(exc).removeprefix(f'{cls.__name__}.')}") from None
+            raise ConfigError(f"{source}: {_one_line(str(exc).removeprefix(f'{cls.__name__}.'), 300)}") from None
+        except (TypeError, ValueError, OverflowError, RecursionError) as exc:
+            raise ConfigError(f"{source}: {type(exc).__name__}: {_one_line(str(exc))}") from None
 
 
 def load_config(path: str | Path) -> SlaveConfig:
     """Read a TOML (``.toml``) or JSON file into a validated :class:`SlaveConfig`."""
     p = Path(path)
+    kind = "JSON" if p.suffix.lower() == ".json" else "TOML"
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read the configuration: {exc.strerror or exc}") from None
     try:
-        data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
-    except (ValueError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {exc}") from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a UTF-8 text file (byte {exc.start}: {raw[exc.start:exc.start + 1]!r})") from None
+    try:
+        data = json.loads(text) if kind == "JSON" else tomllib.loads(text)
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid {kind}: nested too deeply") from None
+    except (ValueError, tomllib.TOMLDecodeError) as exc:  # also integers of > 4300 digits
+        raise ConfigError(f"{p}: not valid {kind}: {_one_line(str(exc))}") from None
     return SlaveConfig.from_mapping(data, source=str(p))
+
+
+def _one_line(text: str, limit: int = 160) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def replace_nested(config: SlaveConfig, **changes: Any) -> SlaveConfig:
