@@ -221,12 +221,21 @@ class MavEndpoint:
 
         Never blocks and never raises for bad input (see :class:`LinkCounters`).
         """
+        return [(rx_s, msg) for rx_s, msg, _ in self.receive_from()]
+
+    def receive_from(self) -> list[tuple[float, Any, object]]:
+        """As :meth:`receive`, with each message's transport source: ``[(rx_s, msg, source), ...]``.
+
+        ``source`` is the transport's opaque token of the sender (``(host, port)``
+        on a UDP listener) or None where the transport has one peer (serial, UDP client).
+        """
         chunks = self.transport.recv()
         self.counters.io_errors = getattr(self.transport, "io_errors", 0)
         if not chunks:
             return []
         rx_s = self._clock()
         accepted: list[Any] = []
+        out: list[tuple[float, Any, object]] = []
         per_datagram = bool(getattr(self.transport, "datagrams", False))
         accept_peer = getattr(self.transport, "accept_peer", None)
         for item in chunks:
@@ -241,13 +250,15 @@ class MavEndpoint:
             authentic = False
             for msg in msgs:
                 authentic |= self._classify(msg, accepted)
+            out.extend((rx_s, m, source) for m in accepted)
+            accepted.clear()
             if authentic and source is not None and accept_peer is not None:
                 accept_peer(source)
             if per_datagram and self._rx.buf_len() > 0:
                 # a UDP frame never continues in the next datagram
                 self.counters.truncated += 1
                 self._reset_parser()
-        return [(rx_s, m) for m in accepted]
+        return out
 
     def close(self) -> None:
         self.transport.close()

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 from typing import Protocol, runtime_checkable
 
@@ -82,7 +82,14 @@ class ForceSample:
 
 @dataclass(frozen=True, slots=True)
 class AxisState:
-    """Drive telemetry, stamped by the drive's clock."""
+    """Drive telemetry, stamped by the drive's clock.
+
+    ``command_seq`` is the ``seq`` of the last command the drive accepted
+    (uint32 on the wire; RIG_AXIS_STATE.command_seq), the acknowledgement the
+    slave times its commands' round trip with; None where the source of the
+    state has no such field (an in-process rig). It is bookkeeping, not the
+    axis's physical state, and does not take part in comparisons.
+    """
 
     t_s: float
     pos_m: float
@@ -90,6 +97,7 @@ class AxisState:
     drive_force_n: float
     mode: AxisMode
     faults: DriveFault = DriveFault.NONE
+    command_seq: int | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import heapq
 import os
+import secrets
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -119,6 +120,9 @@ class PlantLink:
         self.ignored_rig_force_samples = 0
         self._chunks: dict[tuple[int, int, int], list[bytes]] = {}
         self._closed = False
+        #: this link's commander session, sent with every command (RIG_AXIS_COMMAND.session_id): random,
+        #: nonzero, so the slave recognises itself in RIG_STATUS.commander_session (docs/protocol.md)
+        self.session_id = secrets.randbits(32) or 1
 
     @classmethod
     def open(
@@ -167,7 +171,7 @@ class PlantLink:
     def send(self, command: AxisCommand) -> None:
         """Send one axis command (signed if a key is configured)."""
         self._heartbeat_if_due()
-        self.endpoint.send(axis_command_msg(command, *self._target))
+        self.endpoint.send(axis_command_msg(command, *self._target, session_id=self.session_id))
 
     def poll(self) -> Iterator[Received]:
         """Every force sample and axis state received since the last call, oldest first."""
@@ -205,6 +209,20 @@ class PlantLink:
         self.endpoint.close()
 
     # --- extras ---------------------------------------------------------------
+
+    def commander(self) -> str:
+        """Who commands the rig's drive, from its newest RIG_STATUS.
+
+        ``"self"`` (this link's session), ``"other"`` (another source: the rig
+        refuses this link's commands), ``"free"`` (nobody) or ``"unknown"``
+        (no RIG_STATUS yet).
+        """
+        status = self.rig_status
+        if status is None:
+            return "unknown"
+        if not status.commanded:
+            return "free"
+        return "self" if status.commander_session == self.session_id else "other"
 
     def stats(self) -> LinkStats:
         """Detailed traffic and error counters of the link."""

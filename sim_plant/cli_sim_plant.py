@@ -127,13 +127,15 @@ def run(args: argparse.Namespace) -> int:
     c = endpoint.counters
     log(
         f"stopped at rig t = {rig.t_s:.3f} s: {server.commands_accepted} commands accepted, "
-        f"{server.commands_refused} refused, {server.command_timeouts} timeouts, {c.errors} bad frames, "
+        f"{server.commands_refused} refused, {server.commander.refused_busy} refused as busy, "
+        f"{server.command_timeouts} timeouts, {c.errors} bad frames, "
         f"{server.overruns} overruns"
     )
     if args.json:
         print(json.dumps({
             **truth.report,
             "commands_accepted": server.commands_accepted, "commands_refused": server.commands_refused,
+            "commands_refused_busy": server.commander.refused_busy, "commander_changes": server.commander.changes,
             "command_timeouts": server.command_timeouts, "overruns": server.overruns,
             "final_pos_m": rig.truth.pos_m, "max_loop_gap_ms": server.max_loop_gap_s * 1e3,
         }), flush=True)

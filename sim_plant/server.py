@@ -9,10 +9,14 @@ speaking exactly the dialect of the real rig (docs/protocol.md):
   second);
 - HEARTBEAT at 1 Hz, RIG_STATUS at 2 Hz (and at once after a refused
   command), RIG_SENSOR_CONFIG and RIG_AXIS_CONFIG at 1 Hz, on the wall clock;
-- RIG_AXIS_COMMAND is handed to the SimRig, which decides: commands outside
-  the drive's limits are refused (reported in RIG_STATUS and by STATUSTEXT),
-  and without a valid command for the drive's command timeout (100 ms) it
-  decelerates within its limit and holds.
+- RIG_AXIS_COMMAND passes the single-commander gate (:mod:`plant.commander`:
+  the first source that enables the drive commands it until it disables or
+  times out; any other source's commands are refused, counted in
+  RIG_STATUS.commands_refused_busy and named by STATUSTEXT at most once a
+  second per source), then goes to the SimRig, which decides: commands
+  outside the drive's limits are refused (reported in RIG_STATUS and by
+  STATUSTEXT), and without a valid command for the drive's command timeout
+  (100 ms) it decelerates within its limit and holds.
 
 The loop is I/O at the edge: all physics is the SimRig's; :meth:`SimPlantServer.step`
 takes the wall time as an argument and is what tests drive.
@@ -27,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from plant.commander import CommanderGate, Source
 from plant.dialect import CONFIG_PERIOD_S, HEARTBEAT_PERIOD_S, STATUS_PERIOD_S, load
 from plant.dialect.convert import (
     AxisConfig,
@@ -115,11 +120,17 @@ class SimPlantServer:
         self._timed_out = bool(rig.state.faults & DriveFault.COMMAND_TIMEOUT)
         self._statustext_id = 0
         self._joined = 0
+        #: one commander at a time (plant.commander); its timeout is the drive's command timeout
+        self.commander = CommanderGate(rig.params.axis.command_timeout_s)
+        self._busy_notice_s: dict[Source, float] = {}  #: wall time of the last busy STATUSTEXT per source
+        self._commander_changes = 0
+        self._wall_now = 0.0
 
     # --- messages ---------------------------------------------------------------
 
     def rig_status(self) -> RigStatus:
         c = self.endpoint.counters
+        owner = self.commander.commander
         return RigStatus(
             t_s=self.rig.t_s,
             faults=DriveFault(self.rig.state.faults),
@@ -132,6 +143,10 @@ class SimPlantServer:
             sig_replay_dropped=c.replayed,
             rx_errors=c.junk + c.malformed + c.truncated + c.foreign + c.invalid_values + c.io_errors,
             signing=self.endpoint.signing,
+            commands_refused_busy=self.commander.refused_busy,
+            commander_session=owner.session if owner is not None else 0,
+            commander_system=owner.system if owner is not None else 0,
+            commander_component=owner.component if owner is not None else 0,
         )
 
     def sensor_config(self) -> SensorConfig:
@@ -190,26 +205,58 @@ class SimPlantServer:
 
     # --- the loop -------------------------------------------------------------
 
-    def _handle_command(self, msg: Any) -> None:
+    def _handle_command(self, msg: Any, address: object = None) -> None:
         if msg.target_system not in (0, self.endpoint.source_system) or msg.target_component not in (
             0,
             self.endpoint.source_component,
         ):
             self.not_for_us += 1
             return
+        source = Source(address, msg.get_srcSystem(), msg.get_srcComponent(), int(getattr(msg, "session_id", 0)))
+        t_rig = self.rig.t_s
+        if not self.commander.admits(source, t_rig):
+            self._refused_busy(source, int(msg.seq))
+            return
         try:
             cmd: AxisCommand = to_axis_command(msg)
         except ConversionError as exc:
             self.endpoint.counters.invalid_values += 1
+            self.commander.heard(source, t_rig)
             self._refused(int(msg.seq), str(exc))
             return
         # applied at the current tick; the SimRig decides (and may deliver pending samples)
         self._send_telemetry(self.rig.advance(self.rig.t_s, cmd))
         if self.rig.state.faults & DriveFault.COMMAND_REFUSED:
+            self.commander.heard(source, t_rig)
             reason = check_command(cmd, self.rig.params.axis) or "drive fault latched: send DISABLED to reset"
             self._refused(cmd.seq, reason)
         else:
             self.commands_accepted += 1
+            self.commander.executed(source, cmd.mode != AxisMode.DISABLED, t_rig)
+        self._commander_changed()
+
+    def _refused_busy(self, source: Source, seq: int) -> None:
+        """A command of a source other than the commander: refused, counted, named at most once a second."""
+        last = self._busy_notice_s.get(source)
+        if last is not None and self._wall_now - last < 1.0:
+            return
+        if len(self._busy_notice_s) > 64:  # sources that came and went
+            self._busy_notice_s.clear()
+        self._busy_notice_s[source] = self._wall_now
+        owner = self.commander.commander
+        held = f"{owner.describe()} since rig t={self.commander.since_s:.3f} s" if owner is not None else "another source"
+        self.status_text(f"refused command {seq} from {source.describe()}: rig busy, commanded by {held}",
+                         self._mav.MAV_SEVERITY_WARNING)
+        self.endpoint.send(rig_status_msg(self.rig_status()))
+
+    def _commander_changed(self) -> None:
+        """Tell every peer at once when the drive's commander changes (taken, released, timed out)."""
+        if self.commander.changes == self._commander_changes:
+            return
+        self._commander_changes = self.commander.changes
+        owner = self.commander.commander
+        self._log(f"commander: {owner.describe()}" if owner is not None else "commander: none (drive free)")
+        self.endpoint.send(rig_status_msg(self.rig_status()))
 
     def _refused(self, seq: int, reason: str) -> None:
         self.commands_refused += 1
@@ -238,9 +285,10 @@ class SimPlantServer:
         cfg = self.config
         if self._wall0 is None:
             self._wall0 = wall_s
-        for _, msg in self.endpoint.receive():
+        self._wall_now = wall_s
+        for _, msg, address in self.endpoint.receive_from():
             if msg.get_type() == "RIG_AXIS_COMMAND":
-                self._handle_command(msg)
+                self._handle_command(msg, address)
         joined = getattr(self.endpoint.transport, "joined", 0)
         if joined != self._joined:
             # a new peer: announce heartbeat, status and configuration at once
@@ -256,6 +304,8 @@ class SimPlantServer:
             self._wall0 = wall_s
             target = self._rig0
         self._send_telemetry(self.rig.advance(target))
+        self.commander.expire(self.rig.t_s)  # a silent commander loses the drive with its command timeout
+        self._commander_changed()
         if wall_s >= self._next_heartbeat:
             self._next_heartbeat = wall_s + cfg.heartbeat_period_s
             self.endpoint.send(self._heartbeat())

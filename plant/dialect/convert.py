@@ -73,6 +73,17 @@ class RigStatus:
     sig_replay_dropped: int
     rx_errors: int
     signing: bool
+    #: commands refused because another source commands the drive (one commander at a time)
+    commands_refused_busy: int = 0
+    #: the commanding source: its session_id and MAVLink address; commander_system 0 = the drive is free
+    commander_session: int = 0
+    commander_system: int = 0
+    commander_component: int = 0
+
+    @property
+    def commanded(self) -> bool:
+        """True while a source commands the drive."""
+        return self.commander_system != 0
 
 
 def usec(t_s: float) -> int:
@@ -122,9 +133,12 @@ def _text(raw: bytes | str) -> str:
 # --- encode -----------------------------------------------------------------
 
 
-def axis_command_msg(cmd: AxisCommand, target_system: int = 0, target_component: int = 0, axis: int = 0) -> Any:
+def axis_command_msg(
+    cmd: AxisCommand, target_system: int = 0, target_component: int = 0, axis: int = 0, session_id: int = 0
+) -> Any:
     mav = load()
     return mav.MAVLink_rig_axis_command_message(
+        session_id=_u32(session_id),
         time_usec=usec(cmd.t_s),
         seq=_u32(cmd.seq),
         setpoint=cmd.setpoint,
@@ -137,7 +151,10 @@ def axis_command_msg(cmd: AxisCommand, target_system: int = 0, target_component:
     )
 
 
-def axis_state_msg(state: AxisState, command_seq: int = 0, axis: int = 0) -> Any:
+def axis_state_msg(state: AxisState, command_seq: int | None = None, axis: int = 0) -> Any:
+    """RIG_AXIS_STATE; ``command_seq`` defaults to the state's own (0 if it has none)."""
+    if command_seq is None:
+        command_seq = state.command_seq if state.command_seq is not None else 0
     mav = load()
     return mav.MAVLink_rig_axis_state_message(
         time_usec=usec(state.t_s),
@@ -211,6 +228,10 @@ def rig_status_msg(status: RigStatus) -> Any:
         sig_replay_dropped=_u32(status.sig_replay_dropped),
         rx_errors=_u32(status.rx_errors),
         signing=int(status.signing),
+        commands_refused_busy=_u32(status.commands_refused_busy),
+        commander_session=_u32(status.commander_session),
+        commander_system=int(status.commander_system) & 0xFF,
+        commander_component=int(status.commander_component) & 0xFF,
     )
 
 
@@ -253,6 +274,7 @@ def to_axis_state(msg: Any) -> AxisState:
         drive_force_n=_f(msg.drive_force_n),
         mode=_mode(msg.mode),
         faults=DriveFault(msg.faults),
+        command_seq=int(msg.command_seq),
     )
 
 
@@ -305,6 +327,11 @@ def to_rig_status(msg: Any) -> RigStatus:
         sig_replay_dropped=int(msg.sig_replay_dropped),
         rx_errors=int(msg.rx_errors),
         signing=bool(msg.signing),
+        # MAVLink 2 extension fields: a rig that predates them sends none, read as 0 (free, no count)
+        commands_refused_busy=int(getattr(msg, "commands_refused_busy", 0)),
+        commander_session=int(getattr(msg, "commander_session", 0)),
+        commander_system=int(getattr(msg, "commander_system", 0)),
+        commander_component=int(getattr(msg, "commander_component", 0)),
     )
 
 

@@ -79,7 +79,7 @@
   </enums>
   <messages>
     <message id="48000" name="RIG_AXIS_COMMAND">
-      <description>Setpoint for one axis drive (plant.interface.AxisCommand). Must be signed when the rig has a signing key. The drive refuses (does not execute) a command outside its limits and reports it in RIG_STATUS and STATUSTEXT. Without a new valid command within RIG_AXIS_CONFIG.command_timeout_ms the drive decelerates within its limit and holds.</description>
+      <description>Setpoint for one axis drive (plant.interface.AxisCommand). Must be signed when the rig has a signing key. The drive refuses (does not execute) a command outside its limits and reports it in RIG_STATUS and STATUSTEXT. One commander at a time: the first source (transport address, system/component id and session_id) whose command enables the drive (mode not DISABLED) commands it until it sends DISABLED or its commands stop for the command timeout; commands of any other source, DISABLED included, are refused (RIG_STATUS.commands_refused_busy, STATUSTEXT). Without a new valid command within RIG_AXIS_CONFIG.command_timeout_ms the drive decelerates within its limit and holds.</description>
       <field type="uint64_t" name="time_usec" units="us">Sender's clock when the command was issued.</field>
       <field type="uint32_t" name="seq">Per-sender command counter.</field>
       <field type="float" name="setpoint">Velocity in m/s (mode VELOCITY) or position in m (mode POSITION), +x toward the proximal fragment; ignored when DISABLED.</field>
@@ -89,6 +89,8 @@
       <field type="uint8_t" name="target_component">Rig component id (0: any).</field>
       <field type="uint8_t" name="axis">Axis index, 0 for the single reduction axis.</field>
       <field type="uint8_t" name="mode" enum="RIG_AXIS_MODE">Drive mode.</field>
+      <extensions/>
+      <field type="uint32_t" name="session_id">Commander session: a random nonzero number the sender picks at start and sends in every command, so that it can recognise itself in RIG_STATUS.commander_session; 0 = none (the sender is known by its address only).</field>
     </message>
     <message id="48001" name="RIG_AXIS_STATE">
       <description>Drive telemetry for one axis (plant.interface.AxisState).</description>
@@ -139,7 +141,7 @@
       <field type="uint8_t" name="axis">Axis index.</field>
     </message>
     <message id="48005" name="RIG_STATUS">
-      <description>Rig status, faults and link-security counters; sent at 2 Hz and at once after a refused command.</description>
+      <description>Rig status, faults and link-security counters; sent at 2 Hz, at once after a refused command and at once when the commander changes.</description>
       <field type="uint64_t" name="time_usec" units="us">Rig's clock.</field>
       <field type="uint32_t" name="faults" enum="RIG_DRIVE_FAULT" display="bitmask">Active faults of all axes.</field>
       <field type="uint32_t" name="commands_accepted">Axis commands accepted since start.</field>
@@ -151,6 +153,11 @@
       <field type="uint32_t" name="sig_replay_dropped">Frames dropped as replayed (signature timestamp not newer).</field>
       <field type="uint32_t" name="rx_errors">Undecodable frames: bad CRC, truncated, junk, other dialects.</field>
       <field type="uint8_t" name="signing">1 if the rig requires signed commands.</field>
+      <extensions/>
+      <field type="uint32_t" name="commands_refused_busy">Axis commands refused because another source commands the drive (one commander at a time).</field>
+      <field type="uint32_t" name="commander_session">session_id of the source that commands the drive (0: none, or a sender without a session).</field>
+      <field type="uint8_t" name="commander_system">MAVLink system id of the source that commands the drive; 0 = the drive is free.</field>
+      <field type="uint8_t" name="commander_component">MAVLink component id of that source.</field>
     </message>
   </messages>
 </mavlink>
