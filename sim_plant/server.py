@@ -168,6 +168,7 @@ class SimPlantServer:
             force_max_n=ap.motor_force_limit_n,
             command_timeout_s=ap.command_timeout_s,
             state_rate_hz=ap.state_rate_hz,
+            vel_ramp_mps2=ap.accel_limit_mps2,
         )
 
     def _heartbeat(self) -> Any:

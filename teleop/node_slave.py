@@ -142,6 +142,8 @@ class SlaveNode:
         self.core = SlaveCore(self.config, detector=detector)
         self.stop_event = threading.Event()
         self.report = SlaveReport()
+        self._seen_status: object = None  # the newest RIG_STATUS already looked at
+        self._was_commander = False  # the rig has named this slave its commander
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -218,6 +220,67 @@ class SlaveNode:
             f"({'no force samples' if ForceSample not in kinds else 'no axis state'}): is the rig (or sim-plant) running?"
         )
 
+    def _start_checks(self, timeout_s: float) -> list[Received]:
+        """Before the first period: the rig is free (or ours) and can carry out this configuration.
+
+        Waits (collecting telemetry for the first period) until the rig's
+        RIG_STATUS and RIG_AXIS_CONFIG are in — the rig sends both at once
+        when a peer appears — then refuses in one line (UserError, exit 2) a
+        rig that another source commands (docs/protocol.md, "One commander")
+        and a configuration outside the drive's limits. A plant that is not
+        a MAVLink rig (an in-process one) has nothing to check.
+        """
+        from plant.link import PlantLink
+        from teleop.slave.rig_check import check_config_against_rig
+
+        link = self.plant
+        if not isinstance(link, PlantLink):
+            return []
+        got: list[Received] = []
+        deadline = time.monotonic() + timeout_s
+        while not self.stop_event.is_set() and (link.rig_status is None or link.axis_config is None):
+            if time.monotonic() >= deadline:
+                missing = " and ".join(n for n, v in (("RIG_STATUS", link.rig_status), ("RIG_AXIS_CONFIG",
+                                                                                         link.axis_config)) if v is None)
+                raise UserError(f"the rig ({link.endpoint.transport.description}) sent no {missing} within "
+                                f"{timeout_s:g} s: cannot check that it is free and that this configuration fits its "
+                                "drive")
+            got.extend(link.poll())
+            time.sleep(0.002)
+        if self.stop_event.is_set():
+            return got
+        self._refuse_if_busy(link)
+        assert link.axis_config is not None
+        check_config_against_rig(self.config, link.axis_config, link.sensor_config)
+        return got
+
+    def _refuse_if_busy(self, link: Any) -> None:
+        status = link.rig_status
+        if link.commander() != "other" or status is None:
+            return
+        raise UserError(
+            f"the rig ({link.endpoint.transport.description}) is busy: another source commands its drive (system "
+            f"{status.commander_system}/{status.commander_component}, session {status.commander_session:08x}); "
+            "stop that slave first (the rig frees the drive when it disables or its commands time out)")
+
+    def _watch_commander(self, link: Any) -> None:
+        """Each new RIG_STATUS: are we still the rig's commander? (one commander per rig)"""
+        status = link.rig_status
+        if status is self._seen_status:
+            return
+        self._seen_status = status
+        who = link.commander()
+        if who == "self":
+            self._was_commander = True
+        elif who == "other":
+            if not self._was_commander:
+                self._refuse_if_busy(link)  # never ours: a second slave on a busy rig
+            from teleop.slave.faults import Fault
+
+            self.core.latch_fault(Fault.COMMANDER_LOST, f"the rig reports another commander (system "
+                                  f"{status.commander_system}/{status.commander_component}, session "
+                                  f"{status.commander_session:08x}): its drive no longer follows this slave")
+
     def _loop(self, source: OperatorSource, rows: Any) -> None:
         rep, core = self.report, self.core
         loop = DeadlineLoop(self.config.control_period_s, spin_s=self.node.spin_s)
@@ -232,8 +295,14 @@ class SlaveNode:
         gc_guard = quiet_gc()
         try:
             pending = self._await_telemetry(self.node.telemetry_wait_s)
+            pending += self._start_checks(self.node.telemetry_wait_s)
             if self.stop_event.is_set():
                 return
+            from plant.link import PlantLink
+
+            link = self.plant if isinstance(self.plant, PlantLink) else None
+            self._seen_status = link.rig_status if link is not None else None
+            self._was_commander = link is not None and link.commander() == "self"
             start = loop.start()
             rep.start_wall_s = start + _wall_offset()
             source.start(start)
@@ -249,6 +318,8 @@ class SlaveNode:
                     telemetry, pending = [*pending, *telemetry], []
                 out = core.step(now, command, beat, telemetry)
                 self.plant.send(out.command)
+                if link is not None:
+                    self._watch_commander(link)
                 self._last_command = out.command
                 if out.feedback is not None:
                     f = out.feedback

@@ -56,6 +56,7 @@ class AxisConfig:
     command_timeout_s: float
     state_rate_hz: float
     axis: int = 0
+    vel_ramp_mps2: float = 0.0  #: the drive's velocity ramp (0: not reported)
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,6 +212,7 @@ def axis_config_msg(cfg: AxisConfig) -> Any:
         state_rate_hz=cfg.state_rate_hz,
         command_timeout_ms=min(0xFFFF, max(0, round(cfg.command_timeout_s * 1e3))),
         axis=cfg.axis,
+        vel_ramp_mps2=cfg.vel_ramp_mps2,
     )
 
 
@@ -311,6 +313,7 @@ def to_axis_config(msg: Any) -> AxisConfig:
         command_timeout_s=msg.command_timeout_ms * 1e-3,
         state_rate_hz=_f(msg.state_rate_hz),
         axis=int(msg.axis),
+        vel_ramp_mps2=_f(getattr(msg, "vel_ramp_mps2", 0.0)),
     )
 
 

@@ -139,6 +139,8 @@
       <field type="float" name="state_rate_hz" units="Hz">Rate of RIG_AXIS_STATE.</field>
       <field type="uint16_t" name="command_timeout_ms" units="ms">Command timeout.</field>
       <field type="uint8_t" name="axis">Axis index.</field>
+      <extensions/>
+      <field type="float" name="vel_ramp_mps2" units="m/s/s">Rate limit of the drive's velocity setpoint (its ramp); a slave must not command faster changes; 0 = not reported.</field>
     </message>
     <message id="48005" name="RIG_STATUS">
       <description>Rig status, faults and link-security counters; sent at 2 Hz, at once after a refused command and at once when the commander changes.</description>

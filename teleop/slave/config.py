@@ -153,6 +153,10 @@ class WatchdogParams:
     axis_state_timeout_s: float = 0.05  #: no drive telemetry → plant link lost (FAULT)
     standstill_speed_mps: float = 1e-4  #: |v| below this counts as stopped
     fault_disable_after_s: float = 0.2  #: FAULT: hold this long after standstill, then disable
+    #: the rig acknowledges commands later than this (RIG_AXIS_STATE.command_seq) …
+    rig_ack_timeout_s: float = 0.04
+    rig_ack_sustain_s: float = 0.02  #: … for this long → RIG_LINK_DELAYED (HOLD)
+    drive_mismatch_s: float = 0.1  #: the drive disagrees with every recent command this long → DRIVE_MISMATCH
 
     def __post_init__(self) -> None:
         check_number(self, "heartbeat_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
@@ -161,6 +165,9 @@ class WatchdogParams:
         check_number(self, "axis_state_timeout_s", "s", lo=0.0, lo_open=True, hi=1.0)
         check_number(self, "standstill_speed_mps", "m/s", lo=0.0, lo_open=True)
         check_number(self, "fault_disable_after_s", "s", lo=0.0)
+        check_number(self, "rig_ack_timeout_s", "s", lo=0.002, hi=0.5)
+        check_number(self, "rig_ack_sustain_s", "s", lo=0.0, hi=0.5)
+        check_number(self, "drive_mismatch_s", "s", lo=0.01, hi=1.0)
 
 
 def _default_detector() -> Any:

@@ -41,6 +41,7 @@ from teleop.messages import (
 from teleop.slave.admittance import Admittance
 from teleop.slave.clamp import CollisionClamp
 from teleop.slave.config import SlaveConfig
+from teleop.slave.drive_watch import DriveWatch, DriveWatchParams
 from teleop.slave.estimator import ForceEstimator
 from teleop.slave.faults import FAULTS, Fault, Reaction
 from teleop.slave.limits import shape_velocity
@@ -153,6 +154,10 @@ class SlaveCore:
         self._last_status: tuple[SafetyState, tuple[str, ...]] | None = None
         self._last_status_t = -_INF
         self.detail = ""
+        wd = self.config.watchdog
+        # the rig's acknowledgements and the drive's agreement with our commands (RIG_LINK_DELAYED, DRIVE_MISMATCH)
+        self.drive_watch = DriveWatch(DriveWatchParams(max_age_s=wd.rig_ack_timeout_s, sustain_s=wd.rig_ack_sustain_s,
+                                                       mismatch_s=wd.drive_mismatch_s))
 
     def reset(self, t_s: float) -> bool:
         """Leave FAULT (an explicit service action): back to DISABLED if no FAULT condition persists.
@@ -171,6 +176,12 @@ class SlaveCore:
             self._reset_detector()
         self.detail = "reset"
         return True
+
+    def latch_fault(self, fault: Fault, detail: str) -> None:
+        """Latch a fault found outside the core (the node: the rig reports another commander)."""
+        if fault not in self.latched:
+            self.latched.add(fault)
+            self.detail = detail
 
     @property
     def active_faults(self) -> tuple[str, ...]:
@@ -261,6 +272,12 @@ class SlaveCore:
             drive_limit = bits & (_DRIVE_LIMIT_BITS if self.state != SafetyState.DISABLED
                                   else DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT)
             self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
+        delayed = self.drive_watch.link_delayed(t)
+        if delayed and Fault.RIG_LINK_DELAYED not in faults:
+            self.detail = self.drive_watch.detail
+        self._set(Fault.RIG_LINK_DELAYED, delayed)
+        if self.drive_watch.mismatch(t):
+            self.latch_fault(Fault.DRIVE_MISMATCH, self.drive_watch.detail)
 
         active = faults | self.latched
         pushing = cmd_fresh and deadman and cmd is not None and cmd.force_cmd_n > cfg.neutral_band_n
@@ -280,6 +297,7 @@ class SlaveCore:
 
         # 5. setpoint
         command = self._setpoint(t, cmd if cmd_fresh and deadman else None, active, prev_state)
+        self.drive_watch.on_command(t, command)
 
         # 6. outputs
         self._step += 1
@@ -393,6 +411,7 @@ class SlaveCore:
             return  # an older or repeated state: the newer one already counts
         self._axis = a
         self._axis_rx = rx_s
+        self.drive_watch.on_state(self.t_s, a)
 
     # ---------------------------------------------------------- state machine
 

@@ -47,6 +47,9 @@ class Fault(str, Enum):
     PLANT_FAULT = "PLANT_FAULT"
     DETECTOR_ERROR = "DETECTOR_ERROR"
     CLOCK_ERROR = "CLOCK_ERROR"
+    RIG_LINK_DELAYED = "RIG_LINK_DELAYED"
+    DRIVE_MISMATCH = "DRIVE_MISMATCH"
+    COMMANDER_LOST = "COMMANDER_LOST"
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,4 +89,12 @@ FAULTS: dict[Fault, FaultSpec] = {
     Fault.DETECTOR_ERROR: FaultSpec(Reaction.FAULT, "none", True,
                                     "the collision detector raised (e.g. InvalidSampleError)"),
     Fault.CLOCK_ERROR: FaultSpec(Reaction.FAULT, "none", True, "step time not increasing"),
+    Fault.RIG_LINK_DELAYED: FaultSpec(Reaction.HOLD, "none", False,
+                                      "the rig acknowledges commands (RIG_AXIS_STATE.command_seq) more than "
+                                      "rig_ack_timeout_s (40 ms) after they were sent, for rig_ack_sustain_s (20 ms)"),
+    Fault.DRIVE_MISMATCH: FaultSpec(Reaction.FAULT, "none", True,
+                                    "the drive's mode or velocity agrees with none of this slave's commands of the "
+                                    "last 0.25 s, for drive_mismatch_s (0.1 s): another commander, or none"),
+    Fault.COMMANDER_LOST: FaultSpec(Reaction.FAULT, "none", True,
+                                    "the rig reports another source commanding the drive (RIG_STATUS.commander_*)"),
 }

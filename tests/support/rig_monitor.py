@@ -1,0 +1,98 @@
+"""An independent observer of the rig: its own UDP socket and pymavlink's parser on ``sim-plant --out``.
+
+The rig's telemetry is the ground truth of what the axis did. This monitor
+uses none of the project's link code (no PlantLink, no MavEndpoint, no
+``plant.dialect.convert``): only pymavlink's ``MAVLink`` parser over the
+module pymavlink's mavgen generated from the XML, reading the raw fields.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class AxisSample:
+    rx_s: float  #: time.monotonic() at arrival
+    t_s: float  #: the rig's clock
+    pos_m: float
+    vel_mps: float
+    mode: int
+    command_seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class StatusSample:
+    rx_s: float
+    commands_accepted: int
+    commands_refused_busy: int
+    commander_system: int
+    commander_session: int
+
+
+@dataclass
+class RigMonitor:
+    """Collect RIG_AXIS_STATE and RIG_STATUS from a ``sim-plant --out udp:127.0.0.1:<port>``."""
+
+    axis: list[AxisSample] = field(default_factory=list)
+    status: list[StatusSample] = field(default_factory=list)
+    texts: list[tuple[float, str]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        import os
+
+        os.environ.setdefault("MAVLINK20", "1")
+        from plant.dialect import load  # the module pymavlink's mavgen generated; no project decoding
+
+        self._mav = load().MAVLink(None)
+        self._mav.robust_parsing = True
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self._sock.bind(("127.0.0.1", 0))
+        self._sock.settimeout(0.05)
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        return f"udp:127.0.0.1:{self._sock.getsockname()[1]}"
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self._sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            now = time.monotonic()
+            for msg in self._mav.parse_buffer(data) or []:
+                kind = msg.get_type()
+                with self._lock:
+                    if kind == "RIG_AXIS_STATE":
+                        self.axis.append(AxisSample(now, msg.time_usec * 1e-6, msg.pos_m, msg.vel_mps, msg.mode,
+                                                    msg.command_seq))
+                    elif kind == "RIG_STATUS":
+                        # the commander fields are MAVLink 2 extensions: a rig without them reads as 0
+                        self.status.append(StatusSample(now, msg.commands_accepted,
+                                                        getattr(msg, "commands_refused_busy", 0),
+                                                        getattr(msg, "commander_system", 0),
+                                                        getattr(msg, "commander_session", 0)))
+                    elif kind == "STATUSTEXT":
+                        text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+                        self.texts.append((now, text))
+
+    def axis_between(self, t0: float, t1: float) -> list[AxisSample]:
+        """Axis states that arrived in [t0, t1] (monotonic clock of this process)."""
+        with self._lock:
+            return [a for a in self.axis if t0 <= a.rx_s <= t1]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self._sock.close()
