@@ -1,0 +1,135 @@
+"""``fracture-teleop slave`` checks the rig before it enables (issue 10 items 3 and 8): one commander per rig,
+and a configuration the drive can carry out. Real processes over loopback UDP; the rig's side is read by an
+independent pymavlink monitor on ``sim-plant --out``."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.support.rig_monitor import RigMonitor
+
+pytestmark = pytest.mark.multiprocess
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    return dict(os.environ, XDG_CACHE_HOME=str(tmp_path_factory.mktemp("cache")))
+
+
+def _sim_plant(port: int, env: dict[str, str], *extra: str) -> subprocess.Popen[str]:
+    rig = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--experiment", "4.5",
+         "--duration", "60", "--json", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    assert rig.stderr is not None and "listening" in rig.stderr.readline()
+    return rig
+
+
+def _slave(port: int, env: dict[str, str], *extra: str) -> list[str]:
+    return [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--spin-ms", "0", *extra]
+
+
+def _stop(rig: subprocess.Popen[str]) -> dict[str, object]:
+    rig.terminate()
+    out, _ = rig.communicate(timeout=20)
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_a_second_slave_on_a_busy_rig_exits_2_naming_the_rig_busy(env: dict[str, str]) -> None:
+    port, monitor = _free_udp_port(), RigMonitor()
+    rig = _sim_plant(port, env, "--out", monitor.url)
+    first = subprocess.Popen(_slave(port, env, "--operator", "hurried", "--speed-mm-s", "9", "--duration", "6",
+                                    "--json", "--status-period", "0.1"),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert first.stderr is not None
+        for line in first.stderr:  # wait until the first slave drives the axis
+            if "FOLLOWING" in line:
+                break
+        t0 = time.monotonic()
+        second = subprocess.run(_slave(port, env, "--operator", "steady", "--duration", "5"),
+                                capture_output=True, text=True, timeout=60, env=env)
+        took = time.monotonic() - t0
+        out, _ = first.communicate(timeout=60)
+        truth = _stop(rig)
+    finally:
+        for proc in (first, rig):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        monitor.close()
+    assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr
+    assert "is busy" in second.stderr and "another source commands its drive" in second.stderr, second.stderr
+    assert took < 3.0, took  # including the interpreter's start
+    # the first slave kept the drive: nothing of the second reached it (on a loaded 2-core host the
+    # second interpreter's start may starve it into a HOLD, which is not what is judged here)
+    report = json.loads(out)
+    faults = {name for _, name in report["faults"]}
+    assert first.returncode == 0 and not faults & {"COMMANDER_LOST", "DRIVE_MISMATCH"}, report["faults"]
+    assert "FOLLOWING" in [s for _, s in report["states"]]
+    # the rig's own word: one commander session throughout, and it never executed more than one stream
+    sessions = {s.commander_session for s in monitor.status if s.commander_system}
+    assert len(sessions) == 1, sessions
+    assert truth["commands_accepted"] <= report["loop"]["periods"] + 5, (truth, report["loop"])
+
+
+def test_two_slaves_started_together_the_one_that_enables_first_commands(env: dict[str, str]) -> None:
+    """Both idle in DISABLED (the rig is free); the first to enable takes the drive, the other exits 2 busy."""
+    port, monitor = _free_udp_port(), RigMonitor()
+    rig = _sim_plant(port, env, "--out", monitor.url)
+    try:
+        procs = [subprocess.Popen(_slave(port, env, "--operator", op, "--speed-mm-s", "9", "--duration", "4"),
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                 for op in ("hurried", "steady")]
+        results = [p.communicate(timeout=60) for p in procs]
+        truth = _stop(rig)
+    finally:
+        for proc in [rig, *locals().get("procs", [])]:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        monitor.close()
+    codes = sorted(p.returncode for p in procs)
+    busy = [err for p, (_, err) in zip(procs, results) if p.returncode == 2]
+    assert codes == [0, 2] and "is busy" in busy[0], [(p.returncode, e[-300:]) for p, (_, e) in zip(procs, results)]
+    assert len({s.commander_session for s in monitor.status if s.commander_system}) == 1
+    assert truth["commander_changes"] <= 2  # taken once, released once at the end: never handed over
+
+
+def test_a_configuration_outside_the_rigs_limits_is_refused_before_enabling(
+    env: dict[str, str], tmp_path: Path
+) -> None:
+    """Issue 10 item 8: compared with RIG_AXIS_CONFIG at start, exit 2 and one line; the drive never enabled."""
+    cfg = tmp_path / "slave.toml"  # four violations at once (one stability proof, one process): all named
+    cfg.write_text("[limits]\nmax_speed_mps = 0.9\ndrive_force_limit_n = 500\npos_min_m = -0.2\nmax_decel_mps2 = 0.9\n")
+    port, monitor = _free_udp_port(), RigMonitor()
+    rig = _sim_plant(port, env, "--out", monitor.url)
+    try:
+        r = subprocess.run(_slave(port, env, "--config", str(cfg), "--operator", "hurried", "--duration", "3"),
+                           capture_output=True, text=True, timeout=60, env=env)
+        truth = _stop(rig)
+    finally:
+        if rig.poll() is None:
+            rig.kill()
+            rig.wait()
+        monitor.close()
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "refused by the rig's limits" in r.stderr, r.stderr
+    for needle in ("limits.max_speed_mps 0.9 m/s vs rig max 0.05 m/s", "limits.drive_force_limit_n 500 N vs rig max "
+                   "150 N", "outside the rig's travel", "velocity ramp 0.5 m/s"):
+        assert needle in r.stderr, (needle, r.stderr)
+    assert truth["commands_accepted"] == 0 and truth["commander_changes"] == 0
+    assert monitor.axis and all(a.mode == 0 for a in monitor.axis)  # DISABLED throughout
