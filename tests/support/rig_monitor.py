@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 @dataclass(frozen=True, slots=True)
 class AxisSample:
     rx_s: float  #: time.monotonic() at arrival
+    wall_s: float  #: time.time() at arrival (to line up with the slave's --record-csv wall_s)
     t_s: float  #: the rig's clock
     pos_m: float
     vel_mps: float
@@ -70,12 +71,12 @@ class RigMonitor:
                 continue
             except OSError:
                 return
-            now = time.monotonic()
+            now, wall = time.monotonic(), time.time()
             for msg in self._mav.parse_buffer(data) or []:
                 kind = msg.get_type()
                 with self._lock:
                     if kind == "RIG_AXIS_STATE":
-                        self.axis.append(AxisSample(now, msg.time_usec * 1e-6, msg.pos_m, msg.vel_mps, msg.mode,
+                        self.axis.append(AxisSample(now, wall, msg.time_usec * 1e-6, msg.pos_m, msg.vel_mps, msg.mode,
                                                     msg.command_seq))
                     elif kind == "RIG_STATUS":
                         # the commander fields are MAVLink 2 extensions: a rig without them reads as 0
