@@ -14,10 +14,17 @@ and talking to a real rig or to ``fracture-teleop sim-plant`` through
 - ``--operator PROFILE``: a scripted operator in this process instead of the
   master (bench tests of the real-time chain, no network).
 
+Before its first period the slave checks the rig (docs/protocol.md, "One
+commander"): a rig whose drive another source commands is refused (exit 2,
+one line naming the rig as busy), and so is a configuration outside the
+drive's own limits (its RIG_AXIS_CONFIG / RIG_SENSOR_CONFIG: speed, drive
+force, travel, velocity ramp, state and sensor rates).
+
 Status lines on stderr every ``--status-period`` seconds carry the safety
 state, the active faults and the loop timing over that interval (period
 p50/p99/max, overruns); the report (``--json``: one object on stdout) ends
-with the loop timing over the whole run.
+with the loop timing over the whole run (HDR histograms: constant memory,
+percentiles within 0.1 %, exact maxima).
 """
 
 from __future__ import annotations

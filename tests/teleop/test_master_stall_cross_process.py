@@ -14,7 +14,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ from typing import Any
 import pytest
 
 from teleop.link import free_tcp_endpoint
+from tests.support import free_udp_port
 from tests.support.rig_monitor import RigMonitor
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
@@ -31,17 +31,12 @@ pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
 STILL_M = 1e-5  # "stopped": within 10 µm (five encoder counts of the simulated drive)
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 @pytest.fixture(scope="module")
 def stalled_master_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("stall")
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp / "cache"))
-    port, endpoint, rig_id = _free_udp_port(), free_tcp_endpoint(), f"stall{os.getpid()}"
+    port, endpoint, rig_id = free_udp_port(), free_tcp_endpoint(), f"stall{os.getpid()}"
     zenoh_cfg = tmp / "zenoh.json5"
     zenoh_cfg.write_text("{ mode: 'peer', scouting: { multicast: { enabled: false } } }\n")
     monitor = RigMonitor()

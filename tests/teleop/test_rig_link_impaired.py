@@ -10,9 +10,9 @@ scripted operator pushing into the bone at 9 mm/s, and between them
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
-import socket
 import subprocess
 import sys
 import threading
@@ -21,6 +21,7 @@ import time
 import pytest
 
 from plant.impair import ImpairedUdpProxy
+from tests.support import free_udp_port
 from tests.support.rig_monitor import RigMonitor
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
@@ -28,11 +29,6 @@ pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
 FORCE_LIMIT_N = 30.0  # the slave's default limits.force_limit_n
 STATUS = re.compile(r"^slave t=\s*([0-9.]+)s (\w+) faults=\[([^\]]*)\]")
 
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +38,7 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
 
 def _run(env: dict[str, str], *, impair_at_s: float | None, seed: int) -> dict[str, object]:
     """sim-plant <- proxy <- slave (hurried, 9 mm/s); the proxy goes bad at ``impair_at_s`` of the slave's run."""
-    port = _free_udp_port()
+    port = free_udp_port()
     monitor = RigMonitor()
     rig = subprocess.Popen(
         [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--out", monitor.url,
@@ -98,12 +94,14 @@ def test_a_link_that_goes_bad_mid_approach_stops_the_axis_and_names_the_cause(en
     t_bad = r["switched"][0]
     # the proxy really impaired the link: about a fifth of the datagrams lost each way
     assert 0.1 < r["up"].dropped / r["up"].received < 0.3  # type: ignore[attr-defined]
+    after = monitor.axis_between(t_bad + 0.3, t_bad + 3.5)
+    travel_mm = (max(a.pos_m for a in after) - min(a.pos_m for a in after)) * 1e3 if after else math.nan
+    print(f"peak contact force {truth['peak_contact_force_n']:.2f} N; travel from 0.3 s after the link went bad "
+          f"{travel_mm:.4f} mm; faults {sorted({n for _, n in report['faults']})}")
     # ground truth: the contact force never exceeded the limit ...
     assert truth["peak_contact_force_n"] <= FORCE_LIMIT_N, truth
     # ... the axis stood still (rig telemetry) from 0.3 s after the link went bad to the end ...
-    after = monitor.axis_between(t_bad + 0.3, t_bad + 3.5)
     assert len(after) > 500
-    travel_mm = (max(a.pos_m for a in after) - min(a.pos_m for a in after)) * 1e3
     assert travel_mm <= 0.05, travel_mm
     # ... and the slave said why: RIG_LINK_DELAYED in its status lines and its report
     status = [(t, STATUS.match(text)) for t, text in lines]
@@ -117,6 +115,7 @@ def test_a_bad_link_from_the_start_never_enables_the_drive(env: dict[str, str]) 
     r = _run(env, impair_at_s=None, seed=1)
     report, truth = r["report"], r["truth"]
     assert isinstance(report, dict) and isinstance(truth, dict)
+    print(f"peak contact force {truth['peak_contact_force_n']:.2f} N; states {[s for _, s in report['states']]}")
     assert [s for _, s in report["states"]] == ["DISABLED"], report["states"]
     assert "RIG_LINK_DELAYED" in {name for _, name in report["faults"]}
     assert truth["peak_contact_force_n"] <= FORCE_LIMIT_N and truth["commander_changes"] == 0

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -14,15 +13,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.support import free_udp_port
 from tests.support.rig_monitor import RigMonitor
 
 pytestmark = pytest.mark.multiprocess
 
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +45,7 @@ def _stop(rig: subprocess.Popen[str]) -> dict[str, object]:
 
 
 def test_a_second_slave_on_a_busy_rig_exits_2_naming_the_rig_busy(env: dict[str, str]) -> None:
-    port, monitor = _free_udp_port(), RigMonitor()
+    port, monitor = free_udp_port(), RigMonitor()
     rig = _sim_plant(port, env, "--out", monitor.url)
     first = subprocess.Popen(_slave(port, env, "--operator", "hurried", "--speed-mm-s", "9", "--duration", "6",
                                     "--json", "--status-period", "0.1"),
@@ -89,7 +84,7 @@ def test_a_second_slave_on_a_busy_rig_exits_2_naming_the_rig_busy(env: dict[str,
 
 def test_two_slaves_started_together_the_one_that_enables_first_commands(env: dict[str, str]) -> None:
     """Both idle in DISABLED (the rig is free); the first to enable takes the drive, the other exits 2 busy."""
-    port, monitor = _free_udp_port(), RigMonitor()
+    port, monitor = free_udp_port(), RigMonitor()
     rig = _sim_plant(port, env, "--out", monitor.url)
     try:
         procs = [subprocess.Popen(_slave(port, env, "--operator", op, "--speed-mm-s", "9", "--duration", "4"),
@@ -116,7 +111,7 @@ def test_a_configuration_outside_the_rigs_limits_is_refused_before_enabling(
     """Issue 10 item 8: compared with RIG_AXIS_CONFIG at start, exit 2 and one line; the drive never enabled."""
     cfg = tmp_path / "slave.toml"  # four violations at once (one stability proof, one process): all named
     cfg.write_text("[limits]\nmax_speed_mps = 0.9\ndrive_force_limit_n = 500\npos_min_m = -0.2\nmax_decel_mps2 = 0.9\n")
-    port, monitor = _free_udp_port(), RigMonitor()
+    port, monitor = free_udp_port(), RigMonitor()
     rig = _sim_plant(port, env, "--out", monitor.url)
     try:
         r = subprocess.run(_slave(port, env, "--config", str(cfg), "--operator", "hurried", "--duration", "3"),
