@@ -16,9 +16,9 @@ state it receives; it answers two questions for the supervisor
     late: the force limit and the detector cannot be kept, so the axis holds.
     ``sustain_s`` keeps a single scheduling stall of the slave itself (after
     which fresh acknowledgements arrive within a few periods) from stopping
-    the axis. A link on which no command has yet been acknowledged within
-    ``max_age_s`` counts as delayed as soon as the first command is that old
-    (unproven: never enabled over it). Only states that carry ``command_seq`` count; a plant without
+    the axis. Until the first acknowledgement, the age counts from the first
+    command: a link that never answers in time is delayed from
+    ``max_age_s + sustain_s`` after the slave's first period on. Only states that carry ``command_seq`` count; a plant without
     it (an in-process rig) is not checked.
 
 ``mismatch(t)`` — DRIVE_MISMATCH (FAULT)
@@ -119,22 +119,20 @@ class DriveWatch:
             return False
         age = self.ack_age_s(t_s)
         self.max_age_seen_s = max(self.max_age_seen_s, age)
-        if not self.proven:
-            # until one command has come back in time the link is unproven: once the first command is
-            # max_age_s old without a timely answer nothing may be enabled over it (no sustain: it never
-            # was good). Not before: an operator's press in the very first periods must still count.
-            if age > self.p.max_age_s:
-                self.detail = (f"no acknowledgement of a command within {self.p.max_age_s * 1e3:.0f} ms yet "
-                               f"(oldest unanswered: {age * 1e3:.0f} ms)")
-                return True
-            return False
         if age <= self.p.max_age_s:
             self._high_since = math.nan
             return False
         if math.isnan(self._high_since):
             self._high_since = t_s
         if t_s - self._high_since >= self.p.sustain_s:
-            self.detail = f"rig acknowledges commands {age * 1e3:.0f} ms after they were sent (limit {self.p.max_age_s * 1e3:.0f} ms)"
+            # sustained like any other delay (a start-up stall of the slave's own first periods is not a
+            # bad link: a press the operator makes then must still count)
+            if self.proven:
+                self.detail = (f"rig acknowledges commands {age * 1e3:.0f} ms after they were sent "
+                               f"(limit {self.p.max_age_s * 1e3:.0f} ms)")
+            else:
+                self.detail = (f"no acknowledgement of a command within {self.p.max_age_s * 1e3:.0f} ms yet "
+                               f"(oldest unanswered: {age * 1e3:.0f} ms)")
             return True
         return False
 

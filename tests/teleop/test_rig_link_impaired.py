@@ -111,11 +111,19 @@ def test_a_link_that_goes_bad_mid_approach_stops_the_axis_and_names_the_cause(en
     assert report["final_state"] in ("HOLD", "DISABLED", "FAULT")
 
 
-def test_a_bad_link_from_the_start_never_enables_the_drive(env: dict[str, str]) -> None:
+def test_a_bad_link_from_the_start_holds_the_axis_and_names_the_cause(env: dict[str, str]) -> None:
+    """The issue's run: 50 ms ± 10 ms and 20 % loss each way from the start (the scripted operator presses at 50 ms)."""
     r = _run(env, impair_at_s=None, seed=1)
-    report, truth = r["report"], r["truth"]
-    assert isinstance(report, dict) and isinstance(truth, dict)
-    print(f"peak contact force {truth['peak_contact_force_n']:.2f} N; states {[s for _, s in report['states']]}")
-    assert [s for _, s in report["states"]] == ["DISABLED"], report["states"]
+    report, truth, monitor = r["report"], r["truth"], r["monitor"]
+    assert isinstance(report, dict) and isinstance(truth, dict) and isinstance(monitor, RigMonitor)
+    states = report["states"]
+    print(f"peak contact force {truth['peak_contact_force_n']:.2f} N; states {[s for _, s in states]}")
+    assert truth["peak_contact_force_n"] <= FORCE_LIMIT_N
+    # at most the first tens of ms in FOLLOWING (the link counts as delayed 60 ms after the first period) ...
+    following = sum(b[0] - a[0] for a, b in zip(states, [*states[1:], [report["stop_wall_s"], ""]])
+                    if a[1] in ("FOLLOWING", "COLLISION_CLAMPED"))
+    assert following <= 0.1, states
     assert "RIG_LINK_DELAYED" in {name for _, name in report["faults"]}
-    assert truth["peak_contact_force_n"] <= FORCE_LIMIT_N and truth["commander_changes"] == 0
+    assert report["final_state"] != "FOLLOWING"
+    # ... and the rig's axis never went anywhere (onset speed 1 mm/s for those periods at most)
+    assert monitor.axis and (max(a.pos_m for a in monitor.axis) - monitor.axis[0].pos_m) <= 5e-5
