@@ -171,8 +171,23 @@ def _field_codec(name: str, tp: Any) -> tuple[dict[str, Any], Callable[[Any, dic
         return props, put_nested
     if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1:
-            return _field_codec(name, args[0])
+        if len(args) == 1:  # Optional[X]: X, or null
+            props, put = _field_codec(name, args[0])
+
+            def put_optional(v: Any, out: dict[str, Any], put: Any = put, props: Any = props) -> None:
+                if v is None:
+                    for key in props:
+                        out[key] = None
+                else:
+                    put(v, out)
+
+            nullable = {}
+            for key, p in props.items():
+                t = p.get("type")
+                types_ = t if isinstance(t, list) else [t]
+                nullable[key] = {**p, "type": [*types_, "null"] if "null" not in types_ else types_}
+                nullable[key].pop("enum", None)
+            return nullable, put_optional
     raise TypeError(f"telemetry: no JSON mapping for field {name!r} of type {tp!r}")
 
 

@@ -30,7 +30,7 @@ VALUES: dict[str, Any] = {
     "/rig/force": st.builds(ForceSample, floats, floats, st.integers(0, 2**31),
                             st.integers(0, 7).map(SensorFlag)),
     "/rig/axis": st.builds(AxisState, floats, floats, floats, floats, st.sampled_from(list(AxisMode)),
-                           st.integers(0, 127).map(DriveFault)),
+                           st.integers(0, 127).map(DriveFault), st.none() | st.integers(0, 2**32 - 1)),
     "/slave/feedback": st.builds(Feedback, floats, st.integers(0, 2**40), floats, floats, floats, floats,
                                  st.sampled_from(list(SafetyState))),
     "/slave/safety": st.builds(SafetyStatus, floats, st.integers(0, 2**40), st.sampled_from(list(SafetyState)),
