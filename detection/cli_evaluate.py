@@ -97,6 +97,20 @@ def _positive(value: float, option: str, unit: str, allow_zero: bool = False) ->
     return value
 
 
+def hindsight_available() -> bool:
+    """Whether ruptures (the offline hindsight bound's only user) is importable, decided before any work.
+
+    It is an extra (``[eval]``): on the base install ``evaluate`` runs without the
+    bound instead of failing after minutes of simulation.
+    """
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("ruptures") is not None
+    except (ImportError, ValueError):  # a broken or None entry in sys.modules
+        return False
+
+
 def run(args: argparse.Namespace) -> int:
     keys = _detector_keys(args.detectors)
     fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
@@ -131,6 +145,9 @@ def run(args: argparse.Namespace) -> int:
     def progress(msg: str) -> None:
         print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
+    hindsight = not args.no_hindsight and hindsight_available()
+    if not args.no_hindsight and not hindsight:
+        progress("the offline hindsight bound needs ruptures (pip install 'fracture-teleop[eval]'): skipped")
     spec = suite(args.suite)
     cases = generate_suite(spec, progress, jobs=args.jobs)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
@@ -140,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
         keys,
         config,
         suite_name=args.suite,
-        hindsight=not args.no_hindsight,
+        hindsight=hindsight,
         progress=progress,
         closed_loop=closed,
     )

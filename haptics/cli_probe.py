@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pulse", action="store_true", help="test force direction (+F then -F) and the cues")
     parser.add_argument("--cue-seconds", type=float, default=1.5, metavar="S", help="length of each test cue (1.5)")
     parser.add_argument("--json", action="store_true", help="print the device list as one JSON object")
+    parser.add_argument("--write-map", metavar="FILE.toml", default=None,
+                        help="write a device map for master --map from the first force-feedback device found "
+                             "(axes, buttons, backend; edit it after --watch)")
 
 
 def _sdl_list() -> list[dict[str, Any]]:
@@ -157,7 +160,49 @@ def _pulse(dev: Any, max_force_n: float, cue_s: float) -> None:
         dev.stop_effect()
 
 
-def _print_list(listing: dict[str, list[dict[str, Any]]]) -> None:
+def _write_map(path: str, listing: dict[str, Any], max_force_n: float) -> None:
+    """A device map from the first force-feedback device (SDL first), else the defaults; never over a file."""
+    from pathlib import Path
+
+    from haptics.device_map import DeviceMap, device_map_toml
+    from haptics.mapping import CommandMapping
+    from teleop.errors import UserError
+
+    sdl = [j for j in listing["sdl"] if j["force_feedback"]] or listing["sdl"]
+    ev = [d for d in listing["evdev"] if d["force_feedback"]]
+    if sdl:
+        j = sdl[0]
+        axis = 1 if j["axes"] >= 2 else 0
+        buttons = j["buttons"]
+        dm = DeviceMap(backend="sdl", joystick=j["index"], max_force_n=max_force_n,
+                       mapping=CommandMapping(axis_index=axis, axis_invert=axis == 1,
+                                              deadman_button=0, acknowledge_button=1))
+        note = (f"found: SDL joystick {j['index']} '{j['name']}', {j['axes']} axes, {buttons} buttons, "
+                f"effects {', '.join(j['effects']) or 'none'}\ncheck the axis and buttons with: "
+                f"fracture-teleop haptics-probe --watch 10 --joystick {j['index']}")
+    elif ev:
+        d = ev[0]
+        dm = DeviceMap(backend="evdev", path=d["path"], max_force_n=max_force_n)
+        note = (f"found: evdev {d['path']} '{d['name']}', effects {', '.join(d['effects'])}\n"
+                f"check the axis and buttons with: fracture-teleop haptics-probe --device evdev --path {d['path']} "
+                "--watch 10")
+    else:
+        dm = DeviceMap(max_force_n=max_force_n)
+        note = "no force-feedback device was found when this was written: the defaults"
+    p = Path(path)
+    try:
+        with p.open("x", encoding="utf-8") as f:
+            f.write(device_map_toml(dm, note))
+    except FileExistsError:
+        raise UserError(f"--write-map {p}: already exists (remove it or choose another name)") from None
+    except OSError as exc:
+        raise UserError(f"--write-map {p}: {exc.strerror or exc}") from None
+    print(f"wrote {p} ({note.splitlines()[0]})")
+
+
+def _print_list(listing: dict[str, Any]) -> None:
+    for backend, why in listing.get("unavailable", {}).items():
+        print(f"{backend}: not available: {why}")
     if not listing["sdl"] and not listing["evdev"]:
         print("no joystick found (SDL) and no force-feedback device readable through evdev")
     for j in listing["sdl"]:
@@ -181,7 +226,19 @@ def run(args: argparse.Namespace) -> int:
         if not (math.isfinite(value) and (value >= 0.0 if zero_ok else value > 0.0)):
             raise UserError(f"{option} {value:g} {unit}: must be {'>= 0' if zero_ok else '> 0'} {unit}")
     if not args.watch and not args.pulse:
-        listing = {"sdl": _sdl_list(), "evdev": _evdev_list()}
+        listing: dict[str, Any] = {"sdl": [], "evdev": [], "unavailable": {}}
+        try:
+            listing["sdl"] = _sdl_list()
+        except UserError as exc:  # no pysdl2 or no SDL library: the evdev devices are still worth listing
+            listing["unavailable"]["sdl"] = str(exc)
+        try:
+            import evdev  # noqa: F401
+        except ImportError as exc:
+            listing["unavailable"]["evdev"] = f"{exc}; install the extra: pip install 'fracture-teleop[evdev]'"
+        else:
+            listing["evdev"] = _evdev_list()
+        if args.write_map:
+            _write_map(args.write_map, listing, args.max_force)
         if args.json:
             print(json.dumps(listing))
         else:

@@ -46,6 +46,7 @@ class LinkCounters:
     replayed: int = 0  #: signing on, timestamp not newer than before
     invalid_values: int = 0  #: decoded, but values the interface cannot hold (set by users of the endpoint)
     io_errors: int = 0  #: transport read failures
+    rx_signed: int = 0  #: accepted frames that carried a signature (a signing peer, even if this end has no key)
 
     ERROR_FIELDS = (
         "junk",
@@ -87,6 +88,7 @@ class LinkStats:
     invalid_values: int
     io_errors: int
     errors: int
+    rx_signed: int = 0  #: frames from a signing peer while this end has no key
 
 
 class MavEndpoint:
@@ -212,6 +214,8 @@ class MavEndpoint:
                 c.replayed += 1
                 return False
             authentic = is_signed(frame)  # an allowed unsigned HEARTBEAT proves nothing
+        if self._verifier is None and is_signed(frame):
+            c.rx_signed += 1  # the peer signs: it will likely refuse our unsigned frames (say so, see SlaveNode)
         c.rx_frames += 1
         if self.tlog is not None:
             self.tlog.write(frame)

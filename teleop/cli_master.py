@@ -40,7 +40,8 @@ def device_wait_s(requested: float | None, interactive: bool) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--device", choices=DEVICES, default="virtual", help="operator device (default: virtual)")
+    parser.add_argument("--device", choices=DEVICES, default=None,
+                        help="operator device (default: the --map file's backend, else virtual)")
     parser.add_argument(
         "--operator", choices=PROFILES, default="steady", metavar="PROFILE",
         help=f"virtual operator's intent profile: {', '.join(PROFILES)} (default: steady)",
@@ -61,16 +62,64 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a status line (slave state, force, distance travelled, why it holds) this often on "
                              "stderr (default: 1 s at a terminal, none otherwise; 0: none)")
     add_telemetry_arguments(parser)
+    dev = parser.add_argument_group("the device, without Python (flags override --map)")
+    dev.add_argument("--map", type=Path, metavar="FILE.toml", default=None,
+                     help="device map: backend, joystick, axis, buttons, force scale (haptics-probe --write-map "
+                          "writes one; example in examples/device-map.toml)")
+    dev.add_argument("--joystick", default=None, metavar="ID", help="SDL joystick index or name substring")
+    dev.add_argument("--evdev-path", default=None, metavar="DEV", help="evdev device node, e.g. /dev/input/event7")
+    dev.add_argument("--axis", type=int, default=None, metavar="N", help="index of the reduction axis")
+    dev.add_argument("--invert-axis", action=argparse.BooleanOptionalAction, default=None,
+                     help="flip the axis so that pushing reads positive")
+    dev.add_argument("--deadman-button", type=int, default=None, metavar="N", help="enable (deadman) button index")
+    dev.add_argument("--ack-button", type=int, default=None, metavar="N", help="acknowledge button index")
+    dev.add_argument("--force-scale", type=float, default=None, metavar="X",
+                     help="device N per slave N of the rendered reduction force")
     parser.add_argument("--record-commands", metavar="FILE.csv", default=None,
                         help="record every command sent to the slave (wall time, force, deadman, acknowledge)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, cues and link changes")
     add_transport_arguments(parser)
 
 
-def _device(args: argparse.Namespace) -> Any:
+def device_map(args: argparse.Namespace) -> Any:
+    """The device map of ``--map`` with the command-line flags applied (a :class:`haptics.device_map.DeviceMap`)."""
+    import dataclasses
+
+    from haptics.device_map import DeviceMap, load_device_map
+    from teleop.errors import ConfigError
+
+    dm = load_device_map(args.map) if args.map is not None else DeviceMap()
+    changes: dict[str, Any] = {}
+    for flag, key in (("axis", "axis_index"), ("invert_axis", "axis_invert"),
+                      ("deadman_button", "deadman_button"), ("ack_button", "acknowledge_button")):
+        if getattr(args, flag) is not None:
+            changes[key] = getattr(args, flag)
+    try:
+        mapping = dataclasses.replace(dm.mapping, **changes)
+        top: dict[str, Any] = {"mapping": mapping}
+        if args.joystick is not None:
+            top["joystick"] = int(args.joystick) if args.joystick.isdigit() else args.joystick
+        if args.evdev_path is not None:
+            top["path"] = args.evdev_path
+        if args.force_scale is not None:
+            top["force_scale"] = args.force_scale
+        return dataclasses.replace(dm, **top)
+    except ConfigError as exc:
+        flags = {"axis_index": "--axis", "deadman_button": "--deadman-button", "acknowledge_button": "--ack-button",
+                 "force_scale": "--force-scale"}
+        flags.update(axis_invert="--invert-axis")
+        name = ", ".join(flags[k] for k in [*changes, *(["force_scale"] if args.force_scale is not None else [])]
+                         if k in str(exc))
+        raise UserError(f"{name + ': ' if name else ''}{exc}") from None
+
+
+def _device(args: argparse.Namespace, dm: Any = None) -> Any:
+    import time
+
     from haptics.open import open_device
 
     config: Any = None  # each device kind has its own config class
+    wait = device_wait_s(args.device_wait, sys.stdin is not None and sys.stdin.isatty())
     if args.device == "virtual":
         from haptics.virtual_operator import VirtualOperatorConfig
 
@@ -80,10 +129,42 @@ def _device(args: argparse.Namespace) -> Any:
 
         # Waiting happens here, before any zenoh session exists: without a device
         # the master neither claims the rig nor sends a command, so the slave holds.
-        config = SdlConfig(wait_s=device_wait_s(args.device_wait, sys.stdin is not None and sys.stdin.isatty()))
-    return open_device(
-        args.device, config=config, on_wait=lambda msg: print(f"fracture-teleop master: {msg}", file=sys.stderr)
-    )
+        extra: dict[str, Any] = {}
+        if dm is not None and dm.joystick is not None:
+            extra["joystick"] = dm.joystick
+        if dm is not None and dm.max_force_n is not None:
+            extra["max_force_n"] = dm.max_force_n
+        config = SdlConfig(wait_s=wait, **extra)
+    else:
+        from haptics.evdev_device import EvdevConfig
+
+        ev: dict[str, Any] = {}
+        if dm is not None and dm.path is not None:
+            ev["path"] = dm.path
+        if dm is not None and dm.max_force_n is not None:
+            ev["max_force_n"] = dm.max_force_n
+        config = EvdevConfig(**ev)
+
+    def say(msg: str) -> None:
+        print(f"fracture-teleop master: {msg}", file=sys.stderr, flush=True)
+
+    import importlib.util
+
+    if args.device != "evdev" or wait <= 0.0 or importlib.util.find_spec("evdev") is None:
+        return open_device(args.device, config=config, on_wait=say)
+    # evdev has no hot-plug event here: look again every 0.25 s until the device is there
+    deadline = time.monotonic() + wait
+    said = False
+    while True:
+        try:
+            return open_device(args.device, config=config, on_wait=say)
+        except UserError as exc:
+            if time.monotonic() >= deadline:
+                raise UserError(f"{exc} (waited {wait:g} s)") from None
+            if not said:
+                say(f"waiting up to {wait:g} s for the evdev device ({exc}); Ctrl-C stops")
+                said = True
+            time.sleep(0.25)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,11 +178,22 @@ def run(args: argparse.Namespace) -> int:
         format="%(asctime)s master %(levelname)s %(message)s",
         stream=sys.stderr,
     )
+    dm = device_map(args)
+    if args.device is None:
+        args.device = dm.backend or "virtual"
+    given = [f for f, v in (("--map", args.map), ("--joystick", args.joystick), ("--evdev-path", args.evdev_path),
+                            ("--axis", args.axis), ("--invert-axis", args.invert_axis),
+                            ("--deadman-button", args.deadman_button), ("--ack-button", args.ack_button),
+                            ("--force-scale", args.force_scale)) if v is not None]
+    if args.device == "virtual" and given:
+        raise UserError(f"{', '.join(given)}: a joystick's settings; the virtual operator has none "
+                        "(use --device sdl|evdev)")
     options = TransportOptions.from_args(args)
     config = MasterNodeConfig(
         render_rate_hz=args.render_rate_hz,
         command_rate_hz=args.command_rate_hz,
-        slave_wait_s=args.slave_wait,
+        # a 3 s session must not sit 10 s waiting for its slave
+        slave_wait_s=min(args.slave_wait, args.duration) if args.duration > 0 else args.slave_wait,
         duration_s=args.duration,
         node_id=args.node_id,
         record_csv=Path(args.record_commands) if args.record_commands else None,
@@ -121,11 +213,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"master: Foxglove live view on ws://{args.foxglove.rsplit(':', 1)[0]}:{port}", file=sys.stderr,
               flush=True)
     try:
-        device = _device(args)
+        device = _device(args, dm)
     except BaseException:
         close_telemetry(telemetry)
         raise
-    node = MasterNode(options, device, config, telemetry=telemetry, status_out=sys.stderr,
+    renderer = None
+    if args.device != "virtual":
+        from haptics.renderer import RendererConfig
+
+        overrides: dict[str, Any] = {"mapping": dm.mapping}
+        if dm.force_scale is not None:
+            overrides["force_scale"] = dm.force_scale
+        renderer = RendererConfig.for_device(device.capabilities(), **overrides)
+    node = MasterNode(options, device, config, renderer, telemetry=telemetry, status_out=sys.stderr,
                       status_period_s=period if period > 0.0 else math.inf)
     previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

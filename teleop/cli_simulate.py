@@ -189,26 +189,40 @@ def _plot(path: Path, results: list[dict[str, Any]], traces: list[Any]) -> None:
     import matplotlib.pyplot as plt
 
     if len(results) == 1 and traces[0]:
+        from teleop.messages import SafetyState
+        from teleop.slave import SlaveConfig
+
         tr, r = traces[0], results[0]
-        fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True, gridspec_kw={"height_ratios": [2, 2, 2, 1]})
         t = tr["t_s"]
-        axes[0].plot(t, [p * 1e3 for p in tr["pos_m"]], label="position (mm)")
+        axes[0].plot(t, [p * 1e3 for p in tr["pos_m"]], label="axis position (mm)")
         axes[0].plot(t, [v * 1e3 for v in tr["v_setpoint_mps"]], label="velocity setpoint (mm/s)")
-        axes[0].legend(loc="best")
-        axes[1].plot(t, tr["fz_true_n"], label="Fz (N)")
+        axes[0].set_ylabel("mm, mm/s\n(+ toward the proximal fragment)")
+        axes[1].plot(t, tr["fz_true_n"], label="Fz (sensor's true force, N)")
         axes[1].plot(t, tr["contact_force_n"], label="bone contact force (N)")
         axes[1].plot(t, tr["force_cmd_n"], label="operator command (N)", alpha=0.6)
-        axes[1].legend(loc="best")
-        axes[2].plot(t, tr["kr_opt"], label="KR_opt")
-        axes[2].plot(t, tr["state"], label="safety state (0 DISABLED … 4 FAULT)")
-        axes[2].legend(loc="best")
+        axes[1].set_ylabel("force (N)\ntissue +, contact pushes Fz −")
+        threshold = SlaveConfig().detector.threshold
+        axes[2].plot(t, tr["kr_opt"], label="KR_opt (paper Eq. 11)", color="tab:orange")
+        axes[2].axhline(threshold, color="tab:red", ls="--", lw=1.0, label=f"threshold {threshold:g}")
+        axes[2].set_ylabel("detector score\nKR_opt (–)")
+        # the state on its own axis with its names: never on the KR_opt scale
+        axes[3].step(t, tr["state"], where="post", color="0.2")
+        axes[3].set_yticks([s.value for s in SafetyState], [s.name for s in SafetyState], fontsize=7)
+        axes[3].set_ylim(-0.5, max(s.value for s in SafetyState) + 0.5)
+        axes[3].set_ylabel("safety state")
+        marks = (("contact_time_s", "k", "--", "bone contact (rig's ground truth)"),
+                 ("detection_time_s", "r", ":", "detection (slave)"))
         for ax in axes:
-            for key, style in (("contact_time_s", "k--"), ("detection_time_s", "r:")):
+            for key, colour, style, label in marks:
                 if r[key] is not None:
-                    ax.axvline(r[key], color=style[0], linestyle=style[1:])
-        axes[2].set_xlabel("time (s)")
+                    ax.axvline(r[key], color=colour, linestyle=style, label=label if ax is not axes[3] else None)
+        for ax in axes[:3]:
+            ax.legend(loc="best", fontsize=8)
+        axes[3].set_xlabel("time since the run started (s)")
         fig.suptitle(f"experiment {r['experiment']} at {r['speed_mm_s']:g} mm/s, detector {r['detector']}: "
-                     f"peak {r['peak_contact_force_n']:.2f} N, travel {r['travel_after_contact_mm']} mm")
+                     f"peak contact force {r['peak_contact_force_n']:.2f} N, travel after contact "
+                     f"{r['travel_after_contact_mm']} mm")
     else:
         fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
         labels = [f"{r['experiment']}@{r['speed_mm_s']:g}" for r in results]

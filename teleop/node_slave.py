@@ -250,6 +250,21 @@ class SlaveNode:
             time.sleep(0.002)
         if self.stop_event.is_set():
             return got
+        stats = getattr(self.plant, "stats", None)
+        counters = stats() if callable(stats) else None
+        signing = getattr(getattr(self.plant, "endpoint", None), "signing", None)
+        if counters is not None and getattr(counters, "rx_signed", 0) > 0 and signing is False:
+            raise LinkError(
+                f"no telemetry from the rig within {timeout_s:g} s, but it answers with signed frames "
+                f"({counters.rx_signed}): the rig uses MAVLink signing and refuses this slave's unsigned commands; "
+                "start the slave with the rig's --signing-key FILE"
+            )
+        if counters is not None and getattr(counters, "rx_frames", 1) == 0 and signing is False:
+            raise LinkError(
+                f"no frame at all from the rig within {timeout_s:g} s: is it running at that address? A rig "
+                "started with --signing-key (MAVLink signing) also stays silent to a slave without the key: "
+                "then start the slave with the same --signing-key FILE"
+            )
         raise LinkError(
             f"no telemetry from the rig within {timeout_s:g} s "
             f"({'no force samples' if ForceSample not in kinds else 'no axis state'}): is the rig (or sim-plant) running?"

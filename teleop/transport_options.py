@@ -85,6 +85,11 @@ class TransportOptions:
                     raise ConfigError(
                         f"{field} endpoint {ep!r}: expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
                     )
+                problem = _port_problem(ep) if field == "connect" else ""  # --listen: zenoh says at once
+                if problem:
+                    # zenoh would retry such a --connect for its whole timeout and the master
+                    # then blame the slave; --listen fails at once: check both here alike
+                    raise ConfigError(f"{field} endpoint {ep!r}: {problem}, e.g. tcp/127.0.0.1:7447")
         check_number(self, "lease_ms", "ms", lo=100, hi=600_000, integer=True)
         if self.config_file is not None and not Path(self.config_file).is_file():
             what = "a directory, not a file" if Path(self.config_file).is_dir() else "no such file"
@@ -106,7 +111,18 @@ class TransportOptions:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> TransportOptions:
-        """Build from the flags declared by :func:`add_transport_arguments`."""
+        """Build from the flags declared by :func:`add_transport_arguments` (a bad value names its flag)."""
+        try:
+            return cls._from_args(args)
+        except ConfigError as exc:
+            text = str(exc)
+            for field, flag in (("config_file ", "--zenoh-config "),):
+                if text.startswith(field):
+                    raise ConfigError(flag + text[len(field):]) from None
+            raise
+
+    @classmethod
+    def _from_args(cls, args: argparse.Namespace) -> TransportOptions:
         return cls(
             rig_id=args.rig_id,
             mode=args.mode,
@@ -145,6 +161,23 @@ class TransportOptions:
         if self.multicast_scouting:
             argv.append("--multicast-scouting")
         return argv
+
+
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def _port_problem(endpoint: str) -> str:
+    """What is wrong with the port of an IP endpoint (``tcp/HOST:PORT``), or ''."""
+    proto, _, address = endpoint.partition("/")
+    if proto not in _IP_PROTOCOLS:
+        return ""
+    address = address.split("#", 1)[0]
+    host, sep, port = address.rpartition(":")
+    if not sep or not host:
+        return "expected HOST:PORT after the protocol"
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        return f"port {port!r} is not a number 0..65535"
+    return ""
 
 
 def _split(values: Sequence[str] | None) -> tuple[str, ...]:
