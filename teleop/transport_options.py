@@ -12,6 +12,9 @@ any observer accept exactly the same flags::
     --rig-id ID                 key prefix fracture/<ID>/… (default: rig0)
     --lease-ms MS               transport lease: a frozen peer is declared gone after it
     --multicast-scouting        also discover peers by UDP multicast (off by default)
+    --keys DIR                  mutual TLS with the role's certificate from DIR and zenoh
+                                access control by certificate role (tls/ endpoints only;
+                                ``fracture-teleop keys init DIR``; docs/security.md)
 
 A zenoh configuration file is loaded first; the flags given on the command line then
 override its values. This module imports nothing heavy (the CLI's ``--help``
@@ -61,6 +64,9 @@ class TransportOptions:
         Transport lease in ms (``transport/link/tx/lease``).
     multicast_scouting
         Discover peers by multicast as well as the explicit endpoints.
+    keys_dir
+        A credentials directory (:mod:`teleop.credentials`): zenoh mutual TLS
+        and access control; every endpoint must then be ``tls/``.
     """
 
     rig_id: str = DEFAULT_RIG_ID
@@ -70,6 +76,7 @@ class TransportOptions:
     config_file: Path | None = None
     lease_ms: int = DEFAULT_LEASE_MS
     multicast_scouting: bool = False
+    keys_dir: Path | None = None
 
     def __post_init__(self) -> None:
         if not NAME_PATTERN.match(self.rig_id):
@@ -85,6 +92,16 @@ class TransportOptions:
                     raise ConfigError(
                         f"{field} endpoint {ep!r}: expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
                     )
+        if self.keys_dir is not None:
+            for field, endpoints in (("connect", self.connect), ("listen", self.listen)):
+                for ep in endpoints:
+                    if not ep.startswith("tls/"):
+                        raise ConfigError(
+                            f"{field} endpoint {ep!r}: with --keys every endpoint is tls/HOST:PORT "
+                            "(a plain tcp/udp endpoint would bypass the certificates)"
+                        )
+            if self.multicast_scouting:
+                raise ConfigError("--multicast-scouting with --keys: discover peers by explicit tls/ endpoints only")
         check_number(self, "lease_ms", "ms", lo=100, hi=600_000, integer=True)
         if self.config_file is not None and not Path(self.config_file).is_file():
             what = "a directory, not a file" if Path(self.config_file).is_dir() else "no such file"
@@ -115,7 +132,13 @@ class TransportOptions:
             config_file=Path(args.zenoh_config) if args.zenoh_config else None,
             lease_ms=args.lease_ms,
             multicast_scouting=args.multicast_scouting,
+            keys_dir=Path(args.keys) if getattr(args, "keys", None) else None,
         )
+
+    @property
+    def secured(self) -> bool:
+        """Mutual TLS and access control are on (``--keys``)."""
+        return self.keys_dir is not None
 
     def with_endpoints(
         self, *, connect: Sequence[str] | None = None, listen: Sequence[str] | None = None
@@ -129,6 +152,7 @@ class TransportOptions:
             config_file=self.config_file,
             lease_ms=self.lease_ms,
             multicast_scouting=self.multicast_scouting,
+            keys_dir=self.keys_dir,
         )
 
     def to_argv(self) -> list[str]:
@@ -144,6 +168,8 @@ class TransportOptions:
             argv += ["--zenoh-config", str(self.config_file)]  # every node accepts this spelling
         if self.multicast_scouting:
             argv.append("--multicast-scouting")
+        if self.keys_dir is not None:
+            argv += ["--keys", str(self.keys_dir)]
         return argv
 
 
@@ -188,4 +214,9 @@ def add_transport_arguments(
     group.add_argument(
         "--multicast-scouting", action="store_true",
         help="also discover peers by UDP multicast (default: explicit endpoints only)",
+    )
+    group.add_argument(
+        "--keys", metavar="DIR", default=None,
+        help="credentials from 'fracture-teleop keys init DIR': zenoh mutual TLS with this node's role "
+        "certificate and access control by role (tls/ endpoints only); see docs/security.md",
     )

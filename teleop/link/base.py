@@ -63,7 +63,7 @@ class LinkBase:
         self._stats: dict[str, StreamStats] = {}
         self.callback_errors = 0
         self._closed = False
-        self.session = open_session(options)
+        self.session = open_session(options, self.role)
         self._publishers: dict[type, zenoh.Publisher] = {}
         self._declared: list[Any] = []
         self._token: Any = None

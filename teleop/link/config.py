@@ -33,13 +33,16 @@ def zenoh_error_text(exc: BaseException) -> str:
     return " ".join(text.split())
 
 
-def zenoh_config(options: TransportOptions) -> zenoh.Config:
-    """The zenoh configuration for a node.
+def zenoh_config(options: TransportOptions, role: str = "observer") -> zenoh.Config:
+    """The zenoh configuration for a node of ``role`` (master, slave, observer, router).
 
     The ``--config`` file (JSON5) is the base; the explicit options override
     it. Unless the file sets them itself, the lease is set low (a frozen peer
     leaves liveliness in about a second) and connection retries start at
-    100 ms (a node may start before its peer listens).
+    100 ms (a node may start before its peer listens). With ``keys_dir``
+    the node presents ``role``'s certificate over mutual TLS and enforces the
+    rig's access control (:mod:`teleop.link.security`); it then listens
+    only where told (zenoh's default plain-TCP listener is removed).
 
     Raises
     ------
@@ -65,6 +68,13 @@ def zenoh_config(options: TransportOptions) -> zenoh.Config:
             # zenoh's default first retry is 1 s: too slow for a node that
             # starts a moment before its peer or reconnects after a restart.
             cfg.insert_json5("connect/retry", _RETRY)
+        if options.keys_dir is not None:
+            from teleop.credentials import KeysDir
+            from teleop.link.security import secure
+
+            if not options.listen and (options.config_file is None or _is_default_listen(cfg)):
+                cfg.insert_json5("listen/endpoints", "[]")
+            secure(cfg, KeysDir(options.keys_dir), role, options.rig_id)
     except zenoh.ZError as exc:
         where = f" in {options.config_file}" if options.config_file else ""
         raise UserError(f"zenoh configuration{where}: {zenoh_error_text(exc)}") from None
@@ -78,9 +88,13 @@ def _unset(cfg: zenoh.Config, key: str) -> bool:
         return True
 
 
-def open_session(options: TransportOptions) -> zenoh.Session:
-    """Open a zenoh session for ``options``; a bad endpoint is a :class:`UserError`."""
-    cfg = zenoh_config(options)
+def _is_default_listen(cfg: zenoh.Config) -> bool:
+    return json.loads(cfg.get_json("listen/endpoints")) == json.loads(zenoh.Config().get_json("listen/endpoints"))
+
+
+def open_session(options: TransportOptions, role: str = "observer") -> zenoh.Session:
+    """Open a zenoh session for ``options`` as ``role``; a bad endpoint is a :class:`UserError`."""
+    cfg = zenoh_config(options, role)
     try:
         return zenoh.open(cfg)
     except zenoh.ZError as exc:
@@ -90,8 +104,8 @@ def open_session(options: TransportOptions) -> zenoh.Session:
         raise UserError(f"cannot open the zenoh session ({eps}): {zenoh_error_text(exc)}") from None
 
 
-def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """A ``tcp/HOST:PORT`` endpoint on a port that is free right now (tests, demo)."""
+def free_tcp_endpoint(host: str = "127.0.0.1", protocol: str = "tcp") -> str:
+    """A ``tcp/HOST:PORT`` (or ``tls/…``) endpoint on a port that is free right now (tests, demo)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
-        return f"tcp/{host}:{s.getsockname()[1]}"
+        return f"{protocol}/{host}:{s.getsockname()[1]}"
