@@ -107,8 +107,17 @@ class LinkBase:
             seq = self._seq.get(cls, 0)
             self._seq[cls] = seq + 1
         sent = dataclasses.replace(message, t_s=wire_clock(), seq=seq)
-        pub.put(encode(sent))
+        payload = encode(sent)
+        attachment = self._attachment(sent, payload)
+        if attachment is None:
+            pub.put(payload)
+        else:
+            pub.put(payload, attachment=attachment)
         return sent
+
+    def _attachment(self, message: Message, payload: bytes) -> bytes | None:
+        """What travels with ``payload`` as its zenoh attachment (the master's claim tag)."""
+        return None
 
     def send_heartbeat(self) -> Heartbeat:
         """One heartbeat (call every :data:`~teleop.link.heartbeat.HEARTBEAT_PERIOD_S`)."""
@@ -121,21 +130,33 @@ class LinkBase:
             stats = self._stats[name] = StreamStats()
         return stats
 
-    def _subscribe(self, key: str, name: str, cls: type, handler: Callable[[Any, float, float], None]) -> None:
+    def _subscribe(
+        self, key: str, name: str, cls: type, handler: Callable[..., None], *, authenticated: bool = False
+    ) -> None:
+        """Decode every sample on ``key`` and call ``handler(msg, rx_local, rx_wire)``.
+
+        ``authenticated``: the handler also gets ``(payload, attachment)``
+        to check the sender's claim tag (:mod:`teleop.link.auth`).
+        """
         stats = self._stream(name)
 
         def on_sample(sample: zenoh.Sample) -> None:
             rx_local = local_clock()
             rx_wire = wire_clock()
+            payload = sample.payload.to_bytes()
             try:
-                msg: Message = decode(sample.payload.to_bytes(), expected=cls)
+                msg: Message = decode(payload, expected=cls)
             except WireError as exc:
                 with self._lock:
                     stats.decode_errors += 1
                 log.warning("%s: dropped a bad payload on %s: %s", self.node_id, key, exc)
                 return
             try:
-                handler(msg, rx_local, rx_wire)
+                if authenticated:
+                    attachment = sample.attachment
+                    handler(msg, rx_local, rx_wire, payload, None if attachment is None else attachment.to_bytes())
+                else:
+                    handler(msg, rx_local, rx_wire)
             except Exception:  # a bug in a handler must not kill zenoh's thread
                 self.callback_errors += 1
                 log.exception("%s: handler for %s failed", self.node_id, key)

@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 import zenoh
 
+from teleop.link.auth import new_claim_key, tag
 from teleop.link.base import ClaimRefused, LinkBase, LinkError, log, wire_clock
 from teleop.link.heartbeat import HeartbeatMonitor, HeartbeatView
 from teleop.messages import (
@@ -65,6 +66,8 @@ class MasterLink(LinkBase):
     ) -> None:
         super().__init__(options, node_id)
         self.token = 0
+        #: this session's claim key (teleop.link.auth): sent once in the claim query, never published
+        self._claim_key = new_claim_key()
         self._on_feedback = on_feedback
         self._on_event = on_event
         self._on_status = on_status
@@ -100,6 +103,8 @@ class MasterLink(LinkBase):
         LinkError
             No slave answered within ``timeout_s``.
         """
+        if not self.token:
+            self._claim_key = new_claim_key()  # a new claim: a new key (an old capture is worthless)
         reply = self._claim_query(release=False, timeout_s=timeout_s)
         if not reply.granted:
             raise ClaimRefused(f"claim of rig {self.options.rig_id} refused: {reply.reason}")
@@ -114,11 +119,12 @@ class MasterLink(LinkBase):
         """
         if not self.token:
             return False
-        self.token = 0
         try:
             return self._claim_query(release=True, timeout_s=timeout_s).granted
         except LinkError:
             return False
+        finally:
+            self.token = 0
 
     def wait_for_slave(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
         """Block until a slave's liveliness token is seen (True), the timeout passes or ``stop`` is set."""
@@ -132,7 +138,10 @@ class MasterLink(LinkBase):
     def _claim_query(self, *, release: bool, timeout_s: float) -> ClaimReply:
         self._claim_seq += 1
         req = ClaimRequest(wire_clock(), self._claim_seq, self.node_id, release)
-        replies = self.session.get(self.keys.claim, payload=encode(req), timeout=timeout_s)
+        payload = encode(req)
+        # a claim brings the key; a release only proves it holds the key
+        attachment = tag(self._claim_key, payload) if release else self._claim_key
+        replies = self.session.get(self.keys.claim, payload=payload, attachment=attachment, timeout=timeout_s)
         errors: list[str] = []
         for reply in replies:
             ok, err = reply.ok, reply.err
@@ -152,6 +161,13 @@ class MasterLink(LinkBase):
         )
 
     # -- sending ---------------------------------------------------------
+    def _attachment(self, message: object, payload: bytes) -> bytes | None:
+        # commands and heartbeats of a claim are tagged with its key: only
+        # this session can make a tag the slave accepts
+        if self.token and isinstance(message, (OperatorCommand, Heartbeat)):
+            return tag(self._claim_key, payload)
+        return None
+
     def send_command(self, force_cmd_n: float, deadman: bool, acknowledge: bool = False) -> OperatorCommand:
         """Publish the operator's command, carrying the claim token."""
         if not math.isfinite(force_cmd_n):

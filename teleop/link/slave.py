@@ -3,7 +3,11 @@
 The slave's control loop reads :meth:`SlaveLink.inputs` once per period (a
 snapshot, never blocking) and hands it to the slave core, whose watchdog turns
 a heartbeat older than 50 ms into HOLD. Commands and heartbeats count only
-when they come from the master holding the claim.
+when they come from the master *session* holding the claim: they must carry
+the claim's token and a valid tag under the holder's claim key
+(:mod:`teleop.link.auth`); anything else is dropped and counted
+(:meth:`SlaveLink.security_counters`). Every new claim restarts the sequence
+state of the command and heartbeat streams.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from dataclasses import dataclass
 
 import zenoh
 
+from teleop.link.auth import verify
 from teleop.link.base import LinkBase, LinkError, local_clock, log, wire_clock
 from teleop.link.claim import ClaimArbiter, ClaimDecision
 from teleop.link.heartbeat import HeartbeatMonitor, HeartbeatView
@@ -86,13 +91,17 @@ class SlaveLink(LinkBase):
         self._on_claim = on_claim
         self._on_master_lost = on_master_lost
         self.claim_replies = 0
+        #: well-formed messages refused because they were not from the holder's session
+        self._forged = {"command": 0, "heartbeat_master": 0}
         try:
             self._publisher(Feedback, self.keys.feedback, zenoh.Priority.DATA_HIGH)
             self._publisher(CollisionEvent, self.keys.events, zenoh.Priority.REAL_TIME)
             self._publisher(SafetyStatus, self.keys.status, zenoh.Priority.INTERACTIVE_HIGH)
             self._publisher(Heartbeat, self.keys.heartbeat_slave, zenoh.Priority.REAL_TIME)
-            self._subscribe(self.keys.command, "command", OperatorCommand, self._on_command)
-            self._subscribe(self.keys.heartbeat_master, "heartbeat_master", Heartbeat, self._on_heartbeat)
+            self._subscribe(self.keys.command, "command", OperatorCommand, self._on_command, authenticated=True)
+            self._subscribe(
+                self.keys.heartbeat_master, "heartbeat_master", Heartbeat, self._on_heartbeat, authenticated=True
+            )
             self._watch_liveliness("master", self._on_master_liveliness)
             self._declared.append(self.session.declare_queryable(self.keys.claim, self._on_claim_query))
         except zenoh.ZError as exc:
@@ -122,9 +131,36 @@ class SlaveLink(LinkBase):
         with self._lock:
             return self._arbiter.holder
 
-    def _on_command(self, cmd: OperatorCommand, rx_local: float, rx_wire: float) -> None:
+    def security_counters(self) -> dict[str, int]:
+        """What the claim binding refused since start (docs/security.md).
+
+        ``commands_forged`` / ``heartbeats_forged``: carried the holder's
+        token or id but no valid tag of its session (sniffed and re-sent, or
+        replayed across claims); ``claims_forged``: claim or release requests
+        naming the holder without its key; ``claims_granted``: fresh claims.
+        """
         with self._lock:
-            accepted = self._arbiter.accepts(cmd.token)
+            return {
+                "commands_forged": self._forged["command"],
+                "heartbeats_forged": self._forged["heartbeat_master"],
+                "claims_forged": self._arbiter.forged,
+                "claims_granted": self._arbiter.claims,
+            }
+
+    def _from_holder(self, name: str, claimed: bool, payload: bytes, attachment: bytes | None) -> bool:
+        """Under the lock: ``claimed`` (token / id of the holder) and tagged with its key."""
+        if not claimed:
+            return False
+        if verify(self._arbiter.key, payload, attachment):
+            return True
+        self._forged[name] += 1
+        return False
+
+    def _on_command(
+        self, cmd: OperatorCommand, rx_local: float, rx_wire: float, payload: bytes, attachment: bytes | None
+    ) -> None:
+        with self._lock:
+            accepted = self._from_holder("command", self._arbiter.accepts(cmd.token), payload, attachment)
         if not accepted:
             self._reject("command")
             return
@@ -133,16 +169,21 @@ class SlaveLink(LinkBase):
                 if self._arbiter.accepts(cmd.token):
                     self._command, self._command_rx = cmd, rx_local
 
-    def _on_heartbeat(self, beat: Heartbeat, rx_local: float, rx_wire: float) -> None:
+    def _on_heartbeat(
+        self, beat: Heartbeat, rx_local: float, rx_wire: float, payload: bytes, attachment: bytes | None
+    ) -> None:
         with self._lock:
-            from_holder = bool(self._arbiter.holder) and beat.node_id == self._arbiter.holder
+            named = bool(self._arbiter.holder) and beat.node_id == self._arbiter.holder
+            from_holder = self._from_holder("heartbeat_master", named, payload, attachment)
         if not from_holder:
             self._reject("heartbeat_master")
             return
-        self._observe("heartbeat_master", beat, rx_wire)
+        if not self._observe("heartbeat_master", beat, rx_wire):
+            return  # a replay of an earlier beat of this claim refreshes nothing
         with self._lock:
             if beat.node_id == self._arbiter.holder and self._heartbeat.observe(beat, rx_local):
                 self._last_beat = beat
+                self._arbiter.heard(rx_local)
 
     def _on_master_liveliness(self, node: str, alive: bool) -> None:
         lost = ""
@@ -165,25 +206,34 @@ class SlaveLink(LinkBase):
         if new_claim:
             self._heartbeat.reset()
             self._last_beat = None
+            for name in ("command", "heartbeat_master"):
+                self._stream(name).restart()
         self._command, self._command_rx = None, math.nan
 
     def _on_claim_query(self, query: zenoh.Query) -> None:
         try:
             payload = query.payload
-            req = decode(payload.to_bytes() if payload is not None else b"", expected=ClaimRequest)
+            raw = payload.to_bytes() if payload is not None else b""
+            req = decode(raw, expected=ClaimRequest)
         except WireError as exc:
             self._reject("claim")
             query.reply_err(f"bad claim request: {exc}".encode())
             return
+        attached = query.attachment
+        attachment = attached.to_bytes() if attached is not None else None
         with self._lock:
             if req.release:
-                decision = self._arbiter.release(req.master_id)
+                # a release carries the tag of the holder's key, never the key itself
+                decision = self._arbiter.release(req.master_id, verify(self._arbiter.key, raw, attachment))
                 if decision.granted:
                     self._clear_master()
             else:
-                before = self._arbiter.holder
-                decision = self._arbiter.request(req.master_id, local_clock(), secrets.randbits(63) or 1)
-                if decision.granted and before != req.master_id:
+                # a claim carries the master session's fresh claim key as its attachment
+                claims = self._arbiter.claims
+                decision = self._arbiter.request(
+                    req.master_id, local_clock(), secrets.randbits(63) or 1, attachment or b""
+                )
+                if self._arbiter.claims != claims:
                     self._clear_master(new_claim=True)
             self.claim_replies += 1
             seq = self.claim_replies

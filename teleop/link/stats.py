@@ -78,6 +78,16 @@ class StreamStats:
         self._n += 1
         return True
 
+    def restart(self) -> None:
+        """A new sender session (a new claim): forget its sequence, keep the counts.
+
+        Without this, one message at a huge sequence number would make every
+        later one look old and lock the real sender out.
+        """
+        self._last_seq = None
+        self._last_sent = math.nan
+        self._last_rx = math.nan
+
     def latencies_s(self) -> np.ndarray:
         """The recent one-way latencies in s (oldest first is not guaranteed)."""
         return self._lat[: min(self._n, self._lat.size)].copy()

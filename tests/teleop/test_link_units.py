@@ -92,29 +92,53 @@ def test_rig_keys() -> None:
         k.alive("master", "a*b")
 
 
+KEY_A, KEY_B, KEY_X = b"a" * 32, b"b" * 32, b"x" * 32
+
+
 def test_claim_is_exclusive_idempotent_and_released() -> None:
     arb = ClaimArbiter("rig0")
-    first = arb.request("A", 0.0, new_token=11)
-    assert first.granted and first.token == 11 and arb.accepts(11)
-    again = arb.request("A", 0.1, new_token=22)
-    assert again.granted and again.token == 11  # a retried claim keeps its token
-    second = arb.request("B", 0.2, new_token=33)
+    first = arb.request("A", 0.0, new_token=11, key=KEY_A)
+    assert first.granted and first.token == 11 and arb.accepts(11) and arb.claims == 1
+    again = arb.request("A", 0.1, new_token=22, key=KEY_A)
+    assert again.granted and again.token == 11 and arb.claims == 1  # a retried claim keeps its token
+    second = arb.request("B", 0.2, new_token=33, key=KEY_B)
     assert not second.granted and second.token == 0 and second.holder == "A"
     assert "claimed by master 'A'" in second.reason
     assert not arb.accepts(33) and not arb.accepts(0)
     assert not arb.release("B").granted and arb.holder == "A"
     assert arb.release("A").granted and arb.holder == "" and not arb.accepts(11)
-    assert arb.request("B", 0.3, new_token=44).granted
+    assert arb.request("B", 0.3, new_token=44, key=KEY_B).granted
+
+
+def test_claim_is_bound_to_the_claiming_session_not_to_its_id() -> None:
+    arb = ClaimArbiter("rig0")
+    assert not arb.request("A", 0.0, new_token=1).granted  # no key: no claim
+    assert arb.request("A", 0.0, new_token=11, key=KEY_A).granted
+    forged = arb.request("A", 0.1, new_token=22, key=KEY_X)  # the holder's id read off a heartbeat
+    assert not forged.granted and forged.token == 0 and "another session" in forged.reason
+    assert not arb.release("A", authentic=False).granted and arb.holder == "A"
+    assert arb.forged == 2 and arb.key == KEY_A
+    assert arb.release("A", authentic=True).granted and arb.key == b""
+
+
+def test_claim_ends_when_the_holder_falls_silent_despite_a_liveliness_token() -> None:
+    arb = ClaimArbiter("rig0", silence_s=2.0)
+    arb.request("A", 0.0, new_token=1, key=KEY_A)
+    for t in (0.5, 1.0, 2.5):
+        arb.heard(t)
+        assert not arb.update(t, alive_masters={"A"})
+    assert arb.update(4.6, alive_masters={"A"})  # a spoofed token alone does not keep it
+    assert arb.holder == ""
 
 
 def test_claim_follows_the_holders_liveliness() -> None:
     arb = ClaimArbiter("rig0", liveliness_grace_s=2.0)
-    arb.request("A", 0.0, new_token=1)
+    arb.request("A", 0.0, new_token=1, key=KEY_A)
     assert not arb.update(1.0, alive_masters=set())  # token not seen yet: within grace
     assert not arb.update(1.1, alive_masters={"A"})
     assert arb.update(1.2, alive_masters=set())  # seen, then gone: freed at once
     assert arb.holder == ""
-    arb.request("B", 2.0, new_token=2)
+    arb.request("B", 2.0, new_token=2, key=KEY_B)
     assert arb.update(4.5, alive_masters={"A"})  # never seen within the grace
 
 
