@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from plant.dialect import load
-from plant.signing import SignatureVerifier, Verdict, is_signed, signing_timestamp
+from plant.signing import SignatureVerifier, TimestampReservation, Verdict, is_signed, signing_timestamp
 from plant.tlog import TlogWriter
 from plant.transport import Transport
 
@@ -108,6 +108,10 @@ class MavEndpoint:
         Records every frame sent and every frame accepted.
     clock
         Receive-time clock (``rx_s`` of :meth:`receive`).
+    timestamps
+        With ``key``: the persistent signing timestamps of this endpoint
+        (:class:`plant.signing.TimestampReservation`), so that after a restart
+        it neither signs nor accepts a timestamp it may have used before.
     """
 
     def __init__(
@@ -121,6 +125,7 @@ class MavEndpoint:
         allow_unsigned: frozenset[int] = DEFAULT_ALLOW_UNSIGNED,
         tlog: TlogWriter | None = None,
         clock: Callable[[], float] = time.monotonic,
+        timestamps: TimestampReservation | None = None,
     ) -> None:
         mav = load()
         self.transport = transport
@@ -131,12 +136,16 @@ class MavEndpoint:
         self._rx = mav.MAVLink(None)
         self._rx.robust_parsing = True
         self._verifier: SignatureVerifier | None = None
+        self.timestamps = timestamps if key is not None else None
         if key is not None:
-            self._verifier = SignatureVerifier(key, allow_unsigned=frozenset(allow_unsigned))
+            self._verifier = SignatureVerifier(
+                key, allow_unsigned=frozenset(allow_unsigned), reservation=self.timestamps
+            )
             self._tx.signing.secret_key = key
             self._tx.signing.link_id = link_id
             self._tx.signing.sign_outgoing = True
-            self._tx.signing.timestamp = signing_timestamp()
+            floor = self.timestamps.tx_floor + 1 if self.timestamps is not None else 0
+            self._tx.signing.timestamp = max(signing_timestamp(), floor)
 
     @property
     def signing(self) -> bool:
@@ -157,6 +166,9 @@ class MavEndpoint:
         if self._verifier is not None:
             # keep the signing clock on wall time: pymavlink only adds 1 per frame
             self._tx.signing.timestamp = max(self._tx.signing.timestamp, signing_timestamp())
+            if self.timestamps is not None:
+                # pymavlink signs with timestamp (+1 per frame): reserve it before it leaves
+                self.timestamps.cover("tx", int(self._tx.signing.timestamp) + 1)
         buf = msg.pack(self._tx)
         self._tx.seq = (self._tx.seq + 1) % 256
         return buf

@@ -47,7 +47,7 @@ from plant.dialect.convert import (
 from plant.endpoint import LinkStats, MavEndpoint
 from plant.health import HealthMeter
 from plant.interface import AxisCommand, ForceSample, LinkHealth, Received, SensorFlag
-from plant.signing import load_key
+from plant.signing import TimestampReservation, load_key, timestamps_path
 from plant.tlog import TlogWriter
 from plant.transport import open_transport
 
@@ -137,7 +137,9 @@ class PlantLink:
         """Open a link from a URL: ``udp:HOST:PORT`` (rig there), ``udpin:HOST:PORT``, ``serial:DEV:BAUD``.
 
         ``key_file`` enables signing (commands signed, unsigned telemetry
-        other than HEARTBEAT dropped); ``tlog`` records all traffic.
+        other than HEARTBEAT dropped) and keeps the slave's signing
+        timestamps in ``<key_file>.slave-timestamps`` (no reuse after a
+        restart); ``tlog`` records all traffic.
 
         Raises
         ------
@@ -145,6 +147,7 @@ class PlantLink:
             Bad URL, port in use, missing pyserial, bad key file, unwritable tlog.
         """
         key = load_key(key_file) if key_file is not None else None
+        stamps = TimestampReservation(timestamps_path(key_file, "slave")) if key_file is not None else None
         transport = open_transport(url, udp_means="udp", clock=clock)
         try:
             writer = TlogWriter(Path(tlog)) if tlog is not None else None
@@ -159,6 +162,7 @@ class PlantLink:
             link_id=link_id,
             tlog=writer,
             clock=clock,
+            timestamps=stamps,
         )
         return cls(endpoint, force_source=force_source, clock=clock, **kwargs)
 

@@ -19,6 +19,16 @@ itself is the MAVLink 2 signing specification: SHA-256 over key + frame
 without the 6-byte signature, first 48 bits; timestamps in 10 us units since
 2015-01-01 that must grow per (link id, system, component) stream; a new
 stream may be at most one minute older than the newest timestamp seen.
+
+Restarts (the spec: a system that restarts must not reuse or accept old
+timestamps): each endpoint keeps a :class:`TimestampReservation` in a file
+beside the key (``rig.key.rig-timestamps`` for the rig, ``rig.key.slave-timestamps``
+for the slave). Before it signs or accepts a timestamp beyond what the file
+reserves, it reserves :data:`RESERVE_TICKS` (1 s) further ahead and writes that
+down; after a restart no frame at or below the reserved timestamps is sent or
+accepted. So a stream captured before a rig restart is refused after it, even
+within the one-minute window (the cost: for up to 1 s after a fast restart, a
+sender whose clock has not passed the reservation is refused).
 """
 
 from __future__ import annotations
@@ -42,6 +52,8 @@ _IFLAG_SIGNED = 0x01
 SIGNING_EPOCH_S = 1420070400
 #: a new stream may lag the newest timestamp seen by at most this (spec: one minute)
 NEW_STREAM_WINDOW = 60 * 100_000
+#: how far ahead a timestamp reservation reaches (1 s of signing ticks)
+RESERVE_TICKS = 100_000
 
 
 def signing_timestamp(unix_s: float | None = None) -> int:
@@ -89,6 +101,74 @@ def new_key_file(path: str | os.PathLike[str]) -> Path:
     return p
 
 
+def timestamps_path(key_file: str | os.PathLike[str], owner: str) -> Path:
+    """Where ``owner`` (``rig`` or ``slave``) keeps its timestamp reservations for ``key_file``."""
+    if owner not in ("rig", "slave"):
+        raise ValueError(f"owner {owner!r}: expected 'rig' or 'slave'")
+    p = Path(key_file)
+    return p.with_name(f"{p.name}.{owner}-timestamps")
+
+
+class TimestampReservation:
+    """Signing timestamps reserved on disk, so that a restart never reuses or accepts old ones.
+
+    The file holds two integers, ``tx rx``: the highest timestamp this
+    endpoint may have signed, and the highest it may have accepted. Loading
+    makes them floors (sign above ``tx``, accept only above ``rx``); every
+    :meth:`cover` that passes the reservation writes a new one
+    :data:`RESERVE_TICKS` ahead first (atomic replace, about every 0.5 s of
+    traffic), so whatever was used before a crash stays below the floors.
+
+    Raises
+    ------
+    UserError
+        The file is unreadable, corrupt or cannot be written (the key
+        folder must be writable by the process).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], reserve_ticks: int = RESERVE_TICKS) -> None:
+        self.path = Path(path)
+        self.reserve_ticks = int(reserve_ticks)
+        self.writes = 0
+        tx = rx = 0
+        try:
+            text = self.path.read_text()
+        except FileNotFoundError:
+            text = ""
+        except OSError as exc:
+            raise UserError(f"signing timestamps {self.path}: {exc.strerror or exc}") from None
+        if text.strip():
+            try:
+                tx, rx = (int(v) for v in text.split())
+            except ValueError:
+                raise UserError(
+                    f"signing timestamps {self.path}: not two integers; it protects against replay after a "
+                    "restart: restore it, or delete it only with a new key"
+                ) from None
+        #: floors loaded at start: nothing at or below them is signed / accepted
+        self.tx_floor, self.rx_floor = tx, rx
+        self._reserved = {"tx": tx, "rx": rx}
+        self._write()  # fail at start, not in the control loop, if the folder is read-only
+
+    def cover(self, direction: str, stamp: int) -> None:
+        """Make sure ``stamp`` is reserved in ``direction`` (``tx`` or ``rx``) before it is used."""
+        reserved = self._reserved[direction]
+        if stamp > reserved - self.reserve_ticks // 2:
+            self._reserved[direction] = stamp + self.reserve_ticks
+            self._write()
+
+    def _write(self) -> None:
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{self._reserved['tx']} {self._reserved['rx']}\n")
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            raise UserError(f"signing timestamps {self.path}: {exc.strerror or exc}") from None
+        self.writes += 1
+
+
 def is_signed(frame: bytes | bytearray) -> bool:
     """True for a MAVLink 2 frame with the 'signed' incompatibility flag."""
     return len(frame) > 2 and frame[0] == 0xFD and bool(frame[2] & _IFLAG_SIGNED)
@@ -116,11 +196,16 @@ class SignatureVerifier:
         Lower bound for the freshness window: the local clock as a signing
         timestamp, so a capture older than a minute is refused even by a rig
         that has just restarted.
+    reservation
+        Persistent timestamps (:class:`TimestampReservation`): nothing at or
+        below its ``rx_floor`` is accepted, so a capture made before a restart
+        is refused after it; every accepted timestamp is reserved first.
     """
 
     key: bytes
     allow_unsigned: frozenset[int] = frozenset({0})
     now_timestamp: int = field(default_factory=signing_timestamp)
+    reservation: TimestampReservation | None = None
     _streams: dict[tuple[int, int, int], int] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -139,12 +224,16 @@ class SignatureVerifier:
         link_id = frame[-13]
         stamp = int.from_bytes(frame[-12:-6], "little")
         stream = (link_id, src_system, src_component)
+        if self.reservation is not None and stamp <= self.reservation.rx_floor:
+            return Verdict.REPLAY  # used before this process started
         last = self._streams.get(stream)
         if last is not None:
             if stamp <= last:
                 return Verdict.REPLAY
         elif stamp + NEW_STREAM_WINDOW < self.now_timestamp:
             return Verdict.REPLAY
+        if self.reservation is not None:
+            self.reservation.cover("rx", stamp)
         self._streams[stream] = stamp
         self.now_timestamp = max(self.now_timestamp, stamp)
         return Verdict.ACCEPT

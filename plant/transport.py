@@ -332,6 +332,25 @@ class SerialTransport:
         self._port.close()
 
 
+def is_loopback(url: str, *, udp_means: str = "udp") -> bool:
+    """True if the link stays on this host (UDP on 127.0.0.0/8, ::1 or ``localhost``).
+
+    Anything else -- a network address, ``0.0.0.0``, a serial line -- can be
+    reached by someone else: unsigned, any sender there moves the axis.
+    """
+    import ipaddress
+
+    parsed = parse_url(url, udp_means=udp_means)
+    if parsed.scheme == "serial":
+        return False
+    if parsed.host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(parsed.host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: could resolve anywhere
+
+
 def open_transport(
     url: str,
     *,

@@ -38,8 +38,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="initial axis position (default: at contact)")
     start.add_argument("--gap-mm", type=float, default=None, metavar="MM",
                        help="start this far from bone contact (e.g. 4, the paper's pull)")
-    parser.add_argument("--signing-key", metavar="FILE",
-                        help="32-byte key file (mode 0600): require signed commands, sign telemetry")
+    keys = parser.add_mutually_exclusive_group()
+    keys.add_argument("--signing-key", metavar="FILE",
+                      help="32-byte key file (mode 0600): require signed commands, sign telemetry")
+    keys.add_argument("--keys", metavar="DIR",
+                      help="credentials folder of 'fracture-teleop keys init': sign with DIR/rig.key")
+    parser.add_argument("--allow-unsigned", action="store_true",
+                        help="listen beyond loopback without a signing key (anyone who can reach the port "
+                             "then moves the axis; see docs/security.md)")
     parser.add_argument("--record", metavar="FILE.tlog", help="record all traffic to a .tlog")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds of wall time (default: run until SIGINT/SIGTERM)")
@@ -72,11 +78,14 @@ def _rig_params(args: argparse.Namespace) -> Any:
 def run(args: argparse.Namespace) -> int:
     from plant.dialect import RIG_COMPONENT_ID, RIG_SYSTEM_ID
     from plant.endpoint import MavEndpoint
-    from plant.signing import load_key
+    from pathlib import Path
+
+    from plant.signing import TimestampReservation, load_key, timestamps_path
     from plant.tlog import TlogWriter
-    from plant.transport import open_transport
+    from plant.transport import is_loopback, open_transport
     from sim_plant.server import ServerConfig, SimPlantServer
 
+    from teleop.credentials import KeysDir
     from teleop.errors import UserError
 
     if args.duration is not None and not args.duration > 0.0:  # also NaN
@@ -90,7 +99,14 @@ def run(args: argparse.Namespace) -> int:
         start = params.contact.contact_pos_m - args.gap_mm * 1e-3
     truth = _GroundTruth()
     rig = truth.rig_class()(params, seed=args.seed, start_pos_m=start)
-    key = load_key(args.signing_key) if args.signing_key else None
+    key_file = args.signing_key or (str(KeysDir(Path(args.keys)).rig_key) if args.keys else None)
+    key = load_key(key_file) if key_file else None
+    if key is None and not args.allow_unsigned and not is_loopback(args.listen, udp_means="udpin"):
+        raise UserError(
+            f"--listen {args.listen}: unsigned beyond loopback lets anyone who reaches it move the axis; "
+            "give --keys DIR or --signing-key FILE (or --allow-unsigned)"
+        )
+    stamps = TimestampReservation(timestamps_path(key_file, "rig")) if key_file else None
     transport = open_transport(args.listen, udp_means="udpin", outputs=tuple(args.out))
     try:
         tlog = TlogWriter(args.record) if args.record else None
@@ -98,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         transport.close()
         raise
     endpoint = MavEndpoint(
-        transport, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID, key=key, tlog=tlog
+        transport, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID, key=key, tlog=tlog,
+        timestamps=stamps,
     )
 
     def log(line: str) -> None:

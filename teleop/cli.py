@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "teleop.cli_simulate",
     "haptics-probe": "haptics.cli_probe",
     "slave": "teleop.cli_slave",
+    "keys": "teleop.cli_keys",
 }
 
 

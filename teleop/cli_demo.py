@@ -10,6 +10,11 @@ also on Ctrl-C, children first — and a summary is printed (``--json``: one
 object). The processes are run by :func:`teleop.rig_processes.run_rig_session`
 (shared with ``fracture-teleop train``); this module adds the summary and plot.
 
+Secured by default: fresh credentials (``fracture-teleop keys init``) in a
+temporary folder, so zenoh runs over mutual TLS with access control by role
+and the rig link is signed (docs/security.md); ``--keys DIR`` uses a folder
+of your own, ``--insecure`` runs plain TCP and unsigned MAVLink as before.
+
 Times in the summary are seconds from the start of the master's loop
 (``t = 0``), all on the host's one wall clock:
 
@@ -68,6 +73,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
+    security = parser.add_mutually_exclusive_group()
+    security.add_argument("--keys", metavar="DIR",
+                          help="credentials of 'fracture-teleop keys init DIR' (default: fresh ones in a temp folder)")
+    security.add_argument("--insecure", action="store_true",
+                          help="plain TCP zenoh and unsigned MAVLink (loopback only), as before the security work")
 
 
 # ---------------------------------------------------------------------------
@@ -100,7 +110,15 @@ def run(args: argparse.Namespace) -> int:
     tmp = tempfile.TemporaryDirectory(prefix="fracture-demo-")
     logs = record if record is not None else Path(tmp.name)
     try:
-        summary = _run_demo(args, logs, record)
+        if args.insecure:
+            keys = None
+        elif args.keys:
+            keys = Path(args.keys)
+        else:
+            from teleop.credentials import init_keys
+
+            keys = init_keys(Path(tmp.name) / "keys").root  # never into --record: they are secrets
+        summary = _run_demo(args, logs, record, keys)
     finally:
         tmp.cleanup()
     if args.json:
@@ -115,17 +133,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict[str, Any]:
+def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: Path | None) -> dict[str, Any]:
     from teleop.rig_processes import RigSessionSpec, run_rig_session
 
     spec = RigSessionSpec(
         duration_s=args.duration, rig_argv=("--experiment", args.experiment), gap_mm=args.gap_mm, seed=args.seed,
         device=args.device, operator=args.operator, device_wait_s=args.device_wait, record=record,
-        label="demo", verbose=args.verbose,
+        label="demo", verbose=args.verbose, keys=keys,
     )
     result = run_rig_session(spec, logs)
     summary = summarise(result.master, result.slave, result.plant, args)
     summary["interrupted"] = result.interrupted
+    summary["secured"] = keys is not None
     if record is not None:
         summary["record"] = str(record)
         try:

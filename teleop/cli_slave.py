@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", required=True, metavar="URL",
                         help="rig link: udp:HOST:PORT (rig there), udpin:HOST:PORT, serial:DEV:BAUD")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
-    parser.add_argument("--signing-key", metavar="FILE", help="32-byte MAVLink signing key")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="32-byte MAVLink signing key (default with --keys DIR: DIR/rig.key)")
     parser.add_argument("--tlog", metavar="FILE.tlog", help="record the rig traffic")
     parser.add_argument("--record-csv", type=Path, metavar="FILE.csv",
                         help="record every feedback sample (force, position, KR_opt, state)")
@@ -106,7 +107,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"slave: {scheduling}", file=sys.stderr)
     import time
 
-    plant = PlantLink.open(args.plant, key_file=args.signing_key, tlog=args.tlog, clock=time.monotonic)
+    from plant.transport import is_loopback
+    from teleop.credentials import KeysDir
+
+    key_file = args.signing_key or (str(KeysDir(Path(args.keys)).rig_key) if args.keys else None)
+    if key_file is None and not is_loopback(args.plant):
+        # once, at start: the rig accepts unsigned commands from anyone who reaches it
+        print(f"slave: warning: the rig link {args.plant} is unsigned and not on loopback: any sender that "
+              "reaches the rig can move the axis (give --keys DIR or --signing-key FILE; docs/security.md)",
+              file=sys.stderr, flush=True)
+    plant = PlantLink.open(args.plant, key_file=key_file, tlog=args.tlog, clock=time.monotonic)
     node = SlaveNode(source, plant, config, node_cfg, detector="paper" if args.detector == "paper" else None,
                      status_out=sys.stderr)
     node.report.scheduling = scheduling

@@ -164,7 +164,8 @@ def init_keys(
         raise UserError(f"valid_days {valid_days}: expected 1 … 36500 days")
     existing = [p.name for p in keys.all_files() if p.exists()]
     if existing:
-        raise UserError(f"keys init {keys.root}: {', '.join(existing)} exist already; not overwriting")
+        more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+        raise UserError(f"keys init {keys.root}: {existing[0]}{more} exist already; not overwriting")
     try:
         keys.root.mkdir(mode=0o700, parents=True, exist_ok=True)
     except OSError as exc:

@@ -60,6 +60,10 @@ class RigSessionSpec:
         Prefix of the rig id and of the start line on stderr.
     verbose
         Children log their state changes to stderr (their log files).
+    keys
+        A credentials folder (``fracture-teleop keys init``): zenoh over mutual
+        TLS with access control, the rig link signed with its ``rig.key``
+        (``None``: plain TCP, unsigned MAVLink, both on loopback only).
     """
 
     duration_s: float
@@ -75,6 +79,7 @@ class RigSessionSpec:
     master_argv: tuple[str, ...] = ()
     label: str = "demo"
     verbose: bool = False
+    keys: Path | None = None
 
     def __post_init__(self) -> None:
         check_number(self, "duration_s", "s", lo=0.5, hi=3600.0)
@@ -184,7 +189,8 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
     from teleop.link.config import free_tcp_endpoint
 
     udp = f"udp:127.0.0.1:{free_udp_port()}"
-    zenoh_ep = free_tcp_endpoint()
+    zenoh_ep = free_tcp_endpoint(protocol="tls" if spec.keys is not None else "tcp")
+    keys = ["--keys", str(spec.keys)] if spec.keys is not None else []
     rig_id = f"{spec.label}{os.getpid()}"
     d = spec.duration_s
     verbose = ["-v"] if spec.verbose else []
@@ -195,12 +201,12 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
         plant = children.start("plant", [
             "-m", "teleop", "sim-plant", "--listen", udp, *spec.rig_argv,
             "--gap-mm", str(spec.gap_mm), "--seed", str(spec.seed), "--duration", str(d + 20.0), "--json",
-            *spec.plant_argv,
+            *keys, *spec.plant_argv,
         ])
         slave_argv = [
             # sleep-only pacing: three processes share the host's cores
             "-m", "teleop", "slave", "--plant", udp, "--listen", zenoh_ep, "--rig-id", rig_id, "--spin-ms", "0",
-            "--duration", str(d + 15.0), "--json", *verbose,
+            "--duration", str(d + 15.0), "--json", *verbose, *keys,
         ]
         if spec.record is not None:
             slave_argv += ["--tlog", str(spec.record / "session.tlog"),
@@ -215,10 +221,11 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
         master = children.start("master", [
             "-m", "teleop", "master", *device_argv,
             "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json",
-            *verbose, *spec.master_argv,
+            *verbose, *keys, *spec.master_argv,
         ])
-        print(f"{spec.label}: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
-              file=sys.stderr, flush=True)
+        secured = f"signed, mutual TLS ({spec.keys})" if spec.keys is not None else "unsigned, plain TCP (insecure)"
+        print(f"{spec.label}: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}, {secured}; one {d:g} s reduction "
+              "(Ctrl-C stops)", file=sys.stderr, flush=True)
         deadline = time.monotonic() + d + 25.0 + device_wait
         while master.poll() is None and not stop["flag"] and time.monotonic() < deadline:
             children.check_alive()
