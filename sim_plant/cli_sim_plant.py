@@ -101,14 +101,14 @@ def run(args: argparse.Namespace) -> int:
     rig = truth.rig_class()(params, seed=args.seed, start_pos_m=start)
     key_file = args.signing_key or (str(KeysDir(Path(args.keys)).rig_key) if args.keys else None)
     key = load_key(key_file) if key_file else None
-    if key is None and not args.allow_unsigned and not is_loopback(args.listen, udp_means="udpin"):
-        raise UserError(
-            f"--listen {args.listen}: unsigned beyond loopback lets anyone who reaches it move the axis; "
-            "give --keys DIR or --signing-key FILE (or --allow-unsigned)"
-        )
-    stamps = TimestampReservation(timestamps_path(key_file, "rig")) if key_file else None
     transport = open_transport(args.listen, udp_means="udpin", outputs=tuple(args.out))
     try:
+        if key is None and not args.allow_unsigned and not is_loopback(args.listen, udp_means="udpin"):
+            raise UserError(
+                f"--listen {args.listen}: unsigned beyond loopback lets anyone who reaches it move the axis; "
+                "give --keys DIR or --signing-key FILE (or --allow-unsigned)"
+            )
+        stamps = TimestampReservation(timestamps_path(key_file, "rig")) if key_file else None
         tlog = TlogWriter(args.record) if args.record else None
     except BaseException:
         transport.close()

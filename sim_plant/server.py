@@ -112,6 +112,10 @@ class SimPlantServer:
         self.overruns = 0
         self.max_loop_gap_s = 0.0  #: longest wall time between two loop iterations (a starved host shows here)
         self.not_for_us = 0  #: commands addressed to another system (ignored)
+        #: commands missing by sequence number (RIG_STATUS.commands_lost): a flood or a full
+        #: socket buffer drops datagrams silently, this makes the loss visible
+        self.commands_lost = 0
+        self._last_seq: dict[tuple[int, int], int] = {}
         self._timed_out = bool(rig.state.faults & DriveFault.COMMAND_TIMEOUT)
         self._statustext_id = 0
         self._joined = 0
@@ -132,6 +136,7 @@ class SimPlantServer:
             sig_replay_dropped=c.replayed,
             rx_errors=c.junk + c.malformed + c.truncated + c.foreign + c.invalid_values + c.io_errors,
             signing=self.endpoint.signing,
+            commands_lost=self.commands_lost,
         )
 
     def sensor_config(self) -> SensorConfig:
@@ -197,6 +202,7 @@ class SimPlantServer:
         ):
             self.not_for_us += 1
             return
+        self._count_gap(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.seq))
         try:
             cmd: AxisCommand = to_axis_command(msg)
         except ConversionError as exc:
@@ -210,6 +216,14 @@ class SimPlantServer:
             self._refused(cmd.seq, reason)
         else:
             self.commands_accepted += 1
+
+    def _count_gap(self, system: int, component: int, seq: int) -> None:
+        sender = (system, component)
+        last = self._last_seq.get(sender)
+        if last is not None and seq > last + 1:
+            self.commands_lost += seq - last - 1
+        # seq <= last: a restarted sender (or a reordered datagram): a new base, nothing counted
+        self._last_seq[sender] = seq
 
     def _refused(self, seq: int, reason: str) -> None:
         self.commands_refused += 1

@@ -73,6 +73,8 @@ class RigStatus:
     sig_replay_dropped: int
     rx_errors: int
     signing: bool
+    #: commands missing by sequence number (gaps per sender), MAVLink 2 extension field
+    commands_lost: int = 0
 
 
 def usec(t_s: float) -> int:
@@ -211,6 +213,7 @@ def rig_status_msg(status: RigStatus) -> Any:
         sig_replay_dropped=_u32(status.sig_replay_dropped),
         rx_errors=_u32(status.rx_errors),
         signing=int(status.signing),
+        commands_lost=_u32(status.commands_lost),
     )
 
 
@@ -305,6 +308,8 @@ def to_rig_status(msg: Any) -> RigStatus:
         sig_replay_dropped=int(msg.sig_replay_dropped),
         rx_errors=int(msg.rx_errors),
         signing=bool(msg.signing),
+        # an extension field: a rig that predates it sends none, read as 0
+        commands_lost=int(getattr(msg, "commands_lost", 0)),
     )
 
 

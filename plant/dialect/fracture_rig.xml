@@ -151,6 +151,8 @@
       <field type="uint32_t" name="sig_replay_dropped">Frames dropped as replayed (signature timestamp not newer).</field>
       <field type="uint32_t" name="rx_errors">Undecodable frames: bad CRC, truncated, junk, other dialects.</field>
       <field type="uint8_t" name="signing">1 if the rig requires signed commands.</field>
+      <extensions/>
+      <field type="uint32_t" name="commands_lost">Axis commands missing by sequence number since start: gaps in RIG_AXIS_COMMAND.seq of each sender (system, component) among the commands that arrived and passed the signature check, e.g. dropped by a flooded link or socket buffer. A sender whose seq falls back (restarted) starts a new count base.</field>
     </message>
   </messages>
 </mavlink>

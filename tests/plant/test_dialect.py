@@ -17,19 +17,25 @@ _SIZES = {"uint64_t": 8, "int64_t": 8, "double": 8, "uint32_t": 4, "int32_t": 4,
 
 
 def _xml_messages():
+    """(id, name, fields): fields in XML order; MAVLink 2 extension fields (after <extensions/>) last."""
     root = ET.parse(dialect.XML_PATH).getroot()
     for m in root.iter("message"):
         fields = []
-        for f in m.findall("field"):
+        extension = False
+        for f in m:
+            if f.tag == "extensions":
+                extension = True
+            if f.tag != "field":
+                continue
             base, _, rest = f.get("type").partition("[")
-            fields.append((f.get("name"), base, int(rest.rstrip("]")) if rest else 0, f.get("units")))
+            fields.append((f.get("name"), base, int(rest.rstrip("]")) if rest else 0, f.get("units"), extension))
         yield int(m.get("id")), m.get("name"), fields
 
 
 def _crc_extra(name, wire_fields):
     """CRC_EXTRA per the MAVLink spec, computed independently of mavgen."""
     crc = x25crc((name + " ").encode())
-    for fname, base, array_len, _ in wire_fields:
+    for fname, base, array_len, _, _ in wire_fields:
         crc.accumulate_str(base + " ")
         crc.accumulate_str(fname + " ")
         if array_len:
@@ -54,11 +60,13 @@ def test_generated_class_matches_xml(msg_id, name, fields):
     assert cls.id == msg_id
     assert cls.fieldnames == [f[0] for f in fields]
     assert cls.fieldtypes == [f[1] for f in fields]
-    # wire order: stable sort by element size, largest first (no extensions here)
-    wire = sorted(fields, key=lambda f: -_SIZES[f[1]])
-    assert cls.ordered_fieldnames == [f[0] for f in wire]
-    assert cls.crc_extra == _crc_extra(name, wire)
-    for fname, _, _, units in fields:
+    # wire order: base fields by a stable sort on element size, largest first; then the extension
+    # fields in XML order (MAVLink 2), which the CRC_EXTRA does not cover (old senders stay compatible)
+    base = sorted((f for f in fields if not f[4]), key=lambda f: -_SIZES[f[1]])
+    extensions = [f for f in fields if f[4]]
+    assert cls.ordered_fieldnames == [f[0] for f in base + extensions]
+    assert cls.crc_extra == _crc_extra(name, base)
+    for fname, _, _, units, _ in fields:
         assert cls.fieldunits_by_name.get(fname) == units
 
 
@@ -108,6 +116,8 @@ def test_config_and_status_round_trip():
     assert convert.decode(_roundtrip(convert.encode(ax))).command_timeout_s == pytest.approx(0.1)
     rs = convert.RigStatus(3.0, DriveFault.COMMAND_REFUSED, 5, 1, 2, 9, 3, 4, 5, 6, True)
     assert convert.decode(_roundtrip(convert.encode(rs))) == rs
+    lossy = convert.RigStatus(3.0, DriveFault.NONE, 5, 1, 2, 9, 3, 4, 5, 6, True, commands_lost=3524)
+    assert convert.decode(_roundtrip(convert.encode(lossy))).commands_lost == 3524
 
 
 def test_unknown_mode_is_a_conversion_error_and_negative_time_refused():
