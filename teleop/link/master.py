@@ -121,7 +121,7 @@ class MasterLink(LinkBase):
             return False
         try:
             return self._claim_query(release=True, timeout_s=timeout_s).granted
-        except LinkError:
+        except (LinkError, zenoh.ZError):  # no slave, or the session is already gone
             return False
         finally:
             self.token = 0
