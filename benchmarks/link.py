@@ -1,6 +1,10 @@
 """Link latency across processes on loopback, and the master's 1 kHz loop timing.
 
-    python benchmarks/link.py [--events 2000] [--rate-hz 500]
+    python benchmarks/link.py [--events 2000] [--rate-hz 500] [--keys DIR | --secure]
+
+``--keys DIR`` (or ``--secure``: fresh credentials in a temporary folder) runs
+every link over zenoh mutual TLS with access control, as ``--keys`` on the
+nodes does; the connect line then includes the TLS handshakes.
 
 Prints:
 
@@ -31,12 +35,28 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
 
-def _slave(endpoint: str, rig: str, n: int, rate_hz: float, start: mp.Event) -> None:
-    from teleop.link import SlaveLink
-    from teleop.messages import CollisionEvent, Feedback, SafetyState
+KEYS: str | None = None  #: credentials folder for every link (None: plain TCP)
+
+
+def _options(rig: str, keys: str | None, **endpoints: tuple[str, ...]):  # noqa: ANN202
+    from pathlib import Path
+
     from teleop.transport_options import TransportOptions
 
-    link = SlaveLink(TransportOptions(rig_id=rig, listen=(endpoint,)), "bench-slave")
+    return TransportOptions(rig_id=rig, keys_dir=Path(keys) if keys else None, **endpoints)
+
+
+def _endpoint() -> str:
+    from teleop.link import free_tcp_endpoint
+
+    return free_tcp_endpoint(protocol="tls" if KEYS else "tcp")
+
+
+def _slave(endpoint: str, rig: str, n: int, rate_hz: float, start: mp.Event, keys: str | None = None) -> None:
+    from teleop.link import SlaveLink
+    from teleop.messages import CollisionEvent, Feedback, SafetyState
+
+    link = SlaveLink(_options(rig, keys, listen=(endpoint,)), "bench-slave")
     try:
         start.wait(30.0)
         period = 1.0 / rate_hz
@@ -60,11 +80,10 @@ def _pct(samples_s: np.ndarray) -> str:
 
 
 def _event_to_callback(n: int, rate_hz: float) -> None:
-    from teleop.link import MasterLink, free_tcp_endpoint, wire_clock
-    from teleop.transport_options import TransportOptions
+    from teleop.link import MasterLink, wire_clock
 
     ctx = mp.get_context("spawn")
-    endpoint, rig = free_tcp_endpoint(), "bench1"
+    endpoint, rig = _endpoint(), "bench1"
     lat: list[float] = []
     done = threading.Event()
 
@@ -74,11 +93,18 @@ def _event_to_callback(n: int, rate_hz: float) -> None:
             done.set()
 
     start = ctx.Event()
-    proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start), daemon=True)
+    proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start, KEYS), daemon=True)
     proc.start()
-    link = MasterLink(TransportOptions(rig_id=rig, connect=(endpoint,)), "bench-master", on_event=on_event)
+    time.sleep(1.5)  # the slave process is up and listening: time the connection alone
+    t0 = time.monotonic()
+    link = MasterLink(_options(rig, KEYS, connect=(endpoint,)), "bench-master", on_event=on_event)
     try:
         link.wait_for_slave(10.0)
+        t_seen = time.monotonic() - t0
+        link.claim()
+        t_claimed = time.monotonic() - t0
+        print(f"connect ({'mutual TLS' if KEYS else 'plain TCP'}): session open -> slave seen {t_seen * 1e3:.1f} ms, "
+              f"-> claim granted {t_claimed * 1e3:.1f} ms")
         time.sleep(0.2)
         start.set()
         done.wait(n / rate_hz + 10.0)
@@ -92,12 +118,11 @@ def _event_to_callback(n: int, rate_hz: float) -> None:
 def _event_to_cue(n: int, rate_hz: float) -> None:
     from haptics.master import MasterHaptics
     from haptics.open import open_device
-    from teleop.link import MasterLink, free_tcp_endpoint, wire_clock
+    from teleop.link import MasterLink, wire_clock
     from teleop.realtime import DeadlineLoop
-    from teleop.transport_options import TransportOptions
 
     ctx = mp.get_context("spawn")
-    endpoint, rig = free_tcp_endpoint(), "bench2"
+    endpoint, rig = _endpoint(), "bench2"
     device = open_device("virtual")
     played: list[float] = []
     pending: list = []
@@ -109,9 +134,9 @@ def _event_to_cue(n: int, rate_hz: float) -> None:
             pending.append(ev)
 
     start = ctx.Event()
-    proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start), daemon=True)
+    proc = ctx.Process(target=_slave, args=(endpoint, rig, n, rate_hz, start, KEYS), daemon=True)
     proc.start()
-    link = MasterLink(TransportOptions(rig_id=rig, connect=(endpoint,)), "bench-master2", on_event=on_event)
+    link = MasterLink(_options(rig, KEYS, connect=(endpoint,)), "bench-master2", on_event=on_event)
     ticker = DeadlineLoop(0.001, spin_s=0.0)  # as the master node: sleep only
     try:
         link.wait_for_slave(10.0)
@@ -141,7 +166,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--events", type=int, default=2000)
     parser.add_argument("--rate-hz", type=float, default=500.0, help="events per second")
+    secure = parser.add_mutually_exclusive_group()
+    secure.add_argument("--keys", metavar="DIR", help="credentials of 'fracture-teleop keys init': mutual TLS")
+    secure.add_argument("--secure", action="store_true", help="mutual TLS with fresh credentials in a temp folder")
     args = parser.parse_args(argv)
+    global KEYS
+    if args.secure:
+        import tempfile
+
+        from teleop.credentials import init_keys
+
+        KEYS = str(init_keys(tempfile.mkdtemp(prefix="bench-keys-") + "/keys").root)
+    elif args.keys:
+        KEYS = args.keys
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} ({os.cpu_count()} CPUs)")
     if args.events < 1000:
         print("note: fewer than 1000 events make p99 a rough estimate", file=sys.stderr)

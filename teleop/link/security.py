@@ -129,3 +129,30 @@ def _endpoints(cfg: zenoh.Config, section: str) -> list[str]:
     if isinstance(value, dict):  # per-mode form {router: [...], peer: [...], client: [...]}
         return [e for eps in value.values() for e in (eps or [])]
     return list(value or [])
+
+
+def router_config(keys: KeysDir, rig_id: str) -> dict[str, Any]:
+    """The TLS and access-control sections of a ``zenohd`` configuration for the rig's router."""
+    keys.require("router")
+    return {"transport": {"link": {"tls": tls_section(keys, "router")}}, "access_control": access_control(rig_id)}
+
+
+def _main(argv: list[str]) -> int:
+    import sys
+    from pathlib import Path
+
+    if len(argv) != 3 or argv[0] != "router-config":
+        print("usage: python -m teleop.link.security router-config KEYS_DIR RIG_ID", file=sys.stderr)
+        return 2
+    try:
+        print(json.dumps(router_config(KeysDir(Path(argv[1])), argv[2]), indent=2))
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    raise SystemExit(_main(sys.argv[1:]))
