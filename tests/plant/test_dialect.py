@@ -118,6 +118,32 @@ def test_config_and_status_round_trip():
     assert convert.decode(_roundtrip(convert.encode(rs))) == rs
     lossy = convert.RigStatus(3.0, DriveFault.NONE, 5, 1, 2, 9, 3, 4, 5, 6, True, commands_lost=3524)
     assert convert.decode(_roundtrip(convert.encode(lossy))).commands_lost == 3524
+    busy = convert.RigStatus(3.0, DriveFault.NONE, 5, 1, 2, 9, 3, 4, 5, 6, False, commands_refused_busy=77,
+                             commander_session=0xDEADBEEF, commander_system=255, commander_component=190)
+    back = convert.decode(_roundtrip(convert.encode(busy)))
+    assert back == busy and back.commanded and not rs.commanded
+
+
+def test_extension_fields_are_compatible_with_a_sender_that_predates_them():
+    """A RIG_STATUS / RIG_AXIS_COMMAND without the MAVLink 2 extension bytes decodes with them as 0."""
+    mav = dialect.load()
+    cmd = convert.axis_command_msg(AxisCommand(2.0, AxisMode.VELOCITY, 0.005, 0.009, 40.0, 17), 1, 1,
+                                   session_id=0x01020304)
+    packer = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = bytearray(cmd.pack(packer))
+    assert mav.MAVLink(None).parse_buffer(bytes(frame))[0].session_id == 0x01020304
+    # rebuild the frame as an old sender would: the payload without the 4 extension bytes
+    from pymavlink.generator.mavcrc import x25crc as crc
+
+    payload = bytes(frame[10:-2])[:28]  # base payload of RIG_AXIS_COMMAND: 8 + 4 * 4 + 4 * 1 bytes
+    old = bytearray(frame[:10]) + payload
+    old[1] = len(payload)
+    c = crc(bytes(old[1:]))
+    c.accumulate([type(cmd).crc_extra])
+    old += bytes([c.crc & 0xFF, c.crc >> 8])
+    msg = mav.MAVLink(None).parse_buffer(bytes(old))[0]
+    assert msg.get_type() == "RIG_AXIS_COMMAND" and msg.session_id == 0 and msg.seq == 17
+    assert convert.to_axis_command(msg).mode is AxisMode.VELOCITY
 
 
 def test_unknown_mode_is_a_conversion_error_and_negative_time_refused():
