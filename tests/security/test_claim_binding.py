@@ -65,26 +65,27 @@ def test_sniffed_ids_tokens_and_replays_give_nothing(secured: bool, rig_keys: Ke
         # heartbeats with the holder's id keep nobody alive
         for i in range(5):
             rogue.put(f"fracture/{rig}/heartbeat/master", atk.forge_heartbeat(version, 10_000 + i, holder))
-        assert until(lambda: slave.security_counters()["commands_forged"] == 3)
-        assert until(lambda: slave.security_counters()["heartbeats_forged"] == 5)
+        assert until(lambda: slave.security_counters()["commands_forged"] == 3, 10.0), slave.security_counters()
+        assert until(lambda: slave.security_counters()["heartbeats_forged"] == 5, 10.0), slave.security_counters()
         assert slave.inputs().command == before
 
         # an exact replay of the genuine, tagged commands: refused by sequence number
         n = atk.replay(rogue, cmds)
-        assert until(lambda: slave.stats()["command"].reordered >= n)
+        assert until(lambda: slave.stats()["command"].reordered >= n, 10.0), slave.stats()["command"]
         assert slave.inputs().command == before
 
         # forged claim and release with the holder's id (read from its heartbeat)
         claim_key = f"fracture/{rig}/claim"
-        replies = atk.ask(rogue, claim_key, atk.forge_claim(version, holder, release=False), attachment=os.urandom(32))
+        replies = atk.ask(rogue, claim_key, atk.forge_claim(version, holder, release=False), attachment=os.urandom(32),
+                          timeout_s=3.0)
         assert replies and atk.claim_reply(replies[0]) == (False, 0, "m1")  # refused, no token handed out
-        replies = atk.ask(rogue, claim_key, atk.forge_claim(version, holder, release=True))
+        replies = atk.ask(rogue, claim_key, atk.forge_claim(version, holder, release=True), timeout_s=3.0)
         assert replies and atk.claim_reply(replies[0])[0] is False
         assert slave.holder == "m1" and slave.security_counters()["claims_forged"] == 2
 
         # the genuine master is not locked out: its next commands still count
         sent = master.send_command(-0.5, deadman=True)
-        assert until(lambda: (c := slave.inputs().command) is not None and c.seq == sent.seq)
+        assert until(lambda: (c := slave.inputs().command) is not None and c.seq == sent.seq, 10.0)
         assert slave.inputs().command.force_cmd_n == -0.5
     finally:
         rogue.close()
