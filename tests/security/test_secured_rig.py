@@ -60,6 +60,17 @@ def _tail(log: Path) -> str:
 def test_secured_session_outsiders_see_nothing_and_an_observer_replay_cannot_keep_the_axis_moving(
     tmp_path: Path, rig_keys: KeysDir, foreign_keys: KeysDir
 ) -> None:
+    for attempt in range(2):  # one retry on a host too starved for the session to get going
+        folder = tmp_path / f"attempt{attempt}"
+        folder.mkdir()
+        if _observer_replay_attack(folder, rig_keys, foreign_keys):
+            return
+        print(f"attempt {attempt}: the session never got going: {_tail(folder / 'slave.log')}")
+    pytest.fail(f"the session never got going (twice): {_tail(folder / 'slave.log')} / {_tail(folder / 'master.log')}")
+
+
+def _observer_replay_attack(tmp_path: Path, rig_keys: KeysDir, foreign_keys: KeysDir) -> bool:
+    """One secured session attacked; False if it never got moving (a starved host), else asserts."""
     keys = tmp_path / "keys"  # a private copy: the timestamp files beside rig.key are this test's
     shutil.copytree(rig_keys.root, keys)
     rig_url = f"udp:127.0.0.1:{free_udp_port()}"
@@ -90,8 +101,8 @@ def test_secured_session_outsiders_see_nothing_and_an_observer_replay_cannot_kee
         insider = atk.Eavesdropper(observer, rig).start()
 
         moving = lambda: any(abs(a.vel_mps) > 1e-3 for a in monitor.since(time.monotonic() - 0.03))  # noqa: E731
-        ok = monitor.wait(lambda: len(insider.on("command")) > 500 and moving(), 30.0)
-        assert ok, f"the session never got going: {_tail(tmp_path / 'slave.log')} / {_tail(tmp_path / 'master.log')}"
+        if not monitor.wait(lambda: len(insider.on("command")) > 500 and moving(), 20.0):
+            return False
         # the insider saw the session: feedback, status, commands with their tags, both heartbeats
         seen = {c.key.split(f"fracture/{rig}/", 1)[1] for c in insider.samples}
         assert {"feedback", "status", "command", "heartbeat/master", "heartbeat/slave"} <= seen
@@ -130,6 +141,7 @@ def test_secured_session_outsiders_see_nothing_and_an_observer_replay_cannot_kee
         assert replayed > 1000
         for name, spy in outsiders.items():
             assert spy.samples == [] and spy.alive == set(), f"{name} received {len(spy.samples)} samples"
+        return True
     finally:
         for s in sessions:
             s.close()
