@@ -94,6 +94,8 @@ class SlaveReport:
     #: the control loop's timing (teleop.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
+    #: what the claim binding refused (teleop.link.SlaveLink.security_counters; empty without zenoh)
+    security: dict[str, int] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -179,6 +181,8 @@ class SlaveNode:
             rep.stop_wall_s = wire_clock()
             self._hold()
             rep.streams = source.stats()
+            counters = getattr(source, "security_counters", None)
+            rep.security = counters() if counters is not None else {}
             try:
                 h = self.plant.health()
                 rep.plant = dataclasses.asdict(h)

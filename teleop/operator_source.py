@@ -122,6 +122,10 @@ class ZenohMaster:
     def stats(self) -> dict[str, Any]:
         return {k: v.as_dict() for k, v in self.link.stats().items()} if self.link is not None else {}
 
+    def security_counters(self) -> dict[str, int]:
+        """Forged commands/heartbeats/claims the link refused (docs/security.md)."""
+        return self.link.security_counters() if self.link is not None else {}
+
     def close(self) -> None:
         if self.link is not None:
             self.link.close()

@@ -141,6 +141,14 @@ def _observer_replay_attack(tmp_path: Path, rig_keys: KeysDir, foreign_keys: Key
         assert replayed > 1000
         for name, spy in outsiders.items():
             assert spy.samples == [] and spy.alive == set(), f"{name} received {len(spy.samples)} samples"
+        # the slave's own account: zenoh's access control dropped the insider's messages before it
+        _stop(*reversed(procs))
+        import json
+
+        report = json.loads((tmp_path / "slave.out").read_text().strip().splitlines()[-1])
+        assert report["security"] == {"commands_forged": 0, "heartbeats_forged": 0, "claims_forged": 0,
+                                      "claims_granted": 1}
+        assert report["streams"]["command"]["rejected"] == 0 and report["streams"]["command"]["reordered"] == 0
         return True
     finally:
         for s in sessions:
@@ -219,3 +227,18 @@ def test_keys_refuse_plain_endpoints(argv: list[str], rig_keys: KeysDir) -> None
     out = subprocess.run([sys.executable, "-m", "teleop", *argv, "--keys", str(rig_keys.root), "--duration", "1"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "tls/" in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_is_loopback_decides_where_unsigned_is_allowed() -> None:
+    from plant.transport import is_loopback
+
+    assert is_loopback("udp:127.0.0.1:14560") and is_loopback("udp:localhost:1") and is_loopback("udpin:127.0.0.2:1")
+    for url in ("udp:0.0.0.0:1", "udpin:10.0.0.2:1", "udp:rig.example:1", "serial:/dev/ttyUSB0:921600"):
+        assert not is_loopback(url, udp_means="udpin"), url
+
+
+def test_the_slave_warns_once_when_its_rig_link_is_unsigned_beyond_loopback() -> None:
+    out = subprocess.run([sys.executable, "-m", "teleop", "slave", "--plant", "udp:192.0.2.1:14560", "--operator",
+                          "steady", "--duration", "0.5"], capture_output=True, text=True, timeout=60)
+    warnings = [line for line in out.stderr.splitlines() if "unsigned and not on loopback" in line]
+    assert len(warnings) == 1, out.stderr
