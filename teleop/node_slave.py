@@ -182,6 +182,12 @@ class SlaveNode:
             try:
                 h = self.plant.health()
                 rep.plant = dataclasses.asdict(h)
+                watch = self.core.drive_watch
+                if watch.acks_seen:  # the rig acknowledges commands: how late, at worst (RIG_LINK_DELAYED)
+                    rep.plant["ack_age_max_ms"] = round(watch.max_age_seen_s * 1e3, 3)
+                commander = getattr(self.plant, "commander", None)
+                if callable(commander):
+                    rep.plant["commander"] = commander()  # "self", "other", "free" (one commander per rig)
             except Exception:  # health is a report, never a reason to fail the shutdown
                 rep.plant = {}
             source.close()
