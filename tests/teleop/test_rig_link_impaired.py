@@ -27,7 +27,7 @@ from tests.support.rig_monitor import RigMonitor
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
 
 FORCE_LIMIT_N = 30.0  # the slave's default limits.force_limit_n
-STATUS = re.compile(r"^slave t=\s*([0-9.]+)s (\w+) faults=\[([^\]]*)\]")
+STATUS = re.compile(r"^slave t=\s*([0-9.]+)s (\w+)\b.*? faults=\[([^\]]*)\]")  # a cause may follow the state
 
 
 
