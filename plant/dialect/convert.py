@@ -80,6 +80,8 @@ class RigStatus:
     commander_session: int = 0
     commander_system: int = 0
     commander_component: int = 0
+    #: commands missing by sequence number (gaps per sender), MAVLink 2 extension field
+    commands_lost: int = 0
 
     @property
     def commanded(self) -> bool:
@@ -234,6 +236,7 @@ def rig_status_msg(status: RigStatus) -> Any:
         commander_session=_u32(status.commander_session),
         commander_system=int(status.commander_system) & 0xFF,
         commander_component=int(status.commander_component) & 0xFF,
+        commands_lost=_u32(status.commands_lost),
     )
 
 
@@ -335,6 +338,7 @@ def to_rig_status(msg: Any) -> RigStatus:
         commander_session=int(getattr(msg, "commander_session", 0)),
         commander_system=int(getattr(msg, "commander_system", 0)),
         commander_component=int(getattr(msg, "commander_component", 0)),
+        commands_lost=int(getattr(msg, "commands_lost", 0)),
     )
 
 

@@ -116,6 +116,8 @@ def test_config_and_status_round_trip():
     assert convert.decode(_roundtrip(convert.encode(ax))).command_timeout_s == pytest.approx(0.1)
     rs = convert.RigStatus(3.0, DriveFault.COMMAND_REFUSED, 5, 1, 2, 9, 3, 4, 5, 6, True)
     assert convert.decode(_roundtrip(convert.encode(rs))) == rs
+    lossy = convert.RigStatus(3.0, DriveFault.NONE, 5, 1, 2, 9, 3, 4, 5, 6, True, commands_lost=3524)
+    assert convert.decode(_roundtrip(convert.encode(lossy))).commands_lost == 3524
     busy = convert.RigStatus(3.0, DriveFault.NONE, 5, 1, 2, 9, 3, 4, 5, 6, False, commands_refused_busy=77,
                              commander_session=0xDEADBEEF, commander_system=255, commander_component=190)
     back = convert.decode(_roundtrip(convert.encode(busy)))
