@@ -38,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "slave": "teleop.cli_slave",
     "stability": "teleop.cli_stability",
     "train": "teleop.cli_train",
+    "keys": "teleop.cli_keys",
 }
 
 
