@@ -97,6 +97,8 @@ class SlaveReport:
     #: the control loop's timing (teleop.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
+    #: what the claim binding refused (teleop.link.SlaveLink.security_counters; empty without zenoh)
+    security: dict[str, int] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
     #: the live view / recording: messages emitted, written, dropped (empty without one)
     telemetry: dict[str, int] = field(default_factory=dict)
@@ -196,9 +198,17 @@ class SlaveNode:
             rep.stop_wall_s = wire_clock()
             self._hold()
             rep.streams = source.stats()
+            counters = getattr(source, "security_counters", None)
+            rep.security = counters() if counters is not None else {}
             try:
                 h = self.plant.health()
                 rep.plant = dataclasses.asdict(h)
+                watch = self.core.drive_watch
+                if watch.acks_seen:  # the rig acknowledges commands: how late, at worst (RIG_LINK_DELAYED)
+                    rep.plant["ack_age_max_ms"] = round(watch.max_age_seen_s * 1e3, 3)
+                commander = getattr(self.plant, "commander", None)
+                if callable(commander):
+                    rep.plant["commander"] = commander()  # "self", "other", "free" (one commander per rig)
             except Exception:  # health is a report, never a reason to fail the shutdown
                 rep.plant = {}
             source.close()

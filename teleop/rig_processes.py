@@ -66,6 +66,10 @@ class RigSessionSpec:
     status_period_s
         Print a status line this often (0: none), from a passive
         :class:`teleop.observer.Observer` in this process.
+    keys
+        A credentials folder (``fracture-teleop keys init``): zenoh over mutual
+        TLS with access control, the rig link signed with its ``rig.key``
+        (``None``: plain TCP, unsigned MAVLink, both on loopback only).
     """
 
     duration_s: float
@@ -84,6 +88,7 @@ class RigSessionSpec:
     #: a status line (state, force, distance travelled, why it holds) this often on stderr, from a
     #: passive observer of the rig's zenoh traffic in this process (0: none)
     status_period_s: float = 0.0
+    keys: Path | None = None
 
     def __post_init__(self) -> None:
         check_number(self, "duration_s", "s", lo=0.5, hi=3600.0)
@@ -193,7 +198,8 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
     from teleop.link.config import free_tcp_endpoint
 
     udp = f"udp:127.0.0.1:{free_udp_port()}"
-    zenoh_ep = free_tcp_endpoint()
+    zenoh_ep = free_tcp_endpoint(protocol="tls" if spec.keys is not None else "tcp")
+    keys = ["--keys", str(spec.keys)] if spec.keys is not None else []
     rig_id = f"{spec.label}{os.getpid()}"
     d = spec.duration_s
     verbose = ["-v"] if spec.verbose or spec.record is not None else []
@@ -205,12 +211,12 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
         plant = children.start("plant", [
             "-m", "teleop", "sim-plant", "--listen", udp, *spec.rig_argv,
             "--gap-mm", str(spec.gap_mm), "--seed", str(spec.seed), "--duration", str(d + 20.0), "--json",
-            *spec.plant_argv,
+            *keys, *spec.plant_argv,
         ])
         slave_argv = [
             # sleep-only pacing: three processes share the host's cores
             "-m", "teleop", "slave", "--plant", udp, "--listen", zenoh_ep, "--rig-id", rig_id, "--spin-ms", "0",
-            "--duration", str(d + 15.0), "--json", *verbose,
+            "--duration", str(d + 15.0), "--json", *verbose, *keys,
         ]
         if spec.record is not None:
             slave_argv += ["--tlog", str(spec.record / "session.tlog"),
@@ -226,10 +232,11 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
         master = children.start("master", [
             "-m", "teleop", "master", *device_argv,
             "--connect", zenoh_ep, "--rig-id", rig_id, "--duration", str(d), "--slave-wait", "15", "--json",
-            *verbose, *master_status, *spec.master_argv,
+            *verbose, *keys, *master_status, *spec.master_argv,
         ])
-        print(f"{spec.label}: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}; one {d:g} s reduction (Ctrl-C stops)",
-              file=sys.stderr, flush=True)
+        secured = f"signed, mutual TLS ({spec.keys})" if spec.keys is not None else "unsigned, plain TCP (insecure)"
+        print(f"{spec.label}: rig {udp}, zenoh {zenoh_ep}, rig id {rig_id}, {secured}; one {d:g} s reduction "
+              "(Ctrl-C stops)", file=sys.stderr, flush=True)
         observer = _observer(spec, zenoh_ep, rig_id)
         started = time.monotonic()
         next_status = started + (spec.status_period_s or math.inf)
@@ -275,7 +282,7 @@ def _observer(spec: RigSessionSpec, zenoh_ep: str, rig_id: str) -> Any:
     from teleop.transport_options import TransportOptions
 
     try:
-        return Observer(TransportOptions(rig_id=rig_id, connect=(zenoh_ep,))).open()
+        return Observer(TransportOptions(rig_id=rig_id, connect=(zenoh_ep,), keys_dir=spec.keys)).open()
     except UserError as exc:
         print(f"{spec.label}: no status lines: {exc}", file=sys.stderr, flush=True)
         return None

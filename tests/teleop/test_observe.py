@@ -55,7 +55,7 @@ def test_observe_watches_a_running_demo_without_changing_it(tmp_path: Path) -> N
     try:
         assert demo.stderr is not None
         first = demo.stderr.readline()
-        m = re.search(r"zenoh (\S+), rig id (\S+);", first)
+        m = re.search(r"zenoh (\S+), rig id ([^,;\s]+)", first)
         assert m, first
         rec = tmp_path / "obs.mcap"
         obs = subprocess.run(
