@@ -52,6 +52,9 @@ def run(args: argparse.Namespace) -> int:
     if not options.connect and not options.listen and options.config_file is None:
         raise UserError("observe needs --connect ENDPOINT (the slave's or a router's, e.g. tcp/10.0.0.2:7447) "
                         "or a --config file")
+    if options.keys_dir is None and any(ep.startswith("tls/") for ep in (*options.connect, *options.listen)):
+        raise UserError("a tls/ endpoint needs the rig's credentials: --keys DIR (the observer certificate "
+                        "of 'fracture-teleop keys init'); without them nothing would ever arrive")
     telemetry = open_telemetry(OBSERVER_CHANNELS, foxglove=args.foxglove, record=args.record,
                                server_name=f"fracture-teleop observer of {options.rig_id}",
                                metadata={"session": {"node": "observer", "rig_id": options.rig_id}})

@@ -57,10 +57,12 @@ def test_observe_watches_a_running_demo_without_changing_it(tmp_path: Path) -> N
         first = demo.stderr.readline()
         m = re.search(r"zenoh (\S+), rig id ([^,;\s]+)", first)
         assert m, first
+        keys = re.search(r"mutual TLS \(([^)]+)\)", first)  # the demo's credentials (observer role inside)
         rec = tmp_path / "obs.mcap"
         obs = subprocess.run(
             [sys.executable, "-m", "teleop", "observe", "--connect", m[1], "--rig-id", m[2], "--duration", "5",
-             "--json", "--record", str(rec)], capture_output=True, text=True, timeout=60)
+             "--json", "--record", str(rec), *(["--keys", keys[1]] if keys else [])],
+            capture_output=True, text=True, timeout=60)
     finally:
         out, err = demo.communicate(timeout=60)
     assert obs.returncode == 0, obs.stderr
@@ -81,7 +83,9 @@ def test_observe_watches_a_running_demo_without_changing_it(tmp_path: Path) -> N
         s = make_reader(f).get_summary()
     assert s is not None and s.statistics is not None
     counts = {c.topic: s.statistics.channel_message_counts.get(i, 0) for i, c in s.channels.items()}
-    assert counts["/slave/feedback"] > 1000 and counts["/slave/safety"] > 20 and counts["/operator/command"] > 500
+    assert counts["/slave/feedback"] > 1000 and counts["/slave/safety"] > 20
+    if not keys:  # with credentials the access control keeps the master's commands from an observer
+        assert counts["/operator/command"] > 500
 
 
 def test_observe_needs_somewhere_to_connect(capsys: pytest.CaptureFixture[str]) -> None:
@@ -90,6 +94,10 @@ def test_observe_needs_somewhere_to_connect(capsys: pytest.CaptureFixture[str]) 
     assert main(["observe", "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1 and "--connect" in err
+    # a TLS rig without credentials would be watched in silence: say so instead
+    assert main(["observe", "--connect", "tls/127.0.0.1:9", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "--keys" in err
 
 
 @pytest.mark.multiprocess
