@@ -73,11 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
-    security = parser.add_mutually_exclusive_group()
-    security.add_argument("--keys", metavar="DIR",
-                          help="credentials of 'fracture-teleop keys init DIR' (default: fresh ones in a temp folder)")
-    security.add_argument("--insecure", action="store_true",
-                          help="plain TCP zenoh and unsigned MAVLink (loopback only), as before the security work")
+    from teleop.rig_processes import add_security_arguments
+
+    add_security_arguments(parser)  # --keys DIR / --insecure, shared with train
 
 
 # ---------------------------------------------------------------------------
@@ -110,14 +108,9 @@ def run(args: argparse.Namespace) -> int:
     tmp = tempfile.TemporaryDirectory(prefix="fracture-demo-")
     logs = record if record is not None else Path(tmp.name)
     try:
-        if args.insecure:
-            keys = None
-        elif args.keys:
-            keys = Path(args.keys)
-        else:
-            from teleop.credentials import init_keys
+        from teleop.rig_processes import session_keys
 
-            keys = init_keys(Path(tmp.name) / "keys").root  # never into --record: they are secrets
+        keys = session_keys(args, Path(tmp.name))  # never into --record: they are secrets
         summary = _run_demo(args, logs, record, keys)
     finally:
         tmp.cleanup()

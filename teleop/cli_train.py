@@ -2,7 +2,7 @@
 
 One attempt runs the same three processes as ``fracture-teleop demo`` (the
 simulated rig, the real slave, the master with the trainee's joystick or a
-virtual operator) on a case of the library (:mod:`sim_plant.cases`;
+virtual operator; secured as the demo: ``--keys DIR`` / ``--insecure``) on a case of the library (:mod:`sim_plant.cases`;
 ``--list-scenarios``), scores it from what the rig recorded
 (:mod:`teleop.training.score`) and stores it in the training database
 (:mod:`teleop.training.store`). ``--report`` shows a trainee's attempts, best
@@ -53,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="OUT.png", help="with --report: save the progress plot")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes")
+    from teleop.rig_processes import add_security_arguments
+
+    add_security_arguments(parser)  # as the demo: secured by default (fresh credentials per attempt)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -130,8 +133,14 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
     who = f"{args.operator} virtual operator" if virtual else f"{args.device} joystick"
     print(f"train: {trainee} on {case.name} (difficulty {case.difficulty}), {who}, {duration:g} s; "
           f"recording in {folder}", file=sys.stderr, flush=True)
-    run = run_attempt(case, folder, device=args.device, operator=args.operator, seed=seed, duration_s=duration,
-                      device_wait_s=args.device_wait, verbose=args.verbose)
+    import tempfile
+
+    from teleop.rig_processes import session_keys
+
+    with tempfile.TemporaryDirectory(prefix="fracture-train-") as scratch:
+        keys = session_keys(args, Path(scratch))  # secrets: never into the attempt's recording
+        run = run_attempt(case, folder, device=args.device, operator=args.operator, seed=seed, duration_s=duration,
+                          device_wait_s=args.device_wait, verbose=args.verbose, keys=keys)
     if run.interrupted:
         print(f"fracture-teleop train: interrupted; not scored; the recording is kept in {folder}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -142,6 +151,7 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
     result: dict[str, Any] = {
         "trainee": trainee, "scenario": case.name, "difficulty": case.difficulty, "device": args.device,
         "operator": args.operator if virtual else None, "seed": seed, "started_utc": started_utc,
+        "secured": keys is not None,
         **scored.to_json_dict(),
         "recording": str(run.recording), "folder": str(folder),
     }

@@ -13,6 +13,7 @@ thin adapters over it.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
@@ -102,6 +103,32 @@ class RigSessionResult:
     interrupted: bool = False  #: stopped by SIGINT/SIGTERM before the master finished
     logs: Path | None = None  #: where plant.log, slave.log and master.log are
     endpoints: dict[str, str] = field(default_factory=dict)  #: rig (MAVLink), zenoh and the rig id
+
+
+# ---------------------------------------------------------------------------
+# security options shared by the commands that run the three processes
+# ---------------------------------------------------------------------------
+def add_security_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--keys DIR`` / ``--insecure`` (mutually exclusive); default: fresh credentials (see :func:`session_keys`)."""
+    security = parser.add_mutually_exclusive_group()
+    security.add_argument("--keys", metavar="DIR",
+                          help="credentials of 'fracture-teleop keys init DIR' (default: fresh ones in a temp folder)")
+    security.add_argument("--insecure", action="store_true",
+                          help="plain TCP zenoh and unsigned MAVLink (loopback only), as before the security work")
+
+
+def session_keys(args: argparse.Namespace, scratch: Path) -> Path | None:
+    """The run's credentials folder: None with ``--insecure``, ``--keys DIR``, else fresh ones under ``scratch``.
+
+    ``scratch`` must be a temporary folder, never a recording: the keys are secrets.
+    """
+    if args.insecure:
+        return None
+    if args.keys:
+        return Path(args.keys)
+    from teleop.credentials import init_keys
+
+    return init_keys(scratch / "keys").root
 
 
 # ---------------------------------------------------------------------------

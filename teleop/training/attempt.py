@@ -47,8 +47,12 @@ class AttemptRun:
 
 
 def run_attempt(case: TrainingCase, folder: Path, *, device: str, operator: str, seed: int,
-                duration_s: float, device_wait_s: float = 30.0, verbose: bool = False) -> AttemptRun:
-    """Run one attempt of ``case`` into ``folder`` (created; must not exist)."""
+                duration_s: float, device_wait_s: float = 30.0, verbose: bool = False,
+                keys: Path | None = None) -> AttemptRun:
+    """Run one attempt of ``case`` into ``folder`` (created; must not exist).
+
+    ``keys``: the credentials folder (mutual TLS, signed rig link), as the demo; None: insecure.
+    """
     from teleop.rig_processes import RigSessionSpec, run_rig_session
 
     try:
@@ -60,7 +64,7 @@ def run_attempt(case: TrainingCase, folder: Path, *, device: str, operator: str,
         device=device, operator=operator, device_wait_s=device_wait_s, record=folder,
         plant_argv=("--truth", str(folder / TRUTH_FILE)),
         master_argv=("--record-commands", str(folder / COMMANDS_FILE)),
-        label="train", verbose=verbose,
+        label="train", verbose=verbose, keys=keys,
     )
     result = run_rig_session(spec, folder)
     reports = {"master": result.master, "slave": result.slave, "plant": result.plant,
