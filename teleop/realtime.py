@@ -30,8 +30,8 @@ percentile within 0.1 %, far inside the 1 % the reports promise) over
 1 ns … 1 h, plus the exact maximum. A stall anywhere in a run of any length
 shows in ``period_max``. A fixed ring of the newest periods (no allocation in
 the loop) serves the status lines' "last N periods" summaries. Recording costs
-about 3 µs per period (three histogram records, measured in
-``benchmarks/slave_loop.py``).
+3.6–5.3 µs per period on this kind of 2-core machine at load 0.8–2.6 (three
+histogram records and two ring writes; ``python benchmarks/loop_stats.py``).
 """
 
 from __future__ import annotations
