@@ -92,6 +92,9 @@ def test_attempt_json_carries_score_and_components(attempts: dict[str, Any]) -> 
         assert DURATION_S - 0.5 <= a["duration_s"] <= DURATION_S + 0.5
         assert a["weakest"] in COMPONENTS and len(a["feedback"]) > 20
         assert Path(a["recording"]).stat().st_size > 0
+        # the attempt's recording: the session's MCAP where it writes one, else the slave's tlog
+        mcap = Path(a["folder"]) / "session.mcap"
+        assert Path(a["recording"]) == (mcap if mcap.exists() else Path(a["folder"]) / "session.tlog")
         # secured as the demo is by default, and no secret lands in the recording
         assert a["secured"] is True
         assert not [f for f in Path(a["folder"]).rglob("*") if f.suffix in (".key", ".pem")]
