@@ -68,13 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="crossings within this time after an alarm are the same alarm, s (default 1)",
     )
-    parser.add_argument(
-        "--jobs",
-        type=int,
-        default=1,
-        metavar="N",
-        help="processes simulating the suite in parallel (default 1; results do not depend on it)",
-    )
+    from teleop.parallel import add_parallel_arguments
+
+    add_parallel_arguments(parser, "suite's simulations")
     parser.add_argument("--no-hindsight", action="store_true", help="skip the offline hindsight bound (ruptures)")
     parser.add_argument("--no-plots", action="store_true", help="write the report without figures")
 
@@ -102,8 +98,9 @@ def run(args: argparse.Namespace) -> int:
     fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
     max_delay = _positive(args.max_delay_s, "--max-delay-s", "s")
     refractory = _positive(args.refractory_s, "--refractory-s", "s", allow_zero=True)
-    if args.jobs < 1:
-        raise UserError(f"--jobs {args.jobs}: must be >= 1 (processes)")
+    from teleop.parallel import check_jobs
+
+    jobs = check_jobs(args.jobs)
 
     from pathlib import Path
 
@@ -132,9 +129,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     spec = suite(args.suite)
-    cases = generate_suite(spec, progress, jobs=args.jobs)
+    cases = generate_suite(spec, progress, jobs=jobs, scheduler=args.scheduler)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
-    closed = closed_loop_results(args.suite, progress, jobs=args.jobs)
+    closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)
     result = evaluate(
         cases,
         keys,

@@ -28,7 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="your own control law in place of the admittance: NAME(period_s) returns a discrete "
                              "SISO control.StateSpace, force error (N) -> velocity setpoint (m/s); proven first")
     parser.add_argument("--seed", type=int, default=0, help="rig seed (tissue spread, sensor noise)")
-    parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    from teleop.parallel import add_parallel_arguments
+
+    add_parallel_arguments(parser, "runs")
     parser.add_argument("--json", action="store_true", help="print one JSON object with a list 'runs'")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write a figure")
     parser.add_argument("--out", type=Path, metavar="DIR", help="write each run's JSON and trace CSV here")
@@ -80,8 +82,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.operator not in OPERATORS:
         raise UserError(f"--operator {args.operator!r}: expected one of {', '.join(OPERATORS)}")
-    if args.jobs < 1:
-        raise UserError(f"--jobs {args.jobs}: must be >= 1")
+    from teleop.parallel import check_jobs, map_cases
+
+    n_jobs = check_jobs(args.jobs)
     config = load_config(args.config) if args.config else SlaveConfig()
     from teleop.slave.stability import require_stable
 
@@ -96,19 +99,8 @@ def run(args: argparse.Namespace) -> int:
     report = require_stable(config, law=law)
     record = args.plot is not None or args.out is not None
     jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law) for s in speeds for e in exps]
-    results: list[dict[str, Any]] = []
-    if args.jobs > 1 and len(jobs) > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            for i, d in enumerate(pool.map(_run_one, jobs), start=1):
-                results.append(d)
-                _progress(i, len(jobs), d)
-    else:
-        for i, job in enumerate(jobs, start=1):
-            d = _run_one(job)
-            results.append(d)
-            _progress(i, len(jobs), d)
+    results = map_cases(_run_one, jobs, jobs=n_jobs, scheduler=args.scheduler,
+                        progress=lambda i, n, _index, d: _progress(i, n, d))
     traces = [d.pop("_trace", None) for d in results]
     summary = _summary(results)
     if args.out is not None:

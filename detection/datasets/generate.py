@@ -165,33 +165,20 @@ def _generate_item(suite_name: str, index: int) -> Case:
     return generate(sc, split, seed)
 
 
-def _generate_indexed(job: tuple[str, int]) -> tuple[int, Case]:
-    return job[1], _generate_item(*job)
-
-
-def _worker_ignores_sigint() -> None:
-    # A terminal's Ctrl-C reaches the whole process group: only the parent acts on it.
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _generate_job(job: tuple[str, int]) -> Case:
+    return _generate_item(*job)
 
 
 def process_pool(jobs: int) -> Any:
-    """A ``multiprocessing.Pool`` whose ``with`` ends by terminating its workers.
+    """Kept for callers of the old name: :func:`teleop.parallel.process_pool`."""
+    from teleop.parallel import process_pool as pool
 
-    Not ``concurrent.futures.ProcessPoolExecutor``: its ``with`` waits for every
-    submitted item on the way out, and even ``shutdown(cancel_futures=True)``
-    left this suite's workers running after Ctrl-C (the interpreter then hung at
-    exit). ``Pool.terminate`` stops them at once; workers ignore SIGINT so only
-    the parent decides.
-    """
-    import multiprocessing
-
-    return multiprocessing.Pool(jobs, initializer=_worker_ignores_sigint)
+    return pool(jobs)
 
 
-def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int = 1) -> list[Case]:
-    """Every case of a suite, in a stable order (independent of ``jobs``).
+def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int = 1,
+                   scheduler: Any = None) -> list[Case]:
+    """Every case of a suite, in a stable order (independent of ``jobs`` and ``scheduler``).
 
     Parameters
     ----------
@@ -202,24 +189,28 @@ def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int 
     jobs : int
         Worker processes; each case is simulated from its own seed, so the
         result does not depend on how many run at once.
+    scheduler : str or distributed.Client, optional
+        Run the cases on this Dask cluster instead (``tcp://HOST:PORT``).
     """
+    from teleop.parallel import map_cases
+
     items = spec.items()
-    if jobs <= 1:
+    if (jobs <= 1 or len(items) <= 1) and scheduler is None:
         cases = []
         for n, (sc, split, seed) in enumerate(items, 1):
             if progress:
                 progress(f"[{n}/{len(items)}] simulating {sc.name} ({split}, seed {seed})")
             cases.append(generate(sc, split, seed))
         return cases
-    out: list[Case | None] = [None] * len(items)
-    with process_pool(jobs) as pool:
-        jobs_in = [(spec.name, i) for i in range(len(items))]
-        for n, (i, case) in enumerate(pool.imap_unordered(_generate_indexed, jobs_in), 1):
-            out[i] = case
-            if progress:
-                sc, split, seed = items[i]
-                progress(f"[{n}/{len(items)}] simulated {sc.name} ({split}, seed {seed})")
-    return [c for c in out if c is not None]
+
+    def report(n: int, total: int, i: int, _case: Case) -> None:
+        if progress:
+            sc, split, seed = items[i]
+            progress(f"[{n}/{total}] simulated {sc.name} ({split}, seed {seed})")
+
+    # workers rebuild the suite by name: scenarios hold closures, which do not pickle
+    return map_cases(_generate_job, [(spec.name, i) for i in range(len(items))], jobs=jobs,
+                     scheduler=scheduler, progress=report)
 
 
 def generate_many(items: Sequence[tuple[Scenario, str, int]]) -> list[Case]:

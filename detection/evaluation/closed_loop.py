@@ -54,7 +54,7 @@ def _stats(values: Sequence[float | None]) -> dict[str, float | None]:
 
 
 def closed_loop_results(
-    suite: str, progress: Callable[[str], None] | None = None, jobs: int = 1
+    suite: str, progress: Callable[[str], None] | None = None, jobs: int = 1, scheduler: Any = None
 ) -> dict[str, Any]:
     """Closed-loop results for ``suite``, or ``{"available": False, "reason": ...}``."""
     try:
@@ -65,13 +65,9 @@ def closed_loop_results(
     if progress:
         progress(f"closed loop: {len(items)} lockstep sessions (hurried operator, slave detector vs none)")
     try:
-        if jobs > 1:
-            from detection.datasets.generate import process_pool
+        from teleop.parallel import map_cases
 
-            with process_pool(jobs) as pool:
-                runs = list(pool.map(_run_one, items))
-        else:
-            runs = [_run_one(it) for it in items]
+        runs = map_cases(_run_one, items, jobs=jobs, scheduler=scheduler)
     except Exception as exc:  # noqa: BLE001 - another team's module: report, do not crash the evaluation
         return {"available": False, "reason": f"the lockstep session failed: {type(exc).__name__}: {exc}"}
     summary = {}

@@ -28,7 +28,7 @@ def test_quick_suite_runs_end_to_end(tmp_path, capsys):
         assert d["test"]["n_contacts"] > 0 and d["test"]["non_collision_h"] > 0
         assert all(v["threshold"] is not None for v in d["calibration"].values())
     assert data["closed_loop"]["available"] in (True, False)
-    assert "simulating" in captured.err and "scoring" in captured.err  # progress on stderr
+    assert "simulat" in captured.err and "scoring" in captured.err  # progress on stderr (simulating, or simulated when parallel)
     assert (out / "report.md").is_file() and (out / "delay_vs_false_alarms.png").is_file()
 
 

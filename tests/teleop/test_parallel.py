@@ -1,0 +1,80 @@
+"""Parallel case runners: the results do not depend on how many processes, or which cluster, ran them."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import pytest
+
+from detection.datasets.generate import _generate_job
+from teleop.errors import UserError
+from teleop.parallel import available_cores, check_jobs, map_cases
+
+#: two of the quick suite's cases (about 0.15 s each)
+CASES = [("quick", 0), ("quick", 1)]
+
+
+def _case_fields(case: Any) -> tuple[Any, ...]:
+    return (case.name, case.split, case.seed, case.contact_time_s, case.sample_rate_hz, case.noise_sigma_n,
+            case.sensor, dict(case.tags), case.t_s.tobytes(), case.force_n.tobytes())
+
+
+@pytest.fixture(scope="module")
+def serial_cases() -> list[Any]:
+    return map_cases(_generate_job, CASES, jobs=1)
+
+
+def test_default_jobs_are_the_cores_this_process_may_use() -> None:
+    assert available_cores() == len(os.sched_getaffinity(0))
+    assert check_jobs(None) == available_cores()
+    assert check_jobs(3) == 3
+    with pytest.raises(UserError, match="--jobs 0"):
+        check_jobs(0)
+
+
+def test_two_processes_give_bit_identical_cases(serial_cases: list[Any]) -> None:
+    done: list[int] = []
+    parallel = map_cases(_generate_job, CASES, jobs=2, progress=lambda n, total, i, r: done.append(i))
+    assert sorted(done) == [0, 1]
+    assert [_case_fields(c) for c in parallel] == [_case_fields(c) for c in serial_cases]
+
+
+def test_a_dask_cluster_gives_the_same_cases(serial_cases: list[Any]) -> None:
+    distributed = pytest.importorskip("distributed")
+    # loopback only, threads in this process: no ports beyond 127.0.0.1, nothing left running
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        on_cluster = map_cases(_generate_job, CASES, scheduler=client)
+        # an address works as well as a client (what --scheduler tcp://HOST:PORT passes)
+        by_address = map_cases(_generate_job, CASES[:1], scheduler=cluster.scheduler_address)
+    assert [_case_fields(c) for c in on_cluster] == [_case_fields(c) for c in serial_cases]
+    assert _case_fields(by_address[0]) == _case_fields(serial_cases[0])
+    assert np.array_equal(on_cluster[1].force_n, serial_cases[1].force_n)
+
+
+def test_a_scheduler_that_is_not_an_address_is_one_line() -> None:
+    with pytest.raises(UserError, match="expected tcp://HOST:PORT"):
+        map_cases(_generate_job, CASES, scheduler="localhost:8786")
+
+
+def _simulate_json(capsys: pytest.CaptureFixture[str], *extra: str) -> dict[str, Any]:
+    import json
+
+    from teleop.cli import main
+
+    assert main(["simulate", "--experiment", "4.5", "--speed-mm-s", "paper,9", "--json", *extra]) == 0
+    doc: dict[str, Any] = json.loads(capsys.readouterr().out)
+    return doc
+
+
+def test_simulate_on_a_dask_cluster_equals_the_local_run(capsys: pytest.CaptureFixture[str]) -> None:
+    distributed = pytest.importorskip("distributed")
+    local = _simulate_json(capsys, "--jobs", "1")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = _simulate_json(capsys, "--scheduler", cluster.scheduler_address)
+    assert len(local["runs"]) == 2
+    assert remote["runs"] == local["runs"]
+    assert remote["summary"] == local["summary"]
