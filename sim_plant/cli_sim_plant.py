@@ -53,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "contact and tissue force): what only a simulated rig knows, for scoring")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds of wall time (default: run until SIGINT/SIGTERM)")
+    from teleop.realtime import add_rt_priority_argument
+
+    add_rt_priority_argument(parser)  # under load a normal-priority rig stalls and trips the slave's watchdog
     parser.add_argument("--quiet", action="store_true", help="no event lines on stderr")
     parser.add_argument("--json", action="store_true",
                         help="on exit print one JSON object: the rig's ground truth (first bone contact on the "
@@ -94,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not args.duration > 0.0:  # also NaN
         raise UserError(f"--duration {args.duration} s: must be > 0 (omit it to run until Ctrl-C)")
+    if not 0 <= args.rt_priority <= 99:
+        raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     config = ServerConfig(speedup=args.speedup)
     params = _rig_params(args)
     if args.gap_mm is not None and not 0.0 <= args.gap_mm <= 50.0:  # also NaN
@@ -129,6 +134,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"sim-plant: {line}", file=sys.stderr, flush=True)
 
     server = SimPlantServer(rig, endpoint, config, log=log)
+    from teleop.realtime import apply_rt_priority
+
+    scheduling = apply_rt_priority(args.rt_priority, "sim-plant", announce=not args.quiet)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:
@@ -167,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
             "commands_refused_busy": server.commander.refused_busy, "commander_changes": server.commander.changes,
             "command_timeouts": server.command_timeouts, "overruns": server.overruns,
             "final_pos_m": rig.truth.pos_m, "max_loop_gap_ms": server.max_loop_gap_s * 1e3,
+            "scheduling": scheduling,
         }), flush=True)
     return 0
 

@@ -53,6 +53,11 @@ _PROFILES = ("steady", "hurried", "irregular", "tremor")
 RECORD_FILES = ("session.tlog", "feedback.csv", "summary.json", "demo.png", "plant.log", "slave.log", "master.log")
 
 
+#: the rig's and the slave's SCHED_FIFO priority in the demo: under load a normal-priority rig stalls
+#: 25-110 ms and trips the slave's stale-force watchdog (issue 14); low, so a real RT task still wins
+DEMO_RT_PRIORITY = 10
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--record", metavar="DIR", help="save tlog, feedback CSV, logs, summary and a plot in DIR")
@@ -73,6 +78,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
+    parser.add_argument("--rt-priority", type=int, default=DEMO_RT_PRIORITY, metavar="N",
+                        help="run the simulated rig and the slave under SCHED_FIFO at priority N when this user "
+                             f"may (default {DEMO_RT_PRIORITY}; 0 = normal priority; otherwise one warning line)")
     security = parser.add_mutually_exclusive_group()
     security.add_argument("--keys", metavar="DIR",
                           help="credentials of 'fracture-teleop keys init DIR' (default: fresh ones in a temp folder)")
@@ -94,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0.5..20 mm")
     if args.seed < 0:
         raise UserError(f"--seed {args.seed}: must be a non-negative integer")
+    if not 0 <= args.rt_priority <= 99:
+        raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     from sim_plant.params import RigParams
 
     RigParams.from_experiment(args.experiment)  # an unknown id fails here, not in a child process
@@ -133,13 +143,32 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def rt_priority_argv(priority: int, refusal: str | None | bool = True) -> tuple[str, ...]:
+    """``--rt-priority N`` for the rig and the slave when this user may; else () and one warning line.
+
+    ``refusal`` is :func:`teleop.realtime.realtime_refusal`'s answer (True: ask it).
+    """
+    if priority == 0:
+        return ()
+    if refusal is True:
+        from teleop.realtime import realtime_refusal
+
+        refusal = realtime_refusal(priority)
+    if not refusal:
+        return ("--rt-priority", str(priority))
+    print(f"fracture-teleop demo: warning: rig and slave at normal priority, SCHED_FIFO {priority} not allowed "
+          f"({refusal}); under load the rig may stall and trip the slave's watchdog", file=sys.stderr, flush=True)
+    return ()
+
+
 def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: Path | None) -> dict[str, Any]:
     from teleop.rig_processes import RigSessionSpec, run_rig_session
+    rt_argv = rt_priority_argv(args.rt_priority)
 
     spec = RigSessionSpec(
         duration_s=args.duration, rig_argv=("--experiment", args.experiment), gap_mm=args.gap_mm, seed=args.seed,
         device=args.device, operator=args.operator, device_wait_s=args.device_wait, record=record,
-        label="demo", verbose=args.verbose, keys=keys,
+        label="demo", verbose=args.verbose, keys=keys, plant_argv=rt_argv, slave_argv=rt_argv,
     )
     result = run_rig_session(spec, logs)
     summary = summarise(result.master, result.slave, result.plant, args)

@@ -64,8 +64,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spin-ms", type=float, default=0.2,
                         help="busy-wait before each deadline (ms; 0 = sleep only, for a host shared with "
                              "master and rig)")
-    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                        help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); 0 = normal")
+    from teleop.realtime import add_rt_priority_argument
+
+    add_rt_priority_argument(parser)
     parser.add_argument("--node-id", default=None, help="zenoh node id (default slave-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object on stdout")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, states and detections")
@@ -79,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     from plant.link import PlantLink
     from teleop.node_slave import SlaveNode, SlaveNodeConfig
     from teleop.operator_source import LocalOperator, ZenohMaster
-    from teleop.realtime import set_realtime_priority
+    from teleop.realtime import apply_rt_priority
     from teleop.session.lockstep import operator_damping
     from teleop.session.operators import OPERATORS, OperatorProfile, make_operator
     from teleop.slave import SlaveConfig, load_config
@@ -118,9 +119,7 @@ def run(args: argparse.Namespace) -> int:
             config.control_period_s)
     else:
         source = ZenohMaster(TransportOptions.from_args(args), args.node_id)
-    scheduling = set_realtime_priority(args.rt_priority) if args.rt_priority else "normal priority"
-    if args.rt_priority:
-        print(f"slave: {scheduling}", file=sys.stderr)
+    scheduling = apply_rt_priority(args.rt_priority, "slave")
     import time
 
     from plant.transport import is_loopback

@@ -42,7 +42,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["DeadlineLoop", "LoopStats", "LoopSummary", "quiet_gc", "set_realtime_priority"]
+__all__ = ["DeadlineLoop", "LoopStats", "LoopSummary", "quiet_gc", "realtime_refusal", "set_realtime_priority",
+           "add_rt_priority_argument", "apply_rt_priority"]
 
 
 class quiet_gc:  # noqa: N801 - used like a function: ``g = quiet_gc(); …; g.close()``
@@ -93,6 +94,63 @@ def set_realtime_priority(priority: int) -> str:
     except (AttributeError, PermissionError, OSError) as exc:
         return f"SCHED_FIFO {priority} not available ({exc}); normal priority"
     return f"SCHED_FIFO priority {priority}"
+
+
+#: capability bit of CAP_SYS_NICE in /proc/PID/status CapEff (linux/capability.h)
+_CAP_SYS_NICE = 23
+
+
+def realtime_refusal(priority: int) -> str | None:
+    """Why this process could not run under ``SCHED_FIFO`` at ``priority``, or None if it could.
+
+    Asked without changing this process's scheduling (the demo asks before
+    passing ``--rt-priority`` to its children): allowed with CAP_SYS_NICE in
+    the effective set, or when ``RLIMIT_RTPRIO`` reaches ``priority``.
+    """
+    import os
+    import resource
+
+    if not hasattr(os, "SCHED_FIFO"):
+        return "no SCHED_FIFO on this OS"
+    try:
+        soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    except (AttributeError, OSError, ValueError):
+        soft = 0
+    if soft == resource.RLIM_INFINITY or soft >= priority:
+        return None
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            cap_eff = next((int(line.split()[1], 16) for line in f if line.startswith("CapEff:")), 0)
+    except (OSError, ValueError):
+        cap_eff = 0
+    if cap_eff >> _CAP_SYS_NICE & 1:
+        return None
+    return f"needs CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority} (ulimit -r is {soft})"
+
+
+def add_rt_priority_argument(parser: Any) -> None:
+    """``--rt-priority N`` as the slave and the simulated rig declare it."""
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); 0 = normal")
+
+
+def apply_rt_priority(priority: int, who: str, announce: bool = True) -> str:
+    """Validate ``--rt-priority`` (UserError outside 0 … 99), apply it, and say what was done on stderr.
+
+    Returns the scheduling in words ("normal priority" for 0).
+    """
+    import sys
+
+    from teleop.errors import UserError
+
+    if not 0 <= priority <= 99:
+        raise UserError(f"--rt-priority {priority}: must be 0 … 99")
+    if priority == 0:
+        return "normal priority"
+    scheduling = set_realtime_priority(priority)
+    if announce:
+        print(f"{who}: {scheduling}", file=sys.stderr, flush=True)
+    return scheduling
 
 
 @dataclass(frozen=True, slots=True)
