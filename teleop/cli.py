@@ -39,6 +39,7 @@ COMMANDS: dict[str, str] = {
     "stability": "teleop.cli_stability",
     "train": "teleop.cli_train",
     "keys": "teleop.cli_keys",
+    "campaign": "teleop.cli_campaign",
 }
 
 

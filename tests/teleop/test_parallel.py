@@ -78,3 +78,28 @@ def test_simulate_on_a_dask_cluster_equals_the_local_run(capsys: pytest.CaptureF
     assert len(local["runs"]) == 2
     assert remote["runs"] == local["runs"]
     assert remote["summary"] == local["summary"]
+
+
+def test_a_campaign_is_reproducible_and_independent_of_the_job_count(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from teleop.cli import main
+    from teleop.session.campaign import CampaignSpec, draw
+
+    assert draw(CampaignSpec(runs=50, campaign_seed=3)) == draw(CampaignSpec(runs=50, campaign_seed=3))
+    assert draw(CampaignSpec(runs=50, campaign_seed=3)) != draw(CampaignSpec(runs=50, campaign_seed=4))
+    runs = {}
+    for jobs in ("1", "2"):
+        assert main(["campaign", "--runs", "1000", "--sample", "2", "--json", "--jobs", jobs]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        runs[jobs] = [{k: v for k, v in r.items() if k != "cpu_s"} for r in doc["runs"]]
+        assert doc["estimate"]["runs"] == 1000 and doc["estimate"]["this_machine_wall_s"] > 0
+    assert runs["1"] == runs["2"]
+    assert [r["index"] for r in runs["1"]] == [0, 1]
+
+
+def test_a_campaign_with_a_bad_range_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from teleop.cli import main
+
+    assert main(["campaign", "--speed-mm-s", "9,1", "--sample", "1"]) == 2
+    assert "speed_mm_s_min/max" in capsys.readouterr().err
