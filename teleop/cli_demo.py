@@ -81,11 +81,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rt-priority", type=int, default=DEMO_RT_PRIORITY, metavar="N",
                         help="run the simulated rig and the slave under SCHED_FIFO at priority N when this user "
                              f"may (default {DEMO_RT_PRIORITY}; 0 = normal priority; otherwise one warning line)")
-    security = parser.add_mutually_exclusive_group()
-    security.add_argument("--keys", metavar="DIR",
-                          help="credentials of 'fracture-teleop keys init DIR' (default: fresh ones in a temp folder)")
-    security.add_argument("--insecure", action="store_true",
-                          help="plain TCP zenoh and unsigned MAVLink (loopback only), as before the security work")
+    from teleop.rig_processes import add_security_arguments
+
+    add_security_arguments(parser)  # --keys DIR / --insecure, shared with train
 
 
 # ---------------------------------------------------------------------------
@@ -120,14 +118,9 @@ def run(args: argparse.Namespace) -> int:
     tmp = tempfile.TemporaryDirectory(prefix="fracture-demo-")
     logs = record if record is not None else Path(tmp.name)
     try:
-        if args.insecure:
-            keys = None
-        elif args.keys:
-            keys = Path(args.keys)
-        else:
-            from teleop.credentials import init_keys
+        from teleop.rig_processes import session_keys
 
-            keys = init_keys(Path(tmp.name) / "keys").root  # never into --record: they are secrets
+        keys = session_keys(args, Path(tmp.name))  # never into --record: they are secrets
         summary = _run_demo(args, logs, record, keys)
     finally:
         tmp.cleanup()
