@@ -19,7 +19,8 @@ from enum import IntEnum
 from typing import TypeVar, overload
 
 #: Bumped on any incompatible change of a message layout.
-SCHEMA_VERSION = 1
+#: 2: SafetyStatus carries ``awaiting``, ``cause`` and ``clears``; OperatorCommand a ``reset`` flag.
+SCHEMA_VERSION = 2
 
 
 class SafetyState(IntEnum):
@@ -32,6 +33,17 @@ class SafetyState(IntEnum):
     FAULT = 4  #: an unrecoverable fault: hold, then disable; needs a reset
 
 
+class Awaiting(IntEnum):
+    """What the slave waits for before it moves again (:attr:`SafetyStatus.awaiting`)."""
+
+    NOTHING = 0  #: FOLLOWING: nothing
+    CLEARING = 1  #: the cause is still present: wait for it to clear
+    REPRESS = 2  #: release and press the deadman (the cause has cleared)
+    PRESS = 3  #: press the deadman (released after the cause cleared)
+    RESET = 4  #: FAULT: an operator reset request (master reset button, deadman released) or a restart
+    CLAMP_RELEASE = 5  #: COLLISION_CLAMPED: retract or acknowledge
+
+
 @dataclass(frozen=True, slots=True)
 class OperatorCommand:
     """The master's command to the slave, sent at the master's loop rate.
@@ -39,7 +51,10 @@ class OperatorCommand:
     ``force_cmd_n``: the operator's commanded force along +x (the admittance
     controller's input). ``deadman``: the enable button is held; released means
     the slave must hold. ``acknowledge``: an explicit operator action that
-    releases a collision clamp.
+    releases a collision clamp. ``reset``: the operator asks the slave to
+    leave FAULT (honoured only in FAULT or DISABLED, with the axis at rest
+    and no FAULT condition left; the master sends it only while the deadman
+    is released).
     """
 
     t_s: float
@@ -50,6 +65,7 @@ class OperatorCommand:
     #: the token the slave granted this master's claim (see :class:`ClaimReply`);
     #: the slave ignores commands that do not carry the current holder's token.
     token: int = 0
+    reset: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,13 +103,23 @@ class CollisionEvent:
 
 @dataclass(frozen=True, slots=True)
 class SafetyStatus:
-    """Published on every supervisor state change and periodically."""
+    """Published on every supervisor state change and periodically.
+
+    ``cause``: why the slave is in ``state`` — the fault(s) that put it there
+    and any raised since, kept until the state is left (``COLLISION`` when
+    clamped, ``NOT_ENABLED`` when disabled without a fault; empty only in
+    FOLLOWING). ``clears``: what clears it, for a person (docs/safety.md,
+    fault table); ``awaiting``: the same for a machine (the master's cue).
+    """
 
     t_s: float
     seq: int
     state: SafetyState
     faults: tuple[str, ...] = ()  #: names of the active faults (docs/safety.md)
     detail: str = ""
+    cause: str = ""
+    clears: str = ""
+    awaiting: Awaiting = Awaiting.NOTHING
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,16 +210,18 @@ _STAMP = "dQ"  # t_s, seq: first in every body
 _CMD = struct.Struct("<BB" + _STAMP + "dBQ")  # force_cmd_n, flags, token
 _CMD_DEADMAN = 1 << 0
 _CMD_ACK = 1 << 1
+_CMD_RESET = 1 << 2
 _FEEDBACK = struct.Struct("<BB" + _STAMP + "ddddB")  # force, pos, vel, kr_opt, state
 _EVENT = struct.Struct("<BB" + _STAMP + "ddd")  # kr_opt, force, pos
 _HEARTBEAT = struct.Struct("<BB" + _STAMP)  # + str8 node_id
-_STATUS = struct.Struct("<BB" + _STAMP + "BB")  # state, n_faults; + n * str8, str16 detail
+_STATUS = struct.Struct("<BB" + _STAMP + "BBB")  # state, awaiting, n_faults; + n * str8, str16 detail, cause, clears
 _CLAIM_REQ = struct.Struct("<BB" + _STAMP + "B")  # flags; + str8 master_id
 _CLAIM_REQ_RELEASE = 1 << 0
 _CLAIM_REP = struct.Struct("<BB" + _STAMP + "BQ")  # granted, token; + str8 holder, str16 reason
 _U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
 _STATES = frozenset(int(s) for s in SafetyState)
+_AWAITING = frozenset(int(a) for a in Awaiting)
 
 
 def _str8(text: str, field: str) -> bytes:
@@ -221,7 +249,8 @@ def encode(message: Message) -> bytes:
     """
     try:
         if isinstance(message, OperatorCommand):
-            flags = (_CMD_DEADMAN if message.deadman else 0) | (_CMD_ACK if message.acknowledge else 0)
+            flags = ((_CMD_DEADMAN if message.deadman else 0) | (_CMD_ACK if message.acknowledge else 0)
+                     | (_CMD_RESET if message.reset else 0))
             return _CMD.pack(
                 SCHEMA_VERSION, MessageType.OPERATOR_COMMAND, message.t_s, message.seq,
                 message.force_cmd_n, flags, message.token,
@@ -246,11 +275,13 @@ def encode(message: Message) -> bytes:
             parts = [
                 _STATUS.pack(
                     SCHEMA_VERSION, MessageType.SAFETY_STATUS, message.t_s, message.seq,
-                    int(message.state), len(message.faults),
+                    int(message.state), int(message.awaiting), len(message.faults),
                 )
             ]
             parts.extend(_str8(f, "SafetyStatus.faults[]") for f in message.faults)
             parts.append(_str16(message.detail, "SafetyStatus.detail"))
+            parts.append(_str16(message.cause, "SafetyStatus.cause"))
+            parts.append(_str16(message.clears, "SafetyStatus.clears"))
             return b"".join(parts)
         if isinstance(message, ClaimRequest):
             return _CLAIM_REQ.pack(
@@ -380,10 +411,10 @@ def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -
         _check_stamp(t_s, what)
         if not math.isfinite(force):
             raise MalformedMessage(f"{what}: force_cmd_n is {force!r}, not a finite force in N")
-        if flags & ~(_CMD_DEADMAN | _CMD_ACK):
+        if flags & ~(_CMD_DEADMAN | _CMD_ACK | _CMD_RESET):
             raise MalformedMessage(f"{what}: unknown flag bits 0x{flags:02x}")
         return OperatorCommand(
-            t_s, seq, force, bool(flags & _CMD_DEADMAN), bool(flags & _CMD_ACK), token
+            t_s, seq, force, bool(flags & _CMD_DEADMAN), bool(flags & _CMD_ACK), token, bool(flags & _CMD_RESET)
         )
     if kind is MessageType.FEEDBACK:
         _, _, t_s, seq, force, pos, vel, kr, state = _fixed(_FEEDBACK, data, what)
@@ -401,13 +432,17 @@ def decode(data: bytes | bytearray | memoryview, expected: type | None = None) -
         rd.end()
         return Heartbeat(t_s, seq, node_id)
     if kind is MessageType.SAFETY_STATUS:
-        _, _, t_s, seq, state, n_faults = _prefix(_STATUS, data, what)
+        _, _, t_s, seq, state, awaiting, n_faults = _prefix(_STATUS, data, what)
         _check_stamp(t_s, what)
+        if awaiting not in _AWAITING:
+            raise MalformedMessage(f"{what}: unknown awaiting value {awaiting}")
         rd = _Reader(data, _STATUS.size, what)
         faults = tuple(rd.str8("faults[]") for _ in range(n_faults))
         detail = rd.str16("detail")
+        cause = rd.str16("cause")
+        clears = rd.str16("clears")
         rd.end()
-        return SafetyStatus(t_s, seq, _check_state(state, what), faults, detail)
+        return SafetyStatus(t_s, seq, _check_state(state, what), faults, detail, cause, clears, Awaiting(awaiting))
     if kind is MessageType.CLAIM_REQUEST:
         _, _, t_s, seq, flags = _prefix(_CLAIM_REQ, data, what)
         _check_stamp(t_s, what)

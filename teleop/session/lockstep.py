@@ -31,6 +31,14 @@ from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand
 from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
+from teleop.slave.invariants import (
+    InputWatch,
+    InvariantMonitor,
+    MonitorLimits,
+    PeriodRecord,
+    Violation,
+    commanded_velocity,
+)
 
 __all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "run_session"]
 
@@ -93,6 +101,8 @@ class SessionSpec:
     max_duration_s: float = 60.0
     injections: tuple[Injection, ...] = ()
     record: bool = False  #: keep per-period traces (for plots)
+    #: the invariant monitor's limits (teleop.slave.invariants); None: from ``config``
+    monitor: MonitorLimits | None = None
 
     def __post_init__(self) -> None:
         if self.detector not in ("paper", "none"):
@@ -139,6 +149,9 @@ class RunResult:
     push_start_s: float
     speed_at_contact_mm_s: float
     trace: dict[str, list[float]] | None = None
+    #: every safety-invariant violation of the run (teleop.slave.invariants; empty: all held)
+    violations: list[Violation] = field(default_factory=list)
+    records: list[PeriodRecord] | None = None  #: the monitor's per-period records (with ``record``)
 
     def to_json_dict(self) -> dict[str, Any]:
         def num(x: float, nd: int = 6) -> float | None:
@@ -163,6 +176,7 @@ class RunResult:
             "peak_abs_sensor_force_n": num(self.peak_abs_sensor_force_n, 3),
             "duration_s": num(self.duration_s, 3),
             "speed_at_contact_mm_s": num(self.speed_at_contact_mm_s, 3),
+            "invariant_violations": len(self.violations),
         }
 
 
@@ -245,6 +259,11 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         faulty = _FaultyDetector(SlopeRatioDetector.from_params(cfg.detector))
         detector = faulty
     core = SlaveCore(cfg, detector=detector)
+    # the invariants are judged from outside: what the slave received, commanded and reported,
+    # and what the rig's physics did (never the core's own decisions)
+    monitor = InvariantMonitor(spec.monitor or MonitorLimits.from_config(cfg))
+    watch = InputWatch.from_config(cfg)
+    records: list[PeriodRecord] | None = [] if spec.record else None
     profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)
     op = make_operator(spec.operator, profile)
 
@@ -333,6 +352,19 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             faulty.fail = "detector_error" in active
         out = core.step(t, cmd, hb, received)
         axis_cmd = out.command
+        deadman_rx = watch.command(t, cmd) if cmd is not None else None
+        if hb is not None:
+            watch.heartbeat(t, hb.node_id, hb.seq, hb.t_s)
+        for r in received:
+            if isinstance(r.value, ForceSample):
+                watch.force(r.rx_s, r.value)
+            else:
+                watch.axis(r.rx_s, r.value)
+        rec = PeriodRecord(t, core.state, core.cause, commanded_velocity(out.command), deadman_rx,
+                           watch.cause_present(t), truth.sensor_force_n, truth.pos_m)
+        monitor.observe(rec)
+        if records is not None:
+            records.append(rec)
         if out.feedback is not None or out.status is not None or out.events:
             to_master.append((t + lat, out.feedback, out.status, out.events))
         if out.status is not None and (enabled or out.status.state != SafetyState.DISABLED):
@@ -383,6 +415,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         push_start_s=push_t,
         speed_at_contact_mm_s=contact_speed * 1e3,
         trace=trace,
+        violations=monitor.violations,
+        records=records,
     )
 
 

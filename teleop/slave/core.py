@@ -31,6 +31,7 @@ from typing import Any, Protocol
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
 from teleop.messages import (
+    Awaiting,
     CollisionEvent,
     Feedback,
     Heartbeat,
@@ -52,6 +53,7 @@ _INF = math.inf
 _PLANT_FAULT_BITS = DriveFault.ESTOP | DriveFault.FOLLOWING_ERROR | DriveFault.COMMAND_REFUSED | DriveFault.INTERNAL
 _DRIVE_LIMIT_BITS = DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT | DriveFault.COMMAND_TIMEOUT
 _BAD_SAMPLE = SensorFlag.INVALID
+_STOPPED = frozenset((SafetyState.HOLD, SafetyState.FAULT, SafetyState.DISABLED))
 
 
 class Detector(Protocol):
@@ -137,8 +139,16 @@ class SlaveCore:
         self._hb_seq = -1
         self._hb_t = -_INF
         self._hb_rx = -_INF
-        self._deadman_prev = False
+        self._hb_node = ""
+        # The operator's buttons as last seen in a fresh command. Staleness does not forget
+        # them: a deadman held through a stall is still held, not a new press when commands return.
+        self._deadman_seen: bool | None = None  # None: no command from this master yet
         self._ack_prev = False
+        self._reset_prev = False
+        # A deadman release seen after every cause of the current stop had cleared: the
+        # first half of the "release and press" that alone leaves HOLD/DISABLED toward motion.
+        self._release_seen = False
+        self._cause: list[str] = []  # why the core is in its current (non-FOLLOWING) state
         self._force_rx = -_INF
         self._force_t = -_INF
         self._force_seq = -1
@@ -150,20 +160,30 @@ class SlaveCore:
         self._standstill_since = math.nan
         self._vwin: deque[tuple[float, float]] = deque()
         self._seq_cmd = self._seq_fb = self._seq_ev = self._seq_st = 0
-        self._last_status: tuple[SafetyState, tuple[str, ...]] | None = None
+        self._last_status: tuple[SafetyState, tuple[str, ...], str, Awaiting] | None = None
         self._last_status_t = -_INF
         self.detail = ""
 
     def reset(self, t_s: float) -> bool:
-        """Leave FAULT (an explicit service action): back to DISABLED if no FAULT condition persists.
+        """Leave FAULT (an operator reset request, or a service action): back to DISABLED.
 
-        Returns True if the core is DISABLED afterwards.
+        Refused while a FAULT-class condition persists or the axis is still
+        decelerating. Clears every latched fault. The operator then enables
+        again with a deadman release and press. Returns True if the core is
+        DISABLED afterwards.
         """
         live_fault = {f for f in self.faults if FAULTS[f].reaction is Reaction.FAULT}
         if live_fault:
             self.detail = f"reset refused: {', '.join(sorted(f.value for f in live_fault))} still active"
             return False
+        if self.state not in _STOPPED or self.v_setpoint != 0.0:
+            self.detail = f"reset refused: {self.state.name} with the axis moving" if self.v_setpoint else \
+                f"reset refused in {self.state.name}"
+            return False
         self.latched.clear()
+        if self.state != SafetyState.DISABLED:
+            self._release_seen = False
+            self._cause = []
         self.state = SafetyState.DISABLED
         self.v_setpoint = 0.0
         self._hold_pos = None
@@ -175,6 +195,69 @@ class SlaveCore:
     @property
     def active_faults(self) -> tuple[str, ...]:
         return tuple(sorted(f.value for f in self.faults | self.latched))
+
+    @property
+    def cause(self) -> str:
+        """Why the core is in its state: the fault(s) that put it there and any raised since.
+
+        ``COLLISION`` when clamped, ``NOT_ENABLED`` for DISABLED without a
+        fault, ``""`` only in FOLLOWING. Kept until the state is left.
+        """
+        st = self.state
+        if st == SafetyState.FOLLOWING:
+            return ""
+        if st == SafetyState.COLLISION_CLAMPED:
+            return "COLLISION"
+        if self._cause:
+            return ", ".join(self._cause)
+        return "NOT_ENABLED" if st == SafetyState.DISABLED else st.name
+
+    def _blocking(self) -> list[str]:
+        """Live conditions that keep the current stop from being left (the deadman aside)."""
+        names = sorted(f.value for f in self.faults if f is not Fault.DEADMAN_RELEASED)
+        if self.state == SafetyState.DISABLED and not self._telemetry_ready():
+            names.append("no rig telemetry yet")
+        return names
+
+    @property
+    def awaiting(self) -> Awaiting:
+        """What the core waits for before it moves again (see :class:`teleop.messages.Awaiting`)."""
+        st = self.state
+        if st == SafetyState.FOLLOWING:
+            return Awaiting.NOTHING
+        if st == SafetyState.COLLISION_CLAMPED:
+            return Awaiting.CLAMP_RELEASE
+        if st == SafetyState.FAULT:
+            live = [f for f in self.faults if FAULTS[f].reaction is Reaction.FAULT]
+            return Awaiting.CLEARING if live else Awaiting.RESET
+        if self._blocking():
+            return Awaiting.CLEARING
+        if st == SafetyState.DISABLED and self.latched:
+            return Awaiting.RESET
+        return Awaiting.PRESS if self._release_seen else Awaiting.REPRESS
+
+    @property
+    def clears(self) -> str:
+        """What clears the current state, for a person (docs/safety.md, fault table)."""
+        st = self.state
+        what = self.awaiting
+        verb = "enable" if st == SafetyState.DISABLED else "resume"
+        if what == Awaiting.NOTHING:
+            return ""
+        if what == Awaiting.CLAMP_RELEASE:
+            return (f"retract {self.config.clamp.release_retract_m * 1e3:g} mm or acknowledge "
+                    "(stick neutral) to release the clamp")
+        if st == SafetyState.FAULT:
+            live = sorted(f.value for f in self.faults if FAULTS[f].reaction is Reaction.FAULT)
+            then = "operator reset (master reset button, deadman released) or restart the slave"
+            return f"wait for {', '.join(live)} to clear, then {then}" if live else then
+        if what == Awaiting.CLEARING:
+            return f"wait for {', '.join(self._blocking())} to clear, then release and press the deadman to {verb}"
+        if what == Awaiting.RESET:
+            return f"operator reset (master reset button) to clear {', '.join(self.active_faults)}"
+        if what == Awaiting.PRESS:
+            return f"press the deadman to {verb}"
+        return f"release and press the deadman to {verb}"
 
     @property
     def pos_m(self) -> float:
@@ -205,6 +288,10 @@ class SlaveCore:
 
         # 1. operator inputs: only a *newer* message counts (a re-passed or replayed one must not
         # feed the watchdog); a lower sequence number with a later sender time is a restarted master
+        if heartbeat is not None and heartbeat.node_id != self._hb_node:
+            if self._hb_node:
+                self._new_master()
+            self._hb_node = heartbeat.node_id
         if heartbeat is not None and (
             heartbeat.seq > self._hb_seq or (heartbeat.seq < self._hb_seq and heartbeat.t_s > self._hb_t)
         ):
@@ -226,11 +313,15 @@ class SlaveCore:
         # period that still meets it, not in the first one after it has passed.
         cmd_fresh = cmd is not None and t - self._cmd_rx <= cfg.watchdog.command_timeout_s - self._T
         deadman = cmd_fresh and cmd is not None and cmd.deadman
-        deadman_edge = deadman and not self._deadman_prev
-        self._deadman_prev = deadman
         ack = cmd_fresh and cmd is not None and cmd.acknowledge
-        ack_edge = ack and not self._ack_prev
-        self._ack_prev = ack
+        ack_edge = reset_edge = False
+        if cmd_fresh and cmd is not None:
+            # edges between fresh commands only: a button held through a stall makes none
+            self._deadman_seen = cmd.deadman
+            ack_edge = cmd.acknowledge and not self._ack_prev
+            self._ack_prev = cmd.acknowledge
+            reset_edge = cmd.reset and not self._reset_prev
+            self._reset_prev = cmd.reset
 
         # 2. telemetry
         for rec in telemetry:
@@ -262,6 +353,17 @@ class SlaveCore:
                                   else DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT)
             self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
 
+        if reset_edge and self.state in (SafetyState.FAULT, SafetyState.DISABLED) and not deadman:
+            # the operator's reset request from the master (docs/safety.md, "Leaving FAULT")
+            self.reset(t)
+        # the release half of "release and press", seen only once every cause has cleared
+        if self.state in _STOPPED:
+            if self._blocking():
+                self._release_seen = False
+            elif cmd_fresh and cmd is not None and not cmd.deadman:
+                self._release_seen = True
+        fresh_press = self._release_seen and deadman and not self._blocking()
+
         active = faults | self.latched
         pushing = cmd_fresh and deadman and cmd is not None and cmd.force_cmd_n > cfg.neutral_band_n
 
@@ -276,7 +378,7 @@ class SlaveCore:
 
         # 4. state machine
         prev_state = self.state
-        self._transition(t, active, deadman_edge)
+        self._transition(t, active, fresh_press)
 
         # 5. setpoint
         command = self._setpoint(t, cmd if cmd_fresh and deadman else None, active, prev_state)
@@ -296,12 +398,13 @@ class SlaveCore:
                 state=self.state,
             )
         status = None
-        key = (self.state, self.active_faults)
+        key = (self.state, self.active_faults, self.cause, self.awaiting)
         if key != self._last_status or t - self._last_status_t >= self._status_period_s:
             self._last_status = key
             self._last_status_t = t
             self._seq_st += 1
-            status = SafetyStatus(t_s=t, seq=self._seq_st, state=self.state, faults=key[1], detail=self._detail())
+            status = SafetyStatus(t_s=t, seq=self._seq_st, state=self.state, faults=key[1], detail=self._detail(),
+                                  cause=key[2], clears=self.clears, awaiting=key[3])
         return SlaveOutput(command, feedback, tuple(events), status)
 
     # ------------------------------------------------------------- telemetry
@@ -396,9 +499,21 @@ class SlaveCore:
 
     # ---------------------------------------------------------- state machine
 
-    def _transition(self, t: float, active: set[Fault], deadman_edge: bool) -> None:
-        ready = math.isfinite(self.force_estimate_n) and self._axis is not None
-        new, event = next_state(self.state, self.faults, self.latched, deadman_edge, self.clamp.engaged, ready)
+    def _telemetry_ready(self) -> bool:
+        return math.isfinite(self.force_estimate_n) and self._axis is not None
+
+    def _new_master(self) -> None:
+        """A heartbeat from another node: a new master (a new claim). Forget the old one's state."""
+        self._hb_seq, self._hb_t = -1, -_INF
+        self._cmd, self._cmd_rx = None, -_INF
+        self._deadman_seen = None
+        self._ack_prev = self._reset_prev = False
+        self._release_seen = False
+
+    def _transition(self, t: float, active: set[Fault], fresh_press: bool) -> None:
+        ready = self._telemetry_ready()
+        old = self.state
+        new, event = next_state(old, self.faults, self.latched, fresh_press, self.clamp.engaged, ready)
         if event == "fault":
             self._standstill_since = math.nan
         elif event in ("enabled", "resumed"):
@@ -406,6 +521,19 @@ class SlaveCore:
                 self.latched.clear()
             self._need_tare = True
             self.detail = event
+        if new != old and new in _STOPPED:
+            self._release_seen = False  # the release must come after the stop began
+        if new in (SafetyState.FOLLOWING, SafetyState.COLLISION_CLAMPED):
+            self._release_seen = False
+            self._cause = []
+        elif new == SafetyState.DISABLED:
+            self._cause = sorted(f.value for f in active)  # what refuses the enable now
+        else:
+            names = self._cause if new == old else []
+            for name in sorted(f.value for f in active):
+                if name not in names:
+                    names.append(name)
+            self._cause = names
         self.state = new
 
     # --------------------------------------------------------------- setpoint

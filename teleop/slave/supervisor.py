@@ -24,7 +24,7 @@ def next_state(
     state: SafetyState,
     conditions: set[Fault],
     latched: set[Fault],
-    deadman_edge: bool,
+    fresh_press: bool,
     clamp_engaged: bool,
     telemetry_ready: bool,
 ) -> tuple[SafetyState, str]:
@@ -34,6 +34,10 @@ def next_state(
       (e.g. no rig telemetry yet) → FAULT too, except while DISABLED, where
       it only refuses the enable (nothing can move).
     - FAULT is left only by an explicit reset (not here).
+    ``fresh_press``: the deadman was released *and* pressed again, both seen
+    after every condition had cleared (the caller tracks that; a deadman held
+    through a stall, or released while the cause lasted, is no press).
+
     - DISABLED → FOLLOWING / COLLISION_CLAMPED on a fresh deadman press with
       no fault at all and telemetry present.
     - FOLLOWING / COLLISION_CLAMPED → HOLD on any fault (deadman released included).
@@ -48,14 +52,14 @@ def next_state(
         return S.FAULT, ""
     moving = S.COLLISION_CLAMPED if clamp_engaged else S.FOLLOWING
     if state == S.DISABLED:
-        if deadman_edge and not conditions and not latched and telemetry_ready:
+        if fresh_press and not conditions and not latched and telemetry_ready:
             return moving, "enabled"
         return S.DISABLED, ""
     if state in (S.FOLLOWING, S.COLLISION_CLAMPED):
         if conditions or latched:
             return S.HOLD, "hold"
         return moving, ""
-    if deadman_edge and not (conditions - {Fault.DEADMAN_RELEASED}):
+    if fresh_press and not (conditions - {Fault.DEADMAN_RELEASED}):
         return moving, "resumed"
     return S.HOLD, ""
 
@@ -66,9 +70,12 @@ def hold_bounds(active: set[Fault], force_n: float, pos_m: float, limits: LimitP
     ``relief`` of each fault (``teleop.slave.faults``): ``none`` stops
     everything; ``away`` allows only −x; ``relieve`` only along the measured
     force (which lowers its magnitude: −x in compression); ``inward`` only
-    back inside the soft limits.
+    back inside the soft limits. Motion toward the bone (+x) is allowed only
+    where a relief says so (tension, or below ``pos_min_m``): with no active
+    fault — HOLD waiting for a fresh deadman press — only −x may move.
     """
     lower, upper = -_INF, _INF
+    plus_x_relief = False  # an active fault whose relief is +x (tension, or back inside from below pos_min)
     for f in active:
         relief = FAULTS[f].relief
         if relief == "none":
@@ -80,9 +87,15 @@ def hold_bounds(active: set[Fault], force_n: float, pos_m: float, limits: LimitP
                 upper = 0.0
             else:
                 lower = 0.0
+                plus_x_relief = True
         elif relief == "inward":
             if pos_m > limits.pos_max_m:
                 upper = 0.0
             elif pos_m < limits.pos_min_m:
                 lower = 0.0
+                plus_x_relief = True
+    if not plus_x_relief:
+        # HOLD never moves toward the bone on its own account: with no fault left it is
+        # "waiting for a fresh deadman press", and only the way away (−x) stays open
+        upper = min(upper, 0.0)
     return lower, upper

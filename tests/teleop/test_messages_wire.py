@@ -17,11 +17,12 @@ seqs = st.integers(min_value=0, max_value=2**64 - 1)
 states = st.sampled_from(list(m.SafetyState))
 short_text = st.text(max_size=40)
 
-commands = st.builds(m.OperatorCommand, finite, seqs, finite, st.booleans(), st.booleans(), seqs)
+commands = st.builds(m.OperatorCommand, finite, seqs, finite, st.booleans(), st.booleans(), seqs, st.booleans())
 heartbeats = st.builds(m.Heartbeat, finite, seqs, short_text)
 events = st.builds(m.CollisionEvent, finite, seqs, anyfloat, anyfloat, anyfloat)
 statuses = st.builds(
-    m.SafetyStatus, finite, seqs, states, st.lists(short_text, max_size=5).map(tuple), st.text(max_size=200)
+    m.SafetyStatus, finite, seqs, states, st.lists(short_text, max_size=5).map(tuple), st.text(max_size=200),
+    st.text(max_size=100), st.text(max_size=200), st.sampled_from(list(m.Awaiting)),
 )
 claims = st.builds(m.ClaimRequest, finite, seqs, short_text, st.booleans())
 replies = st.builds(m.ClaimReply, finite, seqs, st.booleans(), seqs, short_text, st.text(max_size=100))
@@ -69,10 +70,24 @@ def test_old_constructor_without_token_still_works() -> None:
     assert m.OperatorCommand(0.0, 1, 2.0, True).token == 0
 
 
+def test_schema_2_status_names_the_cause_and_commands_carry_a_reset_request() -> None:
+    st_ = m.SafetyStatus(1.0, 2, m.SafetyState.FAULT, ("PLANT_FAULT",), "", "PLANT_FAULT",
+                         "operator reset once PLANT_FAULT is gone, or restart the slave", m.Awaiting.RESET)
+    back = m.decode(m.encode(st_), expected=m.SafetyStatus)
+    assert back.cause == "PLANT_FAULT" and back.awaiting is m.Awaiting.RESET and "reset" in back.clears
+    cmd = m.decode(m.encode(m.OperatorCommand(1.0, 1, 0.0, False, reset=True)), expected=m.OperatorCommand)
+    assert cmd.reset is True and cmd.deadman is False
+    # a version-1 status (no awaiting byte, no cause/clears) is refused by version, not misread
+    v1 = bytearray(m.encode(st_))
+    v1[0] = 1
+    with pytest.raises(m.SchemaVersionError, match="schema version 1"):
+        m.decode(bytes(v1))
+
+
 def test_wrong_schema_version_is_a_clear_error() -> None:
     data = bytearray(m.encode(m.Heartbeat(1.0, 1, "master-a")))
     data[0] = m.SCHEMA_VERSION + 1
-    with pytest.raises(m.SchemaVersionError, match=r"schema version 2.*speaks 1"):
+    with pytest.raises(m.SchemaVersionError, match=rf"schema version {m.SCHEMA_VERSION + 1}.*speaks {m.SCHEMA_VERSION}"):
         m.decode(bytes(data))
 
 

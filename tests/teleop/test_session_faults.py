@@ -17,7 +17,9 @@ import pytest
 from teleop.errors import ConfigError
 from teleop.messages import SafetyState
 from teleop.session import Injection, SessionSpec, run_session
+from tests.teleop.monitor import run_checked
 from teleop.slave.config import LimitParams, SlaveConfig
+from teleop.slave.invariants import MonitorLimits
 
 INJECT_AT = 0.3  # s after the push began
 CFG = SlaveConfig()
@@ -46,7 +48,7 @@ CASES = {
 
 @pytest.fixture(scope="module")
 def push_start() -> float:
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=False, max_duration_s=1.5))
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=False, max_duration_s=1.5))
     assert math.isfinite(r.push_start_s)
     return r.push_start_s
 
@@ -55,8 +57,15 @@ def push_start() -> float:
 def test_injected_fault_is_detected_and_the_axis_stops_within_limits(kind: str, push_start: float) -> None:
     state, name, bound = CASES[kind]
     t_inj = push_start + INJECT_AT
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=t_inj + 0.9,
-                                injections=(Injection(kind, INJECT_AT),)))
+    monitor = None
+    if kind == "plant_link_loss":
+        # the slave's stop never reaches the drive: the drive's own command timeout (100 ms on the
+        # simulated rig) decelerates it, so the axis may stop that much later (docs/safety.md)
+        from sim_plant.params import AxisParams
+
+        monitor = MonitorLimits.from_config(CFG, ramp_delay_s=AxisParams().command_timeout_s + 2 * T)
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=t_inj + 0.9,
+                                injections=(Injection(kind, INJECT_AT),), monitor=monitor))
     assert r.push_start_s == pytest.approx(push_start)
     assert name in r.faults
     assert r.final_state == state.name
@@ -83,25 +92,65 @@ def test_injected_fault_is_detected_and_the_axis_stops_within_limits(kind: str, 
 
 
 def test_fault_state_disables_the_drive_after_holding() -> None:
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=2.4,
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=2.4,
                                 injections=(Injection("drive_fault", INJECT_AT, 0.05),)))
     assert r.final_state == "FAULT"  # stays, although the drive fault bit went away: needs reset()
 
 
+def _trace(r) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v) for k, v in r.trace.items()}
+
+
+def _assert_held_from_first_hold(tr: dict[str, np.ndarray], label: str) -> None:
+    """From the first HOLD period on: HOLD in every period, no velocity toward the bone after the
+    stop ramp, and the axis does not advance (the whole trace, not the final state)."""
+    t, st, v, pos = tr["t_s"], tr["state"], tr["v_setpoint_mps"], tr["pos_m"]
+    first = int(np.argmax(st == SafetyState.HOLD))
+    assert st[first] == SafetyState.HOLD, f"{label}: never in HOLD"
+    assert np.all(st[first:] == SafetyState.HOLD), f"{label}: left HOLD without a fresh deadman press"
+    after_ramp = t > t[first] + CFG.limits.stop_time_s + T
+    moving = np.count_nonzero(v[after_ramp] > 0.0)
+    assert moving == 0, f"{label}: {moving} periods in HOLD with a setpoint toward the bone"
+    stopped = np.nonzero(after_ramp)[0][0]
+    travel = pos[stopped:].max() - pos[stopped]
+    assert travel < 2e-5, f"{label}: {travel * 1e3:.3f} mm of travel toward the bone in HOLD"
+
+
 def test_hold_recovers_only_after_a_fresh_deadman_press() -> None:
-    # the heartbeat comes back after 0.2 s, but the hurried operator keeps the deadman held: stays HOLD
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, max_duration_s=2.6,
+    # issue 10 item 1: the heartbeat comes back after 0.2 s; the hurried operator keeps the deadman held.
+    # HOLD must hold in every period (before the fix it followed the operator: 841 periods, 1.6 mm).
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=2.6,
                                 injections=(Injection("heartbeat_loss", INJECT_AT, 0.2),)))
     assert r.final_state == "HOLD"
-    # a deadman release-and-press recovers
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, max_duration_s=3.0,
+    _assert_held_from_first_hold(_trace(r), "heartbeat loss")
+    # a deadman release-and-press recovers, and only after the press does the axis move toward the bone
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, max_duration_s=3.0, record=True,
                                 injections=(Injection("deadman_release", INJECT_AT, 0.2),)))
     assert r.final_state in ("FOLLOWING", "COLLISION_CLAMPED")
+    tr = _trace(r)
+    t, st, v = tr["t_s"], tr["state"], tr["v_setpoint_mps"]
+    t_press = r.push_start_s + INJECT_AT + 0.2 + LINK
+    first = int(np.argmax(st == SafetyState.HOLD))
+    resumed = first + int(np.argmax(st[first:] != SafetyState.HOLD))
+    assert t[resumed] >= t_press - 1e-9
+    assert np.all(v[(t > t[first] + CFG.limits.stop_time_s + T) & (t < t_press)] <= 0.0)
+
+
+def test_a_frozen_master_that_comes_back_with_the_deadman_held_stays_stopped() -> None:
+    # issue 10 item 2: the master stalls (no commands, no heartbeats) for 0.2 s; its operator never
+    # lets go of the deadman. Commands going stale must not forget that it is held: no new press.
+    # (Its commands come back 20 ms after its heartbeat, as after a SIGCONT when the heartbeat is
+    # sent first: the first fresh command with the deadman held arrives with no cause left.)
+    freeze = (Injection("heartbeat_loss", INJECT_AT, 0.2), Injection("command_loss", INJECT_AT, 0.22))
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=2.6,
+                                injections=freeze))
+    assert r.final_state == "HOLD"
+    _assert_held_from_first_hold(_trace(r), "frozen master")
 
 
 def test_force_limit_without_detector_holds_below_sensor_saturation() -> None:
     cfg = SlaveConfig(limits=LimitParams(force_limit_n=15.0, force_limit_hysteresis_n=2.0))
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, detector="none", config=cfg))
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, detector="none", config=cfg))
     assert "FORCE_LIMIT" in r.faults and r.final_state == "HOLD"
     assert r.peak_abs_sensor_force_n < 15.0 + 5.0  # overshoot of the stop at the deceleration limit
     assert r.peak_abs_sensor_force_n < 35.0
@@ -109,7 +158,7 @@ def test_force_limit_without_detector_holds_below_sensor_saturation() -> None:
 
 def test_soft_position_limit_is_never_crossed() -> None:
     cfg = SlaveConfig(limits=LimitParams(pos_min_m=-0.0025))  # the protocol pulls 4 mm
-    r = run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, config=cfg, record=True, max_duration_s=2.0))
+    r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, config=cfg, record=True, max_duration_s=2.0))
     pos = np.asarray(r.trace["pos_m"])
     assert pos.min() >= cfg.limits.pos_min_m - cfg.limits.pos_limit_tolerance_m
     assert "POSITION_LIMIT" not in r.faults  # the braking curve stops it before the fault
@@ -117,6 +166,6 @@ def test_soft_position_limit_is_never_crossed() -> None:
 
 def test_bad_configuration_is_refused_before_anything_moves() -> None:
     with pytest.raises(ConfigError, match="max_decel_mps2"):
-        run_session(SessionSpec(config=SlaveConfig(limits=LimitParams(max_decel_mps2=2.0))))
+        run_checked(SessionSpec(config=SlaveConfig(limits=LimitParams(max_decel_mps2=2.0))))
     with pytest.raises(ConfigError, match="sensor_rate_hz"):
-        run_session(SessionSpec(config=SlaveConfig(sensor_rate_hz=200.0)))
+        run_checked(SessionSpec(config=SlaveConfig(sensor_rate_hz=200.0)))
