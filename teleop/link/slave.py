@@ -165,7 +165,14 @@ class SlaveLink(LinkBase):
         if new_claim:
             self._heartbeat.reset()
             self._last_beat = None
+            self._restart_sequences()
         self._command, self._command_rx = None, math.nan
+
+    def _restart_sequences(self) -> None:
+        # A claim starts the holder's sequences afresh (docs/link.md): a restarted master
+        # counts from 0 again and must not be dropped as "reordered" behind its predecessor.
+        for name in ("command", "heartbeat_master"):
+            self._stream(name).restart()
 
     def _on_claim_query(self, query: zenoh.Query) -> None:
         try:
@@ -185,6 +192,10 @@ class SlaveLink(LinkBase):
                 decision = self._arbiter.request(req.master_id, local_clock(), secrets.randbits(63) or 1)
                 if decision.granted and before != req.master_id:
                     self._clear_master(new_claim=True)
+                elif decision.granted:
+                    # the holder claims again (a retry, or restarted under the same id within the lease)
+                    self._heartbeat.reset()
+                    self._restart_sequences()
             self.claim_replies += 1
             seq = self.claim_replies
         reply = ClaimReply(wire_clock(), seq, decision.granted, decision.token, decision.holder, decision.reason)

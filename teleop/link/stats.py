@@ -78,6 +78,12 @@ class StreamStats:
         self._n += 1
         return True
 
+    def restart(self) -> None:
+        """A new sender (a new claim): its sequence starts again; counters and latencies are kept."""
+        self._last_seq = None
+        self._last_sent = math.nan
+        self._last_rx = math.nan
+
     def latencies_s(self) -> np.ndarray:
         """The recent one-way latencies in s (oldest first is not guaranteed)."""
         return self._lat[: min(self._n, self._lat.size)].copy()

@@ -361,7 +361,7 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             else:
                 watch.axis(r.rx_s, r.value)
         rec = PeriodRecord(t, core.state, core.cause, commanded_velocity(out.command), deadman_rx,
-                           watch.cause_present(t), truth.sensor_force_n, truth.pos_m)
+                           watch.cause_present(t), truth.sensor_force_n, truth.pos_m, watch.force_n)
         monitor.observe(rec)
         if records is not None:
             records.append(rec)

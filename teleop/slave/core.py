@@ -148,7 +148,8 @@ class SlaveCore:
         # A deadman release seen after every cause of the current stop had cleared: the
         # first half of the "release and press" that alone leaves HOLD/DISABLED toward motion.
         self._release_seen = False
-        self._cause: list[str] = []  # why the core is in its current (non-FOLLOWING) state
+        self._cause: tuple[str, ...] = ()  # why the core is in its current (non-FOLLOWING) state
+        self._cause_set: frozenset[Fault] = frozenset()
         self._force_rx = -_INF
         self._force_t = -_INF
         self._force_seq = -1
@@ -160,7 +161,7 @@ class SlaveCore:
         self._standstill_since = math.nan
         self._vwin: deque[tuple[float, float]] = deque()
         self._seq_cmd = self._seq_fb = self._seq_ev = self._seq_st = 0
-        self._last_status: tuple[SafetyState, tuple[str, ...], str, Awaiting] | None = None
+        self._last_status: tuple[SafetyState, frozenset[Fault], tuple[str, ...], Awaiting] | None = None
         self._last_status_t = -_INF
         self.detail = ""
 
@@ -183,7 +184,7 @@ class SlaveCore:
         self.latched.clear()
         if self.state != SafetyState.DISABLED:
             self._release_seen = False
-            self._cause = []
+        self._cause, self._cause_set = (), frozenset()
         self.state = SafetyState.DISABLED
         self.v_setpoint = 0.0
         self._hold_pos = None
@@ -219,6 +220,13 @@ class SlaveCore:
             names.append("no rig telemetry yet")
         return names
 
+    def _is_blocked(self) -> bool:
+        """``bool(self._blocking())``, cheaply (every period)."""
+        faults = self.faults
+        if faults and (len(faults) > 1 or Fault.DEADMAN_RELEASED not in faults):
+            return True
+        return self.state == SafetyState.DISABLED and not self._telemetry_ready()
+
     @property
     def awaiting(self) -> Awaiting:
         """What the core waits for before it moves again (see :class:`teleop.messages.Awaiting`)."""
@@ -230,7 +238,7 @@ class SlaveCore:
         if st == SafetyState.FAULT:
             live = [f for f in self.faults if FAULTS[f].reaction is Reaction.FAULT]
             return Awaiting.CLEARING if live else Awaiting.RESET
-        if self._blocking():
+        if self._is_blocked():
             return Awaiting.CLEARING
         if st == SafetyState.DISABLED and self.latched:
             return Awaiting.RESET
@@ -298,6 +306,7 @@ class SlaveCore:
             self._hb_seq = heartbeat.seq
             self._hb_t = heartbeat.t_s
             self._hb_rx = t
+        cmd_arrived = False
         if operator is not None and (
             self._cmd is None
             or operator.seq > self._cmd.seq
@@ -306,6 +315,7 @@ class SlaveCore:
             if math.isfinite(operator.force_cmd_n):
                 self._cmd = operator
                 self._cmd_rx = t
+                cmd_arrived = True
             else:
                 self.latched.add(Fault.COMMAND_INVALID)
         cmd = self._cmd
@@ -356,13 +366,15 @@ class SlaveCore:
         if reset_edge and self.state in (SafetyState.FAULT, SafetyState.DISABLED) and not deadman:
             # the operator's reset request from the master (docs/safety.md, "Leaving FAULT")
             self.reset(t)
-        # the release half of "release and press", seen only once every cause has cleared
+        # the release half of "release and press": a command that *arrives* once every cause has
+        # cleared (one sent before, still fresh, does not show the operator saw it clear)
+        blocked = self._is_blocked()
         if self.state in _STOPPED:
-            if self._blocking():
+            if blocked:
                 self._release_seen = False
-            elif cmd_fresh and cmd is not None and not cmd.deadman:
+            elif cmd_arrived and cmd is not None and not cmd.deadman:
                 self._release_seen = True
-        fresh_press = self._release_seen and deadman and not self._blocking()
+        fresh_press = self._release_seen and deadman and not blocked
 
         active = faults | self.latched
         pushing = cmd_fresh and deadman and cmd is not None and cmd.force_cmd_n > cfg.neutral_band_n
@@ -398,13 +410,13 @@ class SlaveCore:
                 state=self.state,
             )
         status = None
-        key = (self.state, self.active_faults, self.cause, self.awaiting)
+        key = (self.state, frozenset(faults | self.latched), self._cause, self.awaiting)
         if key != self._last_status or t - self._last_status_t >= self._status_period_s:
             self._last_status = key
             self._last_status_t = t
             self._seq_st += 1
-            status = SafetyStatus(t_s=t, seq=self._seq_st, state=self.state, faults=key[1], detail=self._detail(),
-                                  cause=key[2], clears=self.clears, awaiting=key[3])
+            status = SafetyStatus(t_s=t, seq=self._seq_st, state=self.state, faults=self.active_faults,
+                                  detail=self._detail(), cause=self.cause, clears=self.clears, awaiting=key[3])
         return SlaveOutput(command, feedback, tuple(events), status)
 
     # ------------------------------------------------------------- telemetry
@@ -525,15 +537,17 @@ class SlaveCore:
             self._release_seen = False  # the release must come after the stop began
         if new in (SafetyState.FOLLOWING, SafetyState.COLLISION_CLAMPED):
             self._release_seen = False
-            self._cause = []
+            self._cause, self._cause_set = (), frozenset()
         elif new == SafetyState.DISABLED:
-            self._cause = sorted(f.value for f in active)  # what refuses the enable now
+            if new != old or active != self._cause_set:  # what refuses the enable now
+                self._cause_set = frozenset(active)
+                self._cause = tuple(sorted(f.value for f in active))
         else:
-            names = self._cause if new == old else []
-            for name in sorted(f.value for f in active):
-                if name not in names:
-                    names.append(name)
-            self._cause = names
+            if new != old:
+                self._cause, self._cause_set = (), frozenset()
+            if not active <= self._cause_set:  # the entry's faults, then any raised since, in order
+                self._cause += tuple(sorted(f.value for f in active - self._cause_set))
+                self._cause_set = self._cause_set | active
         self.state = new
 
     # --------------------------------------------------------------- setpoint

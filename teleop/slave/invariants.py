@@ -16,7 +16,8 @@ The invariants (docs/safety.md, "Invariants"), for every period:
     During the ramp it falls at least at ``max_decel_mps2`` from the velocity
     of the last period before the stop. The only exception is HOLD's relief
     direction: with the axis in tension at or above ``relief_force_n`` (the
-    force limit's clear level) +x lowers the force and may move.
+    force limit's clear level), or back inside from below ``pos_min_m``, +x
+    may move.
 ``hold_travel``
     (when positions are recorded) in HOLD, FAULT and DISABLED the axis does
     not advance toward the bone further than the stopping distance from the
@@ -105,9 +106,14 @@ class PeriodRecord:
         Whether a cause of a stop is present by an independent measurement
         (:class:`InputWatch`); ``None`` if unknown.
     force_n
-        The force on the axis (sensor Fz, tension +, contact −), N; NaN if unknown.
+        The force on the axis (sensor Fz, tension +, contact −), N; NaN if
+        unknown. The force limit is judged on it: give the true force where
+        the harness knows it.
     pos_m
-        The measured position, m; NaN if unknown.
+        The axis position, m; NaN if unknown.
+    measured_force_n
+        The newest force sample the slave had received (what its relief
+        decision could see), N; NaN: judge the relief on ``force_n``.
     """
 
     t_s: float
@@ -118,6 +124,7 @@ class PeriodRecord:
     cause_present: bool | None = None
     force_n: float = math.nan
     pos_m: float = math.nan
+    measured_force_n: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,6 +158,7 @@ class MonitorLimits:
     ramp_delay_s: float = 0.0
     hold_travel_m: float = 5e-5
     check_resume: bool = True
+    pos_min_m: float = -math.inf
 
     def __post_init__(self) -> None:
         for name in ("max_decel_mps2", "force_limit_n"):
@@ -172,6 +180,7 @@ class MonitorLimits:
             "clamp_speed_mps": config.clamp.clamp_speed_mps,  # type: ignore[attr-defined]
             "force_limit_n": lim.force_limit_n,
             "relief_force_n": lim.force_limit_n - lim.force_limit_hysteresis_n,
+            "pos_min_m": lim.pos_min_m,
         }
         values.update(overrides)
         return cls(**values)  # type: ignore[arg-type]
@@ -229,7 +238,7 @@ class InvariantMonitor:
                 if prev is None or prev.state not in _STOPPED:
                     self._relief_seen = False
                     v0 = self._ramp_v
-                    p0 = prev.pos_m if prev is not None and math.isfinite(prev.pos_m) else rec.pos_m
+                    p0 = rec.pos_m if math.isfinite(rec.pos_m) or prev is None else prev.pos_m
                     stop = v0 * v0 / (2.0 * lim.max_decel_mps2) + v0 * lim.ramp_delay_s
                     self._travel_max_m = p0 + stop + lim.hold_travel_m if math.isfinite(p0) else math.inf
             if prev is not None and prev.state in _STOPPED and rec.state not in _STOPPED:
@@ -246,7 +255,10 @@ class InvariantMonitor:
 
         # -- velocity bound ------------------------------------------------
         if rec.state in _RESTRICTED:
-            relief = (rec.state == _S.HOLD and math.isfinite(rec.force_n) and rec.force_n >= lim.relief_force_n)
+            seen_f = rec.measured_force_n if math.isfinite(rec.measured_force_n) else rec.force_n
+            relief = rec.state == _S.HOLD and (
+                (math.isfinite(seen_f) and seen_f >= lim.relief_force_n)
+                or (math.isfinite(rec.pos_m) and rec.pos_m < lim.pos_min_m))
             if relief:
                 self._relief_seen = True
             bound = lim.clamp_speed_mps if rec.state == _S.COLLISION_CLAMPED else 0.0

@@ -60,7 +60,7 @@ class MonitoredCore:
             else:
                 w.axis(r.rx_s, r.value)
         rec = PeriodRecord(t_s, self.core.state, self.core.cause, commanded_velocity(out.command), deadman,
-                           w.cause_present(t_s), force_n, pos_m)
+                           w.cause_present(t_s), force_n, pos_m, w.force_n)
         self.records.append(rec)
         self.monitor.observe(rec)
         return out

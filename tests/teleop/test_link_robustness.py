@@ -87,3 +87,39 @@ def test_the_master_claims_a_restarted_slave_again() -> None:
     finally:
         master.close()
         slave.close()
+
+
+def test_a_new_claim_restarts_the_command_sequence() -> None:
+    # issue 10 item 4: a restarted master counts from 0 again; the slave must not drop its commands
+    # as "reordered" behind the dead master's higher sequence numbers
+    ep, rig = free_tcp_endpoint(), "reclaim-seq"
+    slave = SlaveLink(TransportOptions(rig_id=rig, listen=(ep,)), "s")
+    old = MasterLink(TransportOptions(rig_id=rig, connect=(ep,)), "master-old")
+    new = None
+    try:
+        assert old.wait_for_slave(5.0)
+        old.claim()
+        for i in range(300):
+            old.send_command(1.0, deadman=True)
+            if i % 10 == 0:
+                old.send_heartbeat()
+                time.sleep(0.002)
+        assert _until(lambda: slave.inputs().command is not None and slave.inputs().command.seq >= 250)
+        old.close()  # the master process dies; its liveliness goes, the rig is free
+        assert _until(lambda: slave.holder == "", timeout_s=5.0)
+        new = MasterLink(TransportOptions(rig_id=rig, connect=(ep,)), "master-new")
+        assert new.wait_for_slave(5.0)
+        new.claim()
+        reordered_before = slave.stats()["command"].reordered
+        for _ in range(20):
+            new.send_command(7.0, deadman=False)
+            new.send_heartbeat()
+            time.sleep(0.002)
+        assert _until(lambda: (c := slave.inputs().command) is not None and c.force_cmd_n == 7.0 and c.seq < 20)
+        assert slave.inputs().last_heartbeat is not None and slave.inputs().last_heartbeat.node_id == "master-new"
+        assert slave.stats()["command"].reordered == reordered_before
+    finally:
+        if new is not None:
+            new.close()
+        old.close()
+        slave.close()

@@ -11,8 +11,19 @@ from plant.interface import AxisMode, AxisState, ForceSample, Received
 from teleop.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import Fault, SlaveConfig, SlaveCore
 from teleop.slave.config import LimitParams
+from tests.teleop.monitor import MonitoredCore
 
 T = 0.001
+_BENCHES: list[Bench] = []
+
+
+@pytest.fixture(autouse=True)
+def _invariants_hold_in_every_period():
+    """The invariant monitor watches every bench of every test here (the whole trace)."""
+    _BENCHES.clear()
+    yield
+    for b in _BENCHES:
+        b.mon.check()
 
 
 @dataclass
@@ -50,9 +61,11 @@ class Bench:
         self.core, self.k, self.pos, self.force = core, 0, 0.0, force_n
         self.fseq = 0
         self.out = None
+        self.mon = MonitoredCore(core)
+        _BENCHES.append(self)
 
     def step(self, f_cmd: float = 0.0, deadman: bool = True, ack: bool = False, hb: bool = True,
-             force: float | None = None, pos: float | None = None):
+             force: float | None = None, pos: float | None = None, reset: bool = False, node: str = "m"):
         self.k += 1
         t = self.k * T
         cmd = self.out.command if self.out else None
@@ -65,8 +78,9 @@ class Bench:
         if self.k % 10 == 0:
             self.fseq += 1
             tel.append(Received(t, ForceSample(t - 0.002, self.force if force is None else force, self.fseq)))
-        self.out = self.core.step(t, OperatorCommand(t, self.k, f_cmd, deadman, ack),
-                                  Heartbeat(t, self.k, "m") if hb else None, tel)
+        f = self.force if force is None else force
+        self.out = self.mon.step(t, OperatorCommand(t, self.k, f_cmd, deadman, ack, reset=reset),
+                                 Heartbeat(t, self.k, node) if hb else None, tel, pos_m=self.pos, force_n=f)
         return self.out
 
     def run(self, n: int, **kw):
@@ -229,3 +243,110 @@ def test_a_repeated_heartbeat_does_not_feed_the_watchdog() -> None:
                   [Received(t, AxisState(t, b.pos, 0.0, 0.0, AxisMode.VELOCITY))]
                   + ([Received(t, ForceSample(t - 0.002, 4.8, 10**6 + b.k))] if b.k % 10 == 0 else []))
     assert core.state == SafetyState.HOLD and "HEARTBEAT_LOST" in core.active_faults
+
+
+def test_hold_with_the_cause_gone_does_not_follow_the_operator_toward_the_bone() -> None:
+    # issue 10 item 1: after the heartbeat returns, HOLD is "waiting for a fresh press": no +x at all
+    b = enabled_bench()
+    core = b.core
+    b.run(300, f_cmd=10.0)
+    assert core.v_setpoint > 0.0
+    b.run(60, f_cmd=10.0, hb=False)  # heartbeat lost → HOLD
+    assert core.state == SafetyState.HOLD and "HEARTBEAT_LOST" in core.cause
+    stop_at = b.pos
+    vs = [b.step(f_cmd=10.0) and core.v_setpoint for _ in range(1000)]  # heartbeat back, still pushing
+    assert core.state == SafetyState.HOLD and "HEARTBEAT_LOST" not in core.active_faults
+    assert max(vs) <= 0.0 and b.pos <= stop_at + 1e-12
+    b.run(200, f_cmd=-10.0)  # the documented relief: away from the bone
+    assert core.v_setpoint < 0.0
+
+
+def test_a_deadman_held_through_a_stall_is_not_a_new_press() -> None:
+    # issue 10 item 2: no commands and no heartbeats for 0.2 s (a frozen master), deadman held all along
+    b = enabled_bench()
+    core = b.core
+    b.run(300, f_cmd=10.0)
+    for _ in range(200):  # the stall: nothing arrives, the axis is still there
+        b.k += 1
+        t = b.k * T
+        b.mon.step(t, None, None, [Received(t, AxisState(t, b.pos, 0.0, 0.0, AxisMode.VELOCITY))], pos_m=b.pos)
+    assert core.state == SafetyState.HOLD
+    b.run(500, f_cmd=10.0)  # it comes back, deadman still held
+    assert core.state == SafetyState.HOLD and core.v_setpoint <= 0.0
+    assert core.awaiting.name == "REPRESS" and core.clears == "release and press the deadman to resume"
+    # a release during a cause does not count: release and press while the heartbeat is lost
+    b.run(60, hb=False, deadman=False)
+    b.run(10, hb=False)
+    b.run(50)
+    assert core.state == SafetyState.HOLD
+    b.run(5, deadman=False)  # released after the cause cleared ...
+    assert core.clears == "press the deadman to resume"
+    b.run(5)  # ... and pressed: resumes
+    assert core.state == SafetyState.FOLLOWING and core.cause == ""
+
+
+def test_a_new_master_must_release_and_press_before_the_axis_moves() -> None:
+    # issue 10 item 4 (per-master state): the first command of a new master, deadman held, is no press
+    b = enabled_bench()
+    core = b.core
+    b.run(100, hb=False)  # the old master is gone
+    assert core.state == SafetyState.HOLD
+    b.run(300, node="master-2")  # a new master, its operator holding the deadman from the start
+    assert core.state == SafetyState.HOLD and core.awaiting.name == "REPRESS"
+    b.run(5, deadman=False, node="master-2")
+    b.run(5, node="master-2")
+    assert core.state == SafetyState.FOLLOWING
+
+
+def test_every_state_names_its_cause_and_what_clears_it() -> None:
+    b = enabled_bench()
+    core = b.core
+    out = b.step(deadman=False)
+    assert out.status is not None and out.status.state == SafetyState.HOLD
+    # the release that caused HOLD came before the stop began: it does not count
+    assert out.status.cause == "DEADMAN_RELEASED" and out.status.awaiting.name == "REPRESS"
+    assert out.status.clears == "release and press the deadman to resume"
+    out = b.step(deadman=False)  # still released, now inside HOLD: half of the release-and-press
+    assert out.status is not None and out.status.awaiting.name == "PRESS"
+    assert out.status.clears == "press the deadman to resume" and core.cause == "DEADMAN_RELEASED"
+    b.run(5)
+    assert core.state == SafetyState.FOLLOWING and core.cause == "" and core.clears == ""
+    fresh = SlaveCore(SlaveConfig(), detector=ScriptedDetector())
+    assert fresh.state == SafetyState.DISABLED and fresh.cause == "NOT_ENABLED"
+
+
+def test_fault_is_cleared_by_an_operator_reset_request_once_the_condition_is_gone() -> None:
+    # issue 10 item 6: FAULT names its cause and what clears it; the master's reset request clears it
+    b = enabled_bench()
+    core = b.core
+    core.step(b.k * T - 0.5, None, None, [])  # the clock goes backwards: CLOCK_ERROR (a FAULT event)
+    b.run(50)
+    assert core.state == SafetyState.FAULT and core.cause == "CLOCK_ERROR"
+    assert core.awaiting.name == "RESET" and "operator reset" in core.clears and "restart" in core.clears
+    statuses = [b.step().status for _ in range(300)]
+    st = next(s for s in reversed(statuses) if s is not None)
+    assert st.state == SafetyState.FAULT and st.cause == "CLOCK_ERROR" and "reset" in st.clears
+    b.run(5, reset=True)  # a reset while the deadman is held is ignored
+    assert core.state == SafetyState.FAULT
+    b.run(5, deadman=False)
+    b.run(5, deadman=False, reset=True)  # deadman released, reset pressed
+    assert core.state == SafetyState.DISABLED and core.active_faults == ("DEADMAN_RELEASED",)
+    assert core.cause == "DEADMAN_RELEASED" and "enable" in core.clears
+    b.run(5, deadman=False)
+    b.run(5)  # then a fresh press enables
+    assert core.state == SafetyState.FOLLOWING
+
+
+def test_reset_is_refused_while_a_fault_condition_persists() -> None:
+    b = enabled_bench()
+    core = b.core
+    b.run(100, hb=True, pos=None)
+    # the plant link goes silent: PLANT_LINK_LOST is a live FAULT condition
+    for _ in range(100):
+        b.k += 1
+        t = b.k * T
+        b.mon.step(t, OperatorCommand(t, b.k, 0.0, False, reset=(b.k % 20 == 0)), Heartbeat(t, b.k, "m"), [],
+                   pos_m=b.pos)
+    assert core.state == SafetyState.FAULT and "PLANT_LINK_LOST" in core.cause
+    assert core.awaiting.name == "CLEARING" and core.clears.startswith("wait for PLANT_LINK_LOST")
+    assert "reset refused" in core.detail
