@@ -11,6 +11,8 @@ cue            frequency   pattern                                          plus
 =============  ==========  ==============================================  ============
 COLLISION      100 Hz      strong burst (0.3 s), then steady while clamped  virtual wall
 HOLD           50 Hz       one pulse per second (0.15 s on)
+REPRESS        50 Hz       three short pulses per second: HOLD whose cause has
+                           cleared, waiting for a deadman release and press
 FAULT          50 Hz       fast pulses, 4 per second
 LINK_LOST      50 Hz       double pulse once per second                     force fades
 =============  ==========  ==============================================  ============
@@ -41,6 +43,9 @@ class CueKind(IntEnum):
     COLLISION = 2
     FAULT = 3
     LINK_LOST = 4
+    #: HOLD (or DISABLED) whose cause has cleared: release and press the deadman to move again.
+    #: (After LINK_LOST in value so that the existing numbering stays; selected in HOLD's place.)
+    REPRESS = 5
 
 
 def _check_pattern(name: str, pattern: tuple[float, ...]) -> None:
@@ -72,6 +77,8 @@ class CueConfig:
     fault_level: float = 0.6
     link_lost_pattern_s: tuple[float, ...] = (0.1, 0.1, 0.1, 0.7)
     link_lost_level: float = 0.5
+    repress_pattern_s: tuple[float, ...] = (0.06, 0.08, 0.06, 0.08, 0.06, 0.66)
+    repress_level: float = 0.4
 
     def __post_init__(self) -> None:
         for name in ("collision_frequency_hz", "alert_frequency_hz"):
@@ -82,7 +89,8 @@ class CueConfig:
                 "collision_frequency_hz and alert_frequency_hz must differ by at least a factor 1.5 "
                 f"to be told apart, got {self.collision_frequency_hz} Hz and {self.alert_frequency_hz} Hz"
             )
-        for name in ("collision_burst_level", "collision_hold_level", "hold_level", "fault_level", "link_lost_level"):
+        for name in ("collision_burst_level", "collision_hold_level", "hold_level", "fault_level", "link_lost_level",
+                     "repress_level"):
             check_number(self, name, "(fraction of the device's max force)", lo=0.0, lo_open=True, hi=1.0)
         check_number(self, "collision_burst_s", "s", lo=0.05, hi=2.0)
         check_number(self, "collision_event_grace_s", "s", lo=0.0, hi=5.0)
@@ -90,6 +98,7 @@ class CueConfig:
         _check_pattern("hold_pattern_s", self.hold_pattern_s)
         _check_pattern("fault_pattern_s", self.fault_pattern_s)
         _check_pattern("link_lost_pattern_s", self.link_lost_pattern_s)
+        _check_pattern("repress_pattern_s", self.repress_pattern_s)
 
     @property
     def lowest_frequency_hz(self) -> float:
@@ -124,6 +133,7 @@ def cue_effect(kind: CueKind, elapsed_s: float, max_force_n: float, config: CueC
         CueKind.HOLD: (config.hold_pattern_s, config.hold_level),
         CueKind.FAULT: (config.fault_pattern_s, config.fault_level),
         CueKind.LINK_LOST: (config.link_lost_pattern_s, config.link_lost_level),
+        CueKind.REPRESS: (config.repress_pattern_s, config.repress_level),
     }[kind]
     if not pattern_on(pattern, elapsed_s):
         return None

@@ -12,7 +12,9 @@ so that "push" is positive)::
 slave holds. ``acknowledge`` is the acknowledge button, passed only while the
 deadman is held and, by default, the stick is inside the deadband: releasing a
 collision clamp while still pushing would drive the fragment straight back
-into contact.
+into contact. ``reset`` is the reset button (:func:`map_reset`), passed only
+while the deadman is *released*: it asks the slave to leave FAULT once the
+fault's condition is gone (docs/safety.md).
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ class CommandMapping:
         Commanded force at full deflection, N.
     deadman_button, acknowledge_button
         Button indices of the enable (deadman) and acknowledge buttons.
+    reset_button
+        Button index of the FAULT reset request; None: no reset button (a
+        FAULT then needs a restart of the slave).
     acknowledge_requires_neutral
         Pass ``acknowledge`` only while the stick is in the deadband.
     stick_half_travel_m
@@ -58,6 +63,7 @@ class CommandMapping:
     max_force_cmd_n: float = 20.0
     deadman_button: int = 0
     acknowledge_button: int = 1
+    reset_button: int | None = 2
     acknowledge_requires_neutral: bool = True
     stick_half_travel_m: float = 0.03
 
@@ -72,6 +78,13 @@ class CommandMapping:
             raise ConfigError(
                 f"deadman_button and acknowledge_button must differ, both are {self.deadman_button}"
             )
+        if self.reset_button is not None:
+            check_number(self, "reset_button", "(button index, or None)", lo=0, integer=True)
+            if self.reset_button in (self.deadman_button, self.acknowledge_button):
+                raise ConfigError(
+                    f"reset_button = {self.reset_button}: must differ from deadman_button "
+                    f"({self.deadman_button}) and acknowledge_button ({self.acknowledge_button})"
+                )
         check_number(self, "stick_half_travel_m", "m", lo=0.001, hi=0.5)
 
 
@@ -109,3 +122,10 @@ def map_command(device: DeviceInput, mapping: CommandMapping) -> tuple[float, bo
     if ack and mapping.acknowledge_requires_neutral and abs(d) > mapping.deadband:
         ack = False
     return force_cmd_n, deadman, ack
+
+
+def map_reset(device: DeviceInput, mapping: CommandMapping) -> bool:
+    """The FAULT reset request: the reset button, only while the deadman is released."""
+    if mapping.reset_button is None:
+        return False
+    return button(device, mapping.reset_button) and not button(device, mapping.deadman_button)

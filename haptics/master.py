@@ -62,6 +62,12 @@ class MasterHaptics:
             self.device.close()
 
 
+def reset_available(caps: DeviceCapabilities, config: RendererConfig) -> bool:
+    """Whether the device has the mapping's reset button (a device still unplugged reports 0: assume so)."""
+    b = config.mapping.reset_button
+    return b is not None and (not caps.n_buttons or b < caps.n_buttons)
+
+
 def _check_mapping(caps: DeviceCapabilities, config: RendererConfig) -> None:
     """Refuse a mapping the device cannot satisfy (a device still unplugged reports 0 and is let through)."""
     m = config.mapping
@@ -70,6 +76,7 @@ def _check_mapping(caps: DeviceCapabilities, config: RendererConfig) -> None:
             f"device '{caps.name}' has {caps.n_axes} axis/axes; the mapping's axis_index={m.axis_index} needs "
             f"{m.axis_index + 1}"
         )
+    # the reset button is optional: without it a FAULT needs a restart of the slave (the node says so)
     needed = max(m.deadman_button, m.acknowledge_button)
     if caps.n_buttons and needed >= caps.n_buttons:
         raise UserError(

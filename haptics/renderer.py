@@ -35,9 +35,9 @@ from typing import Any
 from haptics import passivity as pc
 from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
-from haptics.mapping import CommandMapping, deflection, map_command
+from haptics.mapping import CommandMapping, deflection, map_command, map_reset
 from teleop.errors import ConfigError
-from teleop.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
+from teleop.messages import Awaiting, CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
 from teleop.validation import check_number
 
 #: longest step the filters integrate; a longer gap (a paused process) is not
@@ -116,6 +116,8 @@ class RenderOutput:
     energy_j: float  #: passivity observer's energy of the slave-force port (>= 0: passive)
     link_ok: bool
     slave_state: SafetyState | None
+    #: what the slave waits for (its newest SafetyStatus), e.g. a deadman release and press
+    slave_awaiting: Awaiting = Awaiting.NOTHING
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +135,7 @@ class RendererState:
     last_event_id: tuple[int, float] = (-1, math.nan)  #: (seq, t_s) of the newest collision event used
     slave_t_s: float = -math.inf  #: slave clock of the newest state we hold
     slave_state: SafetyState | None = None
+    slave_awaiting: Awaiting = Awaiting.NOTHING
     ever_linked: bool = False
     collision_since_s: float = math.nan
     clamp_seen: bool = False
@@ -162,6 +165,7 @@ def step(
     target_n = state.target_n
     last_rx = state.last_feedback_rx_s
     slave_t, slave_state, ever = state.slave_t_s, state.slave_state, state.ever_linked
+    awaiting = state.slave_awaiting
     fb = inputs.feedback
     fb_id = state.last_feedback_id
     if fb is not None and (fb.seq, fb.t_s) == fb_id:
@@ -175,11 +179,14 @@ def step(
             slave_t, slave_state = fb.t_s, fb.state
     st = inputs.status
     if st is not None and st.t_s >= slave_t:
-        slave_t, slave_state = st.t_s, st.state
+        slave_t, slave_state, awaiting = st.t_s, st.state, st.awaiting
+    if slave_state == SafetyState.FOLLOWING:  # a newer feedback says so: nothing awaited any more
+        awaiting = Awaiting.NOTHING
     link_ok = not math.isnan(last_rx) and t_s - last_rx <= config.feedback_timeout_s
 
     # -- the operator's command -----------------------------------------------
     force_cmd_n, deadman, ack = map_command(inputs.device, config.mapping)
+    reset = map_reset(inputs.device, config.mapping)
 
     # -- slave force, held, smoothed and faded ----------------------------------
     a = 1.0 - math.exp(-dt / config.smoothing_tau_s) if dt > 0.0 else 0.0
@@ -218,6 +225,13 @@ def step(
         cue = CueKind.FAULT
     elif collision_active:
         cue = CueKind.COLLISION
+    elif link_ok and (
+        (slave_state == SafetyState.HOLD and awaiting in (Awaiting.REPRESS, Awaiting.PRESS))
+        or (slave_state == SafetyState.DISABLED and awaiting == Awaiting.REPRESS and deadman)
+    ):
+        # the cause has cleared; only a deadman release and press moves the axis again
+        # (DISABLED: only while the operator holds the deadman, i.e. believes it enabled)
+        cue = CueKind.REPRESS
     elif link_ok and slave_state == SafetyState.HOLD:
         cue = CueKind.HOLD
     else:
@@ -250,7 +264,8 @@ def step(
     pstate = pc.commit(pstate, remote, remote + damping, gain, dt)
     force_out = clip_force(remote + damping + wall, config.device_max_force_n)
 
-    command = OperatorCommand(t_s=t_s, seq=state.seq, force_cmd_n=force_cmd_n, deadman=deadman, acknowledge=ack)
+    command = OperatorCommand(t_s=t_s, seq=state.seq, force_cmd_n=force_cmd_n, deadman=deadman, acknowledge=ack,
+                              reset=reset)
     new_state = RendererState(
         seq=state.seq + 1,
         first_t_s=first_t,
@@ -265,6 +280,7 @@ def step(
         last_event_id=ev_id,
         slave_t_s=slave_t,
         slave_state=slave_state,
+        slave_awaiting=awaiting,
         ever_linked=ever,
         collision_since_s=since,
         clamp_seen=clamp_seen,
@@ -284,6 +300,7 @@ def step(
         energy_j=pstate.energy_j,
         link_ok=link_ok,
         slave_state=slave_state,
+        slave_awaiting=awaiting,
     )
     return new_state, output
 

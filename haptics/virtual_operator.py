@@ -83,6 +83,10 @@ class VirtualOperatorConfig:
     hurried_overrun_s: float = 0.4
     acknowledge_after_s: float = math.inf  #: press acknowledge this long after relaxing on a collision cue
     acknowledge_hold_s: float = 0.3
+    #: the FAULT reset request: release the deadman and press reset this long after the start
+    #: (inf: never), for ``reset_hold_s``; the deadman comes back ``reset_hold_s`` later
+    reset_at_s: float = math.inf
+    reset_hold_s: float = 0.2
     axis_index: int = 1
     axis_invert: bool = True  #: mimic a joystick: pushing forward reads negative
     seed: int = 0
@@ -112,6 +116,8 @@ class VirtualOperatorConfig:
         if self.enable_at_s < 0.0 or self.release_at_s < self.enable_at_s:
             raise ConfigError("enable_at_s must be >= 0 s and release_at_s >= enable_at_s")
         check_number(self, "acknowledge_after_s", "s (inf: never)", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "reset_at_s", "s (inf: never)", lo=0.0, allow_inf=True)
+        check_number(self, "reset_hold_s", "s", lo=0.0, lo_open=True, hi=10.0)
         if self.axis_index not in (0, 1):
             raise ConfigError(f"axis_index must be 0 or 1 (the stick has two axes), got {self.axis_index}")
         check_number(self, "seed", "(integer)", lo=0, integer=True)
@@ -294,7 +300,13 @@ def step(
                 vel = 0.0
 
     # -- buttons ----------------------------------------------------------------
+    # The deadman stays pressed from enable_at_s to release_at_s whatever happens to the
+    # process (a stall included): only the profile lets go of it.
     deadman = config.enable_at_s <= t_rel < config.release_at_s
+    since_reset = t_rel - config.reset_at_s
+    reset = 0.0 <= since_reset < config.reset_hold_s
+    if 0.0 <= since_reset < 2.0 * config.reset_hold_s:
+        deadman = False  # a reset request is made with the deadman released
     ack = False
     if reacting and s.cue_kind == "collision" and math.isfinite(config.acknowledge_after_s):
         since = t_s - s.react_at_s - config.acknowledge_after_s
@@ -304,7 +316,7 @@ def step(
     d = pos / config.half_travel_m
     axis = -d if config.axis_invert else d
     axes = (0.0, axis) if config.axis_index == 1 else (axis, 0.0)
-    return new, DeviceInput(t_s=t_s, axes=axes, buttons=(deadman, ack), connected=True)
+    return new, DeviceInput(t_s=t_s, axes=axes, buttons=(deadman, ack, reset), connected=True)
 
 
 class VirtualOperatorDevice:
@@ -369,7 +381,7 @@ class VirtualOperatorDevice:
             has_periodic=True,
             has_rumble=False,
             n_axes=2,
-            n_buttons=2,
+            n_buttons=3,
         )
 
     def close(self) -> None:

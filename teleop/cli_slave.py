@@ -15,9 +15,16 @@ and talking to a real rig or to ``fracture-teleop sim-plant`` through
   master (bench tests of the real-time chain, no network).
 
 Status lines on stderr every ``--status-period`` seconds carry the safety
-state, the active faults and the loop timing over that interval (period
-p50/p99/max, overruns); the report (``--json``: one object on stdout) ends
-with the loop timing over the whole run.
+state, its cause and what clears it, the active faults and the loop timing
+over that interval (period p50/p99/max, overruns); the report (``--json``:
+one object on stdout) ends with the final state and cause and the loop timing
+over the whole run.
+
+Leaving a stop (docs/safety.md): HOLD is left only by a deadman release and
+press, both after the cause has cleared. FAULT is left by an operator reset
+request from the master (its reset button, pressed with the deadman released)
+once the fault's condition is gone — the slave goes to DISABLED, and a
+release and press enables again — or by restarting this process.
 """
 
 from __future__ import annotations
@@ -32,7 +39,9 @@ from teleop.errors import UserError
 from teleop.transport_options import add_transport_arguments
 
 HELP = ("run the slave process: the master's commands over zenoh (or a scripted --operator) through admittance, "
-        "clamp and supervisor to a rig over MAVLink, at the control rate")
+        "clamp and supervisor to a rig over MAVLink, at the control rate. HOLD is left by a deadman release and "
+        "press after the cause cleared; FAULT by the master's reset button (deadman released) once the fault's "
+        "condition is gone, or by restarting the slave")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -129,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
         faults = ", ".join(sorted({f for _, f in report["faults"]})) or "none"
         print(f"slave {report['node_id']} ({report['operator']}): final state {report['final_state']}, "
               f"{report['detections']} detection(s), faults {faults}")
+        if report.get("final_cause"):
+            print(f"  {report['final_state']}: {report['final_cause']}")
         if loop.get("periods"):
             print(f"  loop: {loop['periods']} periods, p50 {loop['period_p50_ms']:.3f} ms, "
                   f"p99 {loop['period_p99_ms']:.3f} ms, max {loop['period_max_ms']:.3f} ms, "

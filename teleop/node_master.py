@@ -26,7 +26,7 @@ from typing import Any
 
 from haptics.cues import CueKind
 from haptics.device import HapticDevice
-from haptics.master import MasterHaptics
+from haptics.master import MasterHaptics, reset_available
 from haptics.renderer import RendererConfig
 from teleop.errors import ConfigError
 from teleop.link import LinkError, MasterLink, wire_clock
@@ -77,6 +77,8 @@ class MasterReport:
     slave_states: list[tuple[float, str]] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)  #: every fault the slave reported
     link_lost: int = 0  #: times the LINK_LOST cue started
+    #: (wall time, line) each time the slave's state, cause or "what clears it" changed
+    slave_messages: list[tuple[float, str]] = field(default_factory=list)
     peak_feedback_force_n: float = math.nan
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
@@ -190,6 +192,11 @@ class MasterNode:
         cue = CueKind.NONE
         slave_state: SafetyState | None = None
         seen_faults: set[str] = set()
+        shown: tuple[SafetyState, str, str] | None = None
+        if not reset_available(self.haptics.capabilities, self.haptics.renderer.config):
+            log.warning("%s: device '%s' has no reset button (mapping.reset_button=%s): a slave FAULT will need "
+                        "a restart of the slave", link.node_id, self.haptics.capabilities.name,
+                        self.haptics.renderer.config.mapping.reset_button)
         peak = -math.inf
         i = 0
         while not self.stop_event.is_set():
@@ -214,6 +221,16 @@ class MasterNode:
             if out.slave_state is not None and out.slave_state != slave_state:
                 slave_state = out.slave_state
                 rep.slave_states.append((wall, slave_state.name))
+            if status is not None and (status.state, status.cause, status.clears) != shown:
+                # the operator's display: the slave's state, its cause and what clears it
+                shown = (status.state, status.cause, status.clears)
+                line = f"slave {status.state.name}" + (f" ({status.cause})" if status.cause else "") + (
+                    f": {status.clears}" if status.clears else "")
+                rep.slave_messages.append((wall, line))
+                if status.state == SafetyState.FOLLOWING:
+                    log.info("%s: %s", link.node_id, line)
+                else:
+                    log.warning("%s: %s", link.node_id, line)
             if status is not None:
                 for f in status.faults:
                     if f not in seen_faults:

@@ -90,6 +90,7 @@ class SlaveReport:
     states: list[tuple[float, str]] = field(default_factory=list)
     faults: list[tuple[float, str]] = field(default_factory=list)  #: (wall time, fault) each time it is raised
     final_state: str = ""
+    final_cause: str = ""  #: why the slave ended in final_state, and what clears it ("" in FOLLOWING)
     peak_force_n: float = math.nan  #: largest |Fz| the slave measured
     #: the control loop's timing (teleop.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
     loop: dict[str, Any] = field(default_factory=dict)
@@ -282,7 +283,7 @@ class SlaveNode:
                     state = core.state
                     off = _wall_offset() if off is None else off
                     rep.states.append((now + off, state.name))
-                    log.info("%s: state %s %s", rep.node_id, state.name, core.detail)
+                    log.info("%s: state %s%s %s", rep.node_id, state.name, _cause_text(core), core.detail)
                 if math.isnan(rep.clamp_wall_s) and math.isfinite(core.clamp_applied_t_s):
                     off = _wall_offset() if off is None else off  # the detection's, in the same period
                     rep.clamp_wall_s = core.clamp_applied_t_s + off
@@ -295,6 +296,7 @@ class SlaveNode:
         finally:
             gc_guard.close()
             rep.final_state = core.state.name
+            rep.final_cause = f"{core.cause}: {core.clears}" if core.cause else ""
             rep.peak_force_n = peak if math.isfinite(peak) else math.nan
             rep.loop = loop.stats.summary().to_json_dict()
 
@@ -302,11 +304,18 @@ class SlaveNode:
         # the recent periods only: a summary of the whole ring would itself stall the loop
         recent = max(1, round(min(self.node.status_period_s, 10.0) / self.config.control_period_s))
         try:
-            print(f"slave t={t_s:7.2f}s {self.core.state.name} faults=[{', '.join(self.core.active_faults)}] "
+            print(f"slave t={t_s:7.2f}s {self.core.state.name}{_cause_text(self.core)} "
+                  f"faults=[{', '.join(self.core.active_faults)}] "
                   f"| last {recent} periods: {loop.stats.summary(last=recent).line()}", file=self.status_out,
                   flush=True)
         except (OSError, ValueError):  # a closed or broken stderr never stops the control loop
             pass
+
+
+def _cause_text(core: SlaveCore) -> str:
+    """`` cause=X (what clears it)`` for a status line; empty in FOLLOWING."""
+    cause = core.cause
+    return f" cause={cause} ({core.clears})" if cause else ""
 
 
 def _wall_offset() -> float:

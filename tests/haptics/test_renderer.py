@@ -9,6 +9,7 @@ import pytest
 
 from haptics.cues import CueConfig, CueKind
 from haptics.device import DeviceCapabilities, DeviceInput
+from haptics.mapping import CommandMapping
 from haptics.renderer import Renderer, RendererConfig, RenderOutput
 from teleop.errors import ConfigError
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
@@ -318,3 +319,36 @@ def test_wall_stays_put_through_a_deadman_release() -> None:
     assert released[-1].wall_force_n == 0.0 and released[-1].force_n == 0.0  # nobody holds it: no force
     again = r.step(stick(0.6), 1.2, feedback=fb(1.2, -5.0, SafetyState.COLLISION_CLAMPED))
     assert again.wall_force_n == pytest.approx(-1500.0 * 0.3 * 0.03)  # still at 0.3, not at 0.6
+
+
+def test_hold_waiting_for_a_fresh_press_has_its_own_cue() -> None:
+    # issue 10 item 2: the master shows that a release-and-press is needed (the cause has cleared)
+    from teleop.messages import Awaiting
+
+    r = Renderer(CFG)
+    run(r, 0.0, 1.0, force_n=-1.0)
+    waiting = SafetyStatus(1.0, 1, SafetyState.HOLD, (), "", "HEARTBEAT_LOST",
+                           "release and press the deadman to resume", Awaiting.REPRESS)
+    out = r.step(stick(), 1.0, status=waiting)
+    assert out.cue == CueKind.REPRESS and out.slave_awaiting == Awaiting.REPRESS
+    outs = [out] + run(r, 1.001, 3.0, force_n=-1.0, state=SafetyState.HOLD)
+    assert all(o.cue == CueKind.REPRESS for o in outs)
+    freqs, on, pulses = signature(outs)
+    assert freqs == {50.0} and pulses == 6 and on == pytest.approx(0.18, abs=0.01)  # three 60 ms pulses / s
+    hold = signature(run(Renderer(CFG), 0.0, 2.0, force_n=-1.0, state=SafetyState.HOLD))
+    assert hold[2] != pulses  # told apart from plain HOLD (cause still present)
+    # back to FOLLOWING (newer feedback): nothing awaited, no cue
+    out = run(r, 3.0, 3.05, force_n=-1.0, state=SafetyState.FOLLOWING)[-1]
+    assert out.cue == CueKind.NONE and out.slave_awaiting == Awaiting.NOTHING
+
+
+def test_reset_request_only_with_the_deadman_released() -> None:
+    r = Renderer(CFG)
+    held = r.step(DeviceInput(0.0, (0.0, 0.0), (True, False, True)), 0.0)
+    assert held.command.deadman and not held.command.reset
+    released = r.step(DeviceInput(0.001, (0.0, 0.0), (False, False, True)), 0.001)
+    assert released.command.reset and not released.command.deadman
+    none = Renderer(RendererConfig(mapping=CommandMapping(reset_button=None)))
+    assert not none.step(DeviceInput(0.0, (0.0, 0.0), (False, False, True)), 0.0).command.reset
+    with pytest.raises(ConfigError, match="reset_button = 0"):
+        CommandMapping(reset_button=0)

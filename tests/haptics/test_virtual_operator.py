@@ -51,7 +51,7 @@ def test_presents_the_device_interface() -> None:
     dev, _ = make()
     assert isinstance(dev, HapticDevice)
     caps = dev.capabilities()
-    assert caps.has_constant_force and caps.has_periodic and caps.n_axes == 2 and caps.n_buttons == 2
+    assert caps.has_constant_force and caps.has_periodic and caps.n_axes == 2 and caps.n_buttons == 3  # deadman, acknowledge, reset
 
 
 def test_steady_push_settles_where_hand_and_stick_springs_balance() -> None:
@@ -225,3 +225,29 @@ def test_end_stop_holds_the_stick_in_range() -> None:
     _, d = drive(dev, clock, 3.0)
     assert d.max() <= 1.0 + 1e-12 and d[-1] == pytest.approx(1.0)
     assert math.isfinite(d.sum())
+
+
+def test_the_deadman_stays_pressed_through_a_stall() -> None:
+    # issue 10 item 2: a process stall (SIGSTOP) is no reason for the hand to let go
+    dev, clock = make(enable_at_s=0.2)
+    drive(dev, clock, 1.0)
+    assert dev.read().buttons[0]
+    clock.t += 2.0  # the process was frozen for 2 s
+    after = dev.read()
+    assert after.buttons[0] and after.buttons == (True, False, False)
+    # only the profile releases it
+    dev, clock = make(enable_at_s=0.2, release_at_s=1.5)
+    drive(dev, clock, 1.0)
+    clock.t += 2.0
+    assert not dev.read().buttons[0]
+
+
+def test_a_profile_can_request_a_fault_reset_with_the_deadman_released() -> None:
+    dev, clock = make(enable_at_s=0.1, reset_at_s=1.0, reset_hold_s=0.2)
+    seen = []
+    drive(dev, clock, 1.6, on_step=lambda t, d: seen.append((t, d.read().buttons)))
+    at = {round(t, 3): b for t, b in seen}
+    assert at[0.9] == (True, False, False)
+    assert at[1.1] == (False, False, True)  # reset pressed, deadman released
+    assert at[1.3] == (False, False, False)  # reset let go, deadman still released (a clean press follows)
+    assert at[1.5] == (True, False, False)
