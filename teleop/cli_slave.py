@@ -66,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); 0 = normal")
     parser.add_argument("--node-id", default=None, help="zenoh node id (default slave-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object on stdout")
+    parser.add_argument("--check-invariants", action="store_true",
+                        help="judge every period with the independent safety-invariant monitor "
+                             "(docs/safety.md, Invariants); the report counts the violations")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, states and detections")
     add_transport_arguments(parser, config_flags=("--zenoh-config",))
 
@@ -99,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args.config) if args.config else SlaveConfig()
     require_stable(config)
     node_cfg = SlaveNodeConfig(duration_s=args.duration, node_id=args.node_id, record_csv=args.record_csv,
-                               spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period)
+                               spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period,
+                               check_invariants=args.check_invariants)
     if args.operator is not None:
         given = [f for f, v in (("--connect", args.connect), ("--listen", args.listen), ("--mode", args.mode),
                                 ("--zenoh-config", args.zenoh_config)) if v]
@@ -140,6 +144,10 @@ def run(args: argparse.Namespace) -> int:
               f"{report['detections']} detection(s), faults {faults}")
         if report.get("final_cause"):
             print(f"  {report['final_state']}: {report['final_cause']}")
+        inv = report.get("invariants") or {}
+        if inv:
+            print(f"  invariants: {inv['violations']} violation(s) in {inv['periods']} periods"
+                  + "".join(f"\n    {line}" for line in inv["first"]))
         if loop.get("periods"):
             print(f"  loop: {loop['periods']} periods, p50 {loop['period_p50_ms']:.3f} ms, "
                   f"p99 {loop['period_p99_ms']:.3f} ms, max {loop['period_max_ms']:.3f} ms, "

@@ -43,6 +43,7 @@ from teleop.messages import SafetyState
 from teleop.operator_source import OperatorSource, ZenohMaster
 from teleop.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
+from teleop.slave.invariants import SlaveObserver
 from teleop.validation import check_number
 
 log = logging.getLogger("teleop.slave.node")
@@ -62,6 +63,8 @@ class SlaveNodeConfig:
     #: master, slave and rig share a small host; 0.2 ms on a dedicated one)
     spin_s: float = 0.0
     status_period_s: float = math.inf  #: a status line (state, faults, loop timing) this often
+    #: judge every period with the independent invariant monitor (teleop.slave.invariants); report counts
+    check_invariants: bool = False
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "telemetry_wait_s", "status_period_s"):
@@ -96,6 +99,8 @@ class SlaveReport:
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
+    #: with ``check_invariants``: {"periods", "violations", "counts", "first"} of the invariant monitor
+    invariants: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -230,6 +235,7 @@ class SlaveNode:
         # No cyclic-GC pause inside a period (nothing in the loop forms cycles);
         # the collection it starts with runs before the rig's first telemetry
         # is awaited, so it never ages the telemetry the first period consumes.
+        observer = SlaveObserver(self.config) if self.node.check_invariants else None
         gc_guard = quiet_gc()
         try:
             pending = self._await_telemetry(self.node.telemetry_wait_s)
@@ -248,8 +254,12 @@ class SlaveNode:
                 telemetry: Iterable[Received] = self.plant.poll()
                 if pending:
                     telemetry, pending = [*pending, *telemetry], []
+                if observer is not None:
+                    telemetry = list(telemetry)
                 out = core.step(now, command, beat, telemetry)
                 self.plant.send(out.command)
+                if observer is not None:
+                    observer.observe(now, command, beat, telemetry, core.state, core.cause, out.command)
                 self._last_command = out.command
                 if out.feedback is not None:
                     f = out.feedback
@@ -297,6 +307,10 @@ class SlaveNode:
             gc_guard.close()
             rep.final_state = core.state.name
             rep.final_cause = f"{core.cause}: {core.clears}" if core.cause else ""
+            if observer is not None:
+                mon = observer.monitor
+                rep.invariants = {"periods": mon.periods, "violations": len(mon.violations),
+                                  "counts": dict(mon.counts), "first": [str(v) for v in mon.violations[:5]]}
             rep.peak_force_n = peak if math.isfinite(peak) else math.nan
             rep.loop = loop.stats.summary().to_json_dict()
 

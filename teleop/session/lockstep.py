@@ -31,14 +31,7 @@ from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand
 from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
-from teleop.slave.invariants import (
-    InputWatch,
-    InvariantMonitor,
-    MonitorLimits,
-    PeriodRecord,
-    Violation,
-    commanded_velocity,
-)
+from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
 
 __all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "run_session"]
 
@@ -261,9 +254,7 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
     core = SlaveCore(cfg, detector=detector)
     # the invariants are judged from outside: what the slave received, commanded and reported,
     # and what the rig's physics did (never the core's own decisions)
-    monitor = InvariantMonitor(spec.monitor or MonitorLimits.from_config(cfg))
-    watch = InputWatch.from_config(cfg)
-    records: list[PeriodRecord] | None = [] if spec.record else None
+    observer = SlaveObserver(cfg, spec.monitor, keep_records=spec.record)
     profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)
     op = make_operator(spec.operator, profile)
 
@@ -352,19 +343,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             faulty.fail = "detector_error" in active
         out = core.step(t, cmd, hb, received)
         axis_cmd = out.command
-        deadman_rx = watch.command(t, cmd) if cmd is not None else None
-        if hb is not None:
-            watch.heartbeat(t, hb.node_id, hb.seq, hb.t_s)
-        for r in received:
-            if isinstance(r.value, ForceSample):
-                watch.force(r.rx_s, r.value)
-            else:
-                watch.axis(r.rx_s, r.value)
-        rec = PeriodRecord(t, core.state, core.cause, commanded_velocity(out.command), deadman_rx,
-                           watch.cause_present(t), truth.sensor_force_n, truth.pos_m, watch.force_n)
-        monitor.observe(rec)
-        if records is not None:
-            records.append(rec)
+        observer.observe(t, cmd, hb, received, core.state, core.cause, out.command,
+                         force_n=truth.sensor_force_n, pos_m=truth.pos_m)
         if out.feedback is not None or out.status is not None or out.events:
             to_master.append((t + lat, out.feedback, out.status, out.events))
         if out.status is not None and (enabled or out.status.state != SafetyState.DISABLED):
@@ -415,8 +395,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         push_start_s=push_t,
         speed_at_contact_mm_s=contact_speed * 1e3,
         trace=trace,
-        violations=monitor.violations,
-        records=records,
+        violations=observer.violations,
+        records=observer.records,
     )
 
 

@@ -122,6 +122,7 @@ class SlaveCore:
         self.armed = self.detector is None  # detector has enough history to decide
         self.kr_opt = 0.0
         self.v_setpoint = 0.0
+        self._setpoint_t = -_INF  # time of the previous setpoint (the stop ramp is in real time)
         self.tare_n = math.nan
         self.faults: set[Fault] = set()  # live conditions
         self.latched: set[Fault] = set()  # events, until re-enable/reset
@@ -627,7 +628,8 @@ class SlaveCore:
             free = adm.free_velocity(f_cmd - f_load)
         if not math.isfinite(pos):
             pos = 0.5 * (lim.pos_min_m + lim.pos_max_m)
-        v = shape_velocity(free, self.v_setpoint, pos, upper, lower, lim, self._T)
+        v = shape_velocity(free, self.v_setpoint, pos, upper, lower, lim, self._T, t - self._setpoint_t)
+        self._setpoint_t = t
         adm.commit(v)
         self.v_setpoint = v
         if self.detector is not None:

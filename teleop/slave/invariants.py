@@ -66,6 +66,7 @@ __all__ = [
     "InvariantMonitor",
     "MonitorLimits",
     "PeriodRecord",
+    "SlaveObserver",
     "Violation",
     "assert_invariants",
     "check_trace",
@@ -480,3 +481,56 @@ class InputWatch:
         )
         self._event = False
         return bool(present)
+
+
+class SlaveObserver:
+    """Watch a slave from outside, one control period at a time: its inputs, its command, its state.
+
+    Joins an :class:`InputWatch` (fed with exactly what the slave received)
+    and an :class:`InvariantMonitor`. The harness calls :meth:`observe` after
+    each step with the period's inputs and the slave's outputs; ``force_n``
+    and ``pos_m`` default to what the slave measured (pass the rig's truth
+    where the harness has it).
+
+    Parameters
+    ----------
+    config
+        The slave's :class:`teleop.slave.config.SlaveConfig` (its numbers).
+    limits
+        Monitor limits; default :meth:`MonitorLimits.from_config`.
+    keep_records
+        Keep every :class:`PeriodRecord` in :attr:`records` (memory grows with the run).
+    """
+
+    def __init__(self, config: object, limits: MonitorLimits | None = None, *, keep_records: bool = False) -> None:
+        self.monitor = InvariantMonitor(limits or MonitorLimits.from_config(config))
+        self.watch = InputWatch.from_config(config)
+        self.records: list[PeriodRecord] | None = [] if keep_records else None
+
+    @property
+    def violations(self) -> list[Violation]:
+        return self.monitor.violations
+
+    def observe(self, t_s: float, command: OperatorCommand | None, heartbeat: object | None,
+                telemetry: Iterable[object], state: SafetyState, cause: str | None,
+                axis_command: AxisCommand | None, *, force_n: float = math.nan,
+                pos_m: float = math.nan) -> list[Violation]:
+        """Account for one period; returns the violations it produced."""
+        w = self.watch
+        deadman = w.command(t_s, command) if command is not None else None
+        if heartbeat is not None:
+            w.heartbeat(t_s, heartbeat.node_id, heartbeat.seq, heartbeat.t_s)  # type: ignore[attr-defined]
+        for r in telemetry:
+            value = r.value  # type: ignore[attr-defined]
+            if isinstance(value, ForceSample):
+                w.force(r.rx_s, value)  # type: ignore[attr-defined]
+            elif isinstance(value, AxisState):
+                w.axis(r.rx_s, value)  # type: ignore[attr-defined]
+        rec = PeriodRecord(
+            t_s, state, cause, commanded_velocity(axis_command), deadman, w.cause_present(t_s),
+            force_n if math.isfinite(force_n) else w.force_n, pos_m if math.isfinite(pos_m) else w.pos_m,
+            w.force_n,
+        )
+        if self.records is not None:
+            self.records.append(rec)
+        return self.monitor.observe(rec)

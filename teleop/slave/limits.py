@@ -11,7 +11,10 @@ order:
 2. **rate limits**: ``|v|`` may grow by at most ``max_accel·T`` per period and
    shrink by at most ``max_decel·T`` — a stop is never more abrupt than the
    drive is specified to follow, and never slower than the deceleration limit
-   allows (the clamp and HOLD use the full ``max_decel``).
+   allows (the clamp and HOLD use the full ``max_decel``). The decrease uses
+   the time actually elapsed since the previous setpoint (``elapsed_s``, at
+   least one period): a real-time loop that ran late still stops within
+   ``max_decel`` in *time*, not only per step.
 
 The function is pure; the slave stores its result as the new setpoint.
 """
@@ -39,10 +42,16 @@ def velocity_bounds(pos_m: float, upper_mps: float, lower_mps: float, limits: Li
     return lo, hi
 
 
-def rate_limit(target_mps: float, previous_mps: float, limits: LimitParams, period_s: float) -> float:
-    """Move from ``previous_mps`` toward ``target_mps`` within the acceleration/deceleration limits."""
+def rate_limit(target_mps: float, previous_mps: float, limits: LimitParams, period_s: float,
+               elapsed_s: float | None = None) -> float:
+    """Move from ``previous_mps`` toward ``target_mps`` within the acceleration/deceleration limits.
+
+    ``elapsed_s``: time since the previous setpoint (None: one period); only
+    the decrease uses it (never less than one period), so a late step stops
+    as fast in time as an on-time one while a speed-up stays per period.
+    """
     up = limits.max_accel_mps2 * period_s
-    down = limits.max_decel_mps2 * period_s
+    down = limits.max_decel_mps2 * (period_s if elapsed_s is None else max(period_s, elapsed_s))
     v = previous_mps
     if v > 0.0:
         hi = v + up
@@ -63,8 +72,9 @@ def shape_velocity(
     lower_mps: float,
     limits: LimitParams,
     period_s: float,
+    elapsed_s: float | None = None,
 ) -> float:
     """The setpoint for this period: bounds first, then rate limits (see module doc)."""
     lo, hi = velocity_bounds(pos_m, upper_mps, lower_mps, limits)
     target = min(max(free_mps, lo), hi)
-    return rate_limit(target, previous_mps, limits, period_s)
+    return rate_limit(target, previous_mps, limits, period_s, elapsed_s)

@@ -42,7 +42,7 @@ def test_slave_process_runs_the_core_against_the_simulated_rig(env) -> None:
         assert "listening" in line, line
         slave = subprocess.run(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator", "hurried",
-             "--speed-mm-s", "9", "--duration", "6", "--json", "--status-period", "0.5"],
+             "--speed-mm-s", "9", "--duration", "6", "--json", "--status-period", "0.5", "--check-invariants"],
             capture_output=True, text=True, timeout=60, env=env,
         )
         assert slave.returncode == 0, slave.stderr
@@ -55,6 +55,10 @@ def test_slave_process_runs_the_core_against_the_simulated_rig(env) -> None:
         assert report["loop"]["period_p50_ms"] == pytest.approx(1.0, abs=0.05)
         assert report["plant"]["force_rate_hz"] > 50.0 and report["operator"] == "local:hurried"
         assert "period p50" in slave.stderr  # status lines carry the loop timing
+        # the independent invariant monitor judged every period of the real-time loop
+        inv = report["invariants"]
+        assert inv["periods"] >= report["loop"]["periods"] - 1 and inv["violations"] == 0, inv
+        assert "cause=" in slave.stderr  # the DISABLED lines name their cause
     finally:
         rig.terminate()
         rig.wait(timeout=10)
@@ -83,7 +87,7 @@ def test_slave_process_follows_a_real_master_over_zenoh(env, tmp_path) -> None:
         slave = subprocess.Popen(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--zenoh-config",
              str(zenoh_cfg), "--listen", endpoint, "--rig-id", rig_id, "--spin-ms", "0", "--duration", "40",
-             "--status-period", "0.5", "--json", "--record-csv", str(tmp_path / "fb.csv")],
+             "--status-period", "0.5", "--json", "--record-csv", str(tmp_path / "fb.csv"), "--check-invariants"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         )
         procs.append(slave)
@@ -120,6 +124,9 @@ def test_slave_process_follows_a_real_master_over_zenoh(env, tmp_path) -> None:
     status = [ln for ln in err.splitlines() if ln.startswith("slave t=")]
     assert status and all("period p50" in ln and "overruns" in ln for ln in status)  # … and in the status lines
     assert any("FOLLOWING" in ln for ln in status)
+    assert report["invariants"]["violations"] == 0, report["invariants"]
+    # the master displayed the slave's state with its cause and what clears it
+    assert any(line.startswith("slave DISABLED (") for _, line in m["slave_messages"]), m["slave_messages"]
 
 
 def test_operator_and_zenoh_options_together_are_refused(env) -> None:
