@@ -33,7 +33,8 @@ from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
 from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
 
-__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "run_session"]
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "operator_damping",
+           "run_session"]
 
 #: fault injections the session supports (docs/safety.md, "injected by")
 INJECTIONS = (
@@ -96,6 +97,9 @@ class SessionSpec:
     record: bool = False  #: keep per-period traces (for plots)
     #: the invariant monitor's limits (teleop.slave.invariants); None: from ``config``
     monitor: MonitorLimits | None = None
+    #: a user's control law (teleop.slave.control_law.LinearLaw) in place of the built-in admittance;
+    #: the caller proves it first (require_stable(config, law=…))
+    controller: Any = None
 
     def __post_init__(self) -> None:
         if self.detector not in ("paper", "none"):
@@ -222,6 +226,20 @@ class _FaultyDetector:
         self.inner.reset()
 
 
+def operator_damping(config: SlaveConfig, law: Any = None) -> float:
+    """The damping the scripted operator has learned to push against (N·s/m).
+
+    The built-in admittance's ``D_d``; with a user's law, the damping it
+    presents in steady motion (``1/Y(1)``), or ``D_d`` if it has none (an
+    integrating law).
+    """
+    if law is not None:
+        d = float(law.equivalent_damping_n_s_per_m())
+        if math.isfinite(d) and d > 0.0:
+            return d
+    return config.admittance.damping_n_s_per_m
+
+
 def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
     from sim_plant.experiments import get_preset, rig_params_for
 
@@ -251,11 +269,11 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
 
         faulty = _FaultyDetector(SlopeRatioDetector.from_params(cfg.detector))
         detector = faulty
-    core = SlaveCore(cfg, detector=detector)
+    core = SlaveCore(cfg, detector=detector, law=spec.controller)
     # the invariants are judged from outside: what the slave received, commanded and reported,
     # and what the rig's physics did (never the core's own decisions)
     observer = SlaveObserver(cfg, spec.monitor, keep_records=spec.record)
-    profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)
+    profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=operator_damping(cfg, spec.controller))
     op = make_operator(spec.operator, profile)
 
     T = cfg.control_period_s
