@@ -279,15 +279,10 @@ def _records(run) -> list:  # type: ignore[no-untyped-def]
             for t, s, v, f, p in zip(tr["t_s"], tr["state"], tr["v_setpoint_mps"], tr["fz_true_n"], tr["pos_m"])]
 
 
-_HOLD_AFTER_CAUSE = pytest.mark.xfail(
-    strict=False,
-    reason="on main (b63d0f8) HOLD whose cause has cleared (heartbeat back, no re-press) lets +x motion through "
-           "(hold_bounds with no active fault) for the built-in law as well; safety-core's HOLD-bounds work")
-
-
 @pytest.mark.parametrize(("name", "injected"), [
     ("dual_damping", False), ("underdamped", False), ("delayed_damper", False),
-    pytest.param("dual_damping", True, marks=_HOLD_AFTER_CAUSE),
+    # (HOLD whose cause has cleared let +x through before safety-core's hold_bounds fix: this case found it too)
+    ("dual_damping", True),
 ])
 def test_every_safety_stage_after_a_user_law_still_holds(name, injected) -> None:
     """The independent invariant monitor over whole traces: stop bounds, decel ramps, hold travel, force limit —
