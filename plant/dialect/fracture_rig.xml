@@ -160,6 +160,7 @@
       <field type="uint32_t" name="commander_session">session_id of the source that commands the drive (0: none, or a sender without a session).</field>
       <field type="uint8_t" name="commander_system">MAVLink system id of the source that commands the drive; 0 = the drive is free.</field>
       <field type="uint8_t" name="commander_component">MAVLink component id of that source.</field>
+      <field type="uint32_t" name="commands_lost">Axis commands missing by sequence number since start: gaps in RIG_AXIS_COMMAND.seq of each sender (system, component) among the commands that arrived and passed the signature check, e.g. dropped by a flooded link or socket buffer. A sender whose seq falls back (restarted) starts a new count base.</field>
     </message>
   </messages>
 </mavlink>

@@ -79,7 +79,11 @@ class StreamStats:
         return True
 
     def restart(self) -> None:
-        """A new sender (a new claim): its sequence starts again; counters and latencies are kept."""
+        """A new sender session (a new claim): forget its sequence, keep the counts.
+
+        Without this, one message at a huge sequence number would make every
+        later one look old and lock the real sender out.
+        """
         self._last_seq = None
         self._last_sent = math.nan
         self._last_rx = math.nan
