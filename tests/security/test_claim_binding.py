@@ -140,7 +140,8 @@ def test_a_spoofed_liveliness_token_does_not_keep_a_dead_holder_in_command() -> 
         token = rogue.liveliness().declare_token(f"fracture/{rig}/alive/master/m1")  # noqa: F841
         master.session.close()  # the holder's session dies without releasing
         t_dead = time.monotonic()
-        version = 1
+        # the wire's schema version byte (a constant of the protocol, docs/link.md; not a project code path)
+        from teleop.messages import SCHEMA_VERSION as version
         # heartbeats in its name, untagged, do not refresh the watchdog
         for i in range(20):
             rogue.put(f"fracture/{rig}/heartbeat/master", atk.forge_heartbeat(version, 100 + i, "m1"))
