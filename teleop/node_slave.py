@@ -43,6 +43,7 @@ from teleop.messages import SafetyState
 from teleop.operator_source import OperatorSource, ZenohMaster
 from teleop.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
+from teleop.slave.invariants import SlaveObserver
 from teleop.telemetry import channels as tc
 from teleop.telemetry.channels import ChannelSpec
 from teleop.telemetry.hub import Telemetry
@@ -65,6 +66,8 @@ class SlaveNodeConfig:
     #: master, slave and rig share a small host; 0.2 ms on a dedicated one)
     spin_s: float = 0.0
     status_period_s: float = math.inf  #: a status line (state, faults, loop timing) this often
+    #: judge every period with the independent invariant monitor (teleop.slave.invariants); report counts
+    check_invariants: bool = False
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "telemetry_wait_s", "status_period_s"):
@@ -93,6 +96,7 @@ class SlaveReport:
     states: list[tuple[float, str]] = field(default_factory=list)
     faults: list[tuple[float, str]] = field(default_factory=list)  #: (wall time, fault) each time it is raised
     final_state: str = ""
+    final_cause: str = ""  #: why the slave ended in final_state, and what clears it ("" in FOLLOWING)
     peak_force_n: float = math.nan  #: largest |Fz| the slave measured
     #: the control loop's timing (teleop.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
     loop: dict[str, Any] = field(default_factory=dict)
@@ -102,6 +106,8 @@ class SlaveReport:
     plant: dict[str, Any] = field(default_factory=dict)
     #: the live view / recording: messages emitted, written, dropped (empty without one)
     telemetry: dict[str, int] = field(default_factory=dict)
+    #: with ``check_invariants``: {"periods", "violations", "counts", "first"} of the invariant monitor
+    invariants: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -355,6 +361,7 @@ class SlaveNode:
         tm = self.telemetry
         threshold = self.config.detector.threshold
         last_command: Any = None
+        observer = SlaveObserver(self.config) if self.node.check_invariants else None
         gc_guard = quiet_gc()
         try:
             if tm is not None:
@@ -393,8 +400,12 @@ class SlaveNode:
                             tm.emit(tc.RIG_FORCE, v, rec.rx_s)
                         else:
                             tm.emit(tc.RIG_AXIS, v, rec.rx_s)
+                if observer is not None and not isinstance(telemetry, list):
+                    telemetry = list(telemetry)
                 out = core.step(now, command, beat, telemetry)
                 self.plant.send(out.command)
+                if observer is not None:
+                    observer.observe(now, command, beat, telemetry, core.state, core.cause, out.command)
                 if link is not None:
                     self._watch_commander(link)
                 self._last_command = out.command
@@ -448,7 +459,7 @@ class SlaveNode:
                     state = core.state
                     off = _wall_offset() if off is None else off
                     rep.states.append((now + off, state.name))
-                    log.info("%s: state %s %s", rep.node_id, state.name, core.detail)
+                    log.info("%s: state %s%s %s", rep.node_id, state.name, _cause_text(core), core.detail)
                 if math.isnan(rep.clamp_wall_s) and math.isfinite(core.clamp_applied_t_s):
                     off = _wall_offset() if off is None else off  # the detection's, in the same period
                     rep.clamp_wall_s = core.clamp_applied_t_s + off
@@ -461,6 +472,11 @@ class SlaveNode:
         finally:
             gc_guard.close()
             rep.final_state = core.state.name
+            rep.final_cause = f"{core.cause}: {core.clears}" if core.cause else ""
+            if observer is not None:
+                mon = observer.monitor
+                rep.invariants = {"periods": mon.periods, "violations": len(mon.violations),
+                                  "counts": dict(mon.counts), "first": [str(v) for v in mon.violations[:5]]}
             rep.peak_force_n = peak if math.isfinite(peak) else math.nan
             rep.loop = loop.stats.summary().to_json_dict()
 
@@ -468,11 +484,19 @@ class SlaveNode:
         # the recent periods only: a summary of the whole ring would itself stall the loop
         recent = max(1, round(min(self.node.status_period_s, 10.0) / self.config.control_period_s))
         try:
-            print(f"slave t={t_s:7.2f}s {self.core.state.name} faults=[{', '.join(self.core.active_faults)}] "
+            # state and faults first (parsers key on "STATE faults=[…]"), then the cause and what clears it
+            print(f"slave t={t_s:7.2f}s {self.core.state.name} faults=[{', '.join(self.core.active_faults)}]"
+                  f"{_cause_text(self.core)} "
                   f"| last {recent} periods: {loop.stats.summary(last=recent).line()}", file=self.status_out,
                   flush=True)
         except (OSError, ValueError):  # a closed or broken stderr never stops the control loop
             pass
+
+
+def _cause_text(core: SlaveCore) -> str:
+    """`` cause=X (what clears it)`` for a status line; empty in FOLLOWING."""
+    cause = core.cause
+    return f" cause={cause} ({core.clears})" if cause else ""
 
 
 def _wall_offset() -> float:

@@ -31,6 +31,7 @@ from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand
 from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
+from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
 
 __all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "operator_damping",
            "run_session"]
@@ -94,6 +95,8 @@ class SessionSpec:
     max_duration_s: float = 60.0
     injections: tuple[Injection, ...] = ()
     record: bool = False  #: keep per-period traces (for plots)
+    #: the invariant monitor's limits (teleop.slave.invariants); None: from ``config``
+    monitor: MonitorLimits | None = None
     #: a user's control law (teleop.slave.control_law.LinearLaw) in place of the built-in admittance;
     #: the caller proves it first (require_stable(config, law=…))
     controller: Any = None
@@ -143,6 +146,9 @@ class RunResult:
     push_start_s: float
     speed_at_contact_mm_s: float
     trace: dict[str, list[float]] | None = None
+    #: every safety-invariant violation of the run (teleop.slave.invariants; empty: all held)
+    violations: list[Violation] = field(default_factory=list)
+    records: list[PeriodRecord] | None = None  #: the monitor's per-period records (with ``record``)
 
     def to_json_dict(self) -> dict[str, Any]:
         def num(x: float, nd: int = 6) -> float | None:
@@ -167,6 +173,7 @@ class RunResult:
             "peak_abs_sensor_force_n": num(self.peak_abs_sensor_force_n, 3),
             "duration_s": num(self.duration_s, 3),
             "speed_at_contact_mm_s": num(self.speed_at_contact_mm_s, 3),
+            "invariant_violations": len(self.violations),
         }
 
 
@@ -263,6 +270,9 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         faulty = _FaultyDetector(SlopeRatioDetector.from_params(cfg.detector))
         detector = faulty
     core = SlaveCore(cfg, detector=detector, law=spec.controller)
+    # the invariants are judged from outside: what the slave received, commanded and reported,
+    # and what the rig's physics did (never the core's own decisions)
+    observer = SlaveObserver(cfg, spec.monitor, keep_records=spec.record)
     profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=operator_damping(cfg, spec.controller))
     op = make_operator(spec.operator, profile)
 
@@ -351,6 +361,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             faulty.fail = "detector_error" in active
         out = core.step(t, cmd, hb, received)
         axis_cmd = out.command
+        observer.observe(t, cmd, hb, received, core.state, core.cause, out.command,
+                         force_n=truth.sensor_force_n, pos_m=truth.pos_m)
         if out.feedback is not None or out.status is not None or out.events:
             to_master.append((t + lat, out.feedback, out.status, out.events))
         if out.status is not None and (enabled or out.status.state != SafetyState.DISABLED):
@@ -401,6 +413,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         push_start_s=push_t,
         speed_at_contact_mm_s=contact_speed * 1e3,
         trace=trace,
+        violations=observer.violations,
+        records=observer.records,
     )
 
 
