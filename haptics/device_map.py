@@ -90,6 +90,8 @@ def parse_device_map(data: dict[str, Any], source: str = "device map") -> Device
     for key in mapping_values:
         if key not in fields:
             raise UserError(f"{source}: unknown key mapping.{key} (known: {', '.join(fields)})")
+    optional = {f.name for f in dataclasses.fields(CommandMapping) if "None" in str(f.type)}
+    mapping_values = {k: (None if v is False and k in optional else v) for k, v in mapping_values.items()}
     try:
         mapping = CommandMapping(**mapping_values)
         return DeviceMap(
@@ -141,7 +143,9 @@ def device_map_toml(dm: DeviceMap, comment: str = "") -> str:
             lines.append(f"{key} = {_toml_value(value)}")
     lines += ["", "[mapping]"]
     for f in dataclasses.fields(CommandMapping):
-        lines.append(f"{f.name} = {_toml_value(getattr(dm.mapping, f.name))}")
+        value = getattr(dm.mapping, f.name)
+        # TOML has no null: ``false`` stands for "none" (e.g. no reset button)
+        lines.append(f"{f.name} = {_toml_value(value) if value is not None else 'false'}")
     if dm.force_scale is not None:
         lines += ["", "[renderer]", f"force_scale = {_toml_value(dm.force_scale)}"]
     return "\n".join(lines) + "\n"

@@ -22,14 +22,15 @@ from teleop.errors import UserError
     path=st.none() | st.just("/dev/input/event7"),
     max_force=st.none() | st.floats(0.1, 100.0),
     axis=st.integers(0, 8), invert=st.booleans(), deadband=st.floats(0.0, 0.49), expo=st.floats(0.0, 1.0),
-    buttons=st.lists(st.integers(0, 31), min_size=2, max_size=2, unique=True),
+    buttons=st.lists(st.integers(0, 31), min_size=3, max_size=3, unique=True), no_reset=st.booleans(),
     scale=st.none() | st.floats(0.0, 10.0),
 )
 def test_a_written_map_reads_back_equal(backend, joystick, path, max_force, axis, invert, deadband, expo, buttons,
-                                        scale) -> None:
+                                        no_reset, scale) -> None:
     dm = DeviceMap(backend=backend, joystick=joystick, path=path, max_force_n=max_force,
                    mapping=CommandMapping(axis_index=axis, axis_invert=invert, deadband=deadband, expo=expo,
-                                          deadman_button=buttons[0], acknowledge_button=buttons[1]),
+                                          deadman_button=buttons[0], acknowledge_button=buttons[1],
+                                          reset_button=None if no_reset else buttons[2]),
                    force_scale=scale)
     import tomllib
 
