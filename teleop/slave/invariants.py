@@ -261,7 +261,9 @@ class InvariantMonitor:
                 (math.isfinite(seen_f) and seen_f >= lim.relief_force_n)
                 or (math.isfinite(rec.pos_m) and rec.pos_m < lim.pos_min_m))
             if relief:
+                # +x is allowed now; when the relief ends the stop ramps down from this period's velocity
                 self._relief_seen = True
+                self._ramp_t, self._ramp_v = rec.t_s, max(rec.v_cmd_mps, 0.0)
             bound = lim.clamp_speed_mps if rec.state == _S.COLLISION_CLAMPED else 0.0
             ramp_left = self._ramp_v - lim.max_decel_mps2 * max(0.0, rec.t_s - self._ramp_t - lim.ramp_delay_s)
             allowed = math.inf if relief else max(bound, ramp_left)

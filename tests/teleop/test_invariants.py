@@ -234,3 +234,16 @@ def test_input_watch_follows_the_documented_watchdogs() -> None:
     # a deadman value is returned only for a command that counts as new
     assert w.command(t, OperatorCommand(t, 10_000, 0.0, False)) is False
     assert w.command(t, OperatorCommand(t - 1.0, 9_000, 0.0, True)) is None
+
+
+def test_after_a_relief_toward_plus_x_the_stop_ramps_down_from_the_relief_speed() -> None:
+    # found by the stateful test: tension relief (+x) while saturated, then the relief ends
+    recs = [PeriodRecord(k * T, S.HOLD, "FORCE_SATURATED", 0.001, True, False, 15.0, math.nan, 35.0)
+            for k in range(1, 11)]
+    v = 0.001
+    for k in range(11, 20):
+        v = max(0.0, v - LIM.max_decel_mps2 * T)
+        recs.append(PeriodRecord(k * T, S.HOLD, "FORCE_SATURATED", v, True, False, 15.0, math.nan, 15.0))
+    assert check_trace(recs, LIM) == []
+    recs[12] = PeriodRecord(13 * T, S.HOLD, "FORCE_SATURATED", 0.001, True, False, 15.0, math.nan, 15.0)
+    assert names(check_trace(recs, LIM)) == {"stop_bound"}
