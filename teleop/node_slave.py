@@ -277,7 +277,7 @@ class SlaveNode:
             )
         if counters is not None and getattr(counters, "rx_frames", 1) == 0 and signing is False:
             raise LinkError(
-                f"no frame at all from the rig within {timeout_s:g} s: is it running at that address? A rig "
+                f"no telemetry from the rig within {timeout_s:g} s (no frame at all): is it running at that address? A rig "
                 "started with --signing-key (MAVLink signing) also stays silent to a slave without the key: "
                 "then start the slave with the same --signing-key FILE"
             )
