@@ -42,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the paper's A in N/s (default 0.1)")
     parser.add_argument("--sensor-rate", type=float, default=100.0, metavar="HZ",
                         help="force sensor sample rate in Hz (default 100, the paper's)")
+    parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
+                        help="realistic (default): sensor noise spectrum, thermal drift, lead-screw ripple and "
+                             "backlash, tissue stick-slip, frame vibration (docs/sim_plant.md); ideal: none")
     parser.add_argument("--out", metavar="DIR", default="experiments-out",
                         help="folder for the force curves (CSV t,force) and figures (default experiments-out)")
     parser.add_argument("--no-csv", action="store_true", help="do not write the force curves")
@@ -83,11 +86,12 @@ def run(args: argparse.Namespace) -> int:
         csv_files.append(path)
 
     results = run_experiments(presets, seeds=args.seeds, settings=settings, sensor_rate_hz=args.sensor_rate,
-                              progress=progress, keep=True, on_record=None if args.no_csv else write_csv)
+                              progress=progress, keep=True, on_record=None if args.no_csv else write_csv,
+                              rig=args.rig)
     irregular = None
     figures: list[str] = []
     if args.plot or (args.table == "all" and not args.experiment):
-        rec = irregular_motion_record(seed=0, sensor_rate_hz=args.sensor_rate)
+        rec = irregular_motion_record(seed=0, sensor_rate_hz=args.sensor_rate, rig=args.rig)
         if not args.no_csv:
             path = os.path.join(args.out, "irregular-seed0.csv")
             _write(rec, path)
@@ -103,14 +107,23 @@ def run(args: argparse.Namespace) -> int:
                 draw(path)
                 figures.append(path)
     elapsed = time.perf_counter() - started
-    found = trends({r.id: r for r in results})
+    by_id = {r.id: r for r in results}
+    found = trends(by_id)
+    from sim_plant.calibration import acceptance, calibration_report
+    from sim_plant.experiments import CALIBRATION, CALIBRATION_IDEAL
+
+    calibration = calibration_report(by_id, CALIBRATION if args.rig == "realistic" else CALIBRATION_IDEAL)
     if args.json:
         doc: dict[str, Any] = {
             "detector": {"a": settings.a, "b": settings.b, "min_slope_n_s": settings.min_slope_n_s,
                          "threshold": settings.threshold},
+            "rig": args.rig,
             "seeds": args.seeds,
             "sensor_rate_hz": args.sensor_rate,
             "experiments": [r.to_json_dict() for r in results],
+            "simulated_s": _j(sum(s.duration_s for r in results for s in r.seeds)),
+            "calibration": calibration,
+            "acceptance": acceptance(by_id),
             "trends": {k: {"sim": _j(v), "paper": PAPER_TRENDS.get(k)} for k, v in found.items()},
             "irregular": irregular,
             "files": {"csv": csv_files, "figures": figures},
@@ -118,12 +131,20 @@ def run(args: argparse.Namespace) -> int:
         }
         print(json.dumps(doc, allow_nan=False))
     else:
+        print(f"rig: {args.rig}")
         print(_table(results, settings, args.seeds))
         if found:
             print()
             print("Fig. 10 trends (sim vs paper):")
             for k, v in found.items():
                 print(f"  {k:<28} {v:8.3f}   paper {PAPER_TRENDS[k]:g}")
+        for kind in ("fitted", "predicted"):
+            if calibration[kind]:
+                print()
+                print(f"{kind} cells (sim / paper):")
+                for c in calibration[kind]:
+                    print(f"  {c['cell']:<16} sim {_f(c['sim'], '.3f'):>8}   paper {c['paper']:.3f}   "
+                          f"ratio {_f(c['ratio'], '.2f')}")
         if irregular:
             print()
             print(f"irregular approach (Fig. 12): before optimisation NIP {irregular['before_optimisation']['nip']}, "

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--state-rate", type=float, default=None, metavar="HZ",
                         help="RIG_AXIS_STATE rate (default: the drive's, 1000 Hz)")
     parser.add_argument("--seed", type=int, default=0, help="tissue variability and sensor noise seed")
+    parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
+                        help="realistic (default; sensor noise spectrum, drift, lead-screw ripple and backlash, "
+                             "stick-slip, vibration) or ideal rig (docs/sim_plant.md)")
     start = parser.add_mutually_exclusive_group()
     start.add_argument("--start-pos-mm", type=float, default=None, metavar="MM",
                        help="initial axis position (default: at contact)")
@@ -62,6 +65,9 @@ def _rig_params(args: argparse.Namespace) -> Any:
         params = scenarios.rig_params(args.scenario)  # UserError listing the names if unknown
     else:
         params = RigParams()
+    from sim_plant.experiments import as_rig
+
+    params = as_rig(params, getattr(args, "rig", "realistic"))
     if args.sensor_rate is not None:
         params = replace(params, sensor=replace(params.sensor, rate_hz=float(args.sensor_rate)))
     if args.state_rate is not None:
@@ -112,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    what = f"experiment {args.experiment}" if args.experiment else (args.scenario or "default rig")
+    what = (f"experiment {args.experiment}" if args.experiment else (args.scenario or "default rig")) + \
+        f" ({params.realism} rig)"
     log(
         f"{what} on {transport.description}; sensor {params.sensor.rate_hz:g} Hz, axis state "
         f"{params.axis.state_rate_hz:g} Hz, speedup {config.speedup:g}x, signing {'on' if key else 'off'}"

@@ -27,7 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.interface import AxisCommand, AxisMode, ForceSample
+from sim_plant.calibration import Calibration
 from sim_plant.contact import BoneGeometry, contact_from_geometry
+from sim_plant.disturbances import Disturbances
 from sim_plant.params import STRIP_MASS_KG, AxisParams, RigParams, SensorParams, TissueParams
 from sim_plant.rig import RigState, rig_initial_state, rig_step
 from teleop.errors import ConfigError, UserError
@@ -37,10 +39,15 @@ FloatArray = NDArray[np.float64]
 #: protocol distances (paper Sec. 3.3)
 PULL_M = 0.004
 PUSH_M = 0.005
-#: dwell between pull and push, and holds before/after (not given by the paper)
+#: holds before the pull and after the push (not given by the paper)
 START_HOLD_S = 0.2
-DWELL_S = 0.0
 END_HOLD_S = 0.3
+#: pause between the end of the pull and the start of the push. The paper recorded the force
+#: from the end of the pull (Sec. 3.3), so the record starts with this pause; its length is not
+#: given: 3 s assumed (docs/sim_plant.md: at least ~2.5 s, or Table 5 would show KR_opt peaks at 9 mm/s)
+DWELL_S = 3.0
+#: how long before the push the recording starts (the pause's end is in the record): assumed
+RECORD_LEAD_S = 0.5
 #: how often the protocol re-sends its command (the slave's command rate)
 COMMAND_PERIOD_S = 0.01
 #: drive force limit requested by the protocol (N)
@@ -52,12 +59,20 @@ FIT_POINTS = 20
 MASS_RANGE_G = (6.0, 72.0)
 SPEED_RANGE_MM_S = (0.2, 20.0)
 
-#: Stiffness loss per earlier stretch cycle of a strip (calibrated: gives the
-#: paper's K2 ×5.6 for ×6 tissue mass in Table 1, docs/sim_plant.md).
-SOFTENING_PER_CYCLE = 0.025
+#: The fitted constants of the realistic rig (``python -m sim_plant.calibration``; each fitted to
+#: one named number of the paper, sim_plant.calibration.fitted_cells, docs/sim_plant.md).
+CALIBRATION = Calibration(k_tissue_n_per_m=274.5, tau_tissue_s=0.651, softening_per_cycle=0.0261,
+                          kwire_free_length_m=(0.03143, 0.03605, 0.03478, 0.04158), slow_stiffness_ratio=0.05,
+                          slow_tau_s=15.0)
+#: The ideal rig keeps the constants of its own calibration (2026-12-13, no pause before the push).
+CALIBRATION_IDEAL = Calibration(k_tissue_n_per_m=300.0, tau_tissue_s=0.4, softening_per_cycle=0.025,
+                                kwire_free_length_m=(0.0310, 0.0356, 0.0340, 0.0385))
 
-#: free K-wire length per specimen (femur = table), calibrated to Table 5's VTP
-SPECIMEN_KWIRE_FREE_LENGTH_M: dict[int, float] = {1: 0.0310, 2: 0.0356, 3: 0.0340, 4: 0.0385}
+#: Stiffness loss per earlier stretch cycle of a strip (fitted: the paper's K2 ×5.6 for ×6 tissue mass)
+SOFTENING_PER_CYCLE = CALIBRATION.softening_per_cycle
+
+#: free K-wire length per specimen (femur = table), fitted to one Table 5 VTP per table
+SPECIMEN_KWIRE_FREE_LENGTH_M: dict[int, float] = {i + 1: v for i, v in enumerate(CALIBRATION.kwire_free_length_m)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,18 +177,69 @@ def get_preset(preset: ExperimentPreset | str) -> ExperimentPreset:
                         "4.1 … 4.5") from None
 
 
+#: the rigs :func:`rig_params_for` builds
+RIGS = ("realistic", "ideal")
+
+
+def realistic_sensor() -> SensorParams:
+    """The Nano-17 of the realistic rig: its noise and drift come from the disturbance components."""
+    return SensorParams(noise_std_n=0.0, drift_rate_n_per_s=0.0, drift_walk_n_per_sqrt_s=0.0, resolution_n=0.0)
+
+
+def as_rig(params: RigParams, rig: str) -> RigParams:
+    """``params`` turned into the ideal or realistic rig (tissue, contact and axis kept).
+
+    Realistic: every disturbance on, the sensor's noise, drift and 1/160 N
+    counts from :class:`sim_plant.disturbances.SensorNoise` / ``ThermalDrift``.
+    Ideal: none; the sensor gets :class:`SensorParams`' default white noise,
+    bias, drift and quantisation. Rate, latency, loss and filter are kept.
+    """
+    check_rig(rig)
+    if rig == params.realism:
+        return params
+    keep = {"rate_hz": params.sensor.rate_hz, "latency_s": params.sensor.latency_s,
+            "drop_probability": params.sensor.drop_probability, "lowpass_hz": params.sensor.lowpass_hz,
+            "range_n": params.sensor.range_n}
+    if rig == "realistic":
+        return replace(params, disturbances=Disturbances.realistic(), sensor=replace(realistic_sensor(), **keep))
+    return replace(params, disturbances=Disturbances.none(), sensor=replace(SensorParams(), **keep))
+
+
+def check_rig(rig: str) -> str:
+    if rig not in RIGS:
+        raise UserError(f"rig {rig!r}: expected one of {', '.join(RIGS)}")
+    return rig
+
+
 def rig_params_for(preset: ExperimentPreset | str, *, tissue: TissueParams | None = None,
                    contact: Any = None, axis: AxisParams | None = None, sensor: SensorParams | None = None,
-                   geometry: BoneGeometry | None = None) -> RigParams:
-    """Rig parameters of an experiment (contact at x = 0, the start position)."""
+                   geometry: BoneGeometry | None = None, disturbances: Disturbances | None = None,
+                   rig: str = "realistic", calibration: Calibration | None = None) -> RigParams:
+    """Rig parameters of an experiment (contact at x = 0, the start position).
+
+    ``rig="realistic"`` (default) switches every disturbance of
+    :mod:`sim_plant.disturbances` on, ``"ideal"`` none (the paper's
+    equations; the sensor keeps its white noise, bias and drift of
+    :class:`SensorParams`). ``disturbances=`` overrides either.
+    """
     p = get_preset(preset)
+    check_rig(rig)
+    if disturbances is None:
+        disturbances = Disturbances.realistic() if rig == "realistic" else Disturbances.none()
+    if sensor is None:
+        sensor = realistic_sensor() if disturbances.sensor_noise.enabled else SensorParams()
+    cal = calibration or (CALIBRATION if rig == "realistic" else CALIBRATION_IDEAL)
     if tissue is None:
-        tissue = TissueParams(n_strips=p.n_strips, softening_per_cycle=SOFTENING_PER_CYCLE,
-                              prior_cycles=p.prior_cycles)
+        tissue = TissueParams(n_strips=p.n_strips, k_series_n_per_m=cal.k_tissue_n_per_m,
+                              k_kelvin_n_per_m=cal.k_tissue_n_per_m, eta_n_s_per_m=cal.eta_n_s_per_m,
+                              softening_per_cycle=cal.softening_per_cycle, prior_cycles=p.prior_cycles,
+                              slow_stiffness_n_per_m=cal.slow_stiffness_ratio * cal.k_tissue_n_per_m,
+                              slow_tau_s=cal.slow_tau_s)
     if contact is None:
-        geom = geometry or BoneGeometry(kwire_free_length_m=SPECIMEN_KWIRE_FREE_LENGTH_M[p.specimen])
+        geom = geometry or BoneGeometry(kwire_free_length_m=cal.kwire(p.specimen))
         contact = contact_from_geometry(p.collision_area_mm2, p.collision_angle_deg, geom)
-    return RigParams(tissue=tissue, contact=contact, axis=axis or AxisParams(), sensor=sensor or SensorParams())
+    return RigParams(tissue=tissue, contact=contact, axis=axis or AxisParams(), sensor=sensor,
+                     disturbances=disturbances)
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,6 +256,7 @@ class ProtocolRecord:
     push_end_s: float  #: when the axis reached the end of the push (reference)
     pos_m: FloatArray = field(default_factory=lambda: np.zeros(0))  #: encoder position at each sample
     params: RigParams | None = None
+    duration_s: float = math.nan  #: simulated time of the whole run (pull, pause, push, holds)
 
     @property
     def contact_index(self) -> int:
@@ -255,12 +322,13 @@ class _PaperProtocol:
         self.t_phase = 0.0
         self.push_start = math.nan
         self.push_end = math.nan
+        self.pull_end = math.nan
 
     def __call__(self, t: float, state: RigState) -> AxisCommand:
         if self.phase == 0 and t >= START_HOLD_S:
             self.phase, self.t_phase = 1, t
         elif self.phase == 1 and state.x_ref == self.start - PULL_M and state.v_ref == 0.0:
-            self.phase, self.t_phase = 2, t
+            self.phase, self.t_phase, self.pull_end = 2, t, t
         elif self.phase == 2 and t >= self.t_phase + DWELL_S:
             self.phase, self.t_phase, self.push_start = 3, t, t
         elif self.phase == 3 and state.x_ref == self.start - PULL_M + PUSH_M and state.v_ref == 0.0:
@@ -291,7 +359,8 @@ def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: 
     include_pull : bool
         Keep the samples of the pull (and the start hold) in the record. The
         paper recorded the force from the end of the pull on (Sec. 3.3), which
-        is the default.
+        is the default: the record starts with the pause ``DWELL_S`` before
+        the push.
     """
     p = get_preset(preset)
     if params is None:
@@ -303,7 +372,8 @@ def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: 
     duration = START_HOLD_S + travel + DWELL_S + END_HOLD_S + 2.0
     state, samples, positions, onsets = simulate(params, proto, duration, seed, stop=proto.done)
     if not include_pull:
-        samples = [s for s in samples if s.t_s >= proto.push_start - 1e-9]
+        record_from = max(proto.pull_end, proto.push_start - RECORD_LEAD_S)
+        samples = [s for s in samples if s.t_s >= record_from - 1e-9]
     t = np.array([s.t_s for s in samples])
     f = np.array([s.force_n for s in samples])
     sat = np.array([s.saturated for s in samples], dtype=bool)
@@ -311,7 +381,7 @@ def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: 
     px = np.array([q[1] for q in positions])
     pos = np.interp(t, pt, px) if len(pt) else np.zeros_like(t)
     return ProtocolRecord(p, int(seed), t, f, sat, _first_after(onsets, proto.push_start), proto.push_start,
-                          proto.push_end, pos, params)
+                          proto.push_end, pos, params, state.t_s)
 
 
 # analysis ---------------------------------------------------------------------
@@ -356,7 +426,7 @@ def fit_contact_slopes(t_s: Sequence[float] | FloatArray, force_n: Sequence[floa
 
 
 def irregular_motion_record(seed: int = 0, sensor_rate_hz: float = 100.0,
-                            base: ExperimentPreset | str = "1.4") -> ProtocolRecord:
+                            base: ExperimentPreset | str = "1.4", rig: str = "realistic") -> ProtocolRecord:
     """Fig. 12: experiment 1.4 with an irregular approach before the collision.
 
     The push of the protocol is replaced by a hand-like approach: bursts of
@@ -364,7 +434,7 @@ def irregular_motion_record(seed: int = 0, sensor_rate_hz: float = 100.0,
     and the raw ratio KR of Eq. 10 spikes), then a steady push into the bone.
     """
     p = get_preset(base)
-    params = rig_params_for(p)
+    params = rig_params_for(p, rig=rig)
     if params.sensor.rate_hz != sensor_rate_hz:
         params = replace(params, sensor=replace(params.sensor, rate_hz=float(sensor_rate_hz)))
     # (duration s, velocity mm/s) of the approach from −4 mm; ends 1 mm past contact
@@ -399,4 +469,4 @@ def irregular_motion_record(seed: int = 0, sensor_rate_hz: float = 100.0,
     px = np.array([q[1] for q in positions])
     preset = replace(p, id="irregular")
     return ProtocolRecord(preset, int(seed), t, f, sat, _first_after(onsets, push_start), push_start, math.nan,
-                          np.interp(t, pt, px), params)
+                          np.interp(t, pt, px), params, state.t_s)

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from sim_plant.disturbances import Disturbances
 from teleop.errors import ConfigError
 from teleop.validation import check_number
 
@@ -47,6 +48,12 @@ class TissueParams:
     prior_cycles : tuple of int
         Earlier stretch cycles per strip (empty: none). Its length must be
         ``n_strips`` when given.
+    slow_stiffness_n_per_m, slow_tau_s : float
+        Optional long-term relaxation of muscle beyond Eq. 1: a Maxwell arm
+        (spring in series with a dashpot of time constant ``slow_tau_s``) in
+        parallel with each strip. 0 (default) is the paper's Eq. 1; the
+        realistic rig uses it (docs/sim_plant.md: soft tissue relaxes over
+        many time scales, quasi-linear viscoelasticity).
     """
 
     n_strips: int = 1
@@ -57,9 +64,13 @@ class TissueParams:
     variability_cv: float = 0.08
     softening_per_cycle: float = 0.0
     prior_cycles: tuple[int, ...] = ()
+    slow_stiffness_n_per_m: float = 0.0
+    slow_tau_s: float = 15.0
 
     def __post_init__(self) -> None:
         check_number(self, "n_strips", "strips", lo=1, hi=64, integer=True)
+        check_number(self, "slow_stiffness_n_per_m", "N/m", lo=0.0, hi=1e5)
+        check_number(self, "slow_tau_s", "s", lo=0.01, hi=1e5)
         check_number(self, "k_series_n_per_m", "N/m", lo=0.0, lo_open=True)
         check_number(self, "k_kelvin_n_per_m", "N/m", lo=0.0, lo_open=True)
         check_number(self, "eta_n_s_per_m", "N·s/m", lo=0.0, lo_open=True)
@@ -228,16 +239,22 @@ class SensorParams:
 
 @dataclass(frozen=True, slots=True)
 class RigParams:
-    """The whole simulated rig."""
+    """The whole simulated rig.
+
+    ``disturbances`` (:class:`sim_plant.disturbances.Disturbances`) are all
+    off by default (the ideal rig); :func:`sim_plant.experiments.rig_params_for`
+    builds the realistic rig unless told ``rig="ideal"``.
+    """
 
     tissue: TissueParams = field(default_factory=TissueParams)
     contact: ContactParams = field(default_factory=ContactParams)
     axis: AxisParams = field(default_factory=AxisParams)
     sensor: SensorParams = field(default_factory=SensorParams)
+    disturbances: Disturbances = field(default_factory=Disturbances)
 
     def __post_init__(self) -> None:
         for f, kind in (("tissue", TissueParams), ("contact", ContactParams), ("axis", AxisParams),
-                        ("sensor", SensorParams)):
+                        ("sensor", SensorParams), ("disturbances", Disturbances)):
             if not isinstance(getattr(self, f), kind):
                 raise ConfigError(f"RigParams.{f}: must be a {kind.__name__}")
         if not self.axis.travel_min_m <= self.contact.contact_pos_m <= self.axis.travel_max_m:
@@ -254,7 +271,8 @@ class RigParams:
         preset : ExperimentPreset or str
             A preset of :data:`sim_plant.experiments.PAPER_EXPERIMENTS` or its id ("1.1" … "4.5").
         **overrides
-            Replacement sub-configurations (``tissue=``, ``contact=``, ``axis=``, ``sensor=``).
+            Replacement sub-configurations (``tissue=``, ``contact=``, ``axis=``, ``sensor=``,
+            ``disturbances=``) or ``rig="ideal"|"realistic"`` (default realistic).
         """
         from sim_plant.experiments import rig_params_for
 
@@ -266,4 +284,13 @@ class RigParams:
             obj = getattr(self, part)
             out[part] = {f.name: getattr(obj, f.name) for f in fields(obj)}
         out["tissue"]["prior_cycles"] = list(self.tissue.prior_cycles)
+        out["disturbances"] = self.disturbances.to_json_dict()
         return out
+
+    @property
+    def realism(self) -> str:
+        """"ideal" when no disturbance is on, "realistic" when those of the realistic rig are, else "custom"."""
+        names = self.disturbances.enabled_names
+        if not names:
+            return "ideal"
+        return "realistic" if names == Disturbances.realistic().enabled_names else "custom"

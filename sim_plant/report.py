@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from sim_plant.experiments import (FIT_POINTS, PAPER_EXPERIMENTS, PAPER_TABLE5, ExperimentPreset, ProtocolRecord,
-                                   fit_contact_slopes, run_protocol)
+                                   fit_contact_slopes, rig_params_for, run_protocol)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +56,7 @@ class SeedResult:
     contact_time_s: float
     min_force_n: float
     saturated: bool
+    duration_s: float = math.nan  #: simulated time of the run
     record: ProtocolRecord | None = field(default=None, repr=False, compare=False)
     analysis: Any = field(default=None, repr=False, compare=False)
 
@@ -65,7 +66,7 @@ class SeedResult:
                 "before_optimisation": {"vtp": _j(self.vtp_raw), "nip": self.nip_raw, "mip": _j(self.mip_raw)},
                 "detected": self.detected, "false_alarms": self.false_alarms, "detection_time_s": _j(self.detection_time_s),
                 "delay_s": _j(self.delay_s), "contact_time_s": _j(self.contact_time_s),
-                "min_force_n": _j(self.min_force_n), "saturated": self.saturated}
+                "min_force_n": _j(self.min_force_n), "saturated": self.saturated, "duration_s": _j(self.duration_s)}
 
 
 def _j(v: float | None) -> float | None:
@@ -102,12 +103,17 @@ class ExperimentResult:
             out[name] = _j(self.mean(name))
         out["nip"] = max(s.nip for s in self.seeds)
         out["before_optimisation"] = {"vtp": _j(self.mean("vtp_raw")), "nip": max(s.nip_raw for s in self.seeds),
-                                      "mip": _j(max(s.mip_raw for s in self.seeds))}
+                                      "mip": _j(max(s.mip_raw for s in self.seeds)),
+                                      "nip_median": float(np.median([s.nip_raw for s in self.seeds])),
+                                      "mip_median": _j(float(np.median([s.mip_raw for s in self.seeds])))}
+        out["mip_max"] = _j(max(s.mip for s in self.seeds))
         out["detected"] = self.detected
         out["false_alarms"] = sum(s.false_alarms for s in self.seeds)
         out["detection_time_s"] = _j(self.mean("detection_time_s"))
         out["min_force_n"] = _j(min(s.min_force_n for s in self.seeds))
         out["saturated"] = any(s.saturated for s in self.seeds)
+        out["duration_s"] = _j(self.mean("duration_s"))  # simulated time of one run (mean over the seeds)
+        out["duration_total_s"] = _j(sum(s.duration_s for s in self.seeds))
         out["paper"] = None if paper is None else {
             "before_optimisation": dict(zip(("nip", "mip", "vtp"), paper[0])),
             "after_optimisation": dict(zip(("nip", "mip", "vtp"), paper[1]))}
@@ -137,7 +143,8 @@ def evaluate_record(record: ProtocolRecord, settings: DetectorSettings = Detecto
         vtp_raw=pr.vtp, nip_raw=pr.nip, mip_raw=pr.mip, detected=first is not None, false_alarms=false_alarms,
         detection_time_s=first.t_s if first else None, delay_s=first.t_s - tc if first else None,
         contact_time_s=record.contact_time_s, min_force_n=float(np.min(record.force_n)),
-        saturated=bool(np.any(record.saturated)), record=record if keep else None, analysis=an if keep else None)
+        saturated=bool(np.any(record.saturated)), duration_s=record.duration_s, record=record if keep else None,
+        analysis=an if keep else None)
 
 
 def select(table: str = "all") -> list[ExperimentPreset]:
@@ -150,7 +157,9 @@ def select(table: str = "all") -> list[ExperimentPreset]:
 def run_experiments(presets: Iterable[ExperimentPreset], seeds: int = 1,
                     settings: DetectorSettings = DetectorSettings(), sensor_rate_hz: float = 100.0,
                     progress: Callable[[str], None] | None = None, keep: bool = False,
-                    on_record: Callable[[ExperimentPreset, int, Any], None] | None = None) -> list[ExperimentResult]:
+                    on_record: Callable[[ExperimentPreset, int, Any], None] | None = None,
+                    rig: str = "realistic", params_for: Callable[[ExperimentPreset], Any] | None = None
+                    ) -> list[ExperimentResult]:
     """Simulate and evaluate every preset for seeds 0 … seeds−1.
 
     ``on_record(preset, seed, record)`` is called as each run finishes (the CLI
@@ -163,7 +172,8 @@ def run_experiments(presets: Iterable[ExperimentPreset], seeds: int = 1,
     for p in presets:
         per_seed = []
         for seed in range(seeds):
-            record = run_protocol(p, seed=seed, sensor_rate_hz=sensor_rate_hz)
+            params = params_for(p) if params_for is not None else rig_params_for(p, rig=rig)
+            record = run_protocol(p, seed=seed, sensor_rate_hz=sensor_rate_hz, params=params)
             if on_record is not None:
                 on_record(p, seed, record)
             per_seed.append(evaluate_record(record, settings, keep=keep))

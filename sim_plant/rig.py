@@ -36,6 +36,7 @@ from typing import Any
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
 from sim_plant import axis as ax
+from sim_plant import disturbances as dm
 from sim_plant import sensor as sn
 from sim_plant.params import AxisParams, ContactParams, RigParams, SensorParams, TissueParams
 from sim_plant.tissue import TissueSpecimen, make_specimen, step_coefficients
@@ -90,6 +91,19 @@ class RigState:
     next_state_report: int
     t_s: float = 0.0  #: = tick / servo_rate_hz
     sensor_filter_n: float = math.nan  #: output of the sensor's low-pass (NaN: filter off or not started)
+    # disturbances (sim_plant.disturbances); inert when the component is off
+    carriage_pos_m: float = math.nan  #: fragment/carriage position (NaN: = pos_m, no transmission error)
+    backlash_offset_m: float = 0.0  #: carriage − nut inside the play
+    wrap_m: float = math.nan  #: strip position at the fixture edge (NaN: no stick-slip)
+    tissue_sensor_force_n: float = math.nan  #: tension on the fragment side of the edge (NaN: = tissue_force_n)
+    stick_event: int = 0  #: stick events so far (index of the next static friction draw)
+    stick_mu: float = math.nan  #: static friction coefficient of the current stick
+    flicker: tuple[float, ...] = ()  #: sensor 1/f noise poles (N)
+    frame_y_m: float = 0.0
+    frame_v_mps: float = 0.0
+    cable_origin_m: float = 0.0  #: where the sensor cable lies relaxed
+    transmission_zero_m: float = 0.0  #: transmission error + play offset at homing (carriage = pos there)
+    slow_force_n: tuple[float, ...] = ()  #: tension of each strip's long-term relaxation arm (empty: none)
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +138,26 @@ def rig_initial_state(params: RigParams, seed: int = 0, start_pos_m: float | Non
     res = params.axis.encoder_resolution_m
     x_meas = round(pos / res) * res if res > 0 else pos
     ft = sum(ks * (e - pos - s) for ks, e, s in zip(spec.k_series, spec.e_offset, spec.s0))
+    dist = params.disturbances
+    extra: dict[str, Any] = {"slow_force_n": (0.0,) * spec.n} if spec.k_slow else {}
+    if dist.any_enabled:
+        from sim_plant import disturbances as dm
+
+        half = 0.5 * dist.lead_screw.backlash_m if dist.lead_screw.enabled else 0.0
+        # the carriage lies on the flank the tissue tension presses it to (or, under the guide
+        # friction, where the last move left it: assume the pull side)
+        offset = half if ft > params.axis.static_friction_n else -half
+        # homing puts the carriage at the start position: the transmission error counts from there
+        zero = offset + (dm.transmission_error_m(dist.lead_screw, dm.screw_phases(seed), pos)
+                         if dist.lead_screw.enabled else 0.0)
+        carriage = pos
+        extra.update(carriage_pos_m=carriage, backlash_offset_m=offset, cable_origin_m=carriage,
+                     transmission_zero_m=zero)
+        if dist.stick_slip.enabled:
+            extra.update(wrap_m=carriage, tissue_sensor_force_n=ft,
+                         stick_mu=dm.stick_threshold_mu(dist.stick_slip, seed, 0))
+        if dist.sensor_noise.enabled:
+            extra["flicker"] = dm.flicker_initial(dist.sensor_noise, seed)
     return RigState(
         tick=0, seed=seed, specimen=spec, pos_m=pos, vel_mps=0.0, accel_mps2=0.0, strip_s=spec.s0,
         contact_d=0.0, tissue_force_n=ft, contact_force_n=0.0, contact_time_s=math.nan, contact_onset_s=math.nan,
@@ -131,7 +165,7 @@ def rig_initial_state(params: RigParams, seed: int = 0, start_pos_m: float | Non
         last_command_s=-math.inf, last_command_seq=-1, faults=DriveFault.NONE, holding=False,
         x_ref=x_meas, v_ref=0.0, integ=0.0, x_meas=x_meas, v_est=0.0, motor_force_n=0.0,
         sensor_bias_n=sn.sensor_bias_n(params.sensor, seed), sensor_drift_n=0.0, next_sample=0,
-        sample_seq=0, gap_pending=False, pending=(), next_state_report=0,
+        sample_seq=0, gap_pending=False, pending=(), next_state_report=0, **extra,
     )
 
 
@@ -230,6 +264,11 @@ class _Plan:
     cc_sub: tuple[float, float, float]
     decay_full: float
     decay_sub: float
+    g_kslow: tuple[float, ...] = ()  #: summed slow-arm stiffness per group (empty: no arm)
+    slow_decay_full: float = 1.0
+    slow_decay_sub: float = 1.0
+    frame_ad: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 1.0)
+    frame_bd: tuple[float, float] = (0.0, 0.0)
 
 
 #: identity-keyed memo of plans (params and specimens are immutable)
@@ -265,11 +304,28 @@ def _plan(params: RigParams, spec: TissueSpecimen) -> _Plan:
         members=members, group_index=tuple(index), g_ks=tuple(sum(spec.k_series[i] for i in m) for m in members),
         g_off=tuple(spec.e_offset[m[0]] for m in members), g_full=coef(period), g_sub=coef(h_sub),
         cc_full=step_coefficients(ke, kk_c, eta_c, period), cc_sub=step_coefficients(ke, kk_c, eta_c, h_sub),
-        decay_full=math.exp(-kk_c / eta_c * period), decay_sub=math.exp(-kk_c / eta_c * h_sub))
+        decay_full=math.exp(-kk_c / eta_c * period), decay_sub=math.exp(-kk_c / eta_c * h_sub),
+        **_frame_plan(params, period), **_slow_plan(spec, members, period, h_sub))
     if len(_PLANS) > 256:
         _PLANS.clear()
     _PLANS[key] = (params, spec, plan)
     return plan
+
+
+def _slow_plan(spec: TissueSpecimen, members: tuple[tuple[int, ...], ...], period: float, h_sub: float
+               ) -> dict[str, Any]:
+    if not spec.k_slow:
+        return {}
+    return {"g_kslow": tuple(sum(spec.k_slow[i] for i in m) for m in members),
+            "slow_decay_full": math.exp(-period / spec.tau_slow_s), "slow_decay_sub": math.exp(-h_sub / spec.tau_slow_s)}
+
+
+def _frame_plan(params: RigParams, period: float) -> dict[str, Any]:
+    fv = params.disturbances.vibration
+    if not fv.enabled:
+        return {}
+    ad, bd = dm.frame_discrete(fv, period)
+    return {"frame_ad": ad, "frame_bd": bd}
 
 
 def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: list,
@@ -305,6 +361,10 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     tick = state.tick
     x, v, acc = state.pos_m, state.vel_mps, state.accel_mps2
     s_list = [s_all[m[0]] for m in members]
+    g_kslow = plan.g_kslow
+    slow_on = bool(g_kslow)
+    sl_list = [sum(state.slow_force_n[i] for i in m) for m in members] if slow_on else []
+    tau_slow = spec.tau_slow_s
     d_c = state.contact_d
     f_t, f_c = state.tissue_force_n, state.contact_force_n
     t_contact = state.contact_time_s
@@ -336,6 +396,32 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         if f_filt != f_filt:  # NaN: start settled
             f_filt = f_sensor_prev
         f_sensor_prev = f_filt
+    # --- disturbances (sim_plant.disturbances); each inert when off
+    dist = params.disturbances
+    ls, ss, sno, tdr, fvb = dist.lead_screw, dist.stick_slip, dist.sensor_noise, dist.thermal, dist.vibration
+    ls_on, ss_on, noise_on, thermal_on, vib_on = ls.enabled, ss.enabled, sno.enabled, tdr.enabled, fvb.enabled
+    c_pos = state.carriage_pos_m if state.carriage_pos_m == state.carriage_pos_m else x
+    b_off = state.backlash_offset_m
+    t_zero = state.transmission_zero_m
+    phases = dm.screw_phases(seed) if ls_on else (0.0, 0.0)
+    w_pos = state.wrap_m if ss_on else c_pos
+    f_ta = state.tissue_sensor_force_n if ss_on else f_t
+    stick_event, stick_mu = state.stick_event, state.stick_mu
+    k_wrap = ss.segment_stiffness_ratio * sum(g_ks) if ss_on else 0.0
+    flick = state.flicker
+    flick_coef = dm.flicker_coefficients(sno, sensor_rate) if noise_on else ()
+    fr_y, fr_v = state.frame_y_m, state.frame_v_mps
+    fr_a = 0.0
+    if vib_on:
+        (fa00, fa01, fa10, fa11), (fb0, fb1) = plan.frame_ad, plan.frame_bd
+        fr_a = dm.frame_acceleration(fvb, fr_y, fr_v, -state.motor_force_n)
+    k_cable = fvb.cable_stiffness_n_per_m if vib_on else 0.0
+    cable0 = state.cable_origin_m
+    margin = (ls.backlash_m + 2.0 * (ls.periodic_error_m + ls.step_error_m)) if ls_on else 0.0
+    if dist.any_enabled:
+        f_sensor_prev = f_ta - f_c - m_payload * (acc + fr_a) - k_cable * (c_pos - cable0)
+        if lp:
+            f_sensor_prev = f_filt
     fe_limit = ap.following_error_limit_m
     f_lim = min(force_limit, ap.motor_force_limit_n)
     fault_enums: dict[int, DriveFault] = {}
@@ -381,7 +467,7 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
                 if sat:
                     faults |= F_FORCE
         # --- mechanics over the tick
-        near = f_c > 0.0 or d_c > 0.0 or (xc - x) < abs(v) * 2.0 * period + 1e-6
+        near = f_c > 0.0 or d_c > 0.0 or (xc - c_pos) < abs(v) * 2.0 * period + 1e-6 + margin
         if kinematic:
             near = near or (xc - x) < abs(x_ref - x) * 2.0 + 1e-9
         n_sub = n_sub_contact if near else 1
@@ -401,7 +487,7 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
                 v1 = (x1 - x0) / h
                 a1 = 0.0
             else:
-                f_drive = f_m + f_t - f_c - b_visc * v0
+                f_drive = f_m + f_ta - f_c - b_visc * v0
                 if v0 == 0.0 and abs(f_drive) <= f_static:
                     v1 = 0.0
                 else:
@@ -411,20 +497,72 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
                         v1 = 0.0
                 x1 = x0 + v1 * h
                 a1 = (v1 - v0) / h
-            # tissue: exact for the ramp x0 -> x1
+            # carriage (fragment) position: nut + transmission error + play
+            cp0 = c_pos
+            if ls_on:
+                b_off = dm.backlash_offset(ls, b_off, x1 - x0, f_ta - f_c, f_static, ke if f_c > 0.0 else 0.0,
+                                           k_wrap + sum(g_ks))
+                cp1 = x1 + dm.transmission_error_m(ls, phases, x1) + b_off - t_zero
+            else:
+                cp1 = x1
+            # tissue: exact for the ramp of its attachment, w0 -> w1 (the carriage, or the strip at the edge)
+            wp0 = w_pos
+            wp1 = wp0 if ss_on else cp1
             ft_new = 0.0
-            dx = x0 - x1  # = e1 − e0
+            s_trial = s_list[:] if ss_on else s_list
+            dx = wp0 - wp1  # = e1 − e0
+            k_taut = 0.0
             for i in range(n_groups):
-                e0 = g_off[i] - x0
+                e0 = g_off[i] - wp0
                 phi, c0, c1 = coefs[i]
-                si = phi * s_list[i] + c0 * e0 + c1 * dx
-                s_list[i] = si
+                si = phi * s_trial[i] + c0 * e0 + c1 * dx
+                s_trial[i] = si
                 fi = g_ks[i] * (e0 + dx - si)
                 if fi > 0.0:
                     ft_new += fi
+                    k_taut += g_ks[i] * (1.0 - c1)
+            if slow_on:  # long-term relaxation arms, exact for the ramp
+                sdec = plan.slow_decay_sub if near else plan.slow_decay_full
+                sgain = tau_slow * (1.0 - sdec) / h
+                ft_new += sum(fs * sdec + kg * dx * sgain for fs, kg in zip(sl_list, g_kslow))
+            if ss_on:
+                # stick trial: the edge holds the strip; the fragment-side segment takes the motion
+                fa_new = f_ta - k_wrap * (cp1 - cp0)
+                diff = ft_new - fa_new
+                if abs(diff) > stick_mu * ss.wrap_angle_rad * ft_new:
+                    # slip: the massless slider moves until the difference has dropped (undamped overshoot)
+                    sgn = 1.0 if diff > 0.0 else -1.0
+                    target = dm.slip_target_difference(ss, ft_new, sgn, stick_mu)
+                    dw = (diff - target) / (k_wrap + k_taut)
+                    wp1 = wp0 + dw
+                    stick_event += 1
+                    stick_mu = dm.stick_threshold_mu(ss, seed, stick_event)
+                    ft_new = 0.0
+                    dx = wp0 - wp1
+                    for i in range(n_groups):
+                        e0 = g_off[i] - wp0
+                        phi, c0, c1 = coefs[i]
+                        si = phi * s_list[i] + c0 * e0 + c1 * dx
+                        s_list[i] = si
+                        fi = g_ks[i] * (e0 + dx - si)
+                        if fi > 0.0:
+                            ft_new += fi
+                    if slow_on:
+                        ft_new += sum(fs * sdec + kg * dx * sgain for fs, kg in zip(sl_list, g_kslow))
+                    fa_new += k_wrap * dw
+                else:
+                    s_list[:] = s_trial
+                w_pos = wp1
+                f_ta = fa_new if fa_new > 0.0 else 0.0
+            else:
+                w_pos = cp1
+                f_ta = ft_new
+            if slow_on:
+                sl_list = [fs * sdec + kg * dx * sgain for fs, kg in zip(sl_list, g_kslow)]
+            c_pos = cp1
             # contact: unilateral three-element chain, onset located in the sub-step
-            p0 = x0 - xc
-            p1 = x1 - xc
+            p0 = cp0 - xc
+            p1 = cp1 - xc
             if d_c == 0.0 and p0 <= 0.0 and p1 <= 0.0:  # open and fully recovered: nothing to do
                 x, v, acc, f_t, f_c = x1, v1, a1, ft_new, 0.0
                 continue
@@ -461,8 +599,15 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
             v_est = alpha * v_est + (1.0 - alpha) * (xm_new - x_meas) / period
         x_meas = xm_new
         tick += 1
+        # --- frame mode, driven by the reaction of the motor force (held over the tick)
+        if vib_on:
+            fr_y, fr_v = fa00 * fr_y + fa01 * fr_v + fb0 * -f_m, fa10 * fr_y + fa11 * fr_v + fb1 * -f_m
+            fr_a = dm.frame_acceleration(fvb, fr_y, fr_v, -f_m)
         # --- sensor samples in (t0, t1]
-        f_sensor = f_t - f_c - m_payload * acc
+        if dist.any_enabled:
+            f_sensor = f_ta - f_c - m_payload * (acc + fr_a) - k_cable * (c_pos - cable0)
+        else:
+            f_sensor = f_t - f_c - m_payload * acc
         if lp:  # first-order anti-aliasing filter of the sensor electronics, exact for a held input
             f_filt += lp_gain * (f_sensor - f_filt)
             f_sensor = f_filt
@@ -481,6 +626,11 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
                 if sn.dropped(sp, seed, k_sample):
                     gap = True
                 else:
+                    if thermal_on:
+                        ftrue += dm.thermal_drift_n(tdr, ts)
+                    if noise_on:
+                        flick, f_flicker = dm.flicker_step(flick_coef, flick, seed, k_sample)
+                        ftrue = dm.gauge_reading_n(sno, seed, k_sample, ftrue + bias + drift + f_flicker) - bias - drift
                     val, flags = sn.measure(sp, seed, k_sample, ftrue, bias, drift)
                     if gap:
                         flags |= GAP_BEFORE
@@ -507,6 +657,10 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
         mode_enum, setpoint, vel_limit, force_limit, last_cmd, state.last_command_seq,
         fe if fe is not None else DriveFault(faults), holding, x_ref, v_ref, integ, x_meas, v_est, f_m,
         bias, drift, k_sample, seq, gap, tuple(pending), k_report, tick * period, f_filt if lp else math.nan,
+        c_pos if dist.any_enabled else math.nan, b_off, w_pos if ss_on else math.nan,
+        f_ta if ss_on else math.nan, stick_event, stick_mu, flick, fr_y, fr_v, cable0, t_zero,
+        tuple(sl_list[gi] * spec.k_slow[i] / g_kslow[gi] for i, gi in enumerate(plan.group_index)) if slow_on
+        else state.slow_force_n,
     )
     out.sort(key=lambda item: item[0])
     return _deliver(new, t_end, [item[1] for item in out])
@@ -514,11 +668,14 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
 
 def rig_truth(state: RigState, params: RigParams) -> RigTruth:
     """Ground truth of a state."""
-    gap = params.contact.contact_pos_m - state.pos_m
+    pos = state.carriage_pos_m if state.carriage_pos_m == state.carriage_pos_m else state.pos_m
+    gap = params.contact.contact_pos_m - pos
+    tension = state.tissue_sensor_force_n if state.tissue_sensor_force_n == state.tissue_sensor_force_n \
+        else state.tissue_force_n
     return RigTruth(
-        t_s=state.tick / params.axis.servo_rate_hz, pos_m=state.pos_m, vel_mps=state.vel_mps, contact_gap_m=gap,
-        contact_force_n=state.contact_force_n, tissue_force_n=state.tissue_force_n,
-        sensor_force_n=state.tissue_force_n - state.contact_force_n - params.axis.payload_mass_kg * state.accel_mps2,
+        t_s=state.tick / params.axis.servo_rate_hz, pos_m=pos, vel_mps=state.vel_mps, contact_gap_m=gap,
+        contact_force_n=state.contact_force_n, tissue_force_n=tension,
+        sensor_force_n=tension - state.contact_force_n - params.axis.payload_mass_kg * state.accel_mps2,
         in_contact=state.contact_force_n > 0.0, contact_time_s=state.contact_time_s,
     )
 

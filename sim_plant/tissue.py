@@ -38,6 +38,8 @@ class TissueSpecimen:
     eta: tuple[float, ...]  #: N·s/m
     e_offset: tuple[float, ...]  #: elongation at pos = start (m)
     s0: tuple[float, ...]  #: Kelvin elongation at equilibrium at the start (m)
+    k_slow: tuple[float, ...] = ()  #: long-term relaxation arm per strip (N/m; empty: none)
+    tau_slow_s: float = 15.0
 
     @property
     def n(self) -> int:
@@ -74,8 +76,15 @@ def make_specimen(params: TissueParams, seed: int, start_pos_m: float = 0.0) -> 
     force = k_static * e_common
     s0 = force / kk
     e_offset = np.full(n, e_common) + start_pos_m  # e = e_offset − pos
+    k_slow = tuple(map(float, params.slow_stiffness_n_per_m * factor)) if params.slow_stiffness_n_per_m > 0 else ()
     return TissueSpecimen(tuple(map(float, ks)), tuple(map(float, kk)), tuple(map(float, eta)),
-                          tuple(map(float, e_offset)), tuple(map(float, s0)))
+                          tuple(map(float, e_offset)), tuple(map(float, s0)), k_slow, float(params.slow_tau_s))
+
+
+def slow_arm_step(force_n: float, k: float, tau_s: float, de_m: float, h_s: float) -> float:
+    """Maxwell arm (spring ``k`` + dashpot ``k·τ``), exact for an elongation ramp ``de`` over ``h``."""
+    a = math.exp(-h_s / tau_s)
+    return force_n * a + k * de_m / h_s * tau_s * (1.0 - a)
 
 
 @functools.lru_cache(maxsize=4096)

@@ -71,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gap-mm", type=float, default=4.0, metavar="MM",
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
+    parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
+                        help="simulated rig: realistic (default; sensor noise spectrum, drift, lead-screw ripple and "
+                             "backlash, stick-slip, vibration) or ideal (docs/sim_plant.md)")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
 
 
@@ -204,7 +207,7 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None) -> dict
     previous = {s: signal.signal(s, lambda *_: stop.update(flag=True)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         plant = children.start("plant", [
-            "-m", "teleop", "sim-plant", "--listen", udp, "--experiment", args.experiment,
+            "-m", "teleop", "sim-plant", "--listen", udp, "--experiment", args.experiment, "--rig", args.rig,
             "--gap-mm", str(args.gap_mm), "--seed", str(args.seed), "--duration", str(d + 20.0), "--json",
         ])
         slave_argv = [
@@ -289,6 +292,7 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
     cue = m.get("event_to_cue_ms") or []
     return {
         "experiment": args.experiment,
+        "rig_model": args.rig,
         "operator": args.operator if args.device == "virtual" else f"{args.device} device",
         "t0_wall_s": t0,
         "duration_s": (m.get("stop_wall_s") or t0) - t0,

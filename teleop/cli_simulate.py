@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="collision detector (none: contrast run without it)")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
     parser.add_argument("--seed", type=int, default=0, help="rig seed (tissue spread, sensor noise)")
+    parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
+                        help="simulated rig: realistic (default; sensor noise spectrum, drift, lead-screw ripple and "
+                             "backlash, stick-slip, vibration) or ideal (docs/sim_plant.md)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with a list 'runs'")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write a figure")
@@ -62,9 +65,9 @@ def _experiments(text: str) -> list[str]:
 def _run_one(args: tuple[Any, ...]) -> dict[str, Any]:
     from teleop.session.lockstep import SessionSpec, run_session
 
-    exp, speed, operator, detector, config, seed, record = args
+    exp, speed, operator, detector, config, seed, record, rig = args
     r = run_session(SessionSpec(experiment=exp, speed_mm_s=speed, operator=operator, detector=detector,
-                                config=config, seed=seed, record=record))
+                                config=config, seed=seed, record=record, rig=rig))
     d = r.to_json_dict()
     if record:
         d["_trace"] = r.trace
@@ -86,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     exps = _experiments(args.experiment)
     speeds = _speeds(args.speed_mm_s)
     record = args.plot is not None or args.out is not None
-    jobs = [(e, s, args.operator, args.detector, config, args.seed, record) for s in speeds for e in exps]
+    jobs = [(e, s, args.operator, args.detector, config, args.seed, record, args.rig) for s in speeds for e in exps]
     results: list[dict[str, Any]] = []
     if args.jobs > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor

@@ -134,6 +134,10 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         t, f = t[keep], f[keep]
     t, f = apply_faults(t, f, scenario.faults, rng, clean_until_s=contact)
     sigma = math.sqrt(sensor.noise_std_n**2 + sensor.resolution_n**2 / 12.0)
+    sn = params.disturbances.sensor_noise
+    if sn.enabled:  # realistic rig: white + flicker + the gauge counts (docs/sim_plant.md)
+        mean_w2 = sum(w * w for w in sn.gauge_weights) / len(sn.gauge_weights)
+        sigma = math.sqrt(sigma**2 + sn.white_std_n**2 + sn.flicker_std_n**2 + sn.count_n**2 * mean_w2 / 12.0)
     tags: dict[str, str | float] = {
         "experiment": preset.id,
         "speed_mm_s": preset.speed_mm_s,

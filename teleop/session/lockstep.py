@@ -93,8 +93,11 @@ class SessionSpec:
     max_duration_s: float = 60.0
     injections: tuple[Injection, ...] = ()
     record: bool = False  #: keep per-period traces (for plots)
+    rig: str = "realistic"  #: simulated rig: "realistic" (disturbances on) or "ideal" (docs/sim_plant.md)
 
     def __post_init__(self) -> None:
+        if self.rig not in ("realistic", "ideal"):
+            raise UserError(f"rig {self.rig!r}: expected 'realistic' or 'ideal'")
         if self.detector not in ("paper", "none"):
             raise UserError(f"detector {self.detector!r}: expected 'paper' or 'none'")
         if not (0.0 <= self.link_latency_s < 0.04):
@@ -222,7 +225,7 @@ def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
     speed = preset.speed_mm_s if spec.speed_mm_s is None else float(spec.speed_mm_s)
     if not (math.isfinite(speed) and 0.1 <= speed <= 20.0):
         raise UserError(f"speed_mm_s = {speed:g} mm/s: must be 0.1 … 20")
-    return rig_params_for(preset), speed
+    return rig_params_for(preset, rig=spec.rig), speed
 
 
 def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:

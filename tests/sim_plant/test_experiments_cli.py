@@ -9,8 +9,8 @@ import pytest
 
 from detection.io import load_force_curve
 from sim_plant import scenarios
-from sim_plant.experiments import (PAPER_EXPERIMENTS, ExperimentPreset, irregular_motion_record, rig_params_for,
-                                   run_protocol)
+from sim_plant.experiments import (PAPER_EXPERIMENTS, RECORD_LEAD_S, ExperimentPreset, irregular_motion_record,
+                                   rig_params_for, run_protocol)
 from sim_plant.params import RigParams
 from sim_plant.report import DetectorSettings, evaluate_record
 from teleop.cli import main
@@ -53,8 +53,9 @@ def test_protocol_starts_at_contact_pulls_4_mm_and_pushes_5_mm():
     assert rec.force_n[0] == pytest.approx(0.8 * 4, abs=0.05)  # tissue at its initial tension
     assert rec.contact_time_s > rec.push_start_s
     assert np.all(np.diff(rec.t_s) == pytest.approx(0.01))
-    paper_view = run_protocol("4.5", seed=0)  # recorded from the push, as the paper did
-    assert paper_view.t_s[0] >= paper_view.push_start_s - 1e-9
+    paper_view = run_protocol("4.5", seed=0)  # recorded from the end of the pull (the pause's end), as the paper did
+    assert paper_view.t_s[0] == pytest.approx(paper_view.push_start_s - RECORD_LEAD_S, abs=0.011)
+    assert paper_view.duration_s > paper_view.t_s[-1] - paper_view.t_s[0]
 
 
 def test_irregular_motion_needs_the_optimisation(tmp_path):
@@ -79,8 +80,13 @@ def test_experiments_cli_json_and_csv(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     (e,) = doc["experiments"]
     assert e["id"] == "4.5" and e["speed_mm_s"] == 9 and e["tissue_mass_g"] == 24
-    for key in ("k1", "k2", "kr", "vtp", "nip", "mip", "detected", "delay_s"):
+    for key in ("k1", "k2", "kr", "vtp", "nip", "mip", "detected", "delay_s", "duration_s"):
         assert key in e
+    assert 5.0 < e["duration_s"] < 10.0  # pull 0.44 s, 3 s pause, push 0.56 s, holds (simulated seconds)
+    assert doc["rig"] == "realistic" and doc["simulated_s"] == pytest.approx(e["duration_s"])
+    cal = doc["calibration"]
+    assert {c["cell"] for c in cal["fitted"]} == set()  # 4.5 alone: no fitted cell is computable
+    assert [c["cell"] for c in cal["predicted"]] == ["VTP 4.5"] and cal["constants"]["k_tissue_n_per_m"] > 0
     assert e["k1"] < e["k2"] < 0 and e["kr"] > 1 and e["detected"] is True
     assert e["paper"]["after_optimisation"]["vtp"] == 14.16
     curve = load_force_curve(tmp_path / "experiment-4.5-seed0.csv")
