@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from sim_plant.calibration import acceptance, calibration_report
 from sim_plant.experiments import PAPER_EXPERIMENTS, PAPER_TABLE5
 from sim_plant.report import DetectorSettings, ExperimentResult, ratio, run_experiments
 
@@ -48,6 +49,29 @@ def test_fig10_trends(results):
     assert kr["4.1"] > kr["4.3"] > kr["4.5"]
     # K1 grows with speed, K2 faster (Sec. 4.1)
     assert results["4.5"].mean("k1") < 5 * results["4.1"].mean("k1") < 0  # slopes are negative
+
+
+@pytest.mark.slow
+def test_issue13_acceptance_on_the_realistic_rig(results):
+    """Issue 13's "done when" at a = b = 20 on seeds 0-2 of the ten Table 5 rows (the full check:
+    ``fracture-teleop experiments --table all --seeds 3 --json``, key ``acceptance``)."""
+    acc = acceptance(results)
+    assert acc["rows"] == 10
+    assert acc["before_rows_with_interference"] >= 7  # Eq. 10 shows interference, as in the paper
+    assert acc["before_rows_mip_within_x5"] >= 6
+    assert acc["after_at_most_one_peak_below_10"]  # Eq. 11 removes it
+    assert acc["vtp_rows_within_0.8_1.25"] >= 8
+    assert acc["ratios_met"], acc["uncalibrated_ratios"]
+
+
+@pytest.mark.slow
+def test_fitted_cells_are_reproduced_by_the_constants(results):
+    """The seven constants of sim_plant.experiments.CALIBRATION reproduce the cells they were fitted to."""
+    report = calibration_report(results)
+    assert len(report["fitted"]) == 7
+    for cell in report["fitted"]:
+        assert 0.9 <= cell["ratio"] <= 1.1, cell
+    assert {c["cell"] for c in report["fitted"]}.isdisjoint({c["cell"] for c in report["predicted"]})
 
 
 @pytest.mark.slow

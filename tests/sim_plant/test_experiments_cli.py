@@ -82,7 +82,7 @@ def test_experiments_cli_json_and_csv(tmp_path, capsys):
     assert e["id"] == "4.5" and e["speed_mm_s"] == 9 and e["tissue_mass_g"] == 24
     for key in ("k1", "k2", "kr", "vtp", "nip", "mip", "detected", "delay_s", "duration_s"):
         assert key in e
-    assert 5.0 < e["duration_s"] < 10.0  # pull 0.44 s, 3 s pause, push 0.56 s, holds (simulated seconds)
+    assert 4.4 < e["duration_s"] < 5.0  # holds 0.2 + 0.3 s, pull 0.44 s, 3 s pause, push 0.56 s (simulated)
     assert doc["rig"] == "realistic" and doc["simulated_s"] == pytest.approx(e["duration_s"])
     cal = doc["calibration"]
     assert {c["cell"] for c in cal["fitted"]} == set()  # 4.5 alone: no fitted cell is computable
