@@ -93,15 +93,19 @@ def _abs(v: float | None) -> float | None:
 def _vtp(pid: str) -> Cell:
     from sim_plant.experiments import PAPER_TABLE5
 
-    return Cell(f"VTP {pid}", PAPER_TABLE5[pid][1][2], "Table 5 (after optimisation)", (pid,),
-                lambda r, p=pid: _mean(r, p, "vtp"))
+    def value(r: dict[str, Any]) -> float | None:
+        return _mean(r, pid, "vtp")
+
+    return Cell(f"VTP {pid}", PAPER_TABLE5[pid][1][2], "Table 5 (after optimisation)", (pid,), value)
 
 
 def _vtp_ratio(a: str, b: str) -> Cell:
     from sim_plant.experiments import PAPER_TABLE5
 
-    return Cell(f"VTP {a} / {b}", PAPER_TABLE5[a][1][2] / PAPER_TABLE5[b][1][2], "Table 5", (a, b),
-                lambda r, x=a, y=b: _ratio(r, x, y, "vtp"))
+    def value(r: dict[str, Any]) -> float | None:
+        return _ratio(r, a, b, "vtp")
+
+    return Cell(f"VTP {a} / {b}", PAPER_TABLE5[a][1][2] / PAPER_TABLE5[b][1][2], "Table 5", (a, b), value)
 
 
 def fitted_cells() -> list[Cell]:
@@ -128,9 +132,9 @@ def _cell_json(c: Cell, results: dict[str, Any]) -> dict[str, Any] | None:
     if not all(p in results for p in c.needs):
         return None
     v = c.value(results)
-    ok = v is not None and math.isfinite(v)
-    return {"cell": c.name, "source": c.source, "paper": c.paper, "sim": float(v) if ok else None,  # type: ignore[arg-type]
-            "ratio": float(v) / c.paper if ok else None}  # type: ignore[operator]
+    sim = float(v) if v is not None and math.isfinite(v) else None
+    return {"cell": c.name, "source": c.source, "paper": c.paper, "sim": sim,
+            "ratio": sim / c.paper if sim is not None else None}
 
 
 def table5_peaks(results: dict[str, Any]) -> list[dict[str, Any]]:
