@@ -26,6 +26,17 @@ Telemetry
   and the next one carries ``SensorFlag.GAP_BEFORE``.
 - AxisState at ``axis.state_rate_hz`` (1 kHz default): encoder position, the
   drive's velocity estimate, motor force, mode and faults.
+
+Disturbances
+------------
+``params.disturbances`` (:mod:`sim_plant.disturbances`) adds, each only when
+enabled: the ball-screw transmission between the drive's encoder (``pos_m``)
+and the carriage (``carriage_pos_m``, what tissue and contact see); tissue
+stick-slip over the fixture edge (the tissue is then attached at
+``wrap_m`` and the sensor reads ``tissue_sensor_force_n``); the frame mode and
+the cable in the sensor force; the Nano-17's noise spectrum, per-gauge counts
+and thermal drift in each sample. With every component off the arithmetic is
+the ideal rig's, unchanged.
 """
 
 from __future__ import annotations
