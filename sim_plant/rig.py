@@ -415,6 +415,8 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
     b_off = state.backlash_offset_m
     t_zero = state.transmission_zero_m
     phases = dm.screw_phases(seed) if ls_on else (0.0, 0.0)
+    # the nut's true position (encoder position + lead/step error): the play acts on it
+    nut = x + dm.transmission_error_m(ls, phases, x) if ls_on else x
     w_pos = state.wrap_m if ss_on else c_pos
     f_ta = state.tissue_sensor_force_n if ss_on else f_t
     stick_event, stick_mu = state.stick_event, state.stick_mu
@@ -511,9 +513,13 @@ def _run(state: RigState, n_ticks: int, t_end: float, params: RigParams, out: li
             # carriage (fragment) position: nut + transmission error + play
             cp0 = c_pos
             if ls_on:
-                b_off = dm.backlash_offset(ls, b_off, x1 - x0, f_ta - f_c, f_static, ke if f_c > 0.0 else 0.0,
+                nut1 = x1 + dm.transmission_error_m(ls, phases, x1)
+                held = b_off - (nut1 - nut)
+                b_off = dm.backlash_offset(ls, b_off, nut1 - nut, f_ta - f_c, f_static, ke if f_c > 0.0 else 0.0,
                                            k_wrap + sum(g_ks))
-                cp1 = x1 + dm.transmission_error_m(ls, phases, x1) + b_off - t_zero
+                nut = nut1
+                # held by friction inside the play: the carriage stays exactly where it is (no rounding creep)
+                cp1 = cp0 if b_off == held else nut1 + b_off - t_zero
             else:
                 cp1 = x1
             # tissue: exact for the ramp of its attachment, w0 -> w1 (the carriage, or the strip at the edge)
