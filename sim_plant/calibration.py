@@ -86,6 +86,16 @@ def _ratio(results: dict[str, Any], a: str, b: str, name: str) -> float | None:
     return None if x is None or y is None or y == 0 else x / y
 
 
+def _median_vtp(results: dict[str, Any], pid: str) -> float | None:
+    """VTP as the median over the seeds: the paper's is one realisation, and Eq. 11 can blank the
+    collision peak itself when K2 is close to A (1.1: one seed in three, docs/sim_plant.md)."""
+    r = results.get(pid)
+    if r is None:
+        return None
+    vals = [s.vtp for s in r.seeds if s.vtp is not None]
+    return float(np.median(vals)) if vals else None
+
+
 def _abs(v: float | None) -> float | None:
     return None if v is None else abs(v)
 
@@ -94,7 +104,7 @@ def _vtp(pid: str) -> Cell:
     from sim_plant.experiments import PAPER_TABLE5
 
     def value(r: dict[str, Any]) -> float | None:
-        return _mean(r, pid, "vtp")
+        return _median_vtp(r, pid)
 
     return Cell(f"VTP {pid}", PAPER_TABLE5[pid][1][2], "Table 5 (after optimisation)", (pid,), value)
 
@@ -103,7 +113,8 @@ def _vtp_ratio(a: str, b: str) -> Cell:
     from sim_plant.experiments import PAPER_TABLE5
 
     def value(r: dict[str, Any]) -> float | None:
-        return _ratio(r, a, b, "vtp")
+        x, y = _median_vtp(r, a), _median_vtp(r, b)
+        return None if x is None or y is None or y == 0 else x / y
 
     return Cell(f"VTP {a} / {b}", PAPER_TABLE5[a][1][2] / PAPER_TABLE5[b][1][2], "Table 5", (a, b), value)
 
@@ -285,7 +296,7 @@ def fit(start: Calibration, seeds: int = 3, passes: int = 2, log: Callable[[str]
             trial = list(lengths)
             trial[table - 1] = math.exp(log_l)
             r = run(replace(cal, kwire_free_length_m=tuple(trial)), (pid,))  # type: ignore[arg-type]
-            return math.log((r[pid].mean("vtp") or 1e-9) / target)
+            return math.log((_median_vtp(r, pid) or 1e-9) / target)
         ll = math.log(lengths[table - 1])
         # VTP ∝ K_m ∝ L^-3 roughly: the first step is a Newton step on that law
         lengths[table - 1] = math.exp(_secant(vtp_err, ll, ll + vtp_err(ll) / 3.0, 0.01, lo=math.log(0.01),
