@@ -117,6 +117,10 @@ class SimPlantServer:
         self.overruns = 0
         self.max_loop_gap_s = 0.0  #: longest wall time between two loop iterations (a starved host shows here)
         self.not_for_us = 0  #: commands addressed to another system (ignored)
+        #: commands missing by sequence number (RIG_STATUS.commands_lost): a flood or a full
+        #: socket buffer drops datagrams silently, this makes the loss visible
+        self.commands_lost = 0
+        self._last_seq: dict[tuple[int, int], int] = {}
         self._timed_out = bool(rig.state.faults & DriveFault.COMMAND_TIMEOUT)
         self._statustext_id = 0
         self._joined = 0
@@ -147,6 +151,7 @@ class SimPlantServer:
             commander_session=owner.session if owner is not None else 0,
             commander_system=owner.system if owner is not None else 0,
             commander_component=owner.component if owner is not None else 0,
+            commands_lost=self.commands_lost,
         )
 
     def sensor_config(self) -> SensorConfig:
@@ -213,6 +218,7 @@ class SimPlantServer:
         ):
             self.not_for_us += 1
             return
+        self._count_gap(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.seq))
         source = Source(address, msg.get_srcSystem(), msg.get_srcComponent(), int(getattr(msg, "session_id", 0)))
         t_rig = self.rig.t_s
         if not self.commander.admits(source, t_rig):
@@ -258,6 +264,14 @@ class SimPlantServer:
         owner = self.commander.commander
         self._log(f"commander: {owner.describe()}" if owner is not None else "commander: none (drive free)")
         self.endpoint.send(rig_status_msg(self.rig_status()))
+
+    def _count_gap(self, system: int, component: int, seq: int) -> None:
+        sender = (system, component)
+        last = self._last_seq.get(sender)
+        if last is not None and seq > last + 1:
+            self.commands_lost += seq - last - 1
+        # seq <= last: a restarted sender (or a reordered datagram): a new base, nothing counted
+        self._last_seq[sender] = seq
 
     def _refused(self, seq: int, reason: str) -> None:
         self.commands_refused += 1
