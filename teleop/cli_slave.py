@@ -21,10 +21,17 @@ drive's own limits (its RIG_AXIS_CONFIG / RIG_SENSOR_CONFIG: speed, drive
 force, travel, velocity ramp, state and sensor rates).
 
 Status lines on stderr every ``--status-period`` seconds carry the safety
-state, the active faults and the loop timing over that interval (period
-p50/p99/max, overruns); the report (``--json``: one object on stdout) ends
-with the loop timing over the whole run (HDR histograms: constant memory,
-percentiles within 0.1 %, exact maxima).
+state, its cause and what clears it, the active faults and the loop timing
+over that interval (period p50/p99/max, overruns); the report (``--json``:
+one object on stdout) ends with the final state and cause and the loop timing
+over the whole run (HDR histograms: constant memory, percentiles within
+0.1 %, exact maxima).
+
+Leaving a stop (docs/safety.md): HOLD is left only by a deadman release and
+press, both after the cause has cleared. FAULT is left by an operator reset
+request from the master (its reset button, pressed with the deadman released)
+once the fault's condition is gone — the slave goes to DISABLED, and a
+release and press enables again — or by restarting this process.
 """
 
 from __future__ import annotations
@@ -39,7 +46,9 @@ from teleop.errors import UserError
 from teleop.transport_options import add_transport_arguments
 
 HELP = ("run the slave process: the master's commands over zenoh (or a scripted --operator) through admittance, "
-        "clamp and supervisor to a rig over MAVLink, at the control rate")
+        "clamp and supervisor to a rig over MAVLink, at the control rate. HOLD is left by a deadman release and "
+        "press after the cause cleared; FAULT by the master's reset button (deadman released) once the fault's "
+        "condition is gone, or by restarting the slave")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -69,6 +78,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_rt_priority_argument(parser)
     parser.add_argument("--node-id", default=None, help="zenoh node id (default slave-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object on stdout")
+    parser.add_argument("--check-invariants", action="store_true",
+                        help="judge every period with the independent safety-invariant monitor "
+                             "(docs/safety.md, Invariants); the report counts the violations")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, states and detections")
     add_transport_arguments(parser, config_flags=("--zenoh-config",))
 
@@ -108,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
         law = load_controller(args.controller, config.control_period_s)
     require_stable(config, law=law)  # exit 3, one line, before anything is opened or enabled
     node_cfg = SlaveNodeConfig(duration_s=args.duration, node_id=args.node_id, record_csv=args.record_csv,
-                               spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period)
+                               spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period,
+                               check_invariants=args.check_invariants)
     if args.operator is not None:
         given = [f for f, v in (("--connect", args.connect), ("--listen", args.listen), ("--mode", args.mode),
                                 ("--zenoh-config", args.zenoh_config)) if v]
@@ -154,6 +167,12 @@ def run(args: argparse.Namespace) -> int:
         faults = ", ".join(sorted({f for _, f in report["faults"]})) or "none"
         print(f"slave {report['node_id']} ({report['operator']}): final state {report['final_state']}, "
               f"{report['detections']} detection(s), faults {faults}")
+        if report.get("final_cause"):
+            print(f"  {report['final_state']}: {report['final_cause']}")
+        inv = report.get("invariants") or {}
+        if inv:
+            print(f"  invariants: {inv['violations']} violation(s) in {inv['periods']} periods"
+                  + "".join(f"\n    {line}" for line in inv["first"]))
         if loop.get("periods"):
             print(f"  loop: {loop['periods']} periods, p50 {loop['period_p50_ms']:.3f} ms, "
                   f"p99 {loop['period_p99_ms']:.3f} ms, max {loop['period_max_ms']:.3f} ms, "

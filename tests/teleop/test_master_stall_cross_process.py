@@ -131,14 +131,6 @@ def test_a_frozen_master_stops_the_axis_within_150ms_and_it_stays_stopped(stalle
     assert (max(a.pos_m for a in late) - min(a.pos_m for a in late)) * 1e3 <= 0.05
 
 
-# Needs the safety-core half of issue 10 (the deadman remembered as held across staleness, HOLD that holds):
-# without it the continued master's still-held deadman counts as a fresh press and the axis drives on.
-_NEEDS_SAFETY_CORE = pytest.mark.xfail(
-    strict=False, reason="needs the safety-core fixes of issue 10 (deadman memory across staleness, HOLD holds): "
-                         "not on main when this landed")
-
-
-@_NEEDS_SAFETY_CORE
 def test_after_sigcont_the_axis_stays_stopped_for_3s(stalled_master_run: dict[str, Any]) -> None:
     run = stalled_master_run
     mon: RigMonitor = run["monitor"]
@@ -170,7 +162,6 @@ def test_a_second_slave_on_the_rig_is_refused_and_the_rig_never_takes_two_stream
     assert rates and max(rates) < 1300.0, max(rates)
 
 
-@_NEEDS_SAFETY_CORE
 def test_the_recorded_rig_trace_keeps_the_safety_invariants(stalled_master_run: dict[str, Any]) -> None:
     """The rig's measured velocity and position under the slave's recorded state, period by period."""
     from teleop.messages import SafetyState
@@ -178,7 +169,7 @@ def test_the_recorded_rig_trace_keeps_the_safety_invariants(stalled_master_run: 
     from teleop.slave.invariants import MonitorLimits, PeriodRecord, check_trace, format_violations
 
     run = stalled_master_run
-    rows = list(csv.DictReader(Path(run["csv"]).open(encoding="utf-8")))
+    rows = list(csv.DictReader(Path(run["csv"]).read_text(encoding="utf-8").splitlines()))
     assert rows, "the slave recorded no feedback"
     walls = [float(r["wall_s"]) for r in rows]
     records = []
