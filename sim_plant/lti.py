@@ -131,12 +131,15 @@ def max_contact_stiffness_n_per_m(areas_mm2: Iterable[float] = AREA_RANGE_MM2,
 
     Evaluated on a grid spanning the area and angle ranges (the stiffness is
     monotone in both, so the grid ends bound it) for every specimen fixation
-    of :mod:`sim_plant.experiments` unless ``geometries`` is given.
+    of :mod:`sim_plant.experiments` — of both rigs' calibrations, realistic
+    and ideal, so a proof covers whichever rig runs — unless ``geometries``
+    is given.
     """
     if geometries is None:
-        from sim_plant.experiments import SPECIMEN_KWIRE_FREE_LENGTH_M
+        from sim_plant.experiments import CALIBRATION, CALIBRATION_IDEAL
 
-        geometries = [BoneGeometry(kwire_free_length_m=l) for l in SPECIMEN_KWIRE_FREE_LENGTH_M.values()]
+        lengths = sorted(set(CALIBRATION.kwire_free_length_m) | set(CALIBRATION_IDEAL.kwire_free_length_m))
+        geometries = [BoneGeometry(kwire_free_length_m=length) for length in lengths]
     a_lo, a_hi = min(areas_mm2), max(areas_mm2)
     g_lo, g_hi = min(angles_deg), max(angles_deg)
     best = 0.0
