@@ -116,8 +116,11 @@ def test_axis_servo_model_is_stable_with_the_stiffest_contact():
 def test_max_contact_stiffness_bounds_every_preset():
     k_max = lti.max_contact_stiffness_n_per_m()
     for pid in PAPER_EXPERIMENTS:
-        assert rig_params_for(pid).contact.k_elastic_n_per_m <= k_max
-    assert k_max == pytest.approx(max(rig_params_for(p).contact.k_elastic_n_per_m for p in ("1.1",)), rel=0.01)
+        for rig in ("realistic", "ideal"):
+            assert rig_params_for(pid, rig=rig).contact.k_elastic_n_per_m <= k_max
+    # the stiffest preset of either rig's calibration (1.1: frontal, shortest K-wires)
+    assert k_max == pytest.approx(max(rig_params_for("1.1", rig=r).contact.k_elastic_n_per_m
+                                      for r in ("realistic", "ideal")), rel=0.01)
 
 
 def test_contact_stiffness_trends_with_geometry():
