@@ -207,7 +207,7 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
     cue = m.get("event_to_cue_ms") or []
     return {
         "experiment": args.experiment,
-        "rig_model": args.rig,
+        "rig_model": getattr(args, "rig", "realistic"),
         "operator": args.operator if args.device == "virtual" else f"{args.device} device",
         "t0_wall_s": t0,
         "duration_s": (m.get("stop_wall_s") or t0) - t0,
