@@ -85,6 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gap-mm", type=float, default=4.0, metavar="MM",
                         help="start this far from bone contact (default 4 mm, the paper's pull)")
     parser.add_argument("--seed", type=int, default=0, help="rig and operator seed")
+    parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
+                        help="simulated rig: realistic (default; sensor noise spectrum, drift, lead-screw ripple and "
+                             "backlash, stick-slip, vibration) or ideal (docs/sim_plant.md)")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes to stderr")
     parser.add_argument("--rt-priority", type=int, default=DEMO_RT_PRIORITY, metavar="N",
                         help="run the simulated rig and the slave under SCHED_FIFO at priority N when this user "
@@ -178,7 +181,7 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: P
     rt_argv = rt_priority_argv(args.rt_priority)
 
     spec = RigSessionSpec(
-        duration_s=args.duration, rig_argv=("--experiment", args.experiment), gap_mm=args.gap_mm, seed=args.seed,
+        duration_s=args.duration, rig_argv=("--experiment", args.experiment, "--rig", args.rig), gap_mm=args.gap_mm, seed=args.seed,
         device=args.device, operator=args.operator, device_wait_s=args.device_wait, record=record,
         label="demo", verbose=args.verbose, keys=keys, plant_argv=rt_argv,
         slave_argv=(*rt_argv, *(("--foxglove", args.foxglove) if args.foxglove is not None else ())),
@@ -229,6 +232,7 @@ def summarise(m: dict[str, Any], s: dict[str, Any], p: dict[str, Any], args: arg
     cue = m.get("event_to_cue_ms") or []
     return {
         "experiment": args.experiment,
+        "rig_model": getattr(args, "rig", "realistic"),
         "operator": args.operator if args.device == "virtual" else f"{args.device} device",
         "t0_wall_s": t0,
         "duration_s": (m.get("stop_wall_s") or t0) - t0,

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="your own control law in place of the admittance: NAME(period_s) returns a discrete "
                              "SISO control.StateSpace, force error (N) -> velocity setpoint (m/s); proven first")
     parser.add_argument("--seed", type=int, default=0, help="rig seed (tissue spread, sensor noise)")
+    parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
+                        help="simulated rig: realistic (default; sensor noise spectrum, drift, lead-screw ripple and "
+                             "backlash, vibration, slow tissue relaxation) or ideal (docs/sim_plant.md)")
     from teleop.parallel import add_parallel_arguments
 
     add_parallel_arguments(parser, "runs")
@@ -67,9 +70,9 @@ def _experiments(text: str) -> list[str]:
 def _run_one(args: tuple[Any, ...]) -> dict[str, Any]:
     from teleop.session.lockstep import SessionSpec, run_session
 
-    exp, speed, operator, detector, config, seed, record, law = args
+    exp, speed, operator, detector, config, seed, record, law, rig = args
     r = run_session(SessionSpec(experiment=exp, speed_mm_s=speed, operator=operator, detector=detector,
-                                config=config, seed=seed, record=record, controller=law))
+                                config=config, seed=seed, record=record, controller=law, rig=rig))
     d = r.to_json_dict()
     if record:
         d["_trace"] = r.trace
@@ -98,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
     # refuses (exit 3, one line) a configuration or law outside the proven region, before anything moves
     report = require_stable(config, law=law)
     record = args.plot is not None or args.out is not None
-    jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law) for s in speeds for e in exps]
+    jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law, args.rig)
+            for s in speeds for e in exps]
     results = map_cases(_run_one, jobs, jobs=n_jobs, scheduler=args.scheduler,
                         progress=lambda i, n, _index, d: _progress(i, n, d))
     traces = [d.pop("_trace", None) for d in results]

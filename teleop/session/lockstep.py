@@ -100,8 +100,11 @@ class SessionSpec:
     #: a user's control law (teleop.slave.control_law.LinearLaw) in place of the built-in admittance;
     #: the caller proves it first (require_stable(config, law=…))
     controller: Any = None
+    rig: str = "realistic"  #: simulated rig: "realistic" (disturbances on) or "ideal" (docs/sim_plant.md)
 
     def __post_init__(self) -> None:
+        if self.rig not in ("realistic", "ideal"):
+            raise UserError(f"rig {self.rig!r}: expected 'realistic' or 'ideal'")
         if self.detector not in ("paper", "none"):
             raise UserError(f"detector {self.detector!r}: expected 'paper' or 'none'")
         if not (0.0 <= self.link_latency_s < 0.04):
@@ -247,7 +250,7 @@ def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
     speed = preset.speed_mm_s if spec.speed_mm_s is None else float(spec.speed_mm_s)
     if not (math.isfinite(speed) and 0.1 <= speed <= 20.0):
         raise UserError(f"speed_mm_s = {speed:g} mm/s: must be 0.1 … 20")
-    return rig_params_for(preset), speed
+    return rig_params_for(preset, rig=spec.rig), speed
 
 
 def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
