@@ -32,7 +32,11 @@ def test_sim_plant_process_serves_and_shuts_down_on_sigterm(tmp_path, key_file):
         assert m, first
         with PlantLink.open(f"udp:127.0.0.1:{m.group(1)}", key_file=key_file) as link:
             got = []
-            assert wait_for(lambda: (got.extend(link.poll()), any(isinstance(r.value, ForceSample) for r in got))[1], 10)
+            # RIG_STATUS comes at its own (slower) rate: wait for it as well as for a sample
+            # instead of assuming it arrives before the first force sample.
+            assert wait_for(lambda: (got.extend(link.poll()),
+                                     any(isinstance(r.value, ForceSample) for r in got)
+                                     and link.rig_status is not None)[1], 10)
             assert link.rig_status is not None and link.rig_status.signing
         proc.send_signal(signal.SIGTERM)
         rest = proc.communicate(timeout=10)[1]
@@ -40,6 +44,8 @@ def test_sim_plant_process_serves_and_shuts_down_on_sigterm(tmp_path, key_file):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()  # a failed assertion above must not leak the pipe into the next test
     assert proc.returncode == 0
     assert "stopped at rig t" in rest and "Traceback" not in rest
     assert any(r.msg.get_type() == "RIG_FORCE_SAMPLE" for r in read_tlog(rec))
