@@ -66,10 +66,25 @@ def _run(env: dict[str, str], *, impair_at_s: float | None, seed: int) -> dict[s
                         proxy.impair(**bad)  # the link goes bad in the middle of the approach
                         switched.append(now)
 
+            stdout_chunks: list[str] = []
+
+            def read_stdout() -> None:
+                assert slave.stdout is not None
+                stdout_chunks.append(slave.stdout.read())
+
+            # Both pipes are read by threads of their own: communicate() would read (and close)
+            # stderr underneath the status reader.
             reader = threading.Thread(target=read_status, daemon=True)
+            out_reader = threading.Thread(target=read_stdout, daemon=True)
             reader.start()
-            out, _ = slave.communicate(timeout=90)
+            out_reader.start()
+            slave.wait(timeout=90)
             reader.join(timeout=5)
+            out_reader.join(timeout=5)
+            out = "".join(stdout_chunks)
+            for pipe in (slave.stdout, slave.stderr):
+                if pipe is not None:
+                    pipe.close()
             up, down = proxy.up, proxy.down
         rig.terminate()
         rig_out, _ = rig.communicate(timeout=20)
