@@ -56,7 +56,30 @@ def _schema(fox: Any, spec: ChannelSpec) -> Any:
     return fox.Schema(name=spec.schema_name, encoding="jsonschema", data=spec.schema_bytes)
 
 
-class FoxgloveServerSink:
+class _FoxgloveChannels:
+    """foxglove-sdk channels of one context, opened once per :class:`ChannelSpec` (shared by both sinks)."""
+
+    _fox: Any
+    _context: Any
+    _channels: dict[int, Any]
+    #: a live view skips channels that only a recording carries (e.g. raw MAVLink frames)
+    _live_only: bool = False
+
+    def advertise(self, channels: Sequence[ChannelSpec]) -> None:
+        for spec in channels:
+            if (spec.live or not self._live_only) and id(spec) not in self._channels:
+                self._channels[id(spec)] = self._fox.Channel(
+                    spec.topic, schema=_schema(self._fox, spec), message_encoding="json", context=self._context,
+                    metadata={"telemetry_version": str(TELEMETRY_VERSION)},
+                )
+
+    def write(self, channel: ChannelSpec, payload: bytes, log_time_ns: int) -> None:
+        ch = self._channels.get(id(channel))
+        if ch is not None:
+            ch.log(payload, log_time=log_time_ns)
+
+
+class FoxgloveServerSink(_FoxgloveChannels):
     """A Foxglove WebSocket server carrying the live channels (``ChannelSpec.live``).
 
     Parameters
@@ -66,6 +89,8 @@ class FoxgloveServerSink:
     name
         The server name the Foxglove app shows.
     """
+
+    _live_only = True
 
     def __init__(self, host: str, port: int, name: str = "fracture-teleop") -> None:
         fox = _foxglove()
@@ -81,18 +106,6 @@ class FoxgloveServerSink:
         self.name = f"foxglove ws://{host}:{self.port}"
         self._channels: dict[int, Any] = {}
 
-    def advertise(self, channels: Sequence[ChannelSpec]) -> None:
-        for spec in channels:
-            if spec.live and id(spec) not in self._channels:
-                self._channels[id(spec)] = self._fox.Channel(
-                    spec.topic, schema=_schema(self._fox, spec), message_encoding="json", context=self._context,
-                    metadata={"telemetry_version": str(TELEMETRY_VERSION)},
-                )
-
-    def write(self, channel: ChannelSpec, payload: bytes, log_time_ns: int) -> None:
-        ch = self._channels.get(id(channel))
-        if ch is not None:
-            ch.log(payload, log_time=log_time_ns)
 
     def flush(self) -> None:
         pass
@@ -104,7 +117,7 @@ class FoxgloveServerSink:
         self.server.stop()
 
 
-class McapFileSink:
+class McapFileSink(_FoxgloveChannels):
     """One new MCAP file with every channel (live or not) and its schema.
 
     Parameters
@@ -143,18 +156,6 @@ class McapFileSink:
             self.writer.write_metadata(name, {k: str(v) for k, v in values.items()})
         self._channels: dict[int, Any] = {}
 
-    def advertise(self, channels: Sequence[ChannelSpec]) -> None:
-        for spec in channels:
-            if id(spec) not in self._channels:
-                self._channels[id(spec)] = self._fox.Channel(
-                    spec.topic, schema=_schema(self._fox, spec), message_encoding="json", context=self._context,
-                    metadata={"telemetry_version": str(TELEMETRY_VERSION)},
-                )
-
-    def write(self, channel: ChannelSpec, payload: bytes, log_time_ns: int) -> None:
-        ch = self._channels.get(id(channel))
-        if ch is not None:
-            ch.log(payload, log_time=log_time_ns)
 
     def flush(self) -> None:
         self.writer.flush()
