@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     custom.add_argument("--speed-mm-s", type=float, metavar="MM_S", help="reduction speed in mm/s (0.2 … 20)")
     parser.add_argument("--seeds", type=_positive_int, default=1, metavar="N",
                         help="simulate seeds 0 … N-1 per experiment and report means (default 1)")
+    from teleop.parallel import add_parallel_arguments
+
+    add_parallel_arguments(parser, "runs (experiment × seed)")
     parser.add_argument("--a", type=int, default=20, help="detector's newest window, samples (default 20)")
     parser.add_argument("--b", type=int, default=20, help="detector's older window, samples (default 20)")
     parser.add_argument("--threshold", type=float, default=10.0, help="collision threshold on KR_opt (default 10)")
@@ -70,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise UserError(f"--out {args.out}: cannot create the folder: {exc.strerror or exc}") from None
 
+    from teleop.parallel import check_jobs
+
+    jobs = check_jobs(args.jobs)
     total = len(presets) * args.seeds
     started = time.perf_counter()
 
@@ -87,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     results = run_experiments(presets, seeds=args.seeds, settings=settings, sensor_rate_hz=args.sensor_rate,
                               progress=progress, keep=True, on_record=None if args.no_csv else write_csv,
-                              rig=args.rig)
+                              rig=args.rig, jobs=jobs, scheduler=args.scheduler)
+    csv_files.sort()  # written as each run finished (any order with several jobs); listed in a stable order
     irregular = None
     figures: list[str] = []
     if args.plot or (args.table == "all" and not args.experiment):

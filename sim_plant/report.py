@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -154,34 +154,53 @@ def select(table: str = "all") -> list[ExperimentPreset]:
     return [p for p in PAPER_EXPERIMENTS.values() if p.id.split(".")[0] == table]
 
 
+def _simulate_and_evaluate(job: tuple[ExperimentPreset, int, float, Any, DetectorSettings, bool]
+                           ) -> SeedResult:
+    """One (preset, seed): simulate and evaluate (module level: pickled to worker processes)."""
+    preset, seed, sensor_rate_hz, params, settings, keep = job
+    record = run_protocol(preset, seed=seed, sensor_rate_hz=sensor_rate_hz, params=params)
+    result = evaluate_record(record, settings, keep=keep)
+    # the record always travels back: on_record writes it in the parent (dropped there unless keep)
+    return result if keep else replace(result, record=record)
+
+
 def run_experiments(presets: Iterable[ExperimentPreset], seeds: int = 1,
                     settings: DetectorSettings = DetectorSettings(), sensor_rate_hz: float = 100.0,
                     progress: Callable[[str], None] | None = None, keep: bool = False,
                     on_record: Callable[[ExperimentPreset, int, Any], None] | None = None,
-                    rig: str = "realistic", params_for: Callable[[ExperimentPreset], Any] | None = None
-                    ) -> list[ExperimentResult]:
+                    rig: str = "realistic", params_for: Callable[[ExperimentPreset], Any] | None = None,
+                    jobs: int = 1, scheduler: Any = None) -> list[ExperimentResult]:
     """Simulate and evaluate every preset for seeds 0 … seeds−1.
 
     ``on_record(preset, seed, record)`` is called as each run finishes (the CLI
     writes its CSV there, so an interrupted run keeps every finished curve).
+    ``jobs`` processes (or a Dask ``scheduler``, :func:`teleop.parallel.map_cases`)
+    run the (preset, seed) pairs; each is simulated from its own seed, so the
+    results do not depend on either.
     """
+    from teleop.parallel import map_cases
+
     presets = list(presets)
-    results = []
-    total = len(presets) * seeds
-    done = 0
-    for p in presets:
-        per_seed = []
-        for seed in range(seeds):
-            params = params_for(p) if params_for is not None else rig_params_for(p, rig=rig)
-            record = run_protocol(p, seed=seed, sensor_rate_hz=sensor_rate_hz, params=params)
-            if on_record is not None:
-                on_record(p, seed, record)
-            per_seed.append(evaluate_record(record, settings, keep=keep))
-            done += 1
-            if progress is not None:
-                progress(f"[{done}/{total}] experiment {p.id} seed {seed}")
-        results.append(ExperimentResult(p, tuple(per_seed)))
-    return results
+    # the rig parameters are made here (params_for may be a closure, which cannot travel to a worker)
+    params = [params_for(p) if params_for is not None else rig_params_for(p, rig=rig) for p in presets]
+    items = [(p, seed, sensor_rate_hz, params[k], settings, keep) for k, p in enumerate(presets)
+             for seed in range(seeds)]
+
+    def finished(done: int, total: int, i: int, result: SeedResult) -> None:
+        p, seed = items[i][0], items[i][1]
+        if on_record is not None:
+            on_record(p, seed, result.record)
+        if progress is not None:
+            progress(f"[{done}/{total}] experiment {p.id} seed {seed}")
+
+    per_run = map_cases(_simulate_and_evaluate, items, jobs=jobs, scheduler=scheduler, progress=finished)
+    if not keep:
+        per_run = [_without_record(r) for r in per_run]
+    return [ExperimentResult(p, tuple(per_run[k * seeds:(k + 1) * seeds])) for k, p in enumerate(presets)]
+
+
+def _without_record(result: SeedResult) -> SeedResult:
+    return replace(result, record=None)
 
 
 def ratio(results: dict[str, ExperimentResult], num: str, den: str, name: str = "kr") -> float:

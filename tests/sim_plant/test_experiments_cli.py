@@ -147,6 +147,8 @@ def test_interrupted_run_keeps_every_finished_curve(tmp_path, capsys, monkeypatc
         return real(*args, **kwargs)
 
     monkeypatch.setattr(report, "run_protocol", interrupted_on_the_third)
-    assert main(["experiments", "--experiment", "1.1", "--seeds", "5", "--out", str(tmp_path)]) == 130
+    # --jobs 1: the patched run_protocol raises in this process (a pool worker ignores the real Ctrl-C,
+    # which reaches the parent, and the pool is terminated there: tests/detection/test_eval_interrupt.py)
+    assert main(["experiments", "--experiment", "1.1", "--seeds", "5", "--jobs", "1", "--out", str(tmp_path)]) == 130
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["experiment-1.1-seed0.csv", "experiment-1.1-seed1.csv"]
     assert capsys.readouterr().err.strip().endswith("fracture-teleop experiments: interrupted")

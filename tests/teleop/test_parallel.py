@@ -103,3 +103,18 @@ def test_a_campaign_with_a_bad_range_is_one_line(capsys: pytest.CaptureFixture[s
 
     assert main(["campaign", "--speed-mm-s", "9,1", "--sample", "1"]) == 2
     assert "speed_mm_s_min/max" in capsys.readouterr().err
+
+
+def test_experiment_seeds_in_two_processes_equal_one() -> None:
+    from sim_plant.experiments import PAPER_EXPERIMENTS
+    from sim_plant.report import run_experiments
+
+    presets = [PAPER_EXPERIMENTS["4.5"], PAPER_EXPERIMENTS["1.1"]]
+    written: list[tuple[str, int]] = []
+    serial = run_experiments(presets, seeds=2, jobs=1)
+    parallel = run_experiments(presets, seeds=2, jobs=2, keep=True,
+                               on_record=lambda p, seed, rec: written.append((p.id, seed)))
+    assert [r.to_json_dict() for r in parallel] == [r.to_json_dict() for r in serial]
+    assert sorted(written) == [("1.1", 0), ("1.1", 1), ("4.5", 0), ("4.5", 1)]
+    assert all(s.record is None for r in serial for s in r.seeds)  # not kept unless asked
+    assert all(s.record is not None for r in parallel for s in r.seeds)
