@@ -697,9 +697,15 @@ def rig_truth(state: RigState, params: RigParams) -> RigTruth:
     )
 
 
-@dataclass
 class SimRig:
     """Stateful wrapper over :func:`rig_step` (filterpy style).
+
+    With numba installed it steps the compiled kernel of
+    :mod:`sim_plant.rig_kernel` over state kept in arrays (equal to the
+    reference to 1e-12, tests/sim_plant/test_rig_kernel.py); ``fast=False``
+    (or ``FRACTURE_TELEOP_JIT=0``) steps :func:`rig_step` itself. ``state``
+    is the :class:`RigState` either way (built when read, then reused until
+    the next :meth:`advance`).
 
     Examples
     --------
@@ -707,23 +713,60 @@ class SimRig:
     >>> out = rig.advance(0.5)       # 0.5 s of a DISABLED drive: telemetry only
     """
 
-    params: RigParams = field(default_factory=RigParams)
-    seed: int = 0
-    start_pos_m: float | None = None
-    state: RigState = field(init=False)
-
-    def __post_init__(self) -> None:
+    def __init__(self, params: RigParams | None = None, seed: int = 0, start_pos_m: float | None = None,
+                 fast: bool | None = None) -> None:
+        self.params = params if params is not None else RigParams()
+        self.seed = seed
+        self.start_pos_m = start_pos_m
+        self._fast = fast
+        self._engine: Any = None
+        self._state: RigState | None = None
         self.state = rig_initial_state(self.params, self.seed, self.start_pos_m)
+
+    def __repr__(self) -> str:
+        return (f"SimRig(seed={self.seed}, t_s={self.t_s:g}, "
+                f"{'compiled' if self._engine is not None else 'reference'})")
+
+    @property
+    def compiled(self) -> bool:
+        """True when the compiled kernel steps this rig."""
+        return self._engine is not None
+
+    @property
+    def state(self) -> RigState:
+        if self._state is None:
+            self._state = self._engine.to_state()
+        return self._state
+
+    @state.setter
+    def state(self, value: RigState) -> None:
+        self._state = value
+        from sim_plant import rig_kernel
+
+        if self._fast is not False and rig_kernel.available() and 0 <= value.seed < 1 << 63:  # the kernel's counters are 64-bit
+            if self._engine is not None and self._engine.specimen is value.specimen and self._engine.seed == value.seed:
+                self._engine.load(value)
+            else:
+                self._engine = rig_kernel.RigEngine(value, self.params)
+        else:
+            self._engine = None
 
     @property
     def t_s(self) -> float:
+        if self._engine is not None:
+            return self._engine.tick / self.params.axis.servo_rate_hz
         return self.state.tick / self.params.axis.servo_rate_hz
 
     def advance(self, t_s: float, command: AxisCommand | None = None) -> list[ForceSample | AxisState]:
         """Apply ``command`` (if any) now and run to ``t_s``; returns the telemetry emitted."""
-        self.state, out = rig_step(self.state, command, t_s, self.params)
+        if self._engine is not None:
+            self._state = None
+            return self._engine.advance(command, t_s)
+        self._state, out = rig_step(self.state, command, t_s, self.params)
         return out
 
     @property
     def truth(self) -> RigTruth:
+        if self._engine is not None:
+            return self._engine.truth()
         return rig_truth(self.state, self.params)
