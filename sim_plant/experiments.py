@@ -31,7 +31,7 @@ from sim_plant.calibration import Calibration
 from sim_plant.contact import BoneGeometry, contact_from_geometry
 from sim_plant.disturbances import Disturbances
 from sim_plant.params import STRIP_MASS_KG, AxisParams, RigParams, SensorParams, TissueParams
-from sim_plant.rig import RigState, rig_initial_state, rig_step
+from sim_plant.rig import RigState, SimRig
 from teleop.errors import ConfigError, UserError
 
 FloatArray = NDArray[np.float64]
@@ -276,15 +276,17 @@ Commander = Callable[[float, RigState], AxisCommand | None]
 
 def simulate(params: RigParams, commander: Commander, duration_s: float, seed: int = 0,
              command_period_s: float = COMMAND_PERIOD_S, start_pos_m: float | None = None,
-             stop: Callable[[float, RigState], bool] | None = None
+             stop: Callable[[float, RigState], bool] | None = None, fast: bool | None = None
              ) -> tuple[RigState, list[ForceSample], list[tuple[float, float]], list[float]]:
     """Lockstep loop: every ``command_period_s`` ask ``commander`` and advance the rig.
 
     Returns the final state, the delivered force samples, (t, encoder
     position) pairs at the command rate and the times at which the contact
-    gap closed (every onset, in order).
+    gap closed (every onset, in order). ``fast=False`` steps the reference
+    :func:`sim_plant.rig.rig_step` even when the compiled kernel is available.
     """
-    state = rig_initial_state(params, seed, start_pos_m)
+    rig = SimRig(params, seed, start_pos_m, fast=fast)  # the compiled kernel when numba is there, else rig_step
+    state = rig.state
     samples: list[ForceSample] = []
     positions: list[tuple[float, float]] = []
     onsets: list[float] = []
@@ -292,7 +294,8 @@ def simulate(params: RigParams, commander: Commander, duration_s: float, seed: i
     for k in range(n + 1):
         t = k * command_period_s
         cmd = commander(t, state)
-        state, out = rig_step(state, cmd, t + command_period_s, params)
+        out = rig.advance(t + command_period_s, cmd)
+        state = rig.state
         for o in out:
             if isinstance(o, ForceSample):
                 samples.append(o)
