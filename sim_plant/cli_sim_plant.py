@@ -115,7 +115,9 @@ def run(args: argparse.Namespace) -> int:
     truth = _GroundTruth(trace=args.truth is not None)
     if args.truth is not None and Path(args.truth).exists():  # a recording is evidence: never overwrite it
         raise UserError(f"--truth {args.truth}: already exists; choose a new file")
-    rig = truth.rig_class()(params, seed=args.seed, start_pos_m=start)
+    # the reference rig_step, not the compiled kernel: the real-time rig must answer from its first period,
+    # and loading numba (or compiling on a fresh install) would delay its first telemetry by 0.5 s … 10 s
+    rig = truth.rig_class()(params, seed=args.seed, start_pos_m=start, fast=False)
     key_file = args.signing_key or (str(KeysDir(Path(args.keys)).rig_key) if args.keys else None)
     key = load_key(key_file) if key_file else None
     transport = open_transport(args.listen, udp_means="udpin", outputs=tuple(args.out))
