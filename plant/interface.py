@@ -59,6 +59,9 @@ class SensorFlag(IntFlag):
     GAP_BEFORE = 1 << 2  #: one or more samples before this one were lost
 
 
+_UNUSABLE_FLAGS = int(SensorFlag.SATURATED | SensorFlag.INVALID)  # a plain int: IntFlag ops build members per call
+
+
 @dataclass(frozen=True, slots=True)
 class ForceSample:
     """One force-sensor sample, stamped by the sensor's clock."""
@@ -75,9 +78,7 @@ class ForceSample:
     @property
     def usable(self) -> bool:
         """Finite, not saturated, not flagged invalid."""
-        return math.isfinite(self.force_n) and not (
-            self.flags & (SensorFlag.SATURATED | SensorFlag.INVALID)
-        )
+        return math.isfinite(self.force_n) and not int(self.flags) & _UNUSABLE_FLAGS
 
 
 @dataclass(frozen=True, slots=True)

@@ -34,14 +34,17 @@ from sim_plant.params import AxisParams
 
 def check_command(cmd: AxisCommand, ap: AxisParams) -> str | None:
     """Why the drive refuses ``cmd``, or None when it accepts it."""
-    try:
-        mode = AxisMode(cmd.mode)
-    except ValueError:
-        return f"mode {cmd.mode!r} unknown"
+    mode = cmd.mode
+    if type(mode) is not AxisMode:  # checked once per command: the common case skips the enum call
+        try:
+            mode = AxisMode(mode)
+        except ValueError:
+            return f"mode {cmd.mode!r} unknown"
     if mode == AxisMode.DISABLED:
         return None
-    values = (cmd.setpoint, cmd.vel_limit_mps, cmd.force_limit_n)
-    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+    sp, vl, fl = cmd.setpoint, cmd.vel_limit_mps, cmd.force_limit_n
+    if not (isinstance(sp, (int, float)) and math.isfinite(sp) and isinstance(vl, (int, float)) and math.isfinite(vl)
+            and isinstance(fl, (int, float)) and math.isfinite(fl)):
         return "non-finite setpoint or limit"
     if not 0.0 < cmd.vel_limit_mps <= ap.max_vel_mps:
         return f"vel_limit_mps {cmd.vel_limit_mps:g} m/s outside (0, {ap.max_vel_mps:g}]"

@@ -675,6 +675,8 @@ class RigEngine:
         self.P = P
         n_groups = len(plan.members)
         self._ticks_per_s = ap.servo_rate_hz
+        self._contact_pos_m = cp.contact_pos_m
+        self._payload_kg = ap.payload_mass_kg
         # output capacity per kernel call: chunks of at most _CHUNK ticks
         self._chunk = 4096
         n_ax_cap = int(self._chunk * period * ap.state_rate_hz) + 4
@@ -877,14 +879,11 @@ class RigEngine:
         """:func:`sim_plant.rig.rig_truth` of the current state."""
         from sim_plant.rig import RigTruth
 
-        x, v, acc, f_t, f_c, t_contact, c_pos, f_ta = self.F[[F_X, F_V, F_ACC, F_FT, F_FC, F_TCONTACT, F_CPOS,
-                                                               F_FTA]].tolist()
-        params = self.params
+        F = self.F.tolist()  # one conversion: numpy scalar reads cost more than the list
+        x, c_pos, f_c, f_ta = F[F_X], F[F_CPOS], F[F_FC], F[F_FTA]
         pos = c_pos if c_pos == c_pos else x
-        tension = f_ta if f_ta == f_ta else f_t
+        tension = f_ta if f_ta == f_ta else F[F_FT]
         return RigTruth(
-            t_s=int(self.I[I_TICK]) / params.axis.servo_rate_hz, pos_m=pos, vel_mps=v,
-            contact_gap_m=params.contact.contact_pos_m - pos, contact_force_n=f_c, tissue_force_n=tension,
-            sensor_force_n=tension - f_c - params.axis.payload_mass_kg * acc, in_contact=f_c > 0.0,
-            contact_time_s=t_contact,
+            int(self.I[I_TICK]) / self._ticks_per_s, pos, F[F_V], self._contact_pos_m - pos, f_c, tension,
+            tension - f_c - self._payload_kg * F[F_ACC], f_c > 0.0, F[F_TCONTACT],
         )

@@ -56,7 +56,11 @@ __all__ = ["Detector", "SlaveCore", "SlaveOutput", "VelocityLaw"]
 _INF = math.inf
 _PLANT_FAULT_BITS = DriveFault.ESTOP | DriveFault.FOLLOWING_ERROR | DriveFault.COMMAND_REFUSED | DriveFault.INTERNAL
 _DRIVE_LIMIT_BITS = DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT | DriveFault.COMMAND_TIMEOUT
-_BAD_SAMPLE = SensorFlag.INVALID
+_PLANT_FAULT_INT = int(_PLANT_FAULT_BITS)
+_DRIVE_LIMIT_INT = int(_DRIVE_LIMIT_BITS)
+_DRIVE_LIMIT_DISABLED_INT = int(DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT)
+_BAD_SAMPLE_INT = int(SensorFlag.INVALID)
+_SATURATED_INT = int(SensorFlag.SATURATED)
 _STOPPED = frozenset((SafetyState.HOLD, SafetyState.FAULT, SafetyState.DISABLED))
 
 
@@ -142,6 +146,9 @@ class SlaveCore:
         self._span_s = (config.detector.a + config.detector.b) * config.sensor_period_s
         self._min_slope = config.detector.min_slope_n_s
         self._blank_len = config.detector.b
+        # read every period (config is frozen; its properties recompute)
+        self._force_stale_s = config.force_stale_s
+        self._sensor_latency_s = config.sensor_latency_s
         self.state = SafetyState.DISABLED
         self._init_runtime()
 
@@ -314,8 +321,8 @@ class SlaveCore:
 
     @property
     def force_estimate_n(self) -> float:
-        horizon = (self.t_s - self._force_rx) + self.config.sensor_latency_s
-        return self._est.predict(min(horizon, self.config.force_stale_s))
+        horizon = (self.t_s - self._force_rx) + self._sensor_latency_s
+        return self._est.predict(min(horizon, self._force_stale_s))
 
     # ------------------------------------------------------------------- step
 
@@ -397,11 +404,10 @@ class SlaveCore:
                 pos > lim.pos_max_m + lim.pos_limit_tolerance_m or pos < lim.pos_min_m - lim.pos_limit_tolerance_m,
             )
         if self._axis is not None:
-            bits = self._axis.faults
-            if bits & _PLANT_FAULT_BITS:
+            bits = int(self._axis.faults)  # plain int arithmetic: IntFlag's & builds an enum member per call
+            if bits & _PLANT_FAULT_INT:
                 self.latched.add(Fault.PLANT_FAULT)
-            drive_limit = bits & (_DRIVE_LIMIT_BITS if self.state != SafetyState.DISABLED
-                                  else DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT)
+            drive_limit = bits & (_DRIVE_LIMIT_INT if self.state != SafetyState.DISABLED else _DRIVE_LIMIT_DISABLED_INT)
             self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
         delayed = self.drive_watch.link_delayed(t)
         if delayed and Fault.RIG_LINK_DELAYED not in faults:
@@ -478,7 +484,8 @@ class SlaveCore:
     def _on_force(self, rx_s: float, s: ForceSample, events: list[CollisionEvent]) -> None:
         cfg = self.config
         f = s.force_n
-        if not math.isfinite(f) or s.flags & _BAD_SAMPLE or not math.isfinite(s.t_s):
+        flags = int(s.flags)
+        if not math.isfinite(f) or flags & _BAD_SAMPLE_INT or not math.isfinite(s.t_s):
             self.latched.add(Fault.FORCE_INVALID)
             return
         if s.t_s <= self._force_t or s.seq <= self._force_seq:
@@ -493,7 +500,7 @@ class SlaveCore:
             self.faults.add(Fault.FORCE_LIMIT)
         elif abs(f) < lim.force_limit_n - lim.force_limit_hysteresis_n:
             self.faults.discard(Fault.FORCE_LIMIT)
-        if s.flags & SensorFlag.SATURATED:
+        if flags & _SATURATED_INT:
             # a clipped value would bend both slopes: keep it out of the estimator and detector
             self.faults.add(Fault.FORCE_SATURATED)
             return
@@ -561,7 +568,7 @@ class SlaveCore:
     # ---------------------------------------------------------- state machine
 
     def _telemetry_ready(self) -> bool:
-        return math.isfinite(self.force_estimate_n) and self._axis is not None
+        return self._axis is not None and math.isfinite(self.force_estimate_n)
 
     def _new_master(self) -> None:
         """A heartbeat from another node: a new master (a new claim). Forget the old one's state."""

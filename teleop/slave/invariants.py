@@ -359,6 +359,9 @@ def assert_invariants(records: Iterable[PeriodRecord] | list[Violation], limits:
 # ---------------------------------------------------------------------------
 
 _IGNORED_DRIVE_BITS = DriveFault.COMMAND_TIMEOUT  # a disabled drive reports it; never a reason to doubt a resume
+_JUDGED_DRIVE_INT = int(~_IGNORED_DRIVE_BITS)  # as a plain int: IntFlag's & and ~ build enum members per call
+_INVALID_INT = int(SensorFlag.INVALID)
+_SATURATED_INT = int(SensorFlag.SATURATED)
 
 
 class InputWatch:
@@ -441,7 +444,8 @@ class InputWatch:
 
     def force(self, rx_s: float, sample: ForceSample) -> None:
         f = sample.force_n
-        if not math.isfinite(f) or sample.flags & SensorFlag.INVALID or not math.isfinite(sample.t_s):
+        flags = int(sample.flags)
+        if not math.isfinite(f) or flags & _INVALID_INT or not math.isfinite(sample.t_s):
             self._event = True
             return
         last = self._force_last
@@ -455,7 +459,7 @@ class InputWatch:
             self._over_limit = True
         elif abs(f) < self.force_clear_n:
             self._over_limit = False
-        if sample.flags & SensorFlag.SATURATED:
+        if flags & _SATURATED_INT:
             self._event = True
 
     def axis(self, rx_s: float, state: AxisState) -> None:
@@ -465,7 +469,7 @@ class InputWatch:
         if state.t_s <= self._axis_t:
             return
         self._axis_t, self._axis_rx = state.t_s, rx_s
-        self._axis_bad = bool(state.faults & ~_IGNORED_DRIVE_BITS)
+        self._axis_bad = bool(int(state.faults) & _JUDGED_DRIVE_INT)
         self.pos_m = state.pos_m
 
     def cause_present(self, t_s: float) -> bool:
