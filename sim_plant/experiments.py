@@ -294,7 +294,7 @@ def simulate(params: RigParams, commander: Commander, duration_s: float, seed: i
     for k in range(n + 1):
         t = k * command_period_s
         cmd = commander(t, state)
-        out = rig.advance(t + command_period_s, cmd)
+        out = rig.advance(t + command_period_s, cmd, axis_states=False)  # only the force samples are kept
         state = rig.state
         for o in out:
             if isinstance(o, ForceSample):

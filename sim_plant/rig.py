@@ -757,13 +757,25 @@ class SimRig:
             return self._engine.tick / self.params.axis.servo_rate_hz
         return self.state.tick / self.params.axis.servo_rate_hz
 
-    def advance(self, t_s: float, command: AxisCommand | None = None) -> list[ForceSample | AxisState]:
-        """Apply ``command`` (if any) now and run to ``t_s``; returns the telemetry emitted."""
+    def advance(self, t_s: float, command: AxisCommand | None = None, axis_states: bool = True
+                ) -> list[ForceSample | AxisState]:
+        """Apply ``command`` (if any) now and run to ``t_s``; returns the telemetry emitted.
+
+        ``axis_states=False``: the force samples only (a caller that keeps
+        nothing else saves building the drive's 1 kHz reports).
+        """
         if self._engine is not None:
             self._state = None
-            return self._engine.advance(command, t_s)
+            return self._engine.advance(command, t_s, axis_states)
         self._state, out = rig_step(self.state, command, t_s, self.params)
-        return out
+        return out if axis_states else [o for o in out if isinstance(o, ForceSample)]
+
+    @property
+    def contact_onset_s(self) -> float:
+        """The state's ``contact_onset_s`` (read without building the whole state)."""
+        if self._engine is not None:
+            return float(self._engine.contact_onset_s)
+        return self.state.contact_onset_s
 
     @property
     def truth(self) -> RigTruth:

@@ -720,6 +720,7 @@ class RigEngine:
         self.F = np.zeros(N_F)
         self.I = np.zeros(N_I, dtype=np.int64)
         self._faults: dict[int, DriveFault] = {}
+        self._flags: dict[int, SensorFlag] = {}
         self.load(state)
 
     # -- state in and out ------------------------------------------------------------------------------------
@@ -760,26 +761,24 @@ class RigEngine:
         """The current state as a :class:`sim_plant.rig.RigState` (equal to the reference path's)."""
         from sim_plant.rig import RigState
 
-        F, I_, plan, spec = self.F, self.I, self._plan, self.specimen
-        s_list = self.G[G_S]
-        if plan.g_kslow and self.I[I_SLOWRAW]:
-            sl = self.G[G_SL]
-            slow = tuple(float(sl[gi]) * spec.k_slow[i] / plan.g_kslow[gi] for i, gi in enumerate(plan.group_index))
+        F, I_ = self.F.tolist(), self.I.tolist()  # one conversion each: numpy scalar reads cost more
+        plan, spec = self._plan, self.specimen
+        s_list = self.G[G_S].tolist()
+        if plan.g_kslow and I_[I_SLOWRAW]:
+            sl = self.G[G_SL].tolist()
+            slow = tuple(sl[gi] * spec.k_slow[i] / plan.g_kslow[gi] for i, gi in enumerate(plan.group_index))
         else:
             slow = self._slow_per_strip
-        tick = int(I_[I_TICK])
+        tick = I_[I_TICK]
         return RigState(
-            tick, self.seed, spec, float(F[F_X]), float(F[F_V]), float(F[F_ACC]),
-            tuple(float(s_list[gi]) for gi in plan.group_index), float(F[F_DC]), float(F[F_FT]), float(F[F_FC]),
-            float(F[F_TCONTACT]), float(F[F_TONSET]), self.mode, float(F[F_SETPOINT]), float(F[F_VLIM]),
-            float(F[F_FLIM]), float(F[F_LASTCMD]), self.last_command_seq, self._fault(int(I_[I_FAULTS])),
-            bool(I_[I_HOLDING]), float(F[F_XREF]), float(F[F_VREF]), float(F[F_INTEG]), float(F[F_XMEAS]),
-            float(F[F_VEST]), float(F[F_FM]), float(F[F_BIAS]), float(F[F_DRIFT]), int(I_[I_KSAMPLE]),
-            int(I_[I_SEQ]), bool(I_[I_GAP]), tuple(self.pending), int(I_[I_KREPORT]), tick * plan.period,
-            float(F[F_FFILT]), float(F[F_CPOS]), float(F[F_BOFF]), float(F[F_WPOS]), float(F[F_FTA]),
-            int(I_[I_STICKEV]), float(F[F_STICKMU]),
-            () if self._flicker_empty else tuple(float(y) for y in self.FL[2]),
-            float(F[F_FRY]), float(F[F_FRV]), float(F[F_CABLE0]), float(F[F_TZERO]), slow,
+            tick, self.seed, spec, F[F_X], F[F_V], F[F_ACC], tuple(s_list[gi] for gi in plan.group_index), F[F_DC],
+            F[F_FT], F[F_FC], F[F_TCONTACT], F[F_TONSET], self.mode, F[F_SETPOINT], F[F_VLIM], F[F_FLIM],
+            F[F_LASTCMD], self.last_command_seq, self._fault(I_[I_FAULTS]), bool(I_[I_HOLDING]), F[F_XREF],
+            F[F_VREF], F[F_INTEG], F[F_XMEAS], F[F_VEST], F[F_FM], F[F_BIAS], F[F_DRIFT], I_[I_KSAMPLE], I_[I_SEQ],
+            bool(I_[I_GAP]), tuple(self.pending), I_[I_KREPORT], tick * plan.period, F[F_FFILT], F[F_CPOS],
+            F[F_BOFF], F[F_WPOS], F[F_FTA], I_[I_STICKEV], F[F_STICKMU],
+            () if self._flicker_empty else tuple(self.FL[2].tolist()),
+            F[F_FRY], F[F_FRV], F[F_CABLE0], F[F_TZERO], slow,
         )
 
     def _fault(self, bits: int) -> DriveFault:
@@ -825,13 +824,18 @@ class RigEngine:
         I_[I_FAULTS] = faults
         I_[I_HOLDING] = 0
 
-    def advance(self, command: Any, t_s: float) -> list[ForceSample | AxisState]:
-        """:func:`sim_plant.rig.rig_step` on the engine's state: apply ``command``, run to ``t_s``."""
+    def advance(self, command: Any, t_s: float, axis_states: bool = True) -> list[ForceSample | AxisState]:
+        """:func:`sim_plant.rig.rig_step` on the engine's state: apply ``command``, run to ``t_s``.
+
+        ``axis_states=False`` leaves the drive's AxisState reports out (the
+        same list, filtered: for callers that keep only the force samples).
+        """
         period = self._plan.period
         if command is not None:
             self.accept(command)
-        t_now = int(self.I[I_TICK]) * period
-        n_ticks = int(math.floor((t_s - t_now) / period + 1e-7))
+        I_ = self.I
+        tick = int(I_[I_TICK])
+        n_ticks = int(math.floor((t_s - tick * period) / period + 1e-7))
         out: list[ForceSample | AxisState] = []
         pending = self.pending
         if n_ticks > 0:
@@ -839,41 +843,50 @@ class RigEngine:
             cap = int(self.Q[Q_NAXISCAP])
             OF, OI = self.OF, self.OI
             mode = self.mode
+            fault = self._fault
+            flag = self._flag
             axis_items: list[tuple[float, AxisState]] = []
-            last_t1 = 0.0
             while n_ticks > 0:
                 n = min(n_ticks, self._chunk)
-                n_ax, n_smp = self._kernel(n, self.F, self.I, self.P, self.Q, self.G, self.FL, self.W, self.B,
+                n_ax, n_smp = self._kernel(n, self.F, I_, self.P, self.Q, self.G, self.FL, self.W, self.B,
                                            self.SG, OF, OI)
                 n_ticks -= n
-                for r in range(n_ax):
-                    t, xm, ve, fm = OF[r].tolist()
-                    axis_items.append((t, AxisState(t, xm, ve, fm, mode, self._fault(int(OI[r, 0])))))
-                for r in range(cap, cap + n_smp):
-                    ts, val = OF[r, 0], OF[r, 1]
-                    seq, flags = OI[r].tolist()
-                    ts = float(ts)
-                    pending.append((ts + latency, ForceSample(ts, float(val), seq, SensorFlag(flags))))
-                last_t1 = int(self.I[I_TICK]) * period
+                if n_ax and axis_states:
+                    axis_items.extend((t, AxisState(t, xm, ve, fm, mode, fault(bits)))
+                                      for (t, xm, ve, fm), bits in zip(OF[:n_ax].tolist(), OI[:n_ax, 0].tolist()))
+                if n_smp:
+                    for (ts, val, _, _), (seq, bits) in zip(OF[cap:cap + n_smp].tolist(),
+                                                          OI[cap:cap + n_smp].tolist()):
+                        pending.append((ts + latency, ForceSample(ts, val, seq, flag(bits))))
             # deliver in time order: what the reference's per-tick delivery and its sort produce
-            limit = last_t1 + _EPS_T
-            k = 0
-            for emit_s, sample in self._due(limit):
-                while k < len(axis_items) and axis_items[k][0] <= emit_s:
-                    out.append(axis_items[k][1])
-                    k += 1
-                out.append(sample)
-            out.extend(item[1] for item in axis_items[k:])
+            # (its last tick ends at t0 + period, computed as here)
+            limit = (int(I_[I_TICK]) - 1) * period + period + _EPS_T
+            if not axis_items:
+                while pending and pending[0][0] <= limit:
+                    out.append(pending.popleft()[1])
+            else:
+                k = 0
+                n_items = len(axis_items)
+                while pending and pending[0][0] <= limit:
+                    emit_s, sample = pending.popleft()
+                    while k < n_items and axis_items[k][0] <= emit_s:
+                        out.append(axis_items[k][1])
+                        k += 1
+                    out.append(sample)
+                out.extend(item[1] for item in axis_items[k:])
         while pending and pending[0][0] <= t_s + _EPS_T:
             out.append(pending.popleft()[1])
         return out
 
-    def _due(self, limit: float) -> list[tuple[float, ForceSample]]:
-        pending = self.pending
-        due = []
-        while pending and pending[0][0] <= limit:
-            due.append(pending.popleft())
-        return due
+    def _flag(self, bits: int) -> SensorFlag:
+        fl = self._flags.get(bits)
+        if fl is None:
+            fl = self._flags[bits] = SensorFlag(bits)
+        return fl
+
+    @property
+    def contact_onset_s(self) -> float:
+        return float(self.F[F_TONSET])
 
     def truth(self) -> Any:
         """:func:`sim_plant.rig.rig_truth` of the current state."""
