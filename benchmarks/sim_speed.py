@@ -1,6 +1,6 @@
 """Simulation speed of the commands users wait for: simulated seconds per wall second.
 
-Run: ``python benchmarks/sim_speed.py [--full] [--jobs N] [--only simulate,experiments,evaluate]``
+Run: ``python benchmarks/sim_speed.py [--full] [--jobs N] [--reference] [--only simulate,experiments,evaluate,jit]``
 
 Each command runs as the user runs it (``python -m teleop ...`` in a
 subprocess, so start-up and imports count) and prints:
@@ -10,7 +10,12 @@ subprocess, so start-up and imports count) and prints:
 - ``experiments --table all``: the 19 open-loop protocols; simulated time is
   each experiment's ``duration_s`` when the JSON has it, else the last sample
   time of each force curve it writes;
-- ``evaluate --suite quick`` (and ``--suite full`` with ``--full``): wall time.
+- ``evaluate --suite quick`` (and ``--suite full`` with ``--full``): wall time;
+- ``jit``: the cost of the compiled rig kernel (sim_plant.rig_kernel): importing
+  numba, compiling the kernel into an empty cache, loading it from the cache.
+
+``--reference`` runs the commands with ``FRACTURE_TELEOP_JIT=0`` (the pure-Python
+``rig_step``), for the before/after comparison.
 
 Wall time and the children's CPU time are printed; on a shared machine CPU
 time is the steadier number, and the load average is printed with each run so
@@ -33,11 +38,14 @@ import time
 from typing import Any
 
 
+_ENV = dict(os.environ)
+
+
 def _cli(args: list[str]) -> tuple[str, float, float]:
     """Run ``python -m teleop ARGS``; stdout, wall s, CPU s of the child (and its workers)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "teleop", *args], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "teleop", *args], capture_output=True, text=True, env=_ENV)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
@@ -105,14 +113,48 @@ def evaluate(suite: str, jobs: int | None) -> None:
           f"CPU {cpu:.2f} s [{load}]")
 
 
+def _python(code: str, env: dict[str, str]) -> float:
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise SystemExit(f"jit probe failed: {proc.stderr.strip()[-400:]}")
+    return float(proc.stdout.strip().splitlines()[-1])
+
+
+def jit_cost() -> None:
+    load = _load()
+    try:
+        import numba
+    except ImportError:
+        print("jit: numba not installed (pip install 'fracture-teleop[fast]'): the reference rig_step runs")
+        return
+    imp = _python("import time; t = time.perf_counter(); import numba; print(time.perf_counter() - t)", _ENV)
+    first_step = ("import time; t = time.perf_counter()\n"
+                  "from sim_plant.rig import SimRig, RigParams\n"
+                  "rig = SimRig(RigParams(), seed=0); rig.advance(0.01)\n"
+                  "import os; assert rig.compiled or os.environ.get('FRACTURE_TELEOP_JIT') == '0'\n"
+                  "print(time.perf_counter() - t)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(_ENV, NUMBA_CACHE_DIR=cache)
+        cold = _python(first_step, env)
+        warm = min(_python(first_step, env) for _ in range(3))
+    ref = min(_python(first_step, dict(_ENV, FRACTURE_TELEOP_JIT="0")) for _ in range(3))
+    print(f"jit: numba {numba.__version__}: import {imp:.2f} s; first rig step incl. imports: compile into an "
+          f"empty cache {cold:.2f} s, from the cache {warm:.2f} s, reference path {ref:.2f} s [{load}]")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="also evaluate --suite full (minutes)")
     ap.add_argument("--jobs", type=int, help="pass --jobs N to each command (default: the command's default)")
-    ap.add_argument("--only", default="simulate,experiments,evaluate", help="comma-separated subset")
+    ap.add_argument("--only", default="simulate,experiments,evaluate,jit", help="comma-separated subset")
+    ap.add_argument("--reference", action="store_true",
+                    help="run with FRACTURE_TELEOP_JIT=0: the pure-Python rig_step (before/after comparison)")
     args = ap.parse_args()
     only = {s.strip() for s in args.only.split(",")}
-    print(f"{len(os.sched_getaffinity(0))} cores available, python {sys.version.split()[0]}")
+    if args.reference:
+        _ENV["FRACTURE_TELEOP_JIT"] = "0"
+    rig = "reference rig_step (FRACTURE_TELEOP_JIT=0)" if args.reference else "compiled rig kernel if numba is there"
+    print(f"{len(os.sched_getaffinity(0))} cores available, python {sys.version.split()[0]}, {rig}")
     if "simulate" in only:
         simulate(args.jobs)
     if "experiments" in only:
@@ -121,6 +163,8 @@ def main() -> None:
         evaluate("quick", args.jobs)
         if args.full:
             evaluate("full", args.jobs)
+    if "jit" in only and not args.reference:
+        jit_cost()
 
 
 if __name__ == "__main__":

@@ -146,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_hindsight and not hindsight:
         progress("the offline hindsight bound needs ruptures (pip install 'fracture-teleop[eval]'): skipped")
     spec = suite(args.suite)
+    from sim_plant.rig_kernel import prefer_compiled
+
+    prefer_compiled()  # hundreds of cases: the compiled rig kernel's load time is won back
     cases = generate_suite(spec, progress, jobs=jobs, scheduler=args.scheduler)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
     closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)

@@ -77,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
 
     jobs = check_jobs(args.jobs)
     total = len(presets) * args.seeds
+    if total >= 3:
+        from sim_plant.rig_kernel import prefer_compiled
+
+        prefer_compiled()  # a batch: the compiled rig kernel's load time is won back (sim_plant.rig_kernel)
     started = time.perf_counter()
 
     def progress(line: str) -> None:

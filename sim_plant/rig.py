@@ -700,12 +700,15 @@ def rig_truth(state: RigState, params: RigParams) -> RigTruth:
 class SimRig:
     """Stateful wrapper over :func:`rig_step` (filterpy style).
 
-    With numba installed it steps the compiled kernel of
+    With numba installed it can step the compiled kernel of
     :mod:`sim_plant.rig_kernel` over state kept in arrays (equal to the
-    reference to 1e-12, tests/sim_plant/test_rig_kernel.py); ``fast=False``
-    (or ``FRACTURE_TELEOP_JIT=0``) steps :func:`rig_step` itself. ``state``
-    is the :class:`RigState` either way (built when read, then reused until
-    the next :meth:`advance`).
+    reference to 1e-12, tests/sim_plant/test_rig_kernel.py): ``fast=True``
+    whenever numba is there, ``fast=False`` never (:func:`rig_step` itself),
+    ``None`` (default) as :func:`sim_plant.rig_kernel.auto_compiled` decides
+    (``FRACTURE_TELEOP_JIT``; by default once the process has simulated
+    enough to win the kernel's load time back — the switch is exact).
+    ``state`` is the :class:`RigState` either way (built when read, then
+    reused until the next :meth:`advance`).
 
     Examples
     --------
@@ -743,7 +746,8 @@ class SimRig:
         self._state = value
         from sim_plant import rig_kernel
 
-        if self._fast is not False and rig_kernel.available() and 0 <= value.seed < 1 << 63:  # the kernel's counters are 64-bit
+        use = (self._fast is True and rig_kernel.available()) or (self._fast is None and rig_kernel.auto_compiled())
+        if use and 0 <= value.seed < 1 << 63:  # the kernel's counters are 64-bit
             if self._engine is not None and self._engine.specimen is value.specimen and self._engine.seed == value.seed:
                 self._engine.load(value)
             else:
@@ -767,7 +771,14 @@ class SimRig:
         if self._engine is not None:
             self._state = None
             return self._engine.advance(command, t_s, axis_states)
+        before = self.state.tick
         self._state, out = rig_step(self.state, command, t_s, self.params)
+        if self._fast is None:
+            from sim_plant import rig_kernel
+
+            rig_kernel.note_reference_ticks(self._state.tick - before)
+            if rig_kernel.auto_compiled():  # this process has simulated enough to win the kernel's load back
+                self.state = self._state
         return out if axis_states else [o for o in out if isinstance(o, ForceSample)]
 
     @property

@@ -15,7 +15,12 @@ all-disturbances rigs, several experiments, closed loop).
 numba is optional (the ``fast`` extra, which the ``test`` extra includes):
 without it, or with ``FRACTURE_TELEOP_JIT=0`` in the environment,
 :func:`available` is False and :class:`sim_plant.rig.SimRig` steps the
-reference. A seed beyond 63 bits also takes the reference path.
+reference. A seed beyond 63 bits also takes the reference path. Loading the
+kernel costs a process 0.6–1.5 s, so by default (``auto``) a rig starts on
+the reference and switches once the process has stepped
+:data:`AUTO_AFTER_TICKS`; the batch commands (``simulate``, ``experiments``,
+``evaluate``, ``campaign``) call :func:`prefer_compiled` to use it from the
+start (``FRACTURE_TELEOP_JIT=1`` does that everywhere).
 
 Layout: the state is ``F`` (floats) and ``I`` (integers) indexed by the
 ``F_*`` / ``I_*`` constants; the run's constants are ``P`` (floats) and ``Q``
@@ -584,9 +589,46 @@ def _run_ticks(n_ticks: int, F: Any, I: Any, P: Any, Q: Any, G: Any, FL: Any, W:
 _KERNEL: Callable[..., tuple[int, int]] | None = None
 _TRIED = False
 
+#: ``SimRig(fast=None)`` in ``auto`` mode switches to the kernel once this process has stepped this many
+#: servo ticks on the reference path (30 s at 2 kHz): loading numba and the cached kernel costs 0.6–1.5 s
+#: per process (numba's registries import scipy.linalg), which one 10 s session does not win back, while
+#: a batch of runs does many times over (benchmarks/sim_speed.py, "jit")
+AUTO_AFTER_TICKS = 60_000
+_reference_ticks = 0
 
-def _enabled_by_env() -> bool:
-    return os.environ.get("FRACTURE_TELEOP_JIT", "1").strip().lower() not in ("0", "no", "off", "false")
+
+def mode() -> str:
+    """``FRACTURE_TELEOP_JIT``: ``0`` off (reference always), ``1`` on (compiled whenever numba is there), else auto."""
+    value = os.environ.get("FRACTURE_TELEOP_JIT", "auto").strip().lower()
+    if value in ("0", "no", "off", "false"):
+        return "off"
+    if value in ("1", "yes", "on", "true"):
+        return "on"
+    return "auto"
+
+
+def prefer_compiled() -> None:
+    """A batch command's choice: compile from the first rig on, here and in the worker processes it starts.
+
+    Sets ``FRACTURE_TELEOP_JIT=1`` unless the user set the variable (their choice stands).
+    """
+    os.environ.setdefault("FRACTURE_TELEOP_JIT", "1")
+
+
+def note_reference_ticks(n: int) -> None:
+    """Count servo ticks stepped on the reference path (what ``auto`` mode decides on)."""
+    global _reference_ticks
+    _reference_ticks += n
+
+
+def auto_compiled() -> bool:
+    """Whether a new ``SimRig(fast=None)`` (or one in auto mode now) should step the compiled kernel."""
+    m = mode()
+    if m == "off":
+        return False
+    if m == "on" or _KERNEL is not None or _reference_ticks >= AUTO_AFTER_TICKS:
+        return available()
+    return False
 
 
 def kernel() -> Callable[..., tuple[int, int]] | None:
@@ -595,7 +637,7 @@ def kernel() -> Callable[..., tuple[int, int]] | None:
     if _TRIED:
         return _KERNEL
     _TRIED = True
-    if not _enabled_by_env():
+    if mode() == "off":
         return None
     try:
         import numba

@@ -61,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
         if n % max(1, total // 20) == 0 or n == total:
             print(f"campaign: [{n}/{total}] {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
 
+    if len(cases) >= 3:
+        from sim_plant.rig_kernel import prefer_compiled
+
+        prefer_compiled()  # a batch: the compiled rig kernel's load time is won back (sim_plant.rig_kernel)
     t0 = time.perf_counter()
     try:
         results = map_cases(run_case, cases, jobs=jobs, scheduler=args.scheduler, progress=progress)

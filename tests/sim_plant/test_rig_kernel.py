@@ -102,8 +102,9 @@ def test_closed_loop_session_equal(rig: str, monkeypatch: pytest.MonkeyPatch) ->
     from teleop.session.lockstep import SessionSpec, run_session
 
     spec = SessionSpec(experiment="4.5", rig=rig, seed=1, record=True)
+    monkeypatch.setattr(rig_kernel, "auto_compiled", lambda: True)
     fast = run_session(spec)
-    monkeypatch.setattr(rig_kernel, "available", lambda: False)
+    monkeypatch.setattr(rig_kernel, "auto_compiled", lambda: False)
     ref = run_session(spec)
     assert ref.to_json_dict() == fast.to_json_dict() or _json_close(ref.to_json_dict(), fast.to_json_dict())
     assert ref.trace is not None and fast.trace is not None
@@ -189,3 +190,33 @@ def test_state_set_from_outside_is_taken_over() -> None:
 def test_no_numba_falls_back_to_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(rig_kernel, "available", lambda: False)
     assert not SimRig(_rig("ideal", "1.1"), seed=0).compiled
+    assert not SimRig(_rig("ideal", "1.1"), seed=0, fast=True).compiled
+
+
+def test_auto_mode_switches_to_the_kernel_mid_run_exactly(monkeypatch: pytest.MonkeyPatch) -> None:
+    """fast=None starts on the reference and switches once the process has stepped enough ticks."""
+    monkeypatch.setattr(rig_kernel, "_reference_ticks", 0)
+    monkeypatch.setattr(rig_kernel, "auto_compiled", lambda: rig_kernel._reference_ticks >= 500)
+    params = _rig("realistic", "4.5")
+    auto, ref = SimRig(params, seed=2), SimRig(params, seed=2, fast=False)
+    assert not auto.compiled
+    switched_at = None
+    for k in range(1, 600):
+        cmd = AxisCommand((k - 1) * 1e-3, AxisMode.VELOCITY, 0.004, 0.02, 40.0, k)
+        _outputs_close(ref.advance(k * 1e-3, cmd), auto.advance(k * 1e-3, cmd), f"period {k}")
+        if auto.compiled and switched_at is None:
+            switched_at = k
+    assert switched_at == 250  # 2 ticks per period: 500 ticks
+    _close(ref.state, auto.state, "final state")
+
+
+def test_mode_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    for value, expected in (("0", "off"), ("off", "off"), ("1", "on"), ("auto", "auto"), ("", "auto")):
+        monkeypatch.setenv("FRACTURE_TELEOP_JIT", value)
+        assert rig_kernel.mode() == expected
+    monkeypatch.delenv("FRACTURE_TELEOP_JIT")
+    rig_kernel.prefer_compiled()
+    assert rig_kernel.mode() == "on"
+    monkeypatch.setenv("FRACTURE_TELEOP_JIT", "0")
+    rig_kernel.prefer_compiled()  # the user's choice stands
+    assert rig_kernel.mode() == "off"
