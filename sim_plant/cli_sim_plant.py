@@ -233,8 +233,8 @@ class _GroundTruth:
         timed_out = [False]
 
         class TruthRig(SimRig):
-            def advance(self, t_s: float, command: Any = None) -> list[Any]:
-                out = super().advance(t_s, command)
+            def advance(self, t_s: float, command: Any = None, axis_states: bool = True) -> list[Any]:
+                out = super().advance(t_s, command, axis_states)
                 tr = self.truth
                 wall = time.time()
                 if tr.in_contact and report["contact_wall_s"] is None:
