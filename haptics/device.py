@@ -63,10 +63,6 @@ class DeviceCapabilities:
     n_axes: int
     n_buttons: int
 
-    @property
-    def can_render_force(self) -> bool:
-        return self.has_constant_force and self.max_force_n > 0.0
-
 
 class Waveform(Enum):
     """Periodic waveforms every force-feedback API here supports."""

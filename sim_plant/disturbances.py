@@ -335,13 +335,6 @@ def flicker_step(coeffs: tuple[tuple[float, float], ...], state: tuple[float, ..
     return new, sum(new)
 
 
-def white_noise_n(sn: SensorNoise, seed: int, k: int) -> float:
-    """The white noise of sample k summed over the channels, without quantisation (N)."""
-    from sim_plant.sensor import normal
-
-    return sn.white_std_n * normal(seed, STREAM_WHITE, k)
-
-
 def gauge_reading_n(sn: SensorNoise, seed: int, k: int, force_n: float) -> float:
     """Fz of sample k from the gauge channels: share + own white noise, quantised per channel (N)."""
     from sim_plant.sensor import normal

@@ -258,11 +258,6 @@ class ProtocolRecord:
     params: RigParams | None = None
     duration_s: float = math.nan  #: simulated time of the whole run (pull, pause, push, holds)
 
-    @property
-    def contact_index(self) -> int:
-        """Index of the first sample at or after the true contact."""
-        return int(np.searchsorted(self.t_s, self.contact_time_s - 1e-12))
-
     def to_csv(self, path: str) -> None:
         """Write ``t,force`` (s, N): the format ``fracture-teleop detect`` reads."""
         with open(path, "w", encoding="utf-8") as fh:

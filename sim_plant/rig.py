@@ -180,10 +180,6 @@ def rig_initial_state(params: RigParams, seed: int = 0, start_pos_m: float | Non
     )
 
 
-def rig_time_s(state: RigState, params: RigParams) -> float:
-    return state.tick / params.axis.servo_rate_hz
-
-
 _FIELDS = tuple(f.name for f in fields(RigState))
 
 

@@ -77,10 +77,6 @@ def scenario_names() -> list[str]:
     return list(_all())
 
 
-def describe(name: str) -> str:
-    return _lookup(name)[0]
-
-
 def rig_params(name: str) -> RigParams:
     """The rig of scenario ``name``; an unknown name raises UserError listing the valid ones."""
     return _lookup(name)[1]()

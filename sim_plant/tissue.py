@@ -11,9 +11,9 @@ L = −Δe). A strip is slack and carries no force when ``e < s``; the model is
 linear while every strip is taut (all of the paper's protocol).
 
 The elongation of strip i is ``e_i = e_offset_i − pos`` (pulling the distal
-fragment away, −x, stretches the tissue). :func:`step_strip` advances the state
-*exactly* for an elongation that varies linearly over the step (first-order
-hold), so a constant-speed motion reproduces Eq. 2 to rounding error.
+fragment away, −x, stretches the tissue). The rig (``sim_plant.rig``) advances the
+state with :func:`step_coefficients`, *exactly* for an elongation that varies linearly
+over the step (first-order hold), so a constant-speed motion reproduces Eq. 2 to rounding error.
 """
 
 from __future__ import annotations
@@ -103,18 +103,6 @@ def step_coefficients(ks: float, kk: float, eta: float, h: float) -> tuple[float
         ramp = (h / a - one_minus_phi / (a * a)) / h
     c1 = b * ramp
     return phi, c0, c1
-
-
-def step_strip(s: float, e0: float, e1: float, coeffs: tuple[float, float, float]) -> float:
-    """Advance one strip's Kelvin elongation for an elongation ramp e0 → e1."""
-    phi, c0, c1 = coeffs
-    return phi * s + c0 * e0 + c1 * (e1 - e0)
-
-
-def strip_force(ks: float, e: float, s: float) -> float:
-    """Tension of one strip (N); zero when slack."""
-    f = ks * (e - s)
-    return f if f > 0.0 else 0.0
 
 
 # python-control convention ---------------------------------------------------

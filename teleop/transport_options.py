@@ -156,21 +156,6 @@ class TransportOptions:
         """Mutual TLS and access control are on (``--keys``)."""
         return self.keys_dir is not None
 
-    def with_endpoints(
-        self, *, connect: Sequence[str] | None = None, listen: Sequence[str] | None = None
-    ) -> TransportOptions:
-        """A copy with other endpoints (the demo wires its processes with this)."""
-        return TransportOptions(
-            rig_id=self.rig_id,
-            mode=self.mode,
-            connect=tuple(self.connect if connect is None else connect),
-            listen=tuple(self.listen if listen is None else listen),
-            config_file=self.config_file,
-            lease_ms=self.lease_ms,
-            multicast_scouting=self.multicast_scouting,
-            keys_dir=self.keys_dir,
-        )
-
     def to_argv(self) -> list[str]:
         """The command-line flags that rebuild these options in a child process."""
         argv = ["--rig-id", self.rig_id, "--lease-ms", str(self.lease_ms)]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -216,7 +216,3 @@ def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int 
     return map_cases(_generate_job, [(spec.name, i) for i in range(len(items))], jobs=jobs,
                      scheduler=scheduler, progress=report)
 
-
-def generate_many(items: Sequence[tuple[Scenario, str, int]]) -> list[Case]:
-    """Cases of explicit (scenario, split, seed) triples."""
-    return [generate(sc, split, seed) for sc, split, seed in items]

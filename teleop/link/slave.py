@@ -52,9 +52,6 @@ class MasterInputs:
     def heartbeat_age_s(self, now_s: float) -> float:
         return self.heartbeat.age_s(now_s)
 
-    def command_age_s(self, now_s: float) -> float:
-        return math.inf if math.isnan(self.command_rx_s) else now_s - self.command_rx_s
-
 
 class SlaveLink(LinkBase):
     """A slave node's zenoh link.

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import tomllib
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -336,22 +336,3 @@ def load_config(path: str | Path) -> SlaveConfig:
 def _one_line(text: str, limit: int = 160) -> str:
     text = " ".join(text.split())
     return text if len(text) <= limit else text[: limit - 1] + "…"
-
-
-def replace_nested(config: SlaveConfig, **changes: Any) -> SlaveConfig:
-    """``dataclasses.replace`` with dotted section keys: ``limits__max_decel_mps2=2.0``."""
-    from dataclasses import replace
-
-    top: dict[str, Any] = {}
-    nested: dict[str, dict[str, Any]] = {}
-    for key, value in changes.items():
-        if "__" in key:
-            section, sub = key.split("__", 1)
-            nested.setdefault(section, {})[sub] = value
-        else:
-            top[key] = value
-    for section, subs in nested.items():
-        current = getattr(config, section)
-        assert is_dataclass(current) and not isinstance(current, type)
-        top[section] = replace(current, **subs)
-    return replace(config, **top)

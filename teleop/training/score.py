@@ -345,12 +345,6 @@ def jerk_rms(wall_s: FloatArray, force_n: FloatArray, grid_hz: float) -> float:
     return float(np.sqrt(np.mean(d2 * d2)))
 
 
-def falling_edges(flags: NDArray[np.bool_]) -> int:
-    if flags.size < 2:
-        return 0
-    return int(np.count_nonzero(flags[:-1] & ~flags[1:]))
-
-
 #: states in which letting go of the deadman stops a moving reduction (a mistake); in HOLD, FAULT
 #: or DISABLED a release (and press) is the procedure that resumes or resets
 _MOVING_STATES = frozenset({"FOLLOWING", "COLLISION_CLAMPED"})

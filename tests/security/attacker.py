@@ -80,10 +80,6 @@ class Eavesdropper:
                                                                           history=True))
         return self
 
-    def keys_seen(self) -> set[str]:
-        return {c.key.rsplit("/", 2)[-1] if "/heartbeat/" not in c.key else c.key.split("/", 2)[-1]
-                for c in self.samples}
-
     def on(self, suffix: str) -> list[Captured]:
         return [c for c in self.samples if c.key == f"fracture/{self.rig_id}/{suffix}"]
 

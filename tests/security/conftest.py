@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from teleop.credentials import KeysDir, init_keys
@@ -31,13 +29,3 @@ def until(cond, timeout_s: float = 3.0, step_s: float = 0.005) -> bool:  # noqa:
         time.sleep(step_s)
     return bool(cond())
 
-
-@pytest.fixture
-def fresh_rig_key(tmp_path: Path, rig_keys: KeysDir) -> Path:
-    """A copy of rig.key in its own folder (its timestamp files are this test's alone)."""
-    import os
-
-    p = tmp_path / "rig.key"
-    p.write_bytes(rig_keys.rig_key.read_bytes())
-    os.chmod(p, 0o600)
-    return p
