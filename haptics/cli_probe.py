@@ -14,13 +14,18 @@ import argparse
 import json
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from haptics.device import HapticDevice
 
 HELP = "list force-feedback devices, watch their axes/buttons, test force direction and cues"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--device", choices=("sdl", "evdev"), default="sdl", help="backend for --watch/--pulse")
+    from haptics.backends import joystick_backends
+
+    parser.add_argument("--device", choices=joystick_backends(), default="sdl", help="backend for --watch/--pulse")
     parser.add_argument("--joystick", default="0", help="SDL joystick index or name substring (default 0)")
     parser.add_argument("--path", default=None, help="evdev device path (default: first with force feedback)")
     parser.add_argument("--max-force", type=float, default=3.0, metavar="N", help="device peak force, N (default 3)")
@@ -101,17 +106,12 @@ def _evdev_list() -> list[dict[str, Any]]:
     return found
 
 
-def _open(args: argparse.Namespace) -> Any:
+def _open(args: argparse.Namespace) -> HapticDevice:
+    from haptics.backends import DeviceOptions
     from haptics.open import open_device
 
-    if args.device == "sdl":
-        from haptics.sdl_device import SdlConfig
-
-        joystick: int | str = int(args.joystick) if args.joystick.isdigit() else args.joystick
-        return open_device("sdl", config=SdlConfig(joystick=joystick, max_force_n=args.max_force))
-    from haptics.evdev_device import EvdevConfig
-
-    return open_device("evdev", config=EvdevConfig(path=args.path, max_force_n=args.max_force))
+    joystick: int | str = int(args.joystick) if args.joystick.isdigit() else args.joystick
+    return open_device(args.device, config=DeviceOptions(joystick=joystick, path=args.path, max_force_n=args.max_force))
 
 
 def _watch(dev: Any, seconds: float) -> None:

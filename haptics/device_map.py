@@ -5,7 +5,7 @@
 Example (``examples/device-map.toml``)::
 
     [device]
-    backend = "sdl"          # "sdl" or "evdev"
+    backend = "sdl"          # a joystick backend of haptics.backends: "sdl" or "evdev"
     joystick = 0             # sdl: index, or a substring of the name
     # path = "/dev/input/event7"   # evdev: the device node
     max_force_n = 3.0        # the device's peak force, N
@@ -34,10 +34,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from haptics.backends import joystick_backends
 from haptics.mapping import CommandMapping
 from teleop.errors import ConfigError, UserError
 
-BACKENDS = ("sdl", "evdev")
+#: the backends a device map may name: the registered joysticks (haptics.backends)
+BACKENDS = joystick_backends()
 _DEVICE_KEYS = {"backend": str, "joystick": (int, str), "path": str, "max_force_n": (int, float)}
 _RENDERER_KEYS = {"force_scale": (int, float)}
 

@@ -45,6 +45,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from haptics.backends import BACKENDS
 from teleop.cli_master import json_safe
 
 HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
@@ -76,7 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"virtual operator: {', '.join(_PROFILES)} (default: hurried, keeps pushing after contact)",
     )
     parser.add_argument(
-        "--device", choices=("virtual", "sdl", "evdev"), default="virtual",
+        "--device", choices=tuple(BACKENDS), default="virtual",
         help="the master's device: the virtual operator (default) or a real force-feedback joystick, "
              "so a trainee drives the simulated rig (use a longer --duration)",
     )

@@ -8,15 +8,21 @@ import math
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from haptics.backends import BACKENDS
 from teleop.errors import UserError
 from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
 
+if TYPE_CHECKING:
+    from haptics.backends import DeviceOptions
+    from haptics.device import HapticDevice
+    from haptics.device_map import DeviceMap
+
 HELP = "run the master: force-feedback device (or virtual operator) joined to the slave over zenoh"
 
-DEVICES = ("sdl", "evdev", "virtual")
+DEVICES = tuple(BACKENDS)  #: haptics.backends: every registered device backend
 PROFILES = ("steady", "hurried", "irregular", "tremor")  # haptics.virtual_operator.PROFILES
 #: --device-wait default when nobody is at a terminal to plug a joystick in (a service, a script), s
 DEVICE_WAIT_UNATTENDED_S = 30.0
@@ -41,7 +47,8 @@ def device_wait_s(requested: float | None, interactive: bool) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", choices=DEVICES, default=None,
-                        help="operator device (default: the --map file's backend, else virtual)")
+                        help="operator device: " + "; ".join(f"{b.name}: {b.description}" for b in BACKENDS.values())
+                        + " (default: the --map file's backend, else virtual)")
     parser.add_argument(
         "--operator", choices=PROFILES, default="steady", metavar="PROFILE",
         help=f"virtual operator's intent profile: {', '.join(PROFILES)} (default: steady)",
@@ -81,8 +88,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
 
 
-def device_map(args: argparse.Namespace) -> Any:
-    """The device map of ``--map`` with the command-line flags applied (a :class:`haptics.device_map.DeviceMap`)."""
+def device_map(args: argparse.Namespace) -> DeviceMap:
+    """The device map of ``--map`` with the command-line flags applied."""
     import dataclasses
 
     from haptics.device_map import DeviceMap, load_device_map
@@ -113,58 +120,24 @@ def device_map(args: argparse.Namespace) -> Any:
         raise UserError(f"{name + ': ' if name else ''}{exc}") from None
 
 
-def _device(args: argparse.Namespace, dm: Any = None) -> Any:
-    import time
+def device_options(args: argparse.Namespace, dm: DeviceMap) -> DeviceOptions:
+    """The backend-neutral device options of the command line and the device map."""
+    from haptics.backends import DeviceOptions
 
-    from haptics.open import open_device
-
-    config: Any = None  # each device kind has its own config class
     wait = device_wait_s(args.device_wait, sys.stdin is not None and sys.stdin.isatty())
-    if args.device == "virtual":
-        from haptics.virtual_operator import VirtualOperatorConfig
+    # Waiting happens before any zenoh session exists: without a device the master
+    # neither claims the rig nor sends a command, so the slave holds.
+    return DeviceOptions(joystick=dm.joystick, path=dm.path, max_force_n=dm.max_force_n, wait_s=wait,
+                         profile=args.operator, seed=args.seed)
 
-        config = VirtualOperatorConfig(profile=args.operator, seed=args.seed)
-    elif args.device == "sdl":
-        from haptics.sdl_device import SdlConfig
 
-        # Waiting happens here, before any zenoh session exists: without a device
-        # the master neither claims the rig nor sends a command, so the slave holds.
-        extra: dict[str, Any] = {}
-        if dm is not None and dm.joystick is not None:
-            extra["joystick"] = dm.joystick
-        if dm is not None and dm.max_force_n is not None:
-            extra["max_force_n"] = dm.max_force_n
-        config = SdlConfig(wait_s=wait, **extra)
-    else:
-        from haptics.evdev_device import EvdevConfig
-
-        ev: dict[str, Any] = {}
-        if dm is not None and dm.path is not None:
-            ev["path"] = dm.path
-        if dm is not None and dm.max_force_n is not None:
-            ev["max_force_n"] = dm.max_force_n
-        config = EvdevConfig(**ev)
+def _device(args: argparse.Namespace, dm: DeviceMap) -> HapticDevice:
+    from haptics.open import open_device
 
     def say(msg: str) -> None:
         print(f"fracture-teleop master: {msg}", file=sys.stderr, flush=True)
 
-    import importlib.util
-
-    if args.device != "evdev" or wait <= 0.0 or importlib.util.find_spec("evdev") is None:
-        return open_device(args.device, config=config, on_wait=say)
-    # evdev has no hot-plug event here: look again every 0.25 s until the device is there
-    deadline = time.monotonic() + wait
-    said = False
-    while True:
-        try:
-            return open_device(args.device, config=config, on_wait=say)
-        except UserError as exc:
-            if time.monotonic() >= deadline:
-                raise UserError(f"{exc} (waited {wait:g} s)") from None
-            if not said:
-                say(f"waiting up to {wait:g} s for the evdev device ({exc}); Ctrl-C stops")
-                said = True
-            time.sleep(0.25)
+    return open_device(args.device, config=device_options(args, dm), on_wait=say)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -185,9 +158,10 @@ def run(args: argparse.Namespace) -> int:
                             ("--axis", args.axis), ("--invert-axis", args.invert_axis),
                             ("--deadman-button", args.deadman_button), ("--ack-button", args.ack_button),
                             ("--force-scale", args.force_scale)) if v is not None]
-    if args.device == "virtual" and given:
-        raise UserError(f"{', '.join(given)}: a joystick's settings; the virtual operator has none "
-                        "(use --device sdl|evdev)")
+    chosen = BACKENDS[args.device]
+    if not chosen.joystick and given:
+        raise UserError(f"{', '.join(given)}: a joystick's settings; --device {args.device} has none "
+                        f"(use --device {'|'.join(n for n, b in BACKENDS.items() if b.joystick)})")
     options = TransportOptions.from_args(args)
     config = MasterNodeConfig(
         render_rate_hz=args.render_rate_hz,
@@ -218,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         close_telemetry(telemetry)
         raise
     renderer = None
-    if args.device != "virtual":
+    if chosen.joystick:
         from haptics.renderer import RendererConfig
 
         overrides: dict[str, Any] = {"mapping": dm.mapping}

@@ -18,11 +18,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from haptics.backends import BACKENDS
 from teleop.errors import UserError
 
 HELP = "training on the simulated rig: scored attempts on a case library, progress per trainee (SQLite)"
 
-_DEVICES = ("virtual", "sdl", "evdev")
+_DEVICES = tuple(BACKENDS)  #: haptics.backends
 _PROFILES = ("steady", "hurried", "irregular", "tremor")
 #: attempt length with a real joystick (a person needs longer than the virtual operator), s
 _DEVICE_DURATION_S = 30.0

@@ -27,10 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from haptics.backends import BACKENDS
 from teleop.errors import ConfigError, UserError
 from teleop.validation import check_number
 
-DEVICES = ("virtual", "sdl", "evdev")
+DEVICES = tuple(BACKENDS)  #: the master's --device choices (haptics.backends)
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from haptics.backends import joystick_backends
 from haptics.device_map import DeviceMap, device_map_toml, load_device_map, parse_device_map
 from haptics.mapping import CommandMapping
 from teleop.cli import main
@@ -17,7 +18,7 @@ from teleop.errors import UserError
 
 @settings(max_examples=150, deadline=None)
 @given(
-    backend=st.sampled_from([None, "sdl", "evdev"]),
+    backend=st.sampled_from([None, *joystick_backends()]),
     joystick=st.none() | st.integers(0, 16) | st.text("abcXYZ -_", min_size=1, max_size=12),
     path=st.none() | st.just("/dev/input/event7"),
     max_force=st.none() | st.floats(0.1, 100.0),
