@@ -148,10 +148,10 @@ def run(args: argparse.Namespace) -> int:
     spec = suite(args.suite)
     from sim_plant.rig_kernel import prefer_compiled
 
-    prefer_compiled()  # hundreds of cases: the compiled rig kernel's load time is won back
-    cases = generate_suite(spec, progress, jobs=jobs, scheduler=args.scheduler)
+    with prefer_compiled():  # hundreds of cases: the compiled rig kernel's load time is won back
+        cases = generate_suite(spec, progress, jobs=jobs, scheduler=args.scheduler)
+        closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
-    closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)
     result = evaluate(
         cases,
         keys,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -77,10 +78,6 @@ def run(args: argparse.Namespace) -> int:
 
     jobs = check_jobs(args.jobs)
     total = len(presets) * args.seeds
-    if total >= 3:
-        from sim_plant.rig_kernel import prefer_compiled
-
-        prefer_compiled()  # a batch: the compiled rig kernel's load time is won back (sim_plant.rig_kernel)
     started = time.perf_counter()
 
     def progress(line: str) -> None:
@@ -95,9 +92,13 @@ def run(args: argparse.Namespace) -> int:
         _write(record, path)
         csv_files.append(path)
 
-    results = run_experiments(presets, seeds=args.seeds, settings=settings, sensor_rate_hz=args.sensor_rate,
-                              progress=progress, keep=True, on_record=None if args.no_csv else write_csv,
-                              rig=args.rig, jobs=jobs, scheduler=args.scheduler)
+    from sim_plant.rig_kernel import prefer_compiled
+
+    # a batch wins the compiled rig kernel's load time back (sim_plant.rig_kernel); one run does not
+    with prefer_compiled() if total >= 3 else contextlib.nullcontext():
+        results = run_experiments(presets, seeds=args.seeds, settings=settings, sensor_rate_hz=args.sensor_rate,
+                                  progress=progress, keep=True, on_record=None if args.no_csv else write_csv,
+                                  rig=args.rig, jobs=jobs, scheduler=args.scheduler)
     csv_files.sort()  # written as each run finished (any order with several jobs); listed in a stable order
     irregular = None
     figures: list[str] = []

@@ -35,9 +35,11 @@ does.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections import deque
+from collections.abc import Iterator
 from typing import Any, Callable
 
 import numpy as np
@@ -607,12 +609,21 @@ def mode() -> str:
     return "auto"
 
 
-def prefer_compiled() -> None:
-    """A batch command's choice: compile from the first rig on, here and in the worker processes it starts.
+@contextlib.contextmanager
+def prefer_compiled() -> Iterator[None]:
+    """A batch's choice: compile from the first rig on, here and in the worker processes started inside.
 
-    Sets ``FRACTURE_TELEOP_JIT=1`` unless the user set the variable (their choice stands).
+    Sets ``FRACTURE_TELEOP_JIT=1`` for the ``with`` block unless the user set the variable (their
+    choice stands); restored afterwards (a command run in-process, as the tests do, leaves no trace).
     """
-    os.environ.setdefault("FRACTURE_TELEOP_JIT", "1")
+    if "FRACTURE_TELEOP_JIT" in os.environ:
+        yield
+        return
+    os.environ["FRACTURE_TELEOP_JIT"] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop("FRACTURE_TELEOP_JIT", None)
 
 
 def note_reference_ticks(n: int) -> None:

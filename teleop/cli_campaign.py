@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -61,13 +62,13 @@ def run(args: argparse.Namespace) -> int:
         if n % max(1, total // 20) == 0 or n == total:
             print(f"campaign: [{n}/{total}] {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
 
-    if len(cases) >= 3:
-        from sim_plant.rig_kernel import prefer_compiled
+    from sim_plant.rig_kernel import prefer_compiled
 
-        prefer_compiled()  # a batch: the compiled rig kernel's load time is won back (sim_plant.rig_kernel)
     t0 = time.perf_counter()
     try:
-        results = map_cases(run_case, cases, jobs=jobs, scheduler=args.scheduler, progress=progress)
+        # a batch wins the compiled rig kernel's load time back (sim_plant.rig_kernel); one run does not
+        with prefer_compiled() if len(cases) >= 3 else contextlib.nullcontext():
+            results = map_cases(run_case, cases, jobs=jobs, scheduler=args.scheduler, progress=progress)
     finally:
         if out is not None:
             out.close()

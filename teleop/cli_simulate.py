@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -103,12 +104,12 @@ def run(args: argparse.Namespace) -> int:
     record = args.plot is not None or args.out is not None
     jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law, args.rig)
             for s in speeds for e in exps]
-    if len(jobs) >= 3:
-        from sim_plant.rig_kernel import prefer_compiled
+    from sim_plant.rig_kernel import prefer_compiled
 
-        prefer_compiled()  # a batch: the compiled rig kernel's load time is won back (sim_plant.rig_kernel)
-    results = map_cases(_run_one, jobs, jobs=n_jobs, scheduler=args.scheduler,
-                        progress=lambda i, n, _index, d: _progress(i, n, d))
+    # a batch wins the compiled rig kernel's load time back (sim_plant.rig_kernel); one run does not
+    with prefer_compiled() if len(jobs) >= 3 else contextlib.nullcontext():
+        results = map_cases(_run_one, jobs, jobs=n_jobs, scheduler=args.scheduler,
+                            progress=lambda i, n, _index, d: _progress(i, n, d))
     traces = [d.pop("_trace", None) for d in results]
     summary = _summary(results)
     if args.out is not None:

@@ -10,6 +10,7 @@ sub-tick calls.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import fields, replace
 from typing import Any
 
@@ -215,8 +216,10 @@ def test_mode_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
         monkeypatch.setenv("FRACTURE_TELEOP_JIT", value)
         assert rig_kernel.mode() == expected
     monkeypatch.delenv("FRACTURE_TELEOP_JIT")
-    rig_kernel.prefer_compiled()
-    assert rig_kernel.mode() == "on"
+    with rig_kernel.prefer_compiled():
+        assert rig_kernel.mode() == "on"
+    assert "FRACTURE_TELEOP_JIT" not in os.environ  # restored: a command run in-process leaves no trace
     monkeypatch.setenv("FRACTURE_TELEOP_JIT", "0")
-    rig_kernel.prefer_compiled()  # the user's choice stands
-    assert rig_kernel.mode() == "off"
+    with rig_kernel.prefer_compiled():  # the user's choice stands
+        assert rig_kernel.mode() == "off"
+    assert os.environ["FRACTURE_TELEOP_JIT"] == "0"
