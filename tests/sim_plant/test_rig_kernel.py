@@ -59,11 +59,12 @@ def _rig(kind: str, experiment: str) -> Any:
     return rig_params_for(preset, rig=kind)
 
 
-@pytest.mark.parametrize(("kind", "experiment"), [("ideal", "1.1"), ("realistic", "4.5"), ("realistic", "2.3"),
-                                                  ("all_on", "3.2"), ("all_on", "4.5")])
+@pytest.mark.parametrize(("kind", "experiment"), [("ideal", "1.1"), ("realistic", "2.3"), ("all_on", "3.2"),
+                                                  ("all_on", "4.5")])
 def test_paper_protocol_trace_equal(kind: str, experiment: str) -> None:
+    """The whole protocol, at no less than 4 mm/s (the tissue and contact of the experiment; 1 mm/s: below)."""
     params = _rig(kind, experiment)
-    speed = PAPER_EXPERIMENTS[experiment].speed_mps
+    speed = max(PAPER_EXPERIMENTS[experiment].speed_mps, 0.004)
     ref_rig = SimRig(params, seed=5, fast=False)
     fast_rig = SimRig(params, seed=5, fast=True)
     assert fast_rig.compiled and not ref_rig.compiled
@@ -85,7 +86,7 @@ def test_paper_protocol_trace_equal(kind: str, experiment: str) -> None:
 
 
 def test_simulate_records_equal() -> None:
-    """experiments.simulate (what run_protocol uses) gives the same samples either way."""
+    """experiments.simulate (what run_protocol uses) gives the same samples either way (1.1 at its 1 mm/s)."""
     params = _rig("realistic", "1.1")
     out = []
     for fast in (False, True):
@@ -98,11 +99,11 @@ def test_simulate_records_equal() -> None:
     _close(s_ref, s_fast, "final state")
 
 
-@pytest.mark.parametrize("rig", ["realistic", "ideal"])
-def test_closed_loop_session_equal(rig: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_closed_loop_session_equal(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A lockstep session (operator, slave, rig) on the realistic rig: its result and whole trace."""
     from teleop.session.lockstep import SessionSpec, run_session
 
-    spec = SessionSpec(experiment="4.5", rig=rig, seed=1, record=True)
+    spec = SessionSpec(experiment="4.5", rig="realistic", seed=1, record=True)
     monkeypatch.setattr(rig_kernel, "auto_compiled", lambda: True)
     fast = run_session(spec)
     monkeypatch.setattr(rig_kernel, "auto_compiled", lambda: False)

@@ -80,17 +80,32 @@ def test_simulate_with_the_built_in_equivalent_law_prints_the_built_in_results(c
 def test_built_in_equivalent_law_gives_the_built_in_results_on_all_19_experiments() -> None:
     """Issue 16's acceptance: peak contact force and travel equal to 1e-6 (they are bit-identical)."""
     from sim_plant.experiments import PAPER_EXPERIMENTS
+
+    from sim_plant.rig_kernel import prefer_compiled
+    from teleop.parallel import map_cases
+
+    assert len(PAPER_EXPERIMENTS) == 19
+    # 38 lockstep sessions: on both cores, with the compiled rig (each pair is independent; results in order)
+    with prefer_compiled():
+        pairs = map_cases(_built_in_and_equivalent, list(PAPER_EXPERIMENTS), jobs=2)
+    for exp, (a, b) in zip(PAPER_EXPERIMENTS, pairs):
+        assert abs(a[0] - b[0]) <= 1e-6, exp  # peak contact force (N)
+        assert abs(a[1] - b[1]) <= 1e-6, exp  # travel after contact (mm)
+        assert a[2:] == b[2:], exp  # detections, clamp time, final state
+
+
+def _built_in_and_equivalent(exp: str) -> tuple[tuple[object, ...], tuple[object, ...]]:
+    """One experiment with the built-in admittance and with the equivalent user law (run in a worker)."""
     from teleop.session.lockstep import SessionSpec, run_session
     from teleop.slave.control_law import load_controller
 
     law = load_controller(f"{CONTROLLERS}:builtin_equivalent", 0.001)
-    assert len(PAPER_EXPERIMENTS) == 19
-    for exp in PAPER_EXPERIMENTS:
-        a = run_session(SessionSpec(experiment=exp))
-        b = run_session(SessionSpec(experiment=exp, controller=law))
-        assert abs(a.peak_contact_force_n - b.peak_contact_force_n) <= 1e-6, exp
-        assert abs(a.travel_after_contact_mm - b.travel_after_contact_mm) <= 1e-6, exp
-        assert (a.detections_s, a.clamp_time_s, a.final_state) == (b.detections_s, b.clamp_time_s, b.final_state)
+    out = []
+    for spec in (SessionSpec(experiment=exp), SessionSpec(experiment=exp, controller=law)):
+        r = run_session(spec)
+        out.append((r.peak_contact_force_n, r.travel_after_contact_mm, tuple(r.detections_s), r.clamp_time_s,
+                    r.final_state))
+    return out[0], out[1]
 
 
 def test_slave_refuses_an_unproven_law_before_opening_the_rig(capsys) -> None:
