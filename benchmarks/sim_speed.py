@@ -128,10 +128,11 @@ def jit_cost() -> None:
         print("jit: numba not installed (pip install 'fracture-teleop[fast]'): the reference rig_step runs")
         return
     imp = _python("import time; t = time.perf_counter(); import numba; print(time.perf_counter() - t)", _ENV)
-    first_step = ("import time; t = time.perf_counter()\n"
+    first_step = ("import os, time; t = time.perf_counter()\n"
                   "from sim_plant.rig import SimRig, RigParams\n"
-                  "rig = SimRig(RigParams(), seed=0); rig.advance(0.01)\n"
-                  "import os; assert rig.compiled or os.environ.get('FRACTURE_TELEOP_JIT') == '0'\n"
+                  "fast = os.environ.get('FRACTURE_TELEOP_JIT') != '0'\n"
+                  "rig = SimRig(RigParams(), seed=0, fast=fast); rig.advance(0.01)\n"
+                  "assert rig.compiled == fast\n"
                   "print(time.perf_counter() - t)")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(_ENV, NUMBA_CACHE_DIR=cache)
