@@ -16,20 +16,24 @@ tremor (8-12 Hz). The rendered force therefore *deflects* the stick: a
 contact force pushing back lowers the operator's command, as with a real hand.
 The end stops are inelastic at +-``half_travel_m``.
 
-Intent profiles (``x_d`` over time, as a fraction of full deflection):
-
-- ``steady``: ramps to ``push_deflection`` over ``ramp_s`` and holds;
-- ``hurried``: ramps three times faster to 1.5x the push, grips twice as stiff,
-  and keeps pushing ``hurried_overrun_s`` after it has reacted to a cue;
-- ``irregular``: pushes of random length and level separated by pauses;
-- ``tremor``: ``steady`` plus a stronger tremor.
+Intent: one of the operator profiles of :mod:`haptics.operator_profiles` (the
+family ``simulate``, ``slave --operator`` and ``master --operator`` share). The
+profile's intended velocity, as a fraction of its nominal speed ``speed_mps``,
+is the deflection as a fraction of ``push_deflection`` (times the profile's
+``stick_gain``: a hurried hand pushes 1.5x harder, and grips twice as stiff).
+The hand sees no position: the distance pushed, which ``restart`` and
+``tissue`` need, is the profile's own dead reckoning of its intent, and the
+distance to the bone it knows is ``gap_m``.
 
 Cue reaction: any vibration played on the stick is noticed; after a reaction
 time (``reaction_time_s`` +- ``reaction_sd_s``, drawn per cue from the seeded
-generator) the operator stops pushing (``x_d`` -> 0 with ``relax_tau_s``) and
-stays relaxed until no cue has been felt for ``cue_memory_s``. A vibration near
-``collision_frequency_hz`` is classified as the collision cue, anything else as
-an alert; both are logged with their times (:attr:`VirtualOperatorDevice.perceived`).
+generator) the operator reacts: to the collision cue as its profile says
+(most stop; ``hurried`` pushes on for its overrun; ``cautious`` retracts and
+approaches again), to an alert by relaxing (``x_d`` -> 0 with
+``relax_tau_s``) until no cue has been felt for ``cue_memory_s``. A vibration
+near ``collision_frequency_hz`` is classified as the collision cue, anything
+else as an alert; both are logged with their times
+(:attr:`VirtualOperatorDevice.perceived`).
 
 Everything random is drawn once from ``seed`` into a :class:`OperatorPlan`, so
 :func:`step` is a pure function of (state, inputs, time).
@@ -40,15 +44,28 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
+from haptics.operator_profiles import (
+    PROFILES as PROFILE_REGISTRY,
+)
+from haptics.operator_profiles import (
+    OperatorProfile,
+    Perceived,
+    ProfileParams,
+    ProfileState,
+    command,
+    make_profile,
+    profile_names,
+)
 from teleop.errors import ConfigError
 from teleop.validation import check_number
 
-PROFILES = ("steady", "hurried", "irregular", "tremor")
+PROFILES = profile_names()
 
 #: integration substep: RK4 on the ~6 Hz hand mode is exact to < 1 um at 1 ms
 _SUBSTEP_S = 0.001
@@ -61,7 +78,9 @@ class VirtualOperatorConfig:
     """The simulated operator and stick (SI units; fractions are of full deflection)."""
 
     profile: str = "steady"
-    push_deflection: float = 0.6
+    push_deflection: float = 0.6  #: the intended deflection at the profile's nominal speed
+    speed_mps: float = 0.003  #: the profile's nominal speed (≈ what ``push_deflection`` gives on the slave)
+    gap_m: float = 0.004  #: the distance to the bone the operator knows of (restart, tissue)
     ramp_s: float = 1.0
     start_s: float = 0.5  #: intent starts this long after the first read
     enable_at_s: float = 0.2  #: deadman pressed (None-like: use math.inf to never press)
@@ -80,7 +99,6 @@ class VirtualOperatorConfig:
     relax_tau_s: float = 0.08
     cue_memory_s: float = 1.2
     collision_frequency_hz: float = 100.0
-    hurried_overrun_s: float = 0.4
     acknowledge_after_s: float = math.inf  #: press acknowledge this long after relaxing on a collision cue
     acknowledge_hold_s: float = 0.3
     #: the FAULT reset request: release the deadman and press reset this long after the start
@@ -105,7 +123,7 @@ class VirtualOperatorConfig:
             check_number(self, name, unit, lo=0.0, lo_open=True)
         nonneg = (
             ("stick_stiffness_n_m", "N/m"), ("tremor_amplitude_n", "N"), ("reaction_sd_s", "s"),
-            ("hurried_overrun_s", "s"), ("start_s", "s"),
+            ("start_s", "s"),
         )  # fmt: skip
         for name, unit in nonneg:
             check_number(self, name, unit, lo=0.0)
@@ -121,6 +139,8 @@ class VirtualOperatorConfig:
         if self.axis_index not in (0, 1):
             raise ConfigError(f"axis_index must be 0 or 1 (the stick has two axes), got {self.axis_index}")
         check_number(self, "seed", "(integer)", lo=0, integer=True)
+        check_number(self, "speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.05)
+        check_number(self, "gap_m", "m", lo=0.0, hi=0.1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,8 +150,8 @@ class OperatorPlan:
     tremor_hz: float
     tremor_phase: float
     reaction_times_s: tuple[float, ...]
-    #: irregular profile: (start_s, level) steps of the intent, sorted by time
-    schedule: tuple[tuple[float, float], ...]
+    #: the intent: the registry's profile with this operator's parameters and plan
+    profile: OperatorProfile
 
 
 def make_plan(config: VirtualOperatorConfig, duration_s: float = 3600.0) -> OperatorPlan:
@@ -142,15 +162,9 @@ def make_plan(config: VirtualOperatorConfig, duration_s: float = 3600.0) -> Oper
     reactions = rng.normal(config.reaction_time_s, config.reaction_sd_s, _N_REACTIONS)
     # A human cannot react faster than ~0.1 s; the tail is capped at 2.5x the mean.
     reactions = np.clip(reactions, 0.1, 2.5 * config.reaction_time_s)
-    schedule: list[tuple[float, float]] = []
-    if config.profile == "irregular":
-        t = 0.0
-        while t < duration_s and len(schedule) < 20000:
-            schedule.append((t, float(rng.uniform(0.5, 1.0)) * config.push_deflection))
-            t += float(rng.uniform(0.8, 2.0))
-            schedule.append((t, 0.0))
-            t += float(rng.uniform(0.3, 1.0))
-    return OperatorPlan(tremor_hz, phase, tuple(float(r) for r in reactions), tuple(schedule))
+    profile = make_profile(config.profile, ProfileParams(speed_mps=config.speed_mps, gap_m=config.gap_m,
+                                                         seed=config.seed, ramp_s=config.ramp_s))
+    return OperatorPlan(tremor_hz, phase, tuple(float(r) for r in reactions), profile)
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,6 +188,8 @@ class OperatorState:
     react_at_s: float = math.nan
     n_cues: int = 0
     effect_since_s: float = math.nan  #: the effect now playing started
+    intent: ProfileState = ProfileState()  #: the profile's state (from the intent's start)
+    collision_reacted_s: float = math.nan  #: the operator reacted to the first collision cue
 
 
 def hand_updfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict[str, float]) -> np.ndarray:
@@ -196,7 +212,7 @@ def hand_outfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict[str, float]
 
 
 def hand_params(config: VirtualOperatorConfig) -> dict[str, float]:
-    stiff = 2.0 if config.profile == "hurried" else 1.0
+    stiff = PROFILE_REGISTRY[config.profile].grip_factor
     return {
         "mass": config.hand_mass_kg,
         "damping": config.hand_damping_n_s_m * math.sqrt(stiff),
@@ -226,20 +242,15 @@ def _rk4(pos: float, vel: float, target: float, force: float, h: float, p: dict[
     )
 
 
-def _intent_fraction(config: VirtualOperatorConfig, plan: OperatorPlan, t_rel: float) -> float:
-    """Wanted deflection (fraction) ``t_rel`` after the intent starts, before any cue."""
+def _intent_fraction(config: VirtualOperatorConfig, plan: OperatorPlan, state: OperatorState,
+                     t_rel: float) -> tuple[ProfileState, float]:
+    """The profile's state and the wanted deflection (fraction) ``t_rel`` after the intent starts."""
     if t_rel < 0.0:
-        return 0.0
-    if config.profile == "hurried":
-        return min(1.0, 1.5 * config.push_deflection) * min(1.0, t_rel / (config.ramp_s / 3.0))
-    if config.profile == "irregular":
-        level = 0.0
-        for start, value in plan.schedule:  # short schedule; bisect is not worth it here
-            if start > t_rel:
-                break
-            level = value
-        return level
-    return config.push_deflection * min(1.0, t_rel / config.ramp_s)
+        return state.intent, 0.0
+    intent_state, intent = command(plan.profile, state.intent, t_rel, Perceived(
+        math.nan, state.collision_reacted_s - state.t0_s - config.start_s))
+    gain = config.push_deflection * plan.profile.spec.stick_gain / config.speed_mps
+    return intent_state, max(-1.0, min(1.0, gain * intent.vel_mps))
 
 
 def _is_collision(effect: PeriodicEffect, config: VirtualOperatorConfig) -> bool:
@@ -262,17 +273,20 @@ def step(
         kind = "collision" if _is_collision(effect, config) else "alert"
         if new_episode:
             reaction = plan.reaction_times_s[s.n_cues % len(plan.reaction_times_s)]
-            if config.profile == "hurried":
-                reaction += config.hurried_overrun_s
             s = replace(s, cue_first_s=t_s, react_at_s=t_s + reaction, n_cues=s.n_cues + 1, cue_kind=kind)
         elif kind == "collision" and s.cue_kind != "collision":
             s = replace(s, cue_kind=kind)  # an alert episode turned into a collision
         s = replace(s, cue_last_s=t_s)
     cue_present = not math.isnan(s.cue_last_s) and t_s - s.cue_last_s <= config.cue_memory_s
     reacting = config.react_to_cues and cue_present and t_s >= s.react_at_s
+    if reacting and s.cue_kind == "collision" and math.isnan(s.collision_reacted_s):
+        s = replace(s, collision_reacted_s=s.react_at_s)  # from now on the profile says what to do
 
     # -- intent -> hand target ----------------------------------------------------
-    wanted = 0.0 if reacting else _intent_fraction(config, plan, t_rel - config.start_s)
+    intent_state, wanted = _intent_fraction(config, plan, s, t_rel - config.start_s)
+    s = replace(s, intent=intent_state)
+    if reacting and s.cue_kind != "collision":
+        wanted = 0.0  # an alert: let go until it has passed
     wanted_m = wanted * config.half_travel_m
     params = hand_params(config)
     # A long gap (a paused process) is not integrated in full: the hand settles
@@ -282,7 +296,7 @@ def step(
     h = dt_total / n if n else 0.0
     pos, vel, target = s.pos_m, s.vel_mps, s.target_m
     f_dev = clip_force(inputs.force_n, config.max_force_n)
-    amp = config.tremor_amplitude_n * (4.0 if config.profile == "tremor" else 1.0)
+    amp = config.tremor_amplitude_n  # physiological (the tremor profile's 9 Hz is in its intent)
     w_tremor = 2.0 * math.pi * plan.tremor_hz
     relax = 1.0 - math.exp(-h / config.relax_tau_s) if n else 0.0
     effect_t0 = s.effect_since_s if not math.isnan(s.effect_since_s) else s.t_s
@@ -317,6 +331,55 @@ def step(
     axis = -d if config.axis_invert else d
     axes = (0.0, axis) if config.axis_index == 1 else (axis, 0.0)
     return new, DeviceInput(t_s=t_s, axes=axes, buttons=(deadman, ack, reset), connected=True)
+
+
+#: what the master's default mapping and the slave's default admittance make of a deflection
+_DEFAULT_DAMPING_N_S_PER_M = 2000.0
+
+
+def push_deflection_for(speed_mps: float, config: VirtualOperatorConfig | None = None,
+                        damping_n_s_per_m: float = _DEFAULT_DAMPING_N_S_PER_M, mapping: Any = None) -> float:
+    """The intended deflection whose settled stick gives ``speed_mps`` through the mapping and admittance.
+
+    The hand settles at ``k_hand / (k_hand + k_stick)`` of its intent; the master's
+    mapping (deadband, expo, full-scale force) turns that into a force, the
+    slave's admittance ``D_d`` into a speed. Tissue forces are not known to the
+    hand, so this is the operator's "feel", not an exact speed.
+    """
+    from haptics.mapping import CommandMapping
+
+    m = mapping or CommandMapping()
+    cfg = config or VirtualOperatorConfig()
+    shaped = min(1.0, damping_n_s_per_m * speed_mps / m.max_force_cmd_n)
+    lo, hi = 0.0, 1.0
+    for _ in range(50):  # (1 - e) u + e u^3 is increasing: bisection
+        u = 0.5 * (lo + hi)
+        if (1.0 - m.expo) * u + m.expo * u**3 < shaped:
+            lo = u
+        else:
+            hi = u
+    settled = m.deadband + 0.5 * (lo + hi) * (1.0 - m.deadband)
+    p = hand_params(replace(cfg, profile="steady"))
+    return min(1.0, settled * (p["k_hand"] + p["k_stick"]) / p["k_hand"])
+
+
+def virtual_operator_config(profile: str, seed: int = 0, speed_mm_s: float | None = None,
+                            gap_mm: float = 4.0) -> VirtualOperatorConfig:
+    """The virtual operator of ``master --operator PROFILE [--speed-mm-s V] [--gap-mm MM]`` (UserError if bad)."""
+    from teleop.errors import UserError
+
+    if speed_mm_s is not None and not (0.1 <= speed_mm_s <= 20.0):  # also NaN
+        raise UserError(f"--speed-mm-s {speed_mm_s}: must be 0.1 … 20 mm/s")
+    if not (0.0 <= gap_mm <= 50.0):
+        raise UserError(f"--gap-mm {gap_mm}: must be 0 … 50 mm")
+    try:
+        base = VirtualOperatorConfig(profile=profile, seed=seed, gap_m=gap_mm * 1e-3)
+        if speed_mm_s is None:
+            return base
+        speed = speed_mm_s * 1e-3
+        return replace(base, speed_mps=speed, push_deflection=push_deflection_for(speed, base))
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
 
 
 class VirtualOperatorDevice:

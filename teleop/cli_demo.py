@@ -45,11 +45,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from haptics.operator_profiles import PROFILES
 from teleop.cli_master import json_safe
 
 HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
 
-_PROFILES = ("steady", "hurried", "irregular", "tremor")
 #: what ``--record DIR`` writes
 RECORD_FILES = ("session.mcap", "session.tlog", "feedback.csv", "summary.json", "demo.png", "plant.log", "slave.log", "master.log")
 
@@ -72,9 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=12.0, metavar="S", help="reduction length (default 12 s)")
     parser.add_argument("--experiment", default="4.5", metavar="ID", help="paper experiment of the rig (default 4.5)")
     parser.add_argument(
-        "--operator", choices=_PROFILES, default="hurried", metavar="PROFILE",
-        help=f"virtual operator: {', '.join(_PROFILES)} (default: hurried, keeps pushing after contact)",
+        "--operator", choices=tuple(PROFILES), default="hurried", metavar="PROFILE",
+        help=f"virtual operator: {', '.join(PROFILES)} (default: hurried, keeps pushing after contact; "
+             "docs/operators.md)",
     )
+    parser.add_argument("--speed-mm-s", type=float, default=None, metavar="V",
+                        help="the virtual operator's nominal speed, mm/s (default: its standard push, ≈ 3 mm/s)")
     parser.add_argument(
         "--device", choices=("virtual", "sdl", "evdev"), default="virtual",
         help="the master's device: the virtual operator (default) or a real force-feedback joystick, "
@@ -182,7 +185,7 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: P
 
     spec = RigSessionSpec(
         duration_s=args.duration, rig_argv=("--experiment", args.experiment, "--rig", args.rig), gap_mm=args.gap_mm, seed=args.seed,
-        device=args.device, operator=args.operator, device_wait_s=args.device_wait, record=record,
+        device=args.device, operator=args.operator, speed_mm_s=args.speed_mm_s, device_wait_s=args.device_wait, record=record,
         label="demo", verbose=args.verbose, keys=keys, plant_argv=rt_argv,
         slave_argv=(*rt_argv, *(("--foxglove", args.foxglove) if args.foxglove is not None else ())),
         status_period_s=(args.status_period if args.status_period is not None

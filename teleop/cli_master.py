@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from haptics.operator_profiles import PROFILES
 from teleop.errors import UserError
 from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
@@ -17,7 +18,6 @@ from teleop.transport_options import add_transport_arguments
 HELP = "run the master: force-feedback device (or virtual operator) joined to the slave over zenoh"
 
 DEVICES = ("sdl", "evdev", "virtual")
-PROFILES = ("steady", "hurried", "irregular", "tremor")  # haptics.virtual_operator.PROFILES
 #: --device-wait default when nobody is at a terminal to plug a joystick in (a service, a script), s
 DEVICE_WAIT_UNATTENDED_S = 30.0
 
@@ -43,9 +43,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", choices=DEVICES, default=None,
                         help="operator device (default: the --map file's backend, else virtual)")
     parser.add_argument(
-        "--operator", choices=PROFILES, default="steady", metavar="PROFILE",
-        help=f"virtual operator's intent profile: {', '.join(PROFILES)} (default: steady)",
+        "--operator", choices=tuple(PROFILES), default="steady", metavar="PROFILE",
+        help=f"virtual operator's intent profile: {', '.join(PROFILES)} (default: steady; docs/operators.md)",
     )
+    parser.add_argument("--speed-mm-s", type=float, default=None, metavar="V",
+                        help="virtual operator's nominal speed, mm/s, on the default slave admittance (default: its "
+                             "standard push, ≈ 3 mm/s)")
+    parser.add_argument("--gap-mm", type=float, default=4.0, metavar="MM",
+                        help="virtual operator: the distance to the bone it knows of (restart, tissue; default 4)")
     parser.add_argument("--seed", type=int, default=0, help="virtual operator's random seed")
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--render-rate-hz", type=float, default=1000.0, metavar="HZ", help="render loop rate")
@@ -121,9 +126,9 @@ def _device(args: argparse.Namespace, dm: Any = None) -> Any:
     config: Any = None  # each device kind has its own config class
     wait = device_wait_s(args.device_wait, sys.stdin is not None and sys.stdin.isatty())
     if args.device == "virtual":
-        from haptics.virtual_operator import VirtualOperatorConfig
+        from haptics.virtual_operator import virtual_operator_config
 
-        config = VirtualOperatorConfig(profile=args.operator, seed=args.seed)
+        config = virtual_operator_config(args.operator, args.seed, args.speed_mm_s, args.gap_mm)
     elif args.device == "sdl":
         from haptics.sdl_device import SdlConfig
 

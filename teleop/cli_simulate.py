@@ -20,7 +20,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed-mm-s", default="paper", metavar="V[,V…]",
                         help="reduction speed in mm/s; 'paper' = the experiment's own; a list runs each "
                              "(e.g. paper,9)")
-    parser.add_argument("--operator", default="hurried", help="scripted operator: hurried, steady, cautious")
+    from haptics.operator_profiles import PROFILES
+
+    parser.add_argument("--operator", default="hurried", choices=tuple(PROFILES), metavar="PROFILE",
+                        help="scripted operator profile: " + "; ".join(f"{k}: {v.description}" for k, v in
+                                                                       PROFILES.items()) + " (default hurried)")
+    parser.add_argument("--gap-mm", type=float, default=None, metavar="MM",
+                        help="start this far from contact and push from there (no pull; the operator knows the "
+                             "gap); default: the paper protocol (start at contact, pull 4 mm, push back)")
     parser.add_argument("--detector", default="paper", choices=("paper", "none"),
                         help="collision detector (none: contrast run without it)")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
@@ -70,9 +77,9 @@ def _experiments(text: str) -> list[str]:
 def _run_one(args: tuple[Any, ...]) -> dict[str, Any]:
     from teleop.session.lockstep import SessionSpec, run_session
 
-    exp, speed, operator, detector, config, seed, record, law, rig = args
+    exp, speed, operator, detector, config, seed, record, law, rig, gap_m = args
     r = run_session(SessionSpec(experiment=exp, speed_mm_s=speed, operator=operator, detector=detector,
-                                config=config, seed=seed, record=record, controller=law, rig=rig))
+                                config=config, seed=seed, record=record, controller=law, rig=rig, gap_m=gap_m))
     d = r.to_json_dict()
     if record:
         d["_trace"] = r.trace
@@ -80,11 +87,11 @@ def _run_one(args: tuple[Any, ...]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teleop.session.operators import OPERATORS
     from teleop.slave.config import SlaveConfig, load_config
 
-    if args.operator not in OPERATORS:
-        raise UserError(f"--operator {args.operator!r}: expected one of {', '.join(OPERATORS)}")
+    if args.gap_mm is not None and not 0.0 <= args.gap_mm <= 50.0:  # also NaN
+        raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0..50 mm")
+    gap_m = None if args.gap_mm is None else args.gap_mm * 1e-3
     from teleop.parallel import check_jobs, map_cases
 
     n_jobs = check_jobs(args.jobs)
@@ -101,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     # refuses (exit 3, one line) a configuration or law outside the proven region, before anything moves
     report = require_stable(config, law=law)
     record = args.plot is not None or args.out is not None
-    jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law, args.rig)
+    jobs = [(e, s, args.operator, args.detector, config, args.seed, record, law, args.rig, gap_m)
             for s in speeds for e in exps]
     results = map_cases(_run_one, jobs, jobs=n_jobs, scheduler=args.scheduler,
                         progress=lambda i, n, _index, d: _progress(i, n, d))

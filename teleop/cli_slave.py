@@ -69,10 +69,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record-csv", type=Path, metavar="FILE.csv",
                         help="record every feedback sample (force, position, KR_opt, state)")
     add_telemetry_arguments(parser)
-    parser.add_argument("--operator", default=None, metavar="PROFILE",
-                        help="scripted operator in this process instead of the zenoh master "
-                             "(hurried, steady, cautious)")
-    parser.add_argument("--speed-mm-s", type=float, default=9.0, help="scripted operator's speed (mm/s)")
+    from haptics.operator_profiles import PROFILES
+
+    parser.add_argument("--operator", default=None, choices=tuple(PROFILES), metavar="PROFILE",
+                        help="scripted operator in this process instead of the zenoh master: "
+                             + ", ".join(PROFILES) + " (docs/operators.md)")
+    parser.add_argument("--speed-mm-s", type=float, default=9.0, help="scripted operator's nominal speed (mm/s)")
+    parser.add_argument("--gap-mm", type=float, default=None, metavar="MM",
+                        help="scripted operator: the axis starts this far from contact (as sim-plant --gap-mm was "
+                             "told): push from there without the pull; default: the paper protocol (start at "
+                             "contact, pull 4 mm, push back)")
+    parser.add_argument("--operator-seed", type=int, default=0, metavar="N",
+                        help="scripted operator's seed (irregular, restart, tissue plans)")
     parser.add_argument("--detector", default="paper", choices=("paper", "none"))
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--status-period", type=float, default=1.0, metavar="S", help="status line period")
@@ -100,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     from teleop.operator_source import LocalOperator, ZenohMaster
     from teleop.realtime import apply_rt_priority
     from teleop.session.lockstep import operator_damping
-    from teleop.session.operators import OPERATORS, OperatorProfile, make_operator
+    from haptics.scripted_operator import ScriptedParams, make_operator
     from teleop.slave import SlaveConfig, load_config
     from teleop.slave.stability import require_stable
     from teleop.transport_options import TransportOptions
@@ -111,11 +119,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     if not (args.status_period > 0.0):
         raise UserError(f"--status-period {args.status_period}: must be > 0 s")
+    if args.gap_mm is not None and not 0.0 <= args.gap_mm <= 50.0:  # also NaN
+        raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0..50 mm")
+    if args.operator_seed < 0:
+        raise UserError(f"--operator-seed {args.operator_seed}: must be >= 0")
     if not 0.0 <= args.spin_ms <= 1.0:
         raise UserError(f"--spin-ms {args.spin_ms}: must be 0 … 1 ms")
-    if args.operator is not None and args.operator not in OPERATORS:
-        raise UserError(f"--operator {args.operator!r}: expected one of {', '.join(OPERATORS)} "
-                        "(or no --operator: the master over zenoh)")
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s slave %(levelname)s %(message)s", stream=sys.stderr)
     config = load_config(args.config) if args.config else SlaveConfig()
@@ -133,8 +142,9 @@ def run(args: argparse.Namespace) -> int:
                                 ("--zenoh-config", args.zenoh_config)) if v]
         if given:
             raise UserError(f"--operator {args.operator} replaces the zenoh master: {', '.join(given)} not used")
-        source: object = LocalOperator(make_operator(args.operator, OperatorProfile(
-            speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=operator_damping(config, law))),
+        source: object = LocalOperator(make_operator(args.operator, ScriptedParams(
+            speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=operator_damping(config, law),
+            gap_m=None if args.gap_mm is None else args.gap_mm * 1e-3, seed=args.operator_seed)),
             config.control_period_s)
     else:
         source = ZenohMaster(TransportOptions.from_args(args), args.node_id)

@@ -18,12 +18,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from haptics.operator_profiles import PROFILES
 from teleop.errors import UserError
 
 HELP = "training on the simulated rig: scored attempts on a case library, progress per trainee (SQLite)"
 
 _DEVICES = ("virtual", "sdl", "evdev")
-_PROFILES = ("steady", "hurried", "irregular", "tremor")
 #: attempt length with a real joystick (a person needs longer than the virtual operator), s
 _DEVICE_DURATION_S = 30.0
 
@@ -39,8 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     mode.add_argument("--report", action="store_true", help="the trainee's attempts, best per scenario, progress")
     parser.add_argument("--device", choices=_DEVICES, default="virtual",
                         help="the master's device: the virtual operator (default) or a force-feedback joystick")
-    parser.add_argument("--operator", choices=_PROFILES, default="steady", metavar="PROFILE",
-                        help=f"virtual operator: {', '.join(_PROFILES)} (default: steady)")
+    parser.add_argument("--operator", choices=tuple(PROFILES), default="steady", metavar="PROFILE",
+                        help=f"virtual operator: {', '.join(PROFILES)} (default: steady)")
     parser.add_argument("--db", metavar="FILE", help="training database (default: <user data dir>/fracture-teleop/"
                                                      "training.sqlite, $XDG_DATA_HOME on Linux)")
     parser.add_argument("--seed", type=int, default=None,

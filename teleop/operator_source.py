@@ -9,7 +9,7 @@ and heartbeats differs:
   for the core's 50 ms watchdog, feedback/events/status published back, the
   slave's own heartbeat;
 - :class:`LocalOperator`: a scripted operator
-  (:mod:`teleop.session.operators`) in the same process, for bench tests of
+  (:mod:`haptics.scripted_operator`, a profile of :mod:`haptics.operator_profiles`) in the same process, for bench tests of
   the real-time chain (slave loop, MAVLink link, rig) without a network.
 
 Each period the loop calls :meth:`OperatorSource.inputs` once, steps the core,
@@ -141,7 +141,7 @@ class LocalOperator:
     Parameters
     ----------
     operator
-        A :class:`teleop.session.operators.ScriptedOperator` (``observe``/``act``).
+        A :class:`haptics.scripted_operator.ScriptedOperator` (``observe``/``act``).
     period_s
         The control period (the operator's ``dt``).
     node_id

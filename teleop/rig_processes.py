@@ -51,7 +51,9 @@ class RigSessionSpec:
     device
         The master's device: ``virtual`` or a real joystick (``sdl``, ``evdev``).
     operator
-        The virtual operator's profile (``device == "virtual"`` only).
+        The virtual operator's profile (``device == "virtual"`` only; it knows the gap).
+    speed_mm_s
+        The virtual operator's nominal speed, mm/s (None: its standard push).
     device_wait_s
         With a real device: how long the master waits for it, s.
     record
@@ -79,6 +81,8 @@ class RigSessionSpec:
     seed: int = 0
     device: str = "virtual"
     operator: str = "hurried"
+    #: the virtual operator's nominal speed, mm/s (None: its standard push, ≈ 3 mm/s on the default slave)
+    speed_mm_s: float | None = None
     device_wait_s: float = 30.0
     record: Path | None = None
     plant_argv: tuple[str, ...] = ()
@@ -94,6 +98,8 @@ class RigSessionSpec:
     def __post_init__(self) -> None:
         check_number(self, "duration_s", "s", lo=0.5, hi=3600.0)
         check_number(self, "gap_mm", "mm", lo=0.0, hi=50.0)
+        if self.speed_mm_s is not None:
+            check_number(self, "speed_mm_s", "mm/s", lo=0.1, hi=20.0)
         check_number(self, "seed", "(integer)", lo=0, integer=True)
         check_number(self, "device_wait_s", "s", lo=0.0, hi=3600.0)
         if self.device not in DEVICES:
@@ -251,7 +257,10 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
                            "--record", str(spec.record / "session.mcap")]
         slave = children.start("slave", [*slave_argv, *spec.slave_argv])
         if spec.device == "virtual":
-            device_argv = ["--device", "virtual", "--operator", spec.operator, "--seed", str(spec.seed)]
+            device_argv = ["--device", "virtual", "--operator", spec.operator, "--seed", str(spec.seed),
+                           "--gap-mm", str(spec.gap_mm)]
+            if spec.speed_mm_s is not None:
+                device_argv += ["--speed-mm-s", str(spec.speed_mm_s)]
             device_wait = 0.0
         else:  # a trainee's joystick: the master waits for it before it connects
             device_wait = spec.device_wait_s

@@ -33,7 +33,7 @@ class CampaignSpec:
 
     def __post_init__(self) -> None:
         from teleop.errors import ConfigError
-        from teleop.session.operators import OPERATORS
+        from haptics.operator_profiles import PROFILES as OPERATORS
 
         if self.runs < 1:
             raise ConfigError(f"runs = {self.runs}: must be >= 1")

@@ -25,10 +25,11 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from haptics.operator_profiles import PROFILES, time_to_travel
+from haptics.scripted_operator import ScriptedParams, make_operator
 from plant.interface import AxisCommand, AxisState, DriveFault, ForceSample, Received, SensorFlag
 from teleop.errors import ConfigError, UserError
 from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
-from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
 from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
@@ -54,8 +55,9 @@ INJECTIONS = (
     "detector_error",
 )
 
-#: protocol push distance (paper Sec. 3.3: 4 mm pulled, 5 mm pushed back)
-PUSH_M = 0.005
+#: the push goes on this far past the bone the operator knows of (paper Sec. 3.3: 4 mm pulled, 5 mm
+#: pushed back)
+PUSH_PAST_M = 0.001
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,15 +86,22 @@ class SessionSpec:
 
     experiment: str = "4.5"
     speed_mm_s: float | None = None  #: None: the experiment's own speed
-    operator: str = "hurried"
+    operator: str = "hurried"  #: a profile of haptics.operator_profiles.PROFILES
+    #: start this far from contact (m; the operator knows it and does not pull); None: the paper protocol
+    #: (start at contact, pull 4 mm, push back)
+    gap_m: float | None = None
     detector: str = "paper"  #: "paper" or "none"
     seed: int = 0
     config: SlaveConfig = field(default_factory=SlaveConfig)
     link_latency_s: float = 0.001  #: master ↔ slave, each way
     heartbeat_period_s: float = 0.01
-    after_push_s: float = 1.0  #: run this long after the protocol's push would have ended
-    after_contact_s: float = 1.5  #: and at least this long after contact
-    max_duration_s: float = 60.0
+    #: without contact: run this long after the push would have ended by the operator's own plan (allowing
+    #: 3x its time, or 5 s more, for the slave holding it back)
+    after_push_s: float = 1.0
+    after_contact_s: float = 1.5  #: with contact: run this long after it
+    max_duration_s: float = 120.0
+    #: a profile that never reaches the bone (``tissue``) is watched this long after the push began
+    no_contact_s: float = 20.0
     injections: tuple[Injection, ...] = ()
     record: bool = False  #: keep per-period traces (for plots)
     #: the invariant monitor's limits (teleop.slave.invariants); None: from ``config``
@@ -105,6 +114,10 @@ class SessionSpec:
     def __post_init__(self) -> None:
         if self.rig not in ("realistic", "ideal"):
             raise UserError(f"rig {self.rig!r}: expected 'realistic' or 'ideal'")
+        if self.operator not in PROFILES:
+            raise UserError(f"operator {self.operator!r}: expected one of {', '.join(PROFILES)}")
+        if self.gap_m is not None and not (math.isfinite(self.gap_m) and 0.0 <= self.gap_m <= 0.05):
+            raise UserError(f"gap_mm = {self.gap_m * 1e3:g} mm: must be 0 … 50")
         if self.detector not in ("paper", "none"):
             raise UserError(f"detector {self.detector!r}: expected 'paper' or 'none'")
         if not (0.0 <= self.link_latency_s < 0.04):
@@ -264,7 +277,8 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         speed_mm_s = float(spec.speed_mm_s if spec.speed_mm_s is not None else 1.0)
     check_config_for_rig(cfg, rig_params)
     speed = speed_mm_s * 1e-3
-    rig = SimRig(rig_params, seed=spec.seed)
+    contact_pos = rig_params.contact.contact_pos_m
+    rig = SimRig(rig_params, seed=spec.seed, start_pos_m=None if spec.gap_m is None else contact_pos - spec.gap_m)
     detector: Any = "paper" if spec.detector == "paper" else None
     faulty: _FaultyDetector | None = None
     if detector == "paper" and any(i.kind == "detector_error" for i in spec.injections):
@@ -276,8 +290,12 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
     # the invariants are judged from outside: what the slave received, commanded and reported,
     # and what the rig's physics did (never the core's own decisions)
     observer = SlaveObserver(cfg, spec.monitor, keep_records=spec.record)
-    profile = OperatorProfile(speed_mps=speed, damping_n_s_per_m=operator_damping(cfg, spec.controller))
-    op = make_operator(spec.operator, profile)
+    params = ScriptedParams(speed_mps=speed, damping_n_s_per_m=operator_damping(cfg, spec.controller),
+                            gap_m=spec.gap_m, seed=spec.seed)
+    op = make_operator(spec.operator, params)
+    # how long the push lasts: the operator's own plan until it has pushed 1 mm past the bone it
+    # knows of (inf for a profile that never gets there)
+    push_s = time_to_travel(op.profile, params.known_gap_m + PUSH_PAST_M)
 
     T = cfg.control_period_s
     lat = spec.link_latency_s
@@ -289,7 +307,6 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
     last_force: ForceSample | None = None
 
     contact_t = math.nan
-    contact_pos = rig_params.contact.contact_pos_m
     peak_contact = 0.0
     peak_sensor = 0.0
     max_pos = -math.inf
@@ -327,7 +344,7 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             contact_t = t - T + T * prev_gap / (prev_gap - gap)
             contact_speed = truth.vel_mps
             # keep watching the hurried operator push on after contact
-            end_t = min(spec.max_duration_s, max(end_t, contact_t + spec.after_contact_s))
+            end_t = min(spec.max_duration_s, contact_t + spec.after_contact_s)
         prev_gap = gap
         peak_contact = max(peak_contact, truth.contact_force_n)
         peak_sensor = max(peak_sensor, abs(truth.sensor_force_n))
@@ -346,7 +363,9 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         action = op.act(t, T)
         if op.phase == "push" and math.isnan(push_t):
             push_t = t
-            end_t = min(spec.max_duration_s, t + PUSH_M / speed + spec.after_push_s)
+            # the slave may hold the operator back (the approach envelope, a clamp): allow for it
+            end_t = min(spec.max_duration_s, t + (max(3.0 * push_s, push_s + 5.0) + spec.after_push_s
+                                                  if math.isfinite(push_s) else spec.no_contact_s))
         f_cmd = math.nan if "command_invalid" in active else action.force_cmd_n
         deadman = action.deadman and "deadman_release" not in active
         if "command_loss" not in active:

@@ -96,7 +96,7 @@ def test_irregular_push_pauses() -> None:
     assert np.mean(d[2000:] < 0.03) > 0.1  # ...separated by pauses near neutral
 
 
-def test_tremor_lies_in_the_physiological_band_and_is_seeded() -> None:
+def test_tremor_profile_peaks_at_9_hz_and_the_hand_tremor_is_seeded() -> None:
     cfg = VirtualOperatorConfig(profile="tremor", seed=7)
     assert make_plan(cfg) == make_plan(cfg)
     assert make_plan(cfg).tremor_hz != make_plan(VirtualOperatorConfig(profile="tremor", seed=8)).tremor_hz
@@ -108,8 +108,8 @@ def test_tremor_lies_in_the_physiological_band_and_is_seeded() -> None:
     freq = np.fft.rfftfreq(x.size, DT)
     band = (freq > 3.0) & (freq < 40.0)
     peak = freq[band][np.argmax(spec[band])]
-    assert 8.0 <= peak <= 12.0
-    assert peak == pytest.approx(make_plan(cfg).tremor_hz, abs=0.5)
+    assert peak == pytest.approx(9.0, abs=0.2)  # the tremor profile's intent (haptics.operator_profiles)
+    assert 8.0 <= make_plan(cfg).tremor_hz <= 12.0  # the physiological force tremor of every hand
 
 
 def test_collision_cue_is_reacted_to_after_the_reaction_time() -> None:

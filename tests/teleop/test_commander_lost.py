@@ -16,7 +16,7 @@ from plant.commander import Source
 from plant.link import PlantLink
 from teleop.node_slave import SlaveNode, SlaveNodeConfig
 from teleop.operator_source import LocalOperator
-from teleop.session.operators import OperatorProfile, make_operator
+from haptics.scripted_operator import ScriptedParams, make_operator
 from teleop.slave import SlaveConfig
 from tests.plant.test_sim_server import serving
 
@@ -25,7 +25,7 @@ def test_the_rig_naming_another_commander_is_a_fault_of_the_slave() -> None:
     cfg = SlaveConfig()
     with serving(state_rate_hz=1000.0) as (server, url):
         plant = PlantLink.open(url)
-        operator = LocalOperator(make_operator("steady", OperatorProfile(
+        operator = LocalOperator(make_operator("steady", ScriptedParams(
             speed_mps=0.002, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)), cfg.control_period_s)
         node = SlaveNode(operator, plant, cfg, SlaveNodeConfig(duration_s=3.0, spin_s=0.0), detector=None,
                          status_out=io.StringIO())

@@ -9,7 +9,7 @@ import pytest
 
 from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.operator_source import LocalOperator
-from teleop.session.operators import OperatorProfile, make_operator
+from haptics.scripted_operator import ScriptedParams, make_operator
 from teleop.transport_options import TransportOptions, add_transport_arguments
 
 
@@ -25,7 +25,7 @@ class _Recorder:
         self.seen.append((t_s, feedback, status, events))
 
     def act(self, t_s: float, dt: float):  # noqa: ANN201
-        from teleop.session.operators import OperatorAction
+        from haptics.scripted_operator import OperatorAction
 
         return OperatorAction(5.0, True)
 
@@ -62,7 +62,7 @@ def test_local_operator_sees_newest_feedback_and_one_periods_status_and_events()
 
 
 def test_local_operator_drives_a_real_scripted_profile() -> None:
-    src = LocalOperator(make_operator("steady", OperatorProfile(speed_mps=0.009, damping_n_s_per_m=2000.0)), 0.001)
+    src = LocalOperator(make_operator("steady", ScriptedParams(speed_mps=0.009, damping_n_s_per_m=2000.0)), 0.001)
     src.start(0.0)
     cmds = [src.inputs(k * 0.001)[0] for k in range(1, 201)]
     assert not cmds[0].deadman and cmds[-1].deadman  # the profile's time base starts with the loop: it enables

@@ -48,10 +48,15 @@ def test_human_summary_and_contrast(capsys) -> None:
         (["--speed-mm-s", "fast"], "--speed-mm-s"),
         (["--speed-mm-s", "50"], "0.1 … 20 mm/s"),
         (["--operator", "sleepy"], "--operator"),
+        (["--gap-mm", "60"], "--gap-mm"),
         (["--config", "/nonexistent/slave.toml"], "cannot read"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(argv, words, capsys) -> None:
-    assert main(["simulate", *argv]) == 2
+    try:
+        rc = main(["simulate", *argv])
+    except SystemExit as exc:  # argparse's own check (choices): the same one line, exit 2
+        rc = exc.code
+    assert rc == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err
