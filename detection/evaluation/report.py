@@ -98,14 +98,20 @@ def closed_loop_text(closed: dict[str, Any] | None) -> list[str]:
         return []
     if not closed.get("available"):
         return [f"closed loop: not available ({closed.get('reason')})"]
-    out = ["closed loop (lockstep session, hurried operator): slave detector -> peak contact force N, travel after contact mm"]
-    for d, s in closed["summary"].items():
-        pf, tr = s["peak_contact_force_n"], s["travel_after_contact_mm"]
-        out.append(
-            f"  {d:<6} detected {s['detected']}/{s['runs']}, false {s['false_detections']}, peak force median "
-            f"{_num(pf['median'], '{:.2f}')} max {_num(pf['max'], '{:.2f}')}, travel median "
-            f"{_num(tr['median'], '{:.3f}')} max {_num(tr['max'], '{:.3f}')}"
-        )
+    out = ["closed loop (lockstep sessions, scripted operators): slave detector, group -> detected/contacts, false, "
+           "peak contact force N, travel after contact mm, approach s"]
+    for d, groups in closed["summary"].items():
+        for g, s in groups.items():
+            pf, tr, ap = s["peak_contact_force_n"], s["travel_after_contact_mm"], s["approach_time_s"]
+            meets = {True: "targets met", False: "TARGETS MISSED", None: ""}[s["meets_targets"]]
+            out.append(
+                f"  {d:<10} {g[:22]:<22} detected {s['detected']}/{s['contacts']}, false {s['false_detections']}, "
+                f"peak median {_num(pf['median'], '{:.2f}')} max {_num(pf['max'], '{:.2f}')}, travel median "
+                f"{_num(tr['median'], '{:.3f}')} max {_num(tr['max'], '{:.3f}')}, approach median "
+                f"{_num(ap['median'], '{:.2f}')} {meets}"
+            )
+    for d, r in (closed.get("approach_ratio") or {}).items():
+        out.append(f"  {d:<10} steady approach 9 mm/s, 20 mm: time / without detector max {_num(r['max_ratio'], '{:.3f}')}")
     return out
 
 

@@ -137,7 +137,8 @@ class RunResult:
     after contact) with |true velocity| ≤ ``standstill_speed_mps``.
     ``travel_after_contact_mm``: deepest true position past the contact
     position; ``peak_contact_force_n``: largest true bone-on-bone force of the
-    run. ``faults``: every fault raised once the operator had enabled, in
+    run. ``approach_time_s``: from the push's start to the contact.
+    ``faults``: every fault raised once the operator had enabled, in
     order of appearance. ``false_detections``: detections before the contact.
     """
 
@@ -161,10 +162,16 @@ class RunResult:
     duration_s: float
     push_start_s: float
     speed_at_contact_mm_s: float
+    gap_mm: float | None = None  #: the run started this far from contact (None: the paper protocol)
     trace: dict[str, list[float]] | None = None
     #: every safety-invariant violation of the run (teleop.slave.invariants; empty: all held)
     violations: list[Violation] = field(default_factory=list)
     records: list[PeriodRecord] | None = None  #: the monitor's per-period records (with ``record``)
+
+    @property
+    def approach_time_s(self) -> float:
+        """From the push's start to the contact, s (NaN without contact)."""
+        return self.contact_time_s - self.push_start_s
 
     def to_json_dict(self) -> dict[str, Any]:
         def num(x: float, nd: int = 6) -> float | None:
@@ -189,6 +196,8 @@ class RunResult:
             "peak_abs_sensor_force_n": num(self.peak_abs_sensor_force_n, 3),
             "duration_s": num(self.duration_s, 3),
             "speed_at_contact_mm_s": num(self.speed_at_contact_mm_s, 3),
+            "gap_mm": self.gap_mm,
+            "approach_time_s": num(self.approach_time_s, 4),
             "invariant_violations": len(self.violations),
         }
 
@@ -434,6 +443,7 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         duration_s=t,
         push_start_s=push_t,
         speed_at_contact_mm_s=contact_speed * 1e3,
+        gap_mm=None if spec.gap_m is None else round(spec.gap_m * 1e3, 6),
         trace=trace,
         violations=observer.violations,
         records=observer.records,
