@@ -45,6 +45,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from haptics.backends import BACKENDS
 from haptics.operator_profiles import PROFILES
 from teleop.cli_master import json_safe
 
@@ -79,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed-mm-s", type=float, default=None, metavar="V",
                         help="the virtual operator's nominal speed, mm/s (default: its standard push, ≈ 3 mm/s)")
     parser.add_argument(
-        "--device", choices=("virtual", "sdl", "evdev"), default="virtual",
+        "--device", choices=tuple(BACKENDS), default="virtual",
         help="the master's device: the virtual operator (default) or a real force-feedback joystick, "
              "so a trainee drives the simulated rig (use a longer --duration)",
     )
