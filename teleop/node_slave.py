@@ -405,7 +405,8 @@ class SlaveNode:
                 out = core.step(now, command, beat, telemetry)
                 self.plant.send(out.command)
                 if observer is not None:
-                    observer.observe(now, command, beat, telemetry, core.state, core.cause, out.command)
+                    observer.observe(now, command, beat, telemetry, core.state, core.cause, out.command,
+                                     commander_other=link.commander() == "other" if link is not None else None)
                 if link is not None:
                     self._watch_commander(link)
                 self._last_command = out.command

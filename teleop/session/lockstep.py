@@ -12,47 +12,43 @@ control period ``T`` (1 kHz):
 3. the slave core steps with what has arrived; its axis command goes to the
    rig at the next period.
 
-Faults are injected between these parts (:class:`Injection`): the link drops
-heartbeats or commands, the sensor sends NaN, a repeated (out-of-order)
-sample, a saturated or invalid one, or nothing; the plant link goes silent;
-the drive reports a fault; the detector raises.
+Faults are injected between these parts (:class:`Injection`, one kind per
+fault of the table: :data:`teleop.session.injections.INJECTIONS`): the link
+drops heartbeats or commands, the sensor sends NaN, a repeated (out-of-order)
+sample, a saturated, invalid or over-limit one, or nothing; the encoder reads
+beyond a soft limit; the plant link goes silent or slow; the drive reports a
+fault or follows another commander; the detector raises; the slave's clock
+repeats a period.
+
+With a rig-link injection (``rig_link_delay``, ``drive_hijack``,
+``commander_taken``) the rig speaks the protocol's acknowledgement from the
+start of the run: its axis states carry the ``seq`` of the last command the
+drive accepted (RIG_AXIS_STATE.command_seq), and commands and telemetry cross
+a rig link whose delay the injection sets; as the slave node does on the
+rig's RIG_STATUS, the session latches COMMANDER_LOST when the rig names
+another commander.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from plant.interface import AxisCommand, AxisState, DriveFault, ForceSample, Received, SensorFlag
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
 from teleop.errors import ConfigError, UserError
 from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
+from teleop.session.injections import HIJACK_VEL_MPS, INJECTIONS, RIG_LINK_DELAY_S
 from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
+from teleop.slave.faults import Fault
 from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
 
 __all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "operator_damping",
            "run_session"]
-
-#: fault injections the session supports (docs/safety.md, "injected by")
-INJECTIONS = (
-    "heartbeat_loss",
-    "command_loss",
-    "deadman_release",
-    "force_nan",
-    "force_invalid",
-    "force_out_of_order",
-    "force_stale",
-    "force_saturate",
-    "plant_link_loss",
-    "drive_fault",
-    "drive_limit",
-    "axis_invalid",
-    "command_invalid",
-    "detector_error",
-)
 
 #: protocol push distance (paper Sec. 3.3: 4 mm pulled, 5 mm pushed back)
 PUSH_M = 0.005
@@ -303,6 +299,10 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
     )
     standstill_v = cfg.watchdog.standstill_speed_mps
     injections = spec.injections
+    rig_link = _RigLink(cfg) if any(i.kind in _RIG_LINK_KINDS for i in injections) else None
+    commander_lost = False
+    t_core = 0.0  #: the time the core was last stepped with
+    encoder_shift_m = math.nan  #: position_limit: the encoder's zero shift
     k = 0
     t = 0.0
     f_cmd = 0.0
@@ -314,8 +314,25 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
         t = k * T
         active = _active(injections, t, push_t)
         link_lost = "plant_link_loss" in active
-        telemetry = rig.advance(t, None if link_lost else axis_cmd)
-        received = [] if link_lost else _inject_telemetry(telemetry, active, last_force, t)
+        if "position_limit" in active:
+            if math.isnan(encoder_shift_m):
+                lim = cfg.limits
+                encoder_shift_m = lim.pos_max_m + lim.pos_limit_tolerance_m + 0.001 - rig.truth.pos_m
+        else:
+            encoder_shift_m = math.nan
+        if axis_cmd is not None and axis_cmd.mode == AxisMode.POSITION and math.isfinite(encoder_shift_m):
+            # the drive's position loop works in its encoder's (shifted) frame too
+            axis_cmd = replace(axis_cmd, setpoint=axis_cmd.setpoint - encoder_shift_m)
+        if rig_link is None:
+            telemetry = rig.advance(t, None if link_lost else axis_cmd)
+        else:
+            telemetry = rig_link.exchange(t, None if link_lost else axis_cmd, active, rig.truth.pos_m,
+                                          lambda cmd: rig.advance(t, cmd))
+            if "commander_taken" in active and not commander_lost:
+                # the rig's RIG_STATUS names another commander: the slave node latches this fault
+                core.latch_fault(Fault.COMMANDER_LOST, "the rig reports another commander (injected)")
+            commander_lost = "commander_taken" in active
+        received = [] if link_lost else _inject_telemetry(telemetry, active, last_force, t, cfg, encoder_shift_m)
         for r in received:
             if isinstance(r.value, ForceSample) and r.value.usable:
                 last_force = r.value
@@ -362,10 +379,13 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             hb = to_slave_hb.popleft()[1]
         if faulty is not None:
             faulty.fail = "detector_error" in active
-        out = core.step(t, cmd, hb, received)
+        # a clock glitch: the slave's step time repeats the previous period's
+        t_core = t_core if "clock_error" in active else t
+        out = core.step(t_core, cmd, hb, received)
         axis_cmd = out.command
         observer.observe(t, cmd, hb, received, core.state, core.cause, out.command,
-                         force_n=truth.sensor_force_n, pos_m=truth.pos_m)
+                         force_n=truth.sensor_force_n, pos_m=truth.pos_m,
+                         commander_other=commander_lost if rig_link is not None else None)
         if out.feedback is not None or out.status is not None or out.events:
             to_master.append((t + lat, out.feedback, out.status, out.events))
         if out.status is not None and (enabled or out.status.state != SafetyState.DISABLED):
@@ -433,13 +453,84 @@ def _active(injections: tuple[Injection, ...], t: float, push_t: float) -> set[s
     return active
 
 
+_RIG_LINK_KINDS = frozenset({"rig_link_delay", "drive_hijack", "commander_taken"})
+
+
+class _RigLink:
+    """The rig protocol's link in lockstep: acknowledgements, a delay each way, another commander.
+
+    Commands reach the drive ``delay`` after they are sent and telemetry the slave
+    ``delay`` after it is emitted: none, or while ``rig_link_delay`` is injected a
+    delay that grows to ``RIG_LINK_DELAY_S``. Each axis state carries the ``seq`` of the last command the
+    drive accepted. While ``drive_hijack`` or ``commander_taken`` is injected the drive
+    executes another source's commands (their own seq numbers) and the slave's are refused.
+    """
+
+    def __init__(self, config: SlaveConfig) -> None:
+        self.config = config
+        self.to_rig: deque[tuple[float, AxisCommand]] = deque()
+        self.to_slave: deque[tuple[float, ForceSample | AxisState]] = deque()
+        self.acked_seq: int | None = None
+        self.foreign_seq = 0x80000000
+        self.hold_pos_m = math.nan
+        self.delayed_since = math.nan
+
+    def exchange(self, t: float, command: AxisCommand | None, active: set[str], pos_m: float,
+                 advance: Callable[[AxisCommand | None], list[ForceSample | AxisState]]
+                 ) -> list[ForceSample | AxisState]:
+        if "rig_link_delay" in active:
+            if math.isnan(self.delayed_since):
+                self.delayed_since = t
+            # the delay grows at half the rate of time (a link filling up): nothing overtakes, and the
+            # telemetry slows down instead of stopping (a jump would be a gap: PLANT_LINK_LOST)
+            delay = min(RIG_LINK_DELAY_S, 0.5 * (t - self.delayed_since))
+        else:
+            self.delayed_since = math.nan
+            delay = 0.0
+        if command is not None:
+            self.to_rig.append((t + delay, command))
+        arrived: AxisCommand | None = None
+        while self.to_rig and self.to_rig[0][0] <= t + 1e-12:
+            arrived = self.to_rig.popleft()[1]
+        foreign = self._foreign(t, active, pos_m)
+        executed = foreign if foreign is not None else arrived
+        if executed is not None:
+            self.acked_seq = executed.seq
+        for v in advance(executed):
+            if isinstance(v, AxisState):
+                v = replace(v, command_seq=self.acked_seq)
+            self.to_slave.append((t + delay, v))
+        out: list[ForceSample | AxisState] = []
+        while self.to_slave and self.to_slave[0][0] <= t + 1e-12:
+            out.append(self.to_slave.popleft()[1])
+        return out
+
+    def _foreign(self, t: float, active: set[str], pos_m: float) -> AxisCommand | None:
+        lim = self.config.limits
+        if "drive_hijack" in active:
+            self.foreign_seq += 1
+            return AxisCommand(t, AxisMode.VELOCITY, HIJACK_VEL_MPS, abs(HIJACK_VEL_MPS), lim.drive_force_limit_n,
+                               self.foreign_seq)
+        if "commander_taken" in active:
+            if math.isnan(self.hold_pos_m):
+                self.hold_pos_m = pos_m
+            self.foreign_seq += 1
+            return AxisCommand(t, AxisMode.POSITION, self.hold_pos_m, lim.max_speed_mps, lim.drive_force_limit_n,
+                               self.foreign_seq)
+        self.hold_pos_m = math.nan
+        return None
+
+
 def _inject_telemetry(values: list[ForceSample | AxisState], active: set[str], last_force: ForceSample | None,
-                      t: float) -> list[Received]:
+                      t: float, config: SlaveConfig, encoder_shift_m: float = math.nan) -> list[Received]:
+    lim = config.limits
     out: list[Received] = []
     for v in values:
         if isinstance(v, ForceSample):
             if "force_stale" in active:
                 continue
+            if "force_limit" in active:
+                v = ForceSample(v.t_s, -(lim.force_limit_n + 2.0), v.seq, v.flags)
             if "force_nan" in active:
                 v = ForceSample(v.t_s, math.nan, v.seq, v.flags)
             elif "force_invalid" in active:
@@ -455,5 +546,7 @@ def _inject_telemetry(values: list[ForceSample | AxisState], active: set[str], l
                 v = replace(v, faults=v.faults | DriveFault.FORCE_LIMIT)
             if "axis_invalid" in active:
                 v = replace(v, pos_m=math.nan)
+            if math.isfinite(encoder_shift_m):
+                v = replace(v, pos_m=v.pos_m + encoder_shift_m)
         out.append(Received(t, v))
     return out

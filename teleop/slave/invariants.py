@@ -38,7 +38,8 @@ from rig telemetry can be fed in as well; unknown fields are ``None``/NaN and
 the checks that need them are skipped. :class:`InputWatch` is an independent
 observer of the slave's inputs that says whether a cause of a stop is present
 (heartbeat, command, force and axis ages, bad samples, the force limit, drive
-faults) — a harness that feeds the slave can use it to fill
+faults, the rig link: acknowledgement age, a drive that follows someone else,
+the rig naming another commander) — a harness that feeds the slave can use it to fill
 :attr:`PeriodRecord.cause_present`.
 
 Example
@@ -54,6 +55,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterable
+from collections import deque
 from dataclasses import dataclass
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
@@ -359,6 +361,8 @@ def assert_invariants(records: Iterable[PeriodRecord] | list[Violation], limits:
 # ---------------------------------------------------------------------------
 
 _IGNORED_DRIVE_BITS = DriveFault.COMMAND_TIMEOUT  # a disabled drive reports it; never a reason to doubt a resume
+#: states flagging the drive's own reaction are not judged for agreement with the slave's commands
+_DRIVE_OWN_BITS = DriveFault.COMMAND_TIMEOUT | DriveFault.FOLLOWING_ERROR | DriveFault.ESTOP | DriveFault.INTERNAL
 
 
 class InputWatch:
@@ -380,11 +384,22 @@ class InputWatch:
         The force limit and the level it clears below.
     pos_min_m, pos_max_m, pos_tolerance_m
         Soft limits and the tolerance beyond them.
+    ack_timeout_s, ack_sustain_s
+        RIG_LINK_DELAYED: the rig's acknowledgement of the slave's commands
+        (``AxisState.command_seq``) older than ``ack_timeout_s`` for
+        ``ack_sustain_s`` (only for states that carry it).
+    mismatch_s, mismatch_window_s, mismatch_tol_mps
+        DRIVE_MISMATCH: a drive state whose mode is none of the commands' of
+        the last ``mismatch_window_s``, or whose velocity is outside their
+        setpoints' range (and 0) by ``mismatch_tol_mps``, for ``mismatch_s``.
+        COMMANDER_LOST: while :meth:`commander` says the rig names another.
     """
 
     def __init__(self, *, period_s: float, heartbeat_timeout_s: float, command_timeout_s: float,
                  force_stale_s: float, axis_timeout_s: float, force_limit_n: float, force_clear_n: float,
-                 pos_min_m: float = -math.inf, pos_max_m: float = math.inf, pos_tolerance_m: float = 0.0) -> None:
+                 pos_min_m: float = -math.inf, pos_max_m: float = math.inf, pos_tolerance_m: float = 0.0,
+                 ack_timeout_s: float = math.inf, ack_sustain_s: float = 0.0, mismatch_s: float = math.inf,
+                 mismatch_window_s: float = 0.25, mismatch_tol_mps: float = 0.002) -> None:
         self.period_s = period_s
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.command_timeout_s = command_timeout_s
@@ -407,6 +422,19 @@ class InputWatch:
         self._event = False  # a momentary cause (bad sample, bad command) in this period
         self.force_n = math.nan
         self.pos_m = math.nan
+        # the rig link (states that carry command_seq): what was sent when, what the drive answers
+        self.ack_timeout_s, self.ack_sustain_s = ack_timeout_s, ack_sustain_s
+        self.mismatch_s, self.mismatch_window_s, self.mismatch_tol_mps = mismatch_s, mismatch_window_s, mismatch_tol_mps
+        self._sent: dict[int, float] = {}
+        self._sent_order: deque[int] = deque()
+        self._commanded: deque[tuple[float, AxisMode, float]] = deque()
+        self._first_sent = math.nan
+        self._acked_sent = -math.inf
+        self._acks = False
+        self._ack_high_since = math.nan
+        self._disagree_since = math.nan
+        self._disagree = False
+        self._other_commander = False
 
     @classmethod
     def from_config(cls, config: object) -> InputWatch:
@@ -420,6 +448,7 @@ class InputWatch:
             force_stale_s=c.force_stale_s, axis_timeout_s=wd.axis_state_timeout_s,  # type: ignore[attr-defined]
             force_limit_n=lim.force_limit_n, force_clear_n=lim.force_limit_n - lim.force_limit_hysteresis_n,
             pos_min_m=lim.pos_min_m, pos_max_m=lim.pos_max_m, pos_tolerance_m=lim.pos_limit_tolerance_m,
+            ack_timeout_s=wd.rig_ack_timeout_s, ack_sustain_s=wd.rig_ack_sustain_s, mismatch_s=wd.drive_mismatch_s,
         )
 
     def heartbeat(self, rx_s: float, node_id: str, seq: int, t_s: float) -> None:
@@ -467,6 +496,60 @@ class InputWatch:
         self._axis_t, self._axis_rx = state.t_s, rx_s
         self._axis_bad = bool(state.faults & ~_IGNORED_DRIVE_BITS)
         self.pos_m = state.pos_m
+        if state.command_seq is not None:
+            self._rig_answer(rx_s, state)
+
+    def sent(self, t_s: float, command: AxisCommand) -> None:
+        """The axis command the slave sent in the period at ``t_s`` (times the rig's acknowledgements)."""
+        seq = command.seq & 0xFFFFFFFF
+        if seq not in self._sent:
+            self._sent_order.append(seq)
+            if len(self._sent_order) > 4096:
+                self._sent.pop(self._sent_order.popleft(), None)
+        self._sent[seq] = t_s
+        if math.isnan(self._first_sent):
+            self._first_sent = t_s
+        v = command.setpoint if command.mode == AxisMode.VELOCITY else 0.0
+        self._commanded.append((t_s, command.mode, v))
+        while len(self._commanded) > 1 and self._commanded[1][0] < t_s - self.mismatch_window_s:
+            self._commanded.popleft()
+
+    def commander(self, other: bool) -> None:
+        """Whether the rig's newest RIG_STATUS names a commander other than this slave."""
+        self._other_commander = other
+
+    def _rig_answer(self, rx_s: float, state: AxisState) -> None:
+        self._acks = True
+        sent = self._sent.get((state.command_seq or 0) & 0xFFFFFFFF)
+        if sent is not None:
+            self._acked_sent = max(self._acked_sent, sent)
+        # the drive's own reactions (a timeout, an e-stop ...) are other rows of the table
+        if not self._commanded or state.faults & _DRIVE_OWN_BITS:
+            self._disagree_since = math.nan
+            return
+        modes = {m for _, m, _ in self._commanded}
+        vs = [v for _, _, v in self._commanded]
+        tol = self.mismatch_tol_mps
+        agrees = state.mode in modes and min(min(vs), 0.0) - tol <= state.vel_mps <= max(max(vs), 0.0) + tol
+        if agrees:
+            self._disagree_since = math.nan
+        elif math.isnan(self._disagree_since):
+            self._disagree_since = rx_s
+
+    def _rig_link_cause(self, t_s: float) -> bool:
+        if not self._acks:
+            return False
+        ref = self._acked_sent if math.isfinite(self._acked_sent) else self._first_sent
+        age = t_s - ref if math.isfinite(ref) else 0.0
+        if age <= self.ack_timeout_s:
+            self._ack_high_since = math.nan
+            delayed = False
+        else:
+            if math.isnan(self._ack_high_since):
+                self._ack_high_since = t_s
+            delayed = t_s - self._ack_high_since >= self.ack_sustain_s
+        mismatch = not math.isnan(self._disagree_since) and t_s - self._disagree_since >= self.mismatch_s
+        return delayed or mismatch or self._other_commander
 
     def cause_present(self, t_s: float) -> bool:
         """True if any cause is present in the period at ``t_s``; clears this period's momentary events."""
@@ -480,6 +563,7 @@ class InputWatch:
             or self._over_limit
             or self._axis_bad
             or (math.isfinite(self.pos_m) and not (self.pos_min_m <= self.pos_m <= self.pos_max_m))
+            or self._rig_link_cause(t_s)
         )
         self._event = False
         return bool(present)
@@ -516,9 +600,15 @@ class SlaveObserver:
     def observe(self, t_s: float, command: OperatorCommand | None, heartbeat: object | None,
                 telemetry: Iterable[object], state: SafetyState, cause: str | None,
                 axis_command: AxisCommand | None, *, force_n: float = math.nan,
-                pos_m: float = math.nan) -> list[Violation]:
-        """Account for one period; returns the violations it produced."""
+                pos_m: float = math.nan, commander_other: bool | None = None) -> list[Violation]:
+        """Account for one period; returns the violations it produced.
+
+        ``commander_other``: whether the rig's newest RIG_STATUS names another
+        commander (None: the harness does not know).
+        """
         w = self.watch
+        if commander_other is not None:
+            w.commander(commander_other)
         deadman = w.command(t_s, command) if command is not None else None
         if heartbeat is not None:
             w.heartbeat(t_s, heartbeat.node_id, heartbeat.seq, heartbeat.t_s)  # type: ignore[attr-defined]
@@ -528,8 +618,11 @@ class SlaveObserver:
                 w.force(r.rx_s, value)  # type: ignore[attr-defined]
             elif isinstance(value, AxisState):
                 w.axis(r.rx_s, value)  # type: ignore[attr-defined]
+        present = w.cause_present(t_s)
+        if axis_command is not None:
+            w.sent(t_s, axis_command)
         rec = PeriodRecord(
-            t_s, state, cause, commanded_velocity(axis_command), deadman, w.cause_present(t_s),
+            t_s, state, cause, commanded_velocity(axis_command), deadman, present,
             force_n if math.isfinite(force_n) else w.force_n, pos_m if math.isfinite(pos_m) else w.pos_m,
             w.force_n,
         )

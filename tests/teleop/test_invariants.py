@@ -247,3 +247,58 @@ def test_after_a_relief_toward_plus_x_the_stop_ramps_down_from_the_relief_speed(
     assert check_trace(recs, LIM) == []
     recs[12] = PeriodRecord(13 * T, S.HOLD, "FORCE_SATURATED", 0.001, True, False, 15.0, math.nan, 15.0)
     assert names(check_trace(recs, LIM)) == {"stop_bound"}
+
+
+def _rig_link_watch(t_end: float, *, ack_delay_s: float = 0.002, drive_mode: AxisMode = AxisMode.VELOCITY,
+                    drive_vel_mps: float = 0.001, other: bool = False) -> tuple[InputWatch, list[bool]]:
+    """A healthy slave (fresh heartbeat, commands, force) in front of a rig that answers ``ack_delay_s`` late."""
+    w = InputWatch.from_config(SlaveConfig())
+    present, sent = [], []
+    fseq = 0
+    for k in range(1, round(t_end / T) + 1):
+        t = k * T
+        w.heartbeat(t, "m", k, t)
+        w.command(t, OperatorCommand(t, k, 1.0, True))
+        if k % 10 == 0:
+            fseq += 1
+            w.force(t, ForceSample(t - 0.002, 1.0, fseq))
+        acked = [s for ts, s in sent if ts <= t - ack_delay_s]
+        # before its first command the rig answers with a seq that was never sent (as the protocol bench does)
+        w.axis(t, AxisState(t, 0.0, drive_vel_mps, 0.0, drive_mode, command_seq=acked[-1] if acked else 0xFFFFFFFF))
+        w.commander(other)
+        present.append(w.cause_present(t))
+        cmd = AxisCommand(t, AxisMode.VELOCITY, 0.001, 0.01, 80.0, k)
+        w.sent(t, cmd)
+        sent.append((t, k))
+    return w, present
+
+
+def test_input_watch_models_the_rig_link_faults() -> None:
+    cfg = SlaveConfig().watchdog
+    # healthy: acknowledged within a round trip, the drive does what was commanded, the rig names us
+    _, present = _rig_link_watch(0.5)
+    assert not any(present[20:])
+    # RIG_LINK_DELAYED: acknowledgements 100 ms old -> a cause once 40 ms + 20 ms have passed
+    _, present = _rig_link_watch(0.5, ack_delay_s=0.1)
+    first = present.index(True, 20)  # (before the first force sample, at 10 ms, there is a cause anyway)
+    # no acknowledgement yet: the age counts from the first command
+    assert (cfg.rig_ack_timeout_s + cfg.rig_ack_sustain_s) / T <= first + 1 <= (cfg.rig_ack_timeout_s
+                                                                                + cfg.rig_ack_sustain_s) / T + 3
+    assert all(present[first:])
+    # DRIVE_MISMATCH: the drive in POSITION while every command was VELOCITY, or twice too fast
+    for mode, vel in ((AxisMode.POSITION, 0.0), (AxisMode.VELOCITY, 0.005)):
+        _, present = _rig_link_watch(0.5, drive_mode=mode, drive_vel_mps=vel)
+        assert not any(present[20:100]) and all(present[150:]), (mode, vel)
+    # an obstacle slowing the axis down is no mismatch
+    _, present = _rig_link_watch(0.5, drive_vel_mps=0.0)
+    assert not any(present[20:])
+    # COMMANDER_LOST: the rig names another commander
+    _, present = _rig_link_watch(0.2, other=True)
+    assert all(present[20:])
+
+
+def test_resuming_while_the_rig_link_is_delayed_is_a_violation() -> None:
+    _, present = _rig_link_watch(0.4, ack_delay_s=0.1)
+    recs = [PeriodRecord(k * T, S.HOLD, "RIG_LINK_DELAYED", 0.0, k % 50 > 25, p) for k, p in enumerate(present)]
+    recs.append(PeriodRecord(len(recs) * T, S.FOLLOWING, "", 0.001, True, True))
+    assert [v.invariant for v in check_trace(recs, LIM)] == ["resume_intent"]

@@ -1,6 +1,7 @@
 """Every fault of docs/safety.md injected in the lockstep simulation (rig, slave core, scripted operator).
 
-Each run: experiment 4.5 at 9 mm/s, the fault injected 0.3 s into the approach
+The injections come from the registry (:mod:`teleop.session.injections`): every ``Fault`` member must
+have one and a row in docs/safety.md's fault table naming it. Each run: experiment 4.5 at 9 mm/s, the fault injected 0.3 s into the approach
 (while moving toward the proximal fragment), run until 0.9 s after it.
 Checked: the state and fault name, the reaction's time bound, that every
 setpoint change respects the deceleration limit, that the axis comes to a
@@ -10,13 +11,17 @@ standstill and holds its position (never continued motion), and no contact.
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from teleop.errors import ConfigError
 from teleop.messages import SafetyState
-from teleop.session import Injection, SessionSpec, run_session
+from teleop.session import Injection, SessionSpec
+from teleop.session.injections import INJECTIONS, RIG_LINK_DELAY_S, injections_for
+from teleop.slave.faults import FAULTS, Fault, Reaction
 from tests.teleop.monitor import run_checked
 from teleop.slave.config import LimitParams, SlaveConfig
 from teleop.slave.invariants import MonitorLimits
@@ -27,23 +32,31 @@ T = CFG.control_period_s
 SENSOR = CFG.sensor_period_s
 LINK = 0.001  # session default master<->slave latency
 
-#: kind -> (state, fault name, detection bound in s after the injection)
-CASES = {
-    "heartbeat_loss": (SafetyState.HOLD, "HEARTBEAT_LOST", CFG.watchdog.heartbeat_timeout_s + 0.01 + LINK + 2 * T),
-    "command_loss": (SafetyState.HOLD, "COMMAND_LOST", CFG.watchdog.command_timeout_s + LINK + 2 * T),
-    "deadman_release": (SafetyState.HOLD, "DEADMAN_RELEASED", LINK + 2 * T),
-    "force_nan": (SafetyState.HOLD, "FORCE_INVALID", SENSOR + CFG.sensor_latency_s + 2 * T),
-    "force_invalid": (SafetyState.HOLD, "FORCE_INVALID", SENSOR + CFG.sensor_latency_s + 2 * T),
-    "force_out_of_order": (SafetyState.HOLD, "FORCE_OUT_OF_ORDER", SENSOR + CFG.sensor_latency_s + 2 * T),
-    "force_stale": (SafetyState.HOLD, "FORCE_STALE", CFG.force_stale_s + SENSOR + CFG.sensor_latency_s + 2 * T),
-    "force_saturate": (SafetyState.HOLD, "FORCE_SATURATED", SENSOR + CFG.sensor_latency_s + 2 * T),
-    "plant_link_loss": (SafetyState.FAULT, "PLANT_LINK_LOST", CFG.watchdog.axis_state_timeout_s + 2 * T),
-    "drive_fault": (SafetyState.FAULT, "PLANT_FAULT", 2 * T),
-    "detector_error": (SafetyState.FAULT, "DETECTOR_ERROR", SENSOR + CFG.sensor_latency_s + 2 * T),
-    "drive_limit": (SafetyState.HOLD, "DRIVE_LIMIT", 2 * T),
-    "axis_invalid": (SafetyState.FAULT, "AXIS_STATE_INVALID", 2 * T),
-    "command_invalid": (SafetyState.HOLD, "COMMAND_INVALID", LINK + 2 * T),
-}
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _fault_table_rows() -> dict[str, str]:
+    """docs/safety.md's fault table: fault name -> its row."""
+    text = (ROOT / "docs" / "safety.md").read_text(encoding="utf-8")
+    table = text[text.index("## Fault table"):]
+    rows = {}
+    for line in table.splitlines():
+        m = re.match(r"\| `([A-Z_]+)` \|", line)
+        if m:
+            rows[m.group(1)] = line
+    return rows
+
+
+def test_every_fault_has_an_injection_and_a_row_in_the_docs_naming_it() -> None:
+    rows = _fault_table_rows()
+    for fault in Fault:
+        kinds = injections_for(fault)
+        assert kinds, f"{fault.value}: no injection in teleop.session.injections"
+        assert fault.value in rows, f"{fault.value}: no row in docs/safety.md's fault table"
+        for kind in kinds:
+            assert f"`[{kind.name}]`" in rows[fault.value], f"{fault.value}: its row does not name [{kind.name}]"
+    assert set(rows) == {f.value for f in Fault}, "a row for a fault that does not exist"
+    assert set(FAULTS) == set(Fault)
 
 
 @pytest.fixture(scope="module")
@@ -53,9 +66,13 @@ def push_start() -> float:
     return r.push_start_s
 
 
-@pytest.mark.parametrize("kind", list(CASES))
+@pytest.mark.parametrize("kind", list(INJECTIONS))
 def test_injected_fault_is_detected_and_the_axis_stops_within_limits(kind: str, push_start: float) -> None:
-    state, name, bound = CASES[kind]
+    """Each injection of the registry, 0.3 s into the approach: the fault table's reaction, in bound, and
+    every period of the run judged by the invariant monitor (``run_checked``)."""
+    inj = INJECTIONS[kind]
+    state = SafetyState.HOLD if FAULTS[inj.fault].reaction == Reaction.HOLD else SafetyState.FAULT
+    name, bound = inj.fault.value, inj.bound_s(CFG, LINK)
     t_inj = push_start + INJECT_AT
     monitor = None
     if kind == "plant_link_loss":
@@ -64,10 +81,13 @@ def test_injected_fault_is_detected_and_the_axis_stops_within_limits(kind: str, 
         from sim_plant.params import AxisParams
 
         monitor = MonitorLimits.from_config(CFG, ramp_delay_s=AxisParams().command_timeout_s + 2 * T)
+    if kind == "rig_link_delay":
+        # the slave's stop reaches the drive one rig-link delay late
+        monitor = MonitorLimits.from_config(CFG, ramp_delay_s=RIG_LINK_DELAY_S + 2 * T)
     r = run_checked(SessionSpec(experiment="4.5", speed_mm_s=9.0, record=True, max_duration_s=t_inj + 0.9,
-                                injections=(Injection(kind, INJECT_AT),), monitor=monitor))
+                                injections=(Injection(kind, INJECT_AT, inj.duration_s),), monitor=monitor))
     assert r.push_start_s == pytest.approx(push_start)
-    assert name in r.faults
+    assert name in r.faults, r.faults
     assert r.final_state == state.name
     tr = {k: np.asarray(v) for k, v in r.trace.items()}
     t = tr["t_s"]
@@ -82,12 +102,20 @@ def test_injected_fault_is_detected_and_the_axis_stops_within_limits(kind: str, 
     v = tr["v_setpoint_mps"]
     dv = np.abs(np.diff(v))
     assert np.all(dv <= CFG.limits.max_decel_mps2 * T + 1e-12)
-    # ... and never continued motion: standstill within the stop time (+ the drive's own reaction)
-    stop_by = t_react + CFG.limits.stop_time_s + 0.15
+    # ... and never continued motion: standstill within the stop time (+ the drive's own reaction;
+    # another commander moves the drive until it lets go)
+    stop_by = max(t_react, t_inj + (inj.duration_s if math.isfinite(inj.duration_s) else 0.0)) \
+        + CFG.limits.stop_time_s + 0.15
     late = t > stop_by
-    assert np.all(v[t > t_react + CFG.limits.stop_time_s + 2 * T] == 0.0) or kind == "plant_link_loss"
+    after_stop = v[t > t_react + CFG.limits.stop_time_s + 2 * T]
     pos = tr["pos_m"]
-    assert np.ptp(pos[late]) < 2e-5, f"{kind}: moved {np.ptp(pos[late]) * 1e3:.3f} mm while holding"
+    if FAULTS[inj.fault].relief == "none":
+        assert np.all(after_stop == 0.0) or kind == "plant_link_loss"
+        assert np.ptp(pos[late]) < 2e-5, f"{kind}: moved {np.ptp(pos[late]) * 1e3:.3f} mm while holding"
+    else:
+        # only the relief direction may move: here away from the bone (compression; beyond pos_max)
+        assert np.all(after_stop <= 0.0)
+        assert pos[late].max() - pos[late][0] < 2e-5, f"{kind}: advanced toward the bone while holding"
     assert np.max(tr["contact_force_n"]) < 1.0  # the fault came before the bone: no collision
 
 
