@@ -9,7 +9,7 @@ it to a :class:`~haptics.device.HapticDevice`.
 
 from __future__ import annotations
 
-from haptics.device import DeviceCapabilities, HapticDevice
+from haptics.device import DeviceCapabilities, DeviceInput, HapticDevice
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig, RenderOutput
 from teleop.errors import UserError
@@ -32,6 +32,7 @@ class MasterHaptics:
         self.capabilities: DeviceCapabilities = device.capabilities()
         self.renderer = Renderer(config or RendererConfig.for_device(self.capabilities))
         self.writer = DeviceWriter(device)
+        self.last_input: DeviceInput | None = None  #: the device's reading of the last step
         _check_mapping(self.capabilities, self.renderer.config)
 
     def step(
@@ -49,7 +50,7 @@ class MasterHaptics:
         :class:`SafetyStatus`. The cue for a collision is commanded to the
         device within this call.
         """
-        reading = self.device.read()
+        reading = self.last_input = self.device.read()
         output = self.renderer.step(reading, t_s, feedback=feedback, collision=collision, status=status)
         self.writer.write(output)
         return output

@@ -1,24 +1,24 @@
-"""A master-side closed loop for tests: virtual operator -> renderer -> delayed link -> toy slave.
+"""A master-side loop for the passivity tests: virtual operator -> renderer -> delayed link -> toy slave.
 
-The slave is a first-order admittance ``B v = F_cmd + F_env`` on a tissue
+The slave is a bare first-order admittance ``B v = F_cmd + F_env`` on a tissue
 spring and a stiff bone contact (``F_env`` is the sensor's Fz: tension +, contact
--), with an optional collision clamp that forbids +x motion and publishes a
-:class:`~teleop.messages.CollisionEvent`. It stands in for the slave node only
-as far as the master's stability and cue behaviour are concerned.
+-), with any admittance and delay the test asks for: the plant a delayed link
+drives into a limit cycle, which the master's passivity controller must damp.
+Everything else about the whole chain (the real slave core, its detector and
+the simulated rig) runs in :mod:`teleop.session.chain` (tests/teleop/test_full_chain.py).
 """
 
 from __future__ import annotations
 
 import collections
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig, VirtualOperatorDevice
-from teleop.messages import CollisionEvent, Feedback, SafetyState
+from teleop.messages import Feedback, SafetyState
 
 
 @dataclass
@@ -31,9 +31,6 @@ class LoopResult:
     slave_pos_m: np.ndarray
     cue: np.ndarray
     operator: VirtualOperatorDevice
-    cue_start_s: float = math.nan
-    clamp_s: float = math.nan
-    effects: list = field(default_factory=list)
 
 
 def run_loop(
@@ -47,7 +44,6 @@ def run_loop(
     b_admittance_n_s_m: float = 200.0,
     tension_n: float = 0.8,
     contact_at_m: float = 0.002,
-    clamp_at_force_n: float = math.inf,
     dt_s: float = 0.001,
 ) -> LoopResult:
     t = [0.0]
@@ -56,21 +52,18 @@ def run_loop(
     writer = DeviceWriter(op)
     n_delay = max(0, int(round(delay_s / dt_s)))
     to_slave: collections.deque = collections.deque([(0.0, False)] * n_delay)
-    to_master: collections.deque = collections.deque([(None, None)] * n_delay)
+    to_master: collections.deque = collections.deque([None] * n_delay)
     fb_every = max(1, int(round(1.0 / (feedback_rate_hz * dt_s))))
     x = 0.0
     state = SafetyState.FOLLOWING
     rows = []
-    cue_start = clamp_t = math.nan
     seq = 0
     for i in range(int(round(duration_s / dt_s))):
         t[0] = i * dt_s
         reading = op.read()
-        fb, ev = to_master.popleft()
-        out = renderer.step(reading, t[0], feedback=fb, collision=ev)
+        fb = to_master.popleft()
+        out = renderer.step(reading, t[0], feedback=fb)
         writer.write(out)
-        if out.effect is not None and math.isnan(cue_start):
-            cue_start = t[0]
         to_slave.append((out.command.force_cmd_n, out.command.deadman))
         cmd, deadman = to_slave.popleft()
 
@@ -79,21 +72,15 @@ def run_loop(
 
         f_env = env(x)
         v = (cmd + f_env) / b_admittance_n_s_m if deadman else 0.0
-        event = None
-        if state == SafetyState.FOLLOWING and f_env < -clamp_at_force_n:
-            state, clamp_t = SafetyState.COLLISION_CLAMPED, t[0]
-            event = CollisionEvent(t[0], 0, 2.0, f_env, x)
-        if state == SafetyState.COLLISION_CLAMPED:
-            v = min(v, 0.0)
         x += v * dt_s
         f_env = env(x)
         fb_out = Feedback(t[0], seq, f_env, x, v, 0.0, state) if i % fb_every == 0 else None
         seq += 1
-        to_master.append((fb_out, event))
+        to_master.append(fb_out)
         d = reading.axes[1] * (-1.0 if operator_config.axis_invert else 1.0)
         rows.append((t[0], d, out.force_n, out.energy_j, out.command.force_cmd_n, x, int(out.cue)))
     a = np.array(rows)
-    return LoopResult(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], a[:, 6].astype(int), op, cue_start, clamp_t)
+    return LoopResult(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], a[:, 6].astype(int), op)
 
 
 def band_amplitude(x: np.ndarray, lo_hz: float, hi_hz: float, dt_s: float = 0.001) -> float:
