@@ -47,6 +47,9 @@ class InjectionKind:
     duration_s
         How long a registry run injects it (``math.inf``: until the end; a clock
         glitch is one period, another commander lets go after a while).
+    across_processes
+        Tests (``path::name``) that cause the same fault with real processes and
+        sockets, where there are any (the registry test checks that they exist).
     """
 
     name: str
@@ -54,6 +57,7 @@ class InjectionKind:
     where: str
     bound_s: Callable[[SlaveConfig, float], float]
     duration_s: float = math.inf
+    across_processes: tuple[str, ...] = ()
 
 
 def _sensor(c: SlaveConfig, _lat: float) -> float:
@@ -71,7 +75,11 @@ def _command(c: SlaveConfig, lat: float) -> float:
 _KINDS = (
     InjectionKind("heartbeat_loss", Fault.HEARTBEAT_LOST, "the link drops the master's heartbeats",
                   # + one heartbeat period (10 ms): the loss may start just after one was sent
-                  lambda c, lat: c.watchdog.heartbeat_timeout_s + 0.01 + lat + 2 * c.control_period_s),
+                  lambda c, lat: c.watchdog.heartbeat_timeout_s + 0.01 + lat + 2 * c.control_period_s,
+                  across_processes=("tests/teleop/test_nodes_faults.py::"
+                                    "test_master_killed_or_frozen_makes_the_slave_hold_within_the_watchdog",
+                                    "tests/teleop/test_master_stall_cross_process.py::"
+                                    "test_a_frozen_master_stops_the_axis_within_150ms_and_it_stays_stopped")),
     InjectionKind("command_loss", Fault.COMMAND_LOST, "the link drops the master's commands",
                   lambda c, lat: c.watchdog.command_timeout_s + lat + 2 * c.control_period_s),
     InjectionKind("command_invalid", Fault.COMMAND_INVALID, "the master's commands carry a NaN force", _command),
@@ -102,13 +110,19 @@ _KINDS = (
                   # the acknowledgement age passes the limit one delay after the switch, is sustained,
                   # and is seen one more delay later
                   lambda c, lat: (c.watchdog.rig_ack_timeout_s + c.watchdog.rig_ack_sustain_s
-                                  + 2 * RIG_LINK_DELAY_S + 2 * c.control_period_s)),
+                                  + 2 * RIG_LINK_DELAY_S + 2 * c.control_period_s),
+                  across_processes=("tests/teleop/test_rig_link_impaired.py::"
+                                    "test_a_link_that_goes_bad_mid_approach_stops_the_axis_and_names_the_cause",
+                                    "tests/teleop/test_rig_link_impaired.py::"
+                                    "test_a_bad_link_from_the_start_holds_the_axis_and_names_the_cause")),
     InjectionKind("drive_hijack", Fault.DRIVE_MISMATCH,
                   f"the drive follows another commander (VELOCITY {HIJACK_VEL_MPS * 1e3:g} mm/s), the rig says nothing",
                   lambda c, lat: c.watchdog.drive_mismatch_s + 2 * c.control_period_s + 0.005, duration_s=0.15),
     InjectionKind("commander_taken", Fault.COMMANDER_LOST,
                   "the rig's RIG_STATUS names another commander, which holds the drive in POSITION", _axis,
-                  duration_s=0.15),
+                  duration_s=0.15,
+                  across_processes=("tests/teleop/test_commander_lost.py::"
+                                    "test_the_rig_naming_another_commander_is_a_fault_of_the_slave",)),
 )
 
 #: every injection, by name

@@ -57,6 +57,11 @@ def test_every_fault_has_an_injection_and_a_row_in_the_docs_naming_it() -> None:
             assert f"`[{kind.name}]`" in rows[fault.value], f"{fault.value}: its row does not name [{kind.name}]"
     assert set(rows) == {f.value for f in Fault}, "a row for a fault that does not exist"
     assert set(FAULTS) == set(Fault)
+    # the tests with real processes the registry names exist
+    for kind in INJECTIONS.values():
+        for node in kind.across_processes:
+            path, name = node.split("::")
+            assert f"def {name}(" in (ROOT / path).read_text(encoding="utf-8"), node
 
 
 @pytest.fixture(scope="module")
