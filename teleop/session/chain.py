@@ -149,6 +149,7 @@ class ChainPeriod:
     v_setpoint_mps: float  #: the slave's velocity setpoint
     pos_m: float  #: the rig's true position
     contact_force_n: float  #: the rig's true bone-on-bone force
+    contact_gap_m: float  #: the rig's true gap to bone contact (<= 0: in contact)
     collision: bool  #: the slave detected a collision in this period
 
 
@@ -177,6 +178,10 @@ class FullChain:
         self._last_buttons: tuple[bool, bool, bool] | None = None
         self._hb_seq = 0
         self._cmd_seq = 0
+        self.commands: list[OperatorCommand] = []  #: every command the master sent
+        self.state_changes: list[tuple[float, str]] = []  #: (t, state) at each change of the slave's state
+        self.faults_raised: list[tuple[float, str]] = []  #: (t, fault) each time a fault appears in the status
+        self._faults_now: frozenset[str] = frozenset()
 
     @property
     def violations(self) -> list[Violation]:
@@ -205,8 +210,9 @@ class FullChain:
         buttons = (c.deadman, c.acknowledge, c.reset)
         if buttons != self._last_buttons or self._k % self._cmd_every == 0:
             self._cmd_seq += 1
-            self.to_slave.send(t_s, OperatorCommand(t_s, self._cmd_seq, c.force_cmd_n, c.deadman, c.acknowledge,
-                                                    reset=c.reset))
+            sent = OperatorCommand(t_s, self._cmd_seq, c.force_cmd_n, c.deadman, c.acknowledge, reset=c.reset)
+            self.to_slave.send(t_s, sent)
+            self.commands.append(sent)
             self._last_buttons = buttons
         if self._k % self._hb_every == 0:
             self._hb_seq += 1
@@ -228,8 +234,14 @@ class FullChain:
         for reply in (slave.feedback, slave.status, *slave.events):
             if reply is not None:
                 self.to_master.send(t_s, reply)
+        if not self.state_changes or self.state_changes[-1][1] != self.core.state.name:
+            self.state_changes.append((t_s, self.core.state.name))
+        if slave.status is not None:
+            now = frozenset(slave.status.faults)
+            self.faults_raised += [(t_s, f) for f in sorted(now - self._faults_now)]
+            self._faults_now = now
         return ChainPeriod(t_s, out, self.core.state, self.core.v_setpoint, truth.pos_m, truth.contact_force_n,
-                           bool(slave.events))
+                           truth.contact_gap_m, bool(slave.events))
 
     def close(self) -> None:
         self.master.close()
@@ -249,11 +261,15 @@ class ChainTrace:
     v_setpoint_mps: NDArray[np.float64]
     pos_m: NDArray[np.float64]  #: the rig's true position
     contact_force_n: NDArray[np.float64]
+    contact_gap_m: NDArray[np.float64]  #: the true gap to bone contact (<= 0: in contact)
     contact_pos_m: float  #: where the bone is
     clamp_s: float  #: the slave's first collision detection (NaN: none)
     cue_start_s: float  #: the first period the master played a cue (NaN: none)
     perceived: list[tuple[float, str]]  #: the virtual operator's perceived cues (time, kind)
     violations: list[Violation]
+    commands: list[OperatorCommand]  #: every command the master sent
+    state_changes: list[tuple[float, str]]  #: (t, state) at each change of the slave's state
+    faults_raised: list[tuple[float, str]]  #: (t, fault) each time a fault appeared in the slave's status
 
 
 def run_chain(spec: ChainSpec, duration_s: float) -> ChainTrace:
@@ -274,10 +290,11 @@ def run_chain(spec: ChainSpec, duration_s: float) -> ChainTrace:
                 cue_s = p.t_s
             r = p.render
             rows.append((p.t_s, stick, r.force_n, r.energy_j, r.command.force_cmd_n, float(r.cue), float(p.state),
-                         p.v_setpoint_mps, p.pos_m, p.contact_force_n))
+                         p.v_setpoint_mps, p.pos_m, p.contact_force_n, p.contact_gap_m))
     finally:
         chain.close()
     a = np.asarray(rows)
     return ChainTrace(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5].astype(np.int64), a[:, 6].astype(np.int64),
-                      a[:, 7], a[:, 8], a[:, 9], chain.rig.params.contact.contact_pos_m, clamp_s, cue_s,
-                      list(chain.device.perceived), chain.violations)
+                      a[:, 7], a[:, 8], a[:, 9], a[:, 10], chain.rig.params.contact.contact_pos_m, clamp_s, cue_s,
+                      list(chain.device.perceived), chain.violations, chain.commands, chain.state_changes,
+                      chain.faults_raised)

@@ -1,6 +1,7 @@
 """The collision story through the whole chain in one process (teleop.session.chain): the virtual
 operator's stick -> the master's renderer -> the wire bytes over a 20 ms link -> the slave core and its
-detector -> the simulated rig, and back. Every period is judged by the invariant monitor."""
+detector -> the simulated rig, and back. Every period is judged by the invariant monitor; the training
+scorer judges the same runs as attempts."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from haptics.virtual_operator import VirtualOperatorConfig
 from teleop.messages import OperatorCommand, SafetyState, decode, encode
 from teleop.session.chain import ChainSpec, ChainTrace, InProcessLink, run_chain
 from teleop.slave.invariants import assert_invariants
+from teleop.training.score import AttemptTrace, score_attempt
 
 DELAY_S = 0.02
 T = 0.001
@@ -92,3 +94,22 @@ def test_the_in_process_link_carries_the_wire_bytes_after_its_latency() -> None:
     (msg,) = link.receive(0.005)
     assert msg == OperatorCommand(0.0, 7, 3.5, True) and link.messages == 1 and link.bytes > 0
     assert decode(encode(msg), expected=OperatorCommand) == msg
+
+
+def attempt(tr: ChainTrace) -> AttemptTrace:
+    """The training scorer's view of a full-chain run (what the three processes of an attempt record)."""
+    cmds = tr.commands
+    return AttemptTrace(
+        start_wall_s=0.0, stop_wall_s=float(tr.t_s[-1]), truth_wall_s=tr.t_s, truth_pos_m=tr.pos_m,
+        truth_contact_force_n=tr.contact_force_n, truth_in_contact=tr.contact_gap_m <= 0.0,
+        truth_gap0_m=float(tr.contact_gap_m[0]), command_wall_s=np.array([c.t_s for c in cmds]),
+        command_force_n=np.array([c.force_cmd_n for c in cmds]), command_deadman=np.array([c.deadman for c in cmds]),
+        slave_states=tuple(tr.state_changes), slave_faults=tuple(tr.faults_raised))
+
+
+def test_the_training_score_of_whole_chain_attempts_ranks_the_steady_operator_above_the_hurried() -> None:
+    steady, hurried = score_attempt(attempt(scenario("steady"))), score_attempt(attempt(scenario("hurried")))
+    for s in (steady, hurried):
+        assert s.reduced and not s.system_faults and 0.0 < s.score <= 100.0
+        assert {c.name: c.value for c in s.components}["clamps"] == 1.0  # one detection, one clamp
+    assert steady.score > hurried.score
