@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from haptics.backends import BACKENDS
+from haptics.operator_profiles import PROFILES
 from teleop.errors import UserError
 from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
@@ -23,7 +24,6 @@ if TYPE_CHECKING:
 HELP = "run the master: force-feedback device (or virtual operator) joined to the slave over zenoh"
 
 DEVICES = tuple(BACKENDS)  #: haptics.backends: every registered device backend
-PROFILES = ("steady", "hurried", "irregular", "tremor")  # haptics.virtual_operator.PROFILES
 #: --device-wait default when nobody is at a terminal to plug a joystick in (a service, a script), s
 DEVICE_WAIT_UNATTENDED_S = 30.0
 
@@ -50,9 +50,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="operator device: " + "; ".join(f"{b.name}: {b.description}" for b in BACKENDS.values())
                         + " (default: the --map file's backend, else virtual)")
     parser.add_argument(
-        "--operator", choices=PROFILES, default="steady", metavar="PROFILE",
-        help=f"virtual operator's intent profile: {', '.join(PROFILES)} (default: steady)",
+        "--operator", choices=tuple(PROFILES), default="steady", metavar="PROFILE",
+        help=f"virtual operator's intent profile: {', '.join(PROFILES)} (default: steady; docs/operators.md)",
     )
+    parser.add_argument("--speed-mm-s", type=float, default=None, metavar="V",
+                        help="virtual operator's nominal speed, mm/s, on the default slave admittance (default: its "
+                             "standard push, ≈ 3 mm/s)")
+    parser.add_argument("--gap-mm", type=float, default=4.0, metavar="MM",
+                        help="virtual operator: the distance to the bone it knows of (restart, tissue; default 4)")
     parser.add_argument("--seed", type=int, default=0, help="virtual operator's random seed")
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--render-rate-hz", type=float, default=1000.0, metavar="HZ", help="render loop rate")
@@ -128,7 +133,7 @@ def device_options(args: argparse.Namespace, dm: DeviceMap) -> DeviceOptions:
     # Waiting happens before any zenoh session exists: without a device the master
     # neither claims the rig nor sends a command, so the slave holds.
     return DeviceOptions(joystick=dm.joystick, path=dm.path, max_force_n=dm.max_force_n, wait_s=wait,
-                         profile=args.operator, seed=args.seed)
+                         profile=args.operator, seed=args.seed, speed_mm_s=args.speed_mm_s, gap_mm=args.gap_mm)
 
 
 def _device(args: argparse.Namespace, dm: DeviceMap) -> HapticDevice:
