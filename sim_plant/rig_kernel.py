@@ -615,15 +615,37 @@ def prefer_compiled() -> Iterator[None]:
 
     Sets ``FRACTURE_TELEOP_JIT=1`` for the ``with`` block unless the user set the variable (their
     choice stands); restored afterwards (a command run in-process, as the tests do, leaves no trace).
+    Loads the kernel here first (:func:`warm`), so forked workers share it.
     """
     if "FRACTURE_TELEOP_JIT" in os.environ:
+        if mode() == "on":
+            warm()
         yield
         return
     os.environ["FRACTURE_TELEOP_JIT"] = "1"
     try:
+        warm()
         yield
     finally:
         os.environ.pop("FRACTURE_TELEOP_JIT", None)
+
+
+def warm() -> None:
+    """Load (or, into an empty cache, compile) the kernel's machine code in this process now.
+
+    Called before a batch starts its worker processes: forked workers inherit the loaded code, so
+    it is loaded once (about 1 s) or compiled once (about 15 s on a fresh install), not in every
+    worker. Does nothing without numba.
+    """
+    k = kernel()
+    if k is None:
+        return
+    from sim_plant.params import RigParams
+    from sim_plant.rig import rig_initial_state
+
+    params = RigParams()
+    e = RigEngine(rig_initial_state(params, 0), params)
+    k(0, e.F, e.I, e.P, e.Q, e.G, e.FL, e.W, e.B, e.SG, e.OF, e.OI)  # the first call loads: nothing is stepped
 
 
 def note_reference_ticks(n: int) -> None:
