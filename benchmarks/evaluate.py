@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from detection.baselines import DETECTORS, SensorContext
+from detection.contract import SensorContext
+from detection.registry import DETECTORS
 
 
 def main() -> None:
@@ -32,7 +33,7 @@ def main() -> None:
     print(f"{t.size} samples at {args.rate_hz:g} Hz")
     print(f"{'detector':<14} {'offline Msamples/s':>19} {'streaming us/sample':>20}")
     for key, spec in DETECTORS.items():
-        det = spec.factory(ctx)
+        det = spec.make(ctx)
         t0 = time.perf_counter()
         det.score_curve(t, f)
         off = t.size / (time.perf_counter() - t0) / 1e6

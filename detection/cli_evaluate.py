@@ -19,17 +19,7 @@ from teleop.errors import UserError
 
 HELP = "compare the slope-ratio detector with baselines on a simulated scenario suite (table, report, plots)"
 
-#: kept in sync with detection.baselines.DETECTORS (checked by a test) so --help imports nothing heavy
-DETECTOR_KEYS = (
-    "kropt-5-40",
-    "kropt-20-20",
-    "kr-5-40",
-    "kropt-time",
-    "force-level",
-    "window-slope",
-    "cusum",
-    "glr",
-)
+from detection.keys import COMPARED, KEYS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--detectors",
         nargs="+",
         metavar="KEY",
-        help=f"detectors to compare, space- or comma-separated (default all: {', '.join(DETECTOR_KEYS)})",
+        help=f"registry keys of the detectors to compare, space- or comma-separated (known: {', '.join(KEYS)}; "
+        f"default: {', '.join(COMPARED)})",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--out", metavar="DIR", help="write report.md, its figures and results.json into DIR")
@@ -77,13 +68,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _detector_keys(values: list[str] | None) -> list[str]:
     if values is None:
-        return list(DETECTOR_KEYS)
+        return list(COMPARED)
     keys = [k.strip() for v in values for k in v.split(",") if k.strip()]
     if not keys:
-        raise UserError(f"--detectors: no detector named; known: {', '.join(DETECTOR_KEYS)}")
-    unknown = [k for k in keys if k not in DETECTOR_KEYS]
+        raise UserError(f"--detectors: no detector named; known: {', '.join(KEYS)}")
+    unknown = [k for k in keys if k not in KEYS]
     if unknown:
-        raise UserError(f"--detectors: unknown {', '.join(unknown)}; known: {', '.join(DETECTOR_KEYS)}")
+        raise UserError(f"--detectors: unknown {', '.join(unknown)}; known: {', '.join(KEYS)}")
     return list(dict.fromkeys(keys))
 
 

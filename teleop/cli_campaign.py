@@ -22,7 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--campaign-seed", type=int, default=0, help="seed of the draw (same seed, same campaign)")
     parser.add_argument("--speed-mm-s", default="1,12", metavar="MIN,MAX",
                         help="reduction speed range, mm/s (default 1,12)")
-    parser.add_argument("--detector", default="paper", choices=("paper", "none"))
+    from detection.keys import KEYS
+
+    parser.add_argument("--detector", default="default", choices=KEYS, metavar="KEY",
+                        help="collision detector, a registry key (default: the production detector)")
     parser.add_argument("--sample", type=int, default=None, metavar="K",
                         help="run only the first K cases, report their measured cost and the whole campaign's "
                              "estimated wall time")

@@ -21,8 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reduction speed in mm/s; 'paper' = the experiment's own; a list runs each "
                              "(e.g. paper,9)")
     parser.add_argument("--operator", default="hurried", help="scripted operator: hurried, steady, cautious")
-    parser.add_argument("--detector", default="paper", choices=("paper", "none"),
-                        help="collision detector (none: contrast run without it)")
+    from detection.keys import KEYS
+
+    parser.add_argument("--detector", default="default", choices=KEYS, metavar="KEY",
+                        help=f"collision detector, a registry key ({', '.join(KEYS)}; default: the production "
+                             "detector; none: contrast run without it)")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
     parser.add_argument("--controller", metavar="FILE.py:NAME",
                         help="your own control law in place of the admittance: NAME(period_s) returns a discrete "
@@ -198,10 +201,16 @@ def _plot(path: Path, results: list[dict[str, Any]], traces: list[Any]) -> None:
         axes[1].plot(t, tr["contact_force_n"], label="bone contact force (N)")
         axes[1].plot(t, tr["force_cmd_n"], label="operator command (N)", alpha=0.6)
         axes[1].set_ylabel("force (N)\ntissue +, contact pushes Fz −")
-        threshold = SlaveConfig().detector.threshold
-        axes[2].plot(t, tr["kr_opt"], label="KR_opt (paper Eq. 11)", color="tab:orange")
+        from detection.contract import SensorContext
+        from detection.registry import get
+
+        spec = get(r["detector"])
+        cfg = SlaveConfig()
+        ctx = SensorContext(sample_rate_hz=cfg.sensor_rate_hz, noise_sigma_n=cfg.sensor_noise_n)
+        threshold = spec.default_threshold(ctx) if cfg.detector_threshold is None else cfg.detector_threshold
+        axes[2].plot(t, tr["kr_opt"], label=f"{spec.label} score ({spec.score_unit})", color="tab:orange")
         axes[2].axhline(threshold, color="tab:red", ls="--", lw=1.0, label=f"threshold {threshold:g}")
-        axes[2].set_ylabel("detector score\nKR_opt (–)")
+        axes[2].set_ylabel(f"detector score\n{spec.score_unit}")
         # the state on its own axis with its names: never on the KR_opt scale
         axes[3].step(t, tr["state"], where="post", color="0.2")
         axes[3].set_yticks([s.value for s in SafetyState], [s.name for s in SafetyState], fontsize=7)

@@ -73,7 +73,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scripted operator in this process instead of the zenoh master "
                              "(hurried, steady, cautious)")
     parser.add_argument("--speed-mm-s", type=float, default=9.0, help="scripted operator's speed (mm/s)")
-    parser.add_argument("--detector", default="paper", choices=("paper", "none"))
+    from detection.keys import KEYS
+
+    parser.add_argument("--detector", default=None, choices=KEYS, metavar="KEY",
+                        help=f"collision detector, a registry key ({', '.join(KEYS)}; default: the configuration's "
+                             "detector, 'default' = the production detector; none: no detection, contrast only)")
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--status-period", type=float, default=1.0, metavar="S", help="status line period")
     parser.add_argument("--spin-ms", type=float, default=0.2,
@@ -168,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
 
         close_telemetry(telemetry)
         raise
-    node = SlaveNode(source, plant, config, node_cfg, detector="paper" if args.detector == "paper" else None,
+    node = SlaveNode(source, plant, config, node_cfg, detector=args.detector or "config",
                      status_out=sys.stderr, law=law, telemetry=telemetry)
     node.report.scheduling = scheduling
     # SIGINT/SIGTERM end the loop cleanly: the drive is left holding and the report printed

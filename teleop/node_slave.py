@@ -129,7 +129,9 @@ class SlaveNode:
     node
         I/O settings.
     detector
-        ``"paper"`` or None (no detection: contrast runs only).
+        ``"config"`` (default: ``config.detector``), a registry key
+        (``detection.keys.KEYS``; ``"none"``: no detection, contrast runs
+        only), or None (no detection).
     status_out
         Where the status lines go (every ``node.status_period_s``).
     telemetry
@@ -148,7 +150,7 @@ class SlaveNode:
         plant: Plant,
         config: SlaveConfig | None = None,
         node: SlaveNodeConfig | None = None,
-        detector: str | None = "paper",
+        detector: str | None = "config",
         status_out: TextIO | None = None,
         telemetry: Telemetry | None = None,
         law: Any = None,
@@ -359,7 +361,7 @@ class SlaveNode:
         # the collection it starts with runs before the rig's first telemetry
         # is awaited, so it never ages the telemetry the first period consumes.
         tm = self.telemetry
-        threshold = self.config.detector.threshold
+        threshold = core.detector.threshold if core.detector is not None else math.inf
         last_command: Any = None
         observer = SlaveObserver(self.config) if self.node.check_invariants else None
         gc_guard = quiet_gc()
@@ -414,7 +416,7 @@ class SlaveNode:
                         last_command = command
                         tm.emit(tc.OPERATOR_COMMAND, command, now)
                     if sample is not None and core.detector is not None:
-                        tm.emit(tc.DETECTOR, tc.DetectorScore(sample.t_s, core.kr_opt, threshold, core.armed,
+                        tm.emit(tc.DETECTOR, tc.DetectorScore(sample.t_s, core.score, threshold, core.armed,
                                                               core.clamp.engaged), now)
                     if out.feedback is not None:
                         tm.emit(tc.FEEDBACK, out.feedback, now)

@@ -1,124 +1,29 @@
-"""The one small interface every compared detector implements.
+"""Shared machinery of the windowed baselines (the contract is :mod:`detection.contract`).
 
-A detector turns a force stream into a **score** per sample (higher means
-"more like bone contact"); it decides "collision" when the score reaches a
-threshold. Keeping the threshold outside the detector lets one detector run
-serve a whole threshold sweep, and lets the evaluation choose each
-detector's threshold on a calibration split.
+A baseline turns a force stream into a **score** per sample (higher means
+"more like bone contact"); it declares "collision" when the score reaches its
+threshold. The evaluation runs one detector per case over the whole score
+trace and chooses the threshold on a calibration split, so the threshold is
+a constructor argument, never baked into the score.
 
 Two ways to run a detector, which must agree sample for sample (tests check):
-
-- streaming: ``update(t_s, force_n) -> score`` once per sample, ``reset()``;
-- offline: ``score_curve(t_s, force_n) -> scores`` for a whole recording,
-  vectorised, leaving the streaming state untouched.
-
-A score is NaN while the detector is not ready (too few samples); NaN never
-reaches a threshold.
+streaming (``step`` / the float-level ``update``), and offline
+(``score_curve``, vectorised here, leaving the streaming state untouched).
+The baselines ignore the drive's state (``needs_motion = False``).
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from detection.contract import SensorContext, StreamingDetector, as_float_arrays
 from teleop.errors import ConfigError
-from teleop.validation import check_number
 
-
-@runtime_checkable
-class ScoreDetector(Protocol):
-    """A causal detector: one score per force sample."""
-
-    def update(self, t_s: float, force_n: float) -> float:
-        """Feed one sample; return its score (NaN while not ready)."""
-        ...
-
-    def reset(self) -> None:
-        """Forget every sample seen so far."""
-        ...
-
-    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
-        """Scores of a whole recording, as ``update`` would give them from a reset state."""
-        ...
-
-
-@dataclass(frozen=True)
-class SensorContext:
-    """What an engineer knows about the installed force sensor.
-
-    Attributes
-    ----------
-    sample_rate_hz : float
-        Nominal sample rate (Hz). Baselines with windows defined in seconds
-        convert them to samples with it; the paper's detector uses sample
-        counts as published and ignores it.
-    noise_sigma_n : float
-        Standard deviation of the sensor noise including quantisation (N),
-        from the datasheet or a bias check at start-up. Only the model-based
-        baselines (CUSUM, GLR) use it.
-    """
-
-    sample_rate_hz: float
-    noise_sigma_n: float
-
-    def __post_init__(self) -> None:
-        check_number(self, "sample_rate_hz", "Hz", lo=0.0, lo_open=True)
-        check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
-
-    def samples(self, seconds: float, minimum: int = 2) -> int:
-        """A duration in seconds as a whole number of samples (at least ``minimum``)."""
-        return max(minimum, int(round(seconds * self.sample_rate_hz)))
-
-
-@dataclass(frozen=True)
-class DetectorSpec:
-    """A named detector configuration in the comparison.
-
-    Attributes
-    ----------
-    key : str
-        Short name used on the command line (``--detectors``).
-    label : str
-        Human-readable name for tables and plots.
-    description : str
-        One sentence: what it computes.
-    score_unit : str
-        Unit of the score (for axis labels).
-    factory : callable
-        ``factory(SensorContext) -> ScoreDetector``.
-    published_threshold : float or None
-        A fixed threshold from the literature (the paper's 10), also reported
-        uncalibrated.
-    log_scale : bool
-        Sweep thresholds on a logarithmic grid (scores spanning decades).
-    """
-
-    key: str
-    label: str
-    description: str
-    score_unit: str
-    factory: Callable[[SensorContext], ScoreDetector]
-    published_threshold: float | None = None
-    log_scale: bool = True
-
-
-def as_float_arrays(t_s: ArrayLike, force_n: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Validate a recording: 1-D, equal length, finite, strictly increasing time."""
-    t = np.asarray(t_s, dtype=float)
-    f = np.asarray(force_n, dtype=float)
-    if t.ndim != 1 or t.shape != f.shape:
-        raise ValueError(f"t_s and force_n must be 1-D of equal length, got {t.shape} and {f.shape}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
-        raise ValueError("t_s and force_n must be finite")
-    if t.size > 1 and not np.all(np.diff(t) > 0):
-        raise ValueError("t_s must be strictly increasing")
-    return t, f
+__all__ = ["SensorContext", "WindowedStream", "as_float_arrays", "relative_time"]
 
 
 def relative_time(t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -126,7 +31,7 @@ def relative_time(t: NDArray[np.float64]) -> NDArray[np.float64]:
     return t - t[0] if t.size else t
 
 
-class WindowedStream:
+class WindowedStream(StreamingDetector):
     """A statistic of the last ``n`` samples, streaming and offline from one function.
 
     Subclasses implement ``_statistic(t, f)``: rows of windows (shape
@@ -143,7 +48,8 @@ class WindowedStream:
     #: memory weight of one window row in ``_statistic`` (rows per chunk scale with 1/weight)
     _row_weight = 1
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, threshold: float = math.inf) -> None:
+        super().__init__(threshold)
         if n < 2:
             raise ConfigError(f"window must hold >= 2 samples, got {n}")
         self._n = n
@@ -202,8 +108,10 @@ class WindowedStream:
             out[n - 1 + lo : n - 1 + hi] = self._statistic(tw[lo:hi], fw[lo:hi])
         return out
 
-    def update(self, t_s: float, force_n: float) -> float:
+    def update(self, t_s: float, force_n: float, pos_m: float = math.nan, vel_mps: float = math.nan,
+               servoed: bool = False) -> float:
         return self._newest(t_s, force_n)
 
-    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
+    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike, pos_m: ArrayLike | None = None,
+                    vel_mps: ArrayLike | None = None) -> NDArray[np.float64]:
         return self.window_statistics(t_s, force_n)

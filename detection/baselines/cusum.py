@@ -41,8 +41,8 @@ def _z(t: NDArray[np.float64], f: NDArray[np.float64], sigma: float) -> NDArray[
 class LineCusumDetector(WindowedStream):
     """One-sided CUSUM of the line-extrapolation residual; score in sigma."""
 
-    def __init__(self, n_ref: int, sigma_n: float, drift: float = DEFAULT_DRIFT) -> None:
-        super().__init__(n_ref + 1)
+    def __init__(self, n_ref: int, sigma_n: float, drift: float = DEFAULT_DRIFT, threshold: float = math.inf) -> None:
+        super().__init__(n_ref + 1, threshold)
         if not (math.isfinite(sigma_n) and sigma_n > 0):
             raise ConfigError(f"sigma_n must be > 0 N, got {sigma_n!r}")
         if not (math.isfinite(drift) and drift >= 0):
@@ -58,14 +58,16 @@ class LineCusumDetector(WindowedStream):
     def _statistic(self, t: NDArray[np.float64], f: NDArray[np.float64]) -> NDArray[np.float64]:
         return _z(t, f, self._sigma)
 
-    def update(self, t_s: float, force_n: float) -> float:
+    def update(self, t_s: float, force_n: float, pos_m: float = math.nan, vel_mps: float = math.nan,
+               servoed: bool = False) -> float:
         z = self._newest(t_s, force_n)
         if math.isnan(z):
             return math.nan
         self._s = max(0.0, self._s + z - self._drift)
         return self._s
 
-    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
+    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike, pos_m: ArrayLike | None = None,
+                    vel_mps: ArrayLike | None = None) -> NDArray[np.float64]:
         out = self.window_statistics(t_s, force_n)
         n = self._n
         if out.size < n:
@@ -78,6 +80,7 @@ class LineCusumDetector(WindowedStream):
 
 
 def make(
-    ctx: SensorContext, ref_window_s: float = DEFAULT_REF_WINDOW_S, drift: float = DEFAULT_DRIFT
+    ctx: SensorContext, threshold: float = math.inf, ref_window_s: float = DEFAULT_REF_WINDOW_S,
+    drift: float = DEFAULT_DRIFT,
 ) -> LineCusumDetector:
-    return LineCusumDetector(ctx.samples(ref_window_s, minimum=3), ctx.noise_sigma_n, drift)
+    return LineCusumDetector(ctx.samples(ref_window_s, minimum=3), ctx.noise_sigma_n, drift, threshold)

@@ -14,19 +14,21 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from detection.baselines.base import SensorContext, as_float_arrays
+from detection.contract import SensorContext, StreamingDetector, as_float_arrays
 
 
-class ForceLevelDetector:
+class ForceLevelDetector(StreamingDetector):
     """Score = compressive force, ``-force_n`` (N)."""
 
-    def __init__(self) -> None:
+    def __init__(self, threshold: float = math.inf) -> None:
+        super().__init__(threshold)
         self._last_t = -math.inf
 
     def reset(self) -> None:
         self._last_t = -math.inf
 
-    def update(self, t_s: float, force_n: float) -> float:
+    def update(self, t_s: float, force_n: float, pos_m: float = math.nan, vel_mps: float = math.nan,
+               servoed: bool = False) -> float:
         if not (math.isfinite(t_s) and math.isfinite(force_n)):
             raise ValueError(f"sample must be finite, got t_s={t_s!r}, force_n={force_n!r}")
         if t_s <= self._last_t:
@@ -34,10 +36,11 @@ class ForceLevelDetector:
         self._last_t = float(t_s)
         return -float(force_n)
 
-    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike) -> NDArray[np.float64]:
+    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike, pos_m: ArrayLike | None = None,
+                    vel_mps: ArrayLike | None = None) -> NDArray[np.float64]:
         _, f = as_float_arrays(t_s, force_n)
         return -f
 
 
-def make(ctx: SensorContext) -> ForceLevelDetector:
-    return ForceLevelDetector()
+def make(ctx: SensorContext, threshold: float = math.inf) -> ForceLevelDetector:
+    return ForceLevelDetector(threshold)

@@ -97,8 +97,9 @@ class RampGlrDetector(WindowedStream):
         min_slope_change: float = DEFAULT_MIN_SLOPE_CHANGE,
         min_segment: int = DEFAULT_MIN_SEGMENT,
         min_post_slope: float = DEFAULT_MIN_POST_SLOPE,
+        threshold: float = math.inf,
     ) -> None:
-        super().__init__(n)
+        super().__init__(n, threshold)
         if not (math.isfinite(min_post_slope) and min_post_slope >= 0):
             raise ConfigError(f"min_post_slope must be >= 0 N/s, got {min_post_slope!r}")
         self._post = float(min_post_slope)
@@ -118,9 +119,10 @@ class RampGlrDetector(WindowedStream):
 
 def make(
     ctx: SensorContext,
+    threshold: float = math.inf,
     window_s: float = DEFAULT_WINDOW_S,
     min_slope_change: float = DEFAULT_MIN_SLOPE_CHANGE,
 ) -> RampGlrDetector:
     m = max(DEFAULT_MIN_SEGMENT, ctx.samples(0.02, minimum=DEFAULT_MIN_SEGMENT))
     n = max(ctx.samples(window_s, minimum=2 * m + 2), 2 * m + 2)
-    return RampGlrDetector(n, ctx.noise_sigma_n, min_slope_change, m)
+    return RampGlrDetector(n, ctx.noise_sigma_n, min_slope_change, m, threshold=threshold)

@@ -9,6 +9,8 @@ force change, so it trades off tissue speed against contact stiffness.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -22,12 +24,12 @@ DEFAULT_WINDOW_S = 0.05
 class WindowSlopeDetector(WindowedStream):
     """Score = ``-slope`` of the newest ``n`` samples (N/s)."""
 
-    def __init__(self, n: int) -> None:
-        super().__init__(n)
+    def __init__(self, n: int, threshold: float = math.inf) -> None:
+        super().__init__(n, threshold)
 
     def _statistic(self, t: NDArray[np.float64], f: NDArray[np.float64]) -> NDArray[np.float64]:
         return -fit_lines(t, f).slope
 
 
-def make(ctx: SensorContext, window_s: float = DEFAULT_WINDOW_S) -> WindowSlopeDetector:
-    return WindowSlopeDetector(ctx.samples(window_s, minimum=3))
+def make(ctx: SensorContext, threshold: float = math.inf, window_s: float = DEFAULT_WINDOW_S) -> WindowSlopeDetector:
+    return WindowSlopeDetector(ctx.samples(window_s, minimum=3), threshold)

@@ -47,6 +47,10 @@ class Case:
         sensor actually fitted.
     tags : mapping
         Descriptive factors (experiment id, speed, noise level, fault kind...).
+    pos_m, vel_mps : ndarray or None
+        The drive's latest state (position, m; velocity, m/s;
+        ``plant.interface`` signs) at each force sample, as the slave knows
+        it; None for a recording without the drive's motion.
     """
 
     name: str
@@ -60,16 +64,28 @@ class Case:
     noise_sigma_n: float
     sensor: str = "default"
     tags: Mapping[str, str | float] = field(default_factory=dict)
+    pos_m: NDArray[np.float64] | None = None
+    vel_mps: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.t_s.shape != self.force_n.shape or self.t_s.ndim != 1:
             raise ValueError(f"{self.name}: t_s and force_n must be 1-D of equal length")
+        if (self.pos_m is None) != (self.vel_mps is None):
+            raise ValueError(f"{self.name}: give both pos_m and vel_mps, or neither")
+        if self.pos_m is not None and self.vel_mps is not None and not (
+            self.pos_m.shape == self.t_s.shape == self.vel_mps.shape
+        ):
+            raise ValueError(f"{self.name}: pos_m and vel_mps must have one value per force sample")
 
     @property
     def has_contact(self) -> bool:
         return self.contact_time_s is not None
+
+    @property
+    def has_motion(self) -> bool:
+        return self.pos_m is not None
 
     @property
     def duration_s(self) -> float:

@@ -92,7 +92,7 @@ class _Operator:
 
 def generate(scenario: Scenario, split: str, seed: int) -> Case:
     """Simulate one case of ``scenario`` (deterministic for ``seed``)."""
-    from plant.interface import ForceSample
+    from plant.interface import AxisState, ForceSample
     from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(scenario.experiment)
@@ -115,15 +115,27 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         duration = float(scenario.duration_s or motion.duration_s)
     rig = SimRig(params, seed=cseed)
     forces: list[ForceSample] = []
+    # the drive's latest state when each force sample arrives (what a slave steps its detector with)
+    drive: list[tuple[float, float]] = []
+    axis = (math.nan, math.nan)
     for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1):
         t_cmd = k * COMMAND_PERIOD_S
         cmd = op(t_cmd, rig.state)
-        forces += [o for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd) if isinstance(o, ForceSample)]
+        for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd):
+            if isinstance(o, AxisState):
+                axis = (o.pos_m, o.vel_mps)
+            elif isinstance(o, ForceSample):
+                forces.append(o)
+                drive.append(axis)
         op.watch(rig.state)
         if scenario.contact and op.contact_s == op.contact_s and rig.t_s >= op.contact_s + POST_CONTACT_S:
             break
     t = np.array([s.t_s for s in forces])
     f = np.array([s.force_n for s in forces])
+    pv = np.array(drive, dtype=float).reshape(-1, 2)
+    if pv.size and not np.isfinite(pv[0, 0]):  # a sample before the drive's first state: its first state
+        first = pv[np.isfinite(pv[:, 0])][0]
+        pv[~np.isfinite(pv[:, 0])] = first
     contact: float | None = op.contact_s if op.contact_s == op.contact_s else None
     if scenario.contact and contact is None:
         raise RuntimeError(f"{scenario.name} seed {seed}: the motion never reached the bone")
@@ -131,8 +143,10 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         raise RuntimeError(f"{scenario.name} seed {seed}: a tissue-only session touched the bone at {contact:.3f} s")
     if contact is not None:
         keep = t <= contact + POST_CONTACT_S
-        t, f = t[keep], f[keep]
+        t, f, pv = t[keep], f[keep], pv[keep]
+    t_all = t
     t, f = apply_faults(t, f, scenario.faults, rng, clean_until_s=contact)
+    pv = pv[np.searchsorted(t_all, t)]  # dropouts remove samples, never the drive's state
     sigma = math.sqrt(sensor.noise_std_n**2 + sensor.resolution_n**2 / 12.0)
     sn = params.disturbances.sensor_noise
     if sn.enabled:  # realistic rig: white + flicker + the gauge counts (docs/sim_plant.md)
@@ -158,6 +172,8 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         noise_sigma_n=sigma,
         sensor=sensor_label(scenario.rate_hz, sensor.noise_std_n),
         tags=tags,
+        pos_m=np.ascontiguousarray(pv[:, 0]),
+        vel_mps=np.ascontiguousarray(pv[:, 1]),
     )
 
 

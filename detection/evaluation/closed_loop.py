@@ -29,7 +29,7 @@ CLOSED_LOOP_EXPERIMENTS: dict[str, tuple[str, ...]] = {
     ),
 }
 #: the session's detector choices compared
-SESSION_DETECTORS = ("paper", "none")
+SESSION_DETECTORS = ("default", "none")
 #: seed of the closed-loop runs (a test-split seed)
 SEED = 101
 

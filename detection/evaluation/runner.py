@@ -19,7 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from detection.baselines import DETECTORS, DetectorSpec, HindsightBound, SensorContext
+from detection.baselines import HindsightBound
+from detection.contract import SensorContext
+from detection.registry import DETECTORS, DetectorSpec, compared_keys
 from detection.datasets.case import CALIBRATION, TEST, Case
 from detection.evaluation.calibration import ThresholdChoice, choose_threshold, sweep_grid
 from detection.metrics import (
@@ -144,8 +146,13 @@ def context_for(case: Case) -> SensorContext:
 
 
 def score_all(spec: DetectorSpec, cases: Sequence[Case]) -> list[NDArray[np.float64]]:
-    """The detector's score trace for every case (a fresh detector per case)."""
-    return [spec.factory(context_for(c)).score_curve(c.t_s, c.force_n) for c in cases]
+    """The detector's score trace for every case (a fresh detector per case, with the case's motion)."""
+    out = []
+    for c in cases:
+        if spec.needs_motion and not c.has_motion:
+            raise ConfigError(f"{spec.key} needs the drive's motion, and case {c.name} has none")
+        out.append(spec.make(context_for(c)).score_curve(c.t_s, c.force_n, c.pos_m, c.vel_mps))
+    return out
 
 
 def _outcomes(
@@ -268,7 +275,7 @@ def evaluate(
     cases : sequence of Case
         Both splits; thresholds come from the calibration cases only.
     detector_keys : sequence of str, optional
-        Keys of :data:`detection.baselines.DETECTORS` (default: all).
+        Keys of :data:`detection.registry.DETECTORS` (default: every compared detector).
     config : EvalConfig
         Scoring and calibration rules.
     hindsight : bool
@@ -279,7 +286,7 @@ def evaluate(
         Closed-loop results to carry into the report.
     """
     t0 = time.perf_counter()
-    keys = list(detector_keys) if detector_keys else list(DETECTORS)
+    keys = list(detector_keys) if detector_keys else list(compared_keys())
     unknown = [k for k in keys if k not in DETECTORS]
     if unknown:
         raise ConfigError(f"unknown detector(s) {', '.join(unknown)}; known: {', '.join(DETECTORS)}")

@@ -29,7 +29,7 @@ class CampaignSpec:
     speed_mm_s_max: float = 12.0
     operators: tuple[str, ...] = ("hurried", "steady", "cautious")
     link_latency_s_max: float = 0.005  #: each way, uniform 0 … this
-    detector: str = "paper"
+    detector: str = "default"  #: a registry key (detection.keys.KEYS)
 
     def __post_init__(self) -> None:
         from teleop.errors import ConfigError

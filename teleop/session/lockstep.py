@@ -85,7 +85,7 @@ class SessionSpec:
     experiment: str = "4.5"
     speed_mm_s: float | None = None  #: None: the experiment's own speed
     operator: str = "hurried"
-    detector: str = "paper"  #: "paper" or "none"
+    detector: str = "default"  #: a registry key (detection.keys.KEYS); "none": no detector
     seed: int = 0
     config: SlaveConfig = field(default_factory=SlaveConfig)
     link_latency_s: float = 0.001  #: master ↔ slave, each way
@@ -105,8 +105,10 @@ class SessionSpec:
     def __post_init__(self) -> None:
         if self.rig not in ("realistic", "ideal"):
             raise UserError(f"rig {self.rig!r}: expected 'realistic' or 'ideal'")
-        if self.detector not in ("paper", "none"):
-            raise UserError(f"detector {self.detector!r}: expected 'paper' or 'none'")
+        from detection.keys import KEYS
+
+        if self.detector not in KEYS:
+            raise UserError(f"detector {self.detector!r}: expected a registry key, one of {', '.join(KEYS)}")
         if not (0.0 <= self.link_latency_s < 0.04):
             raise UserError(f"link_latency_s = {self.link_latency_s} s: must be 0 … 0.04")
 
@@ -218,15 +220,24 @@ class _FaultyDetector:
         self.inner = inner
         self.fail = False
 
-    def update(self, t_s: float, force_n: float) -> Any:
+    needs_motion = False
+
+    @property
+    def threshold(self) -> float:
+        return float(self.inner.threshold)
+
+    def step(self, sample: Any, axis: Any) -> Any:
         if self.fail:
             from detection import InvalidSampleError
 
             raise InvalidSampleError("injected detector failure")
-        return self.inner.update(t_s, force_n)
+        return self.inner.step(sample, axis)
 
     def reset(self) -> None:
         self.inner.reset()
+
+    def score_curve(self, *args: Any, **kwargs: Any) -> Any:
+        return self.inner.score_curve(*args, **kwargs)
 
 
 def operator_damping(config: SlaveConfig, law: Any = None) -> float:
@@ -265,12 +276,12 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
     check_config_for_rig(cfg, rig_params)
     speed = speed_mm_s * 1e-3
     rig = SimRig(rig_params, seed=spec.seed)
-    detector: Any = "paper" if spec.detector == "paper" else None
-    faulty: _FaultyDetector | None = None
-    if detector == "paper" and any(i.kind == "detector_error" for i in spec.injections):
-        from detection import SlopeRatioDetector
+    from teleop.slave.core import detector_for
 
-        faulty = _FaultyDetector(SlopeRatioDetector.from_params(cfg.detector))
+    detector: Any = detector_for(cfg, spec.detector)
+    faulty: _FaultyDetector | None = None
+    if detector is not None and any(i.kind == "detector_error" for i in spec.injections):
+        faulty = _FaultyDetector(detector)
         detector = faulty
     core = SlaveCore(cfg, detector=detector, law=spec.controller)
     # the invariants are judged from outside: what the slave received, commanded and reported,
@@ -387,7 +398,7 @@ def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
             trace["force_cmd_n"].append(f_cmd)
             trace["v_setpoint_mps"].append(core.v_setpoint)
             trace["state"].append(float(core.state))
-            trace["kr_opt"].append(core.kr_opt)
+            trace["kr_opt"].append(core.score)  # the detector's score (the trace key predates the registry)
 
     det_times = [e.t_s for e in core.detections]
     false_det = sum(1 for d in det_times if math.isnan(contact_t) or d < contact_t)

@@ -170,12 +170,6 @@ class WatchdogParams:
         check_number(self, "drive_mismatch_s", "s", lo=0.01, hi=1.0)
 
 
-def _default_detector() -> Any:
-    from detection import SlopeRatioParams
-
-    return SlopeRatioParams()
-
-
 @dataclass(frozen=True, slots=True)
 class SlaveConfig:
     """Everything the slave core needs; SI units throughout."""
@@ -193,7 +187,13 @@ class SlaveConfig:
     limits: LimitParams = field(default_factory=LimitParams)
     clamp: ClampParams = field(default_factory=ClampParams)
     watchdog: WatchdogParams = field(default_factory=WatchdogParams)
-    detector: Any = field(default_factory=_default_detector)  #: detection.SlopeRatioParams
+    #: the collision detector, a registry key (detection.keys.KEYS; "default": the production detector)
+    detector: str = "default"
+    #: its threshold in the detector's score units; None: the registry's default for the detector and sensor
+    detector_threshold: float | None = None
+    #: force-sensor noise σ including quantisation (N), from the datasheet or a bias check; the
+    #: model-based detectors scale their tests with it (Nano-17-like sensor: about 5 mN)
+    sensor_noise_n: float = 0.005
 
     def __post_init__(self) -> None:
         check_number(self, "control_rate_hz", "Hz", lo=50.0, hi=20000.0)
@@ -222,10 +222,13 @@ class SlaveConfig:
                           ("watchdog", WatchdogParams)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{name}: must be a {cls.__name__}")
-        from detection import SlopeRatioParams
+        from detection.keys import KEYS
 
-        if not isinstance(self.detector, SlopeRatioParams):
-            raise ConfigError("detector: must be a detection.SlopeRatioParams")
+        if not isinstance(self.detector, str) or self.detector not in KEYS:
+            raise ConfigError(f"detector = {self.detector!r}: must be a registry key, one of {', '.join(KEYS)}")
+        if self.detector_threshold is not None:
+            check_number(self, "detector_threshold", "(score units)")
+        check_number(self, "sensor_noise_n", "N", lo=0.0, lo_open=True, hi=1.0)
         for name in ("heartbeat_timeout_s", "command_timeout_s"):
             # the watchdog reacts in the last period inside the timeout: it needs at least two
             if getattr(self.watchdog, name) < 2.0 / self.control_rate_hz:
@@ -259,22 +262,17 @@ class SlaveConfig:
 
     def to_json_dict(self) -> dict[str, Any]:
         """The configuration as plain JSON values (units in the key names)."""
-        out = asdict(self)
-        out["detector"] = self.detector.to_json_dict()
-        return out
+        return asdict(self)
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any], *, source: str = "config") -> SlaveConfig:
         """Build from nested mappings (a parsed TOML/JSON file); unknown keys are refused."""
-        from detection import SlopeRatioParams
-
-        sections = {
+        sections: dict[str, type[Any]] = {
             "admittance": AdmittanceParams,
             "estimator": EstimatorParams,
             "limits": LimitParams,
             "clamp": ClampParams,
             "watchdog": WatchdogParams,
-            "detector": SlopeRatioParams,
         }
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: must be a table of settings")

@@ -27,7 +27,7 @@ import math
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
 from teleop.messages import (
@@ -49,9 +49,10 @@ from teleop.slave.limits import shape_velocity
 from teleop.slave.supervisor import hold_bounds, next_state
 
 if TYPE_CHECKING:
+    from detection.contract import CollisionDetector
     from teleop.slave.control_law import LinearLaw
 
-__all__ = ["Detector", "SlaveCore", "SlaveOutput", "VelocityLaw"]
+__all__ = ["SlaveCore", "SlaveOutput", "VelocityLaw", "detector_for"]
 
 _INF = math.inf
 _PLANT_FAULT_BITS = DriveFault.ESTOP | DriveFault.FOLLOWING_ERROR | DriveFault.COMMAND_REFUSED | DriveFault.INTERNAL
@@ -60,12 +61,33 @@ _BAD_SAMPLE = SensorFlag.INVALID
 _STOPPED = frozenset((SafetyState.HOLD, SafetyState.FAULT, SafetyState.DISABLED))
 
 
-class Detector(Protocol):
-    """What the core needs from a collision detector (``detection.SlopeRatioDetector``)."""
+#: ``SlaveCore(detector=...)``: the detector named by ``config.detector``
+FROM_CONFIG = "config"
+#: the approach envelope's span in sensor periods: the paper detector's a + b (docs/safety.md)
+_ENVELOPE_SPAN_SAMPLES = 45
 
-    def update(self, t_s: float, force_n: float) -> Any: ...
 
-    def reset(self) -> None: ...
+def detector_for(config: SlaveConfig, key: str) -> CollisionDetector | None:
+    """The registry detector ``key`` for this slave's sensor (None for ``none``).
+
+    The sensor context is the configured rate and noise
+    (``sensor_rate_hz``, ``sensor_noise_n``); the threshold is
+    ``config.detector_threshold``, or the registry's default for the detector.
+    """
+    from detection.keys import NONE, resolve
+    from teleop.errors import ConfigError
+
+    try:
+        name = resolve(key)
+    except ValueError as exc:
+        raise ConfigError(f"detector = {key!r}: {exc}") from None
+    if name == NONE:
+        return None
+    from detection.contract import SensorContext
+    from detection.registry import make
+
+    ctx = SensorContext(sample_rate_hz=config.sensor_rate_hz, noise_sigma_n=config.sensor_noise_n)
+    return make(name, ctx, config.detector_threshold)
 
 
 class VelocityLaw(Protocol):
@@ -100,10 +122,13 @@ class SlaveCore:
         stable region is checked by the caller with
         :func:`teleop.slave.stability.require_stable` (it needs the rig's model).
     detector
-        ``"paper"`` (default): the slope-ratio detector with ``config.detector``;
-        ``None``: no collision detection (contrast runs only — the status says
-        so); or any object with ``update(t_s, force_n)`` / ``reset()``
-        returning results with ``kr_opt``, ``collision`` and ``ready``.
+        ``"config"`` (default): the registry detector named by
+        ``config.detector``; another registry key (``detection.keys.KEYS``;
+        ``"none"`` as None); ``None``: no collision detection (contrast runs
+        only — the status says so); or any
+        :class:`detection.contract.CollisionDetector`. It is stepped with each
+        validated force sample and the drive's latest state; its
+        ``collision`` latches the clamp.
     law
         ``None`` (default): the built-in admittance (``config.admittance``);
         or a :class:`teleop.slave.control_law.LinearLaw` run in its place
@@ -112,17 +137,12 @@ class SlaveCore:
         (``require_stable(config, law=law)``).
     """
 
-    def __init__(self, config: SlaveConfig, detector: str | Detector | None = "paper",
+    def __init__(self, config: SlaveConfig, detector: str | CollisionDetector | None = FROM_CONFIG,
                  law: LinearLaw | None = None) -> None:
         self.config = config
-        if detector == "paper":
-            from detection import SlopeRatioDetector
-
-            self.detector: Detector | None = SlopeRatioDetector.from_params(config.detector)
-        elif isinstance(detector, str):
-            from teleop.errors import ConfigError
-
-            raise ConfigError(f"detector = {detector!r}: must be 'paper' or None")
+        if isinstance(detector, str):
+            self.detector: CollisionDetector | None = detector_for(
+                config, config.detector if detector == FROM_CONFIG else detector)
         else:
             self.detector = detector
         self._T = config.control_period_s
@@ -138,10 +158,8 @@ class SlaveCore:
         self.clamp = CollisionClamp(config.clamp)
         self._feedback_every = max(1, round(config.control_rate_hz / config.feedback_rate_hz))
         self._status_period_s = 1.0 / config.status_rate_hz
-        # the detector's span: both windows, a + b sample periods
-        self._span_s = (config.detector.a + config.detector.b) * config.sensor_period_s
-        self._min_slope = config.detector.min_slope_n_s
-        self._blank_len = config.detector.b
+        # the approach envelope's span: the paper detector's two windows, a + b sample periods
+        self._span_s = _ENVELOPE_SPAN_SAMPLES * config.sensor_period_s
         self.state = SafetyState.DISABLED
         self._init_runtime()
 
@@ -150,17 +168,13 @@ class SlaveCore:
     def _init_runtime(self) -> None:
         self.t_s = -_INF
         self.armed = self.detector is None  # detector has enough history to decide
-        self.kr_opt = 0.0
+        self.score = 0.0  # the detector's newest score (its unit: the registry spec's score_unit)
         self.v_setpoint = 0.0
         self._setpoint_t = -_INF  # time of the previous setpoint (the stop ramp is in real time)
         self.tare_n = math.nan
         self.faults: set[Fault] = set()  # live conditions
         self.latched: set[Fault] = set()  # events, until re-enable/reset
         self.detections: list[CollisionEvent] = []
-        self.gated_detections = 0  # ratio peaks on a rising force (not a collision; see _on_force)
-        self.guarded_detections = 0  # ratio peaks within b samples of a flat older window
-        self._blank_left = 0
-        self._prev_kb = 0.0
         self.clamp_applied_t_s = math.nan  # first period whose setpoint obeyed the latest clamp
         self.clamp_times: list[float] = []  # the same, one per detection
         self._clamp_pending = False
@@ -454,7 +468,7 @@ class SlaveCore:
                 force_n=self.force_estimate_n,
                 pos_m=pos,
                 vel_mps=self._axis.vel_mps if self._axis is not None else math.nan,
-                kr_opt=self.kr_opt,
+                kr_opt=self.score,
                 state=self.state,
             )
         status = None
@@ -502,51 +516,30 @@ class SlaveCore:
         if self.detector is None:
             return
         try:
-            r = self.detector.update(s.t_s, f)
+            # the drive's latest state: the motion-aware detectors relate force to travel
+            r = self.detector.step(s, self._axis)
         except Exception as exc:  # noqa: BLE001 - any detector failure leaves the axis unguarded
             self.latched.add(Fault.DETECTOR_ERROR)
             self.detail = f"detector error: {type(exc).__name__}: {exc}"
             self._reset_detector()
             return
-        self.kr_opt = float(r.kr_opt)
+        self.score = float(r.score)
         self.armed = bool(r.ready)
-        if r.ready:
-            # Flat-window guard (the intent of Eq. 11, made sample-exact): the older window is
-            # "horizontal" not only when |K_ba| < A but also when K_ba changes sign between two
-            # samples (it crossed zero, skipping the ±A band at speed). Either way the next b
-            # ratios compare against a meaningless denominator, and every such sample restarts
-            # the span, so the span ends only b samples after the older window last was flat.
-            kb = float(r.k_ba)
-            if abs(kb) < self._min_slope or kb * self._prev_kb < 0.0:
-                self._blank_left = self._blank_len
-            elif self._blank_left > 0:
-                self._blank_left -= 1
-            self._prev_kb = kb
         if not r.collision:
             return
-        if self._blank_left > 0:
-            self.guarded_detections += 1
-            return
-        if not r.k_anew < 0.0:
-            # Direction gate: bone contact on +x pushes Fz down (paper Eq. 5-7: both slopes
-            # negative). A ratio peak on a *rising* force is the tissue being stretched at the
-            # start of a pull, never a collision; it is counted, not clamped.
-            self.gated_detections += 1
-            return
-        if self.clamp.engage(self.t_s, self.pos_m, f, self.kr_opt):
+        # (CollisionEvent.kr_opt carries the detector's score: the message field predates the registry)
+        if self.clamp.engage(self.t_s, self.pos_m, f, self.score):
             self._seq_ev += 1
-            ev = CollisionEvent(t_s=self.t_s, seq=self._seq_ev, kr_opt=self.kr_opt, force_n=f, pos_m=self.pos_m)
+            ev = CollisionEvent(t_s=self.t_s, seq=self._seq_ev, kr_opt=self.score, force_n=f, pos_m=self.pos_m)
             events.append(ev)
             self.detections.append(ev)
             self._clamp_pending = True
-            self.detail = f"collision: KR_opt {self.kr_opt:.1f} at {f:.2f} N"
+            self.detail = f"collision: detector score {self.score:.3g} at {f:.2f} N"
 
     def _reset_detector(self) -> None:
         assert self.detector is not None
         self.detector.reset()
         self.armed = False
-        self._blank_left = 0
-        self._prev_kb = 0.0
 
     def _on_axis(self, rx_s: float, a: AxisState) -> None:
         if not (math.isfinite(a.pos_m) and math.isfinite(a.vel_mps) and math.isfinite(a.t_s)):

@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from detection.baselines import DETECTORS, HindsightBound, SensorContext, get
+from detection.baselines import HindsightBound
+from detection.contract import SensorContext
+from detection.keys import COMPARED
+from detection.registry import get
+from plant.interface import ForceSample
 from detection.baselines.cusum import LineCusumDetector
 from detection.baselines.glr import RampGlrDetector
 from teleop.errors import ConfigError
@@ -25,40 +29,40 @@ def kinked(seed: int, n: int = 400, jitter: float = 0.2, t0: float = 0.0):
     return t, f
 
 
-@pytest.mark.parametrize("key", sorted(DETECTORS))
+@pytest.mark.parametrize("key", sorted(COMPARED))
 def test_streaming_equals_offline(key):
     t, f = kinked(1)
-    det = get(key).factory(CTX)
+    det = get(key).make(CTX)
     offline = det.score_curve(t, f)
-    stream = np.array([det.update(ti, fi) for ti, fi in zip(t, f)])
+    stream = np.array([det.step(ForceSample(ti, fi, i), None).score for i, (ti, fi) in enumerate(zip(t, f))])
     assert np.array_equal(np.isnan(offline), np.isnan(stream))
     ok = ~np.isnan(offline)
     np.testing.assert_allclose(stream[ok], offline[ok], rtol=1e-8, atol=1e-8)
     det.reset()
-    assert det.update(t[0], f[0]) == stream[0] or math.isnan(stream[0])
+    assert det.step(ForceSample(t[0], f[0], 0), None).score == stream[0] or math.isnan(stream[0])
 
 
-@pytest.mark.parametrize("key", sorted(DETECTORS))
+@pytest.mark.parametrize("key", sorted(COMPARED))
 def test_large_timestamps_and_offsets_change_nothing(key):
     t, f = kinked(2)
-    det = get(key).factory(CTX)
+    det = get(key).make(CTX)
     base = det.score_curve(t, f)
     shifted = det.score_curve(t + 1e6, f) if key != "force-level" else base
     ok = np.isfinite(base) & (np.abs(base) < 1e6)
     np.testing.assert_allclose(shifted[ok], base[ok], rtol=1e-6, atol=1e-6)
 
 
-@pytest.mark.parametrize("key", sorted(DETECTORS))
+@pytest.mark.parametrize("key", sorted(COMPARED))
 def test_contact_raises_the_score(key):
     t, f = kinked(3, jitter=0.0)
-    s = get(key).factory(CTX).score_curve(t, f)
+    s = get(key).make(CTX).score_curve(t, f)
     before = np.nanmax(s[(t > 1.0) & (t < 2.9)])
     after = np.nanmax(s[(t > 3.0) & (t < 3.5)])
     assert after > before
 
 
 def test_streaming_refuses_bad_samples():
-    det = get("cusum").factory(CTX)
+    det = get("cusum").make(CTX)
     det.update(0.0, 1.0)
     with pytest.raises(ValueError, match="increase"):
         det.update(0.0, 1.0)

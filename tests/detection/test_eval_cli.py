@@ -7,12 +7,13 @@ import json
 import pytest
 
 from detection import cli_evaluate
-from detection.baselines import DETECTORS
+from detection.keys import COMPARED, KEYS
+from detection.registry import DETECTORS
 from teleop.cli import main
 
 
 def test_detector_keys_of_the_cli_match_the_registry():
-    assert tuple(DETECTORS) == cli_evaluate.DETECTOR_KEYS
+    assert tuple(DETECTORS) == KEYS
 
 
 def test_quick_suite_runs_end_to_end(tmp_path, capsys):
@@ -21,7 +22,7 @@ def test_quick_suite_runs_end_to_end(tmp_path, capsys):
     captured = capsys.readouterr()
     data = json.loads(captured.out)
     assert data["suite"] == "quick"
-    assert [d["key"] for d in data["detectors"]] == list(DETECTORS)
+    assert [d["key"] for d in data["detectors"]] == list(COMPARED)
     groups = set(data["groups"])
     assert {"paper 100 Hz", "1 kHz", "contact after pause", "tissue only"} <= groups
     for d in data["detectors"]:
@@ -35,7 +36,7 @@ def test_quick_suite_runs_end_to_end(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv,needle",
     [
-        (["--detectors", "kropt-5-40,bogus"], "unknown bogus"),
+        (["--detectors", "paper,bogus"], "unknown bogus"),
         (["--max-delay-s", "0"], "--max-delay-s"),
         (["--fa-target-per-h", "-1"], "--fa-target-per-h"),
         (["--suite", "huge"], "invalid choice"),

@@ -78,9 +78,9 @@ def test_calibration_rule_prefers_detection_within_the_false_alarm_target():
 
 
 def test_report_files_and_json(tmp_path):
-    r = evaluate(cases(), ["kropt-5-40", "glr"], EvalConfig(fa_target_per_h=2.0))
+    r = evaluate(cases(), ["paper", "glr"], EvalConfig(fa_target_per_h=2.0))
     table = text_table(r)
-    assert "kropt-5-40" in table and "hindsight" in table and "quiet" in table
+    assert "paper" in table and "hindsight" in table and "quiet" in table
     data = json.loads(json.dumps(to_json(r)))
     assert data["n_calibration"] == 8 and data["n_test"] == 8
     assert {row["group"] for row in data["rows"]} == {"ramp", "quiet", "all"}

@@ -51,10 +51,10 @@ def test_bad_config_names_field_and_unit(make, words) -> None:
 
 def test_config_files_toml_and_json(tmp_path) -> None:
     toml = tmp_path / "slave.toml"
-    toml.write_text("control_rate_hz = 1000\n[admittance]\ndamping_n_s_per_m = 2500\n[detector]\nthreshold = 12\n")
+    toml.write_text('control_rate_hz = 1000\ndetector = "paper"\ndetector_threshold = 12\n[admittance]\ndamping_n_s_per_m = 2500\n')
     cfg = load_config(toml)
     assert cfg.admittance.damping_n_s_per_m == 2500.0
-    assert cfg.detector.threshold == 12.0
+    assert cfg.detector == "paper" and cfg.detector_threshold == 12.0
     js = tmp_path / "slave.json"
     js.write_text(json.dumps(cfg.to_json_dict()))
     assert load_config(js) == cfg

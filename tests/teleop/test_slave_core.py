@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import pytest
 
@@ -11,6 +10,7 @@ from plant.interface import AxisMode, AxisState, ForceSample, Received
 from teleop.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import Fault, SlaveConfig, SlaveCore
 from teleop.slave.config import LimitParams
+from detection.contract import Detection, detection_of
 from tests.teleop.monitor import MonitoredCore
 
 T = 0.001
@@ -26,32 +26,29 @@ def _invariants_hold_in_every_period():
         b.mon.check()
 
 
-@dataclass
-class FakeResult:
-    k_anew: float
-    k_ba: float
-    kr: float
-    kr_opt: float
-    collision: bool
-    ready: bool
-
-
 class ScriptedDetector:
-    """Ready after ``warmup`` samples; fires once at sample ``fire_at`` (falling force)."""
+    """Ready after ``warmup`` samples; fires once at sample ``fire_at`` (score 50, threshold 10)."""
+
+    needs_motion = False
+    threshold = 10.0
 
     def __init__(self, warmup: int = 5, fire_at: int | None = None) -> None:
         self.warmup, self.fire_at, self.n, self.resets, self.total = warmup, fire_at, 0, 0, 0
+        self.axes: list[AxisState | None] = []
 
-    def update(self, t_s: float, force_n: float) -> FakeResult:
+    def step(self, sample: ForceSample, axis: AxisState | None) -> Detection:
         self.n += 1
         self.total += 1
+        self.axes.append(axis)
         fire = self.fire_at is not None and self.total == self.fire_at
-        return FakeResult(-50.0 if fire else -1.0, -1.0, 50.0 if fire else 1.0, 50.0 if fire else 1.0, fire,
-                          self.n >= self.warmup)
+        return detection_of(sample.t_s, 50.0 if fire else 1.0, self.n >= self.warmup, self.threshold)
 
     def reset(self) -> None:
         self.n = 0
         self.resets += 1
+
+    def score_curve(self, *args, **kwargs):  # the contract's offline form: unused by the core
+        raise NotImplementedError
 
 
 class Bench:

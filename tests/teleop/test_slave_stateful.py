@@ -19,12 +19,12 @@ from __future__ import annotations
 import math
 import os
 from collections import deque
-from dataclasses import dataclass
 
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
+from detection.contract import Detection, detection_of
 from plant.interface import AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
 from teleop.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import SlaveConfig, SlaveCore
@@ -42,16 +42,6 @@ BONE_N_PER_M = 20_000.0  # 20 N/mm: the force limit is reached 1.5 mm into the b
 EXAMPLES = int(os.environ.get("HYPOTHESIS_SLAVE_EXAMPLES", "1000"))
 
 
-@dataclass
-class FakeResult:
-    k_anew: float
-    k_ba: float
-    kr: float
-    kr_opt: float
-    collision: bool
-    ready: bool
-
-
 class RuleDetector:
     """A detector the machine fires at will (the slave's reaction is the subject, not the detector)."""
 
@@ -59,11 +49,16 @@ class RuleDetector:
         self.n = 0
         self.fire_next = False
 
-    def update(self, t_s: float, force_n: float) -> FakeResult:
+    needs_motion = False
+    threshold = 10.0
+
+    def step(self, sample, axis) -> Detection:
         self.n += 1
         fire, self.fire_next = self.fire_next, False
-        return FakeResult(-50.0 if fire else -1.0, -1.0, 50.0 if fire else 1.0, 50.0 if fire else 1.0, fire,
-                          self.n >= 5)
+        return detection_of(sample.t_s, 50.0 if fire else 1.0, self.n >= 5, self.threshold)
+
+    def score_curve(self, *args, **kwargs):  # the contract's offline form: unused by the core
+        raise NotImplementedError
 
     def reset(self) -> None:
         self.n = 0
