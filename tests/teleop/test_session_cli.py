@@ -30,8 +30,8 @@ def test_json_contract_plot_and_out(tmp_path, capsys) -> None:
     assert run["final_state"] == "COLLISION_CLAMPED" and run["faults"] == []
     assert doc["summary"]["detected"] == 1 and doc["stability"]["worst_gain_margin_db"] >= 6.0
     assert png.stat().st_size > 10_000
-    assert (out / "run_4.5_9mm_s_paper.json").is_file()
-    header = (out / "run_4.5_9mm_s_paper.csv").read_text().splitlines()[0]
+    assert (out / "run_4.5_9mm_s_default.json").is_file()
+    header = (out / "run_4.5_9mm_s_default.csv").read_text().splitlines()[0]
     assert header.startswith("t_s,pos_m,fz_true_n")
 
 
