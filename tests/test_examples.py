@@ -11,7 +11,7 @@ def test_slave_configuration_example_loads() -> None:
     from teleop.slave import SlaveConfig, load_config
 
     cfg = load_config(EXAMPLES / "slave.toml")
-    assert isinstance(cfg, SlaveConfig) and cfg.detector.threshold == 10.0 and cfg.limits.max_speed_mps == 0.012
+    assert isinstance(cfg, SlaveConfig) and cfg.detector == "default" and cfg.limits.max_speed_mps == 0.012
 
 
 def test_zenoh_configuration_example_loads() -> None:
