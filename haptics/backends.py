@@ -57,7 +57,10 @@ class DeviceOptions:
     wait_s
         How long to wait for the device to be plugged in, s (0: fail at once; inf: until it appears).
     profile, seed
-        The virtual operator's intent profile and random seed.
+        The virtual operator's intent profile (haptics.operator_profiles) and random seed.
+    speed_mm_s, gap_mm
+        The virtual operator's nominal speed (None: its standard push) and the distance to the bone
+        it knows of.
     """
 
     joystick: int | str | None = None
@@ -66,6 +69,8 @@ class DeviceOptions:
     wait_s: float = 0.0
     profile: str = "steady"
     seed: int = 0
+    speed_mm_s: float | None = None
+    gap_mm: float = 4.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,7 +217,9 @@ def _virtual_class() -> type[VirtualOperatorConfig]:
 
 
 def _virtual_configure(o: DeviceOptions) -> VirtualOperatorConfig:
-    return _virtual_class()(profile=o.profile, seed=o.seed)
+    from haptics.virtual_operator import virtual_operator_config
+
+    return virtual_operator_config(o.profile, o.seed, o.speed_mm_s, o.gap_mm)
 
 
 def _virtual_open(config: VirtualOperatorConfig | None, clock: Clock, on_wait: OnWait | None) -> HapticDevice:
@@ -233,7 +240,7 @@ _EVDEV: DeviceBackend[EvdevConfig] = DeviceBackend(
     True, ("path", "max_force_n", "wait_s"), _evdev_class, _evdev_configure, _evdev_open, _evdev_unavailable, polls=True)
 _VIRTUAL: DeviceBackend[VirtualOperatorConfig] = DeviceBackend(
     "virtual", "a simulated operator's hand on a simulated stick (intent profile, reaction time, tremor)",
-    False, ("profile", "seed"), _virtual_class, _virtual_configure, _virtual_open, _always)
+    False, ("profile", "seed", "speed_mm_s", "gap_mm"), _virtual_class, _virtual_configure, _virtual_open, _always)
 
 AnyBackend = DeviceBackend["SdlConfig"] | DeviceBackend["EvdevConfig"] | DeviceBackend["VirtualOperatorConfig"]
 
