@@ -44,7 +44,9 @@ def add_detector_arguments(parser: argparse.ArgumentParser, *, windows: bool) ->
         metavar="N_S",
         help="the paper's A in N/s: |K_ba| below it blanks KR_opt for b samples (default 0.1)",
     )
-    parser.add_argument("--threshold", type=float, default=10.0, help="collision threshold (default 10)")
+    parser.add_argument("--threshold", type=float, default=None,
+                        help="collision threshold (default 10 for the paper's detector; for another --detector "
+                             "the registry's default for it, in its score units)")
     parser.add_argument(
         "--unoptimized", action="store_true", help="detect on the raw ratio KR (Eq. 10) instead of KR_opt (Eq. 11)"
     )
@@ -62,7 +64,8 @@ def params_from(a: int, b: int, args: argparse.Namespace) -> SlopeRatioParams:
 
     try:
         return SlopeRatioParams(
-            a=a, b=b, min_slope_n_s=args.min_slope, threshold=args.threshold, optimized=not args.unoptimized
+            a=a, b=b, min_slope_n_s=args.min_slope, threshold=10.0 if args.threshold is None else args.threshold,
+            optimized=not args.unoptimized,
         )
     except ConfigError as exc:
         field = str(exc).split(" ", 1)[0].removeprefix("SlopeRatioParams.")

@@ -1,4 +1,12 @@
-"""``fracture-teleop detect``: run the slope-ratio detector over a recorded force curve."""
+"""``fracture-teleop detect``: run a registry detector over a recorded force curve.
+
+``--detector paper`` (the default) is the paper's Eq. 11 with its metrics
+(Table 5, Fig. 11-15). Any other registry key runs that detector through the
+detector contract, stepped sample by sample as the slave steps it; the
+motion-aware ones also read the drive's position and velocity (CSV columns
+``pos_m``, ``vel_mps`` or ``--pos-col``/``--vel-col``; MCAP ``/rig/axis``;
+``.tlog`` RIG_AXIS_STATE).
+"""
 
 from __future__ import annotations
 
@@ -12,11 +20,20 @@ from detection._cli_common import add_detector_arguments, add_input_arguments, f
 if TYPE_CHECKING:
     from detection.analysis import CurveAnalysis
 
-HELP = "run the slope-ratio bone collision detector on a force curve (CSV, .tlog or .mcap) and report the paper's metrics"
+HELP = "run a bone collision detector on a recorded force curve (CSV, .tlog or .mcap); the paper's metrics for its detector"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from detection.keys import KEYS
+
     add_input_arguments(parser)
+    parser.add_argument("--detector", default="paper", choices=KEYS, metavar="KEY",
+                        help=f"registry key ({', '.join(KEYS)}; default paper: Eq. 11 exactly, with the paper's "
+                             "metrics; default = the production detector)")
+    parser.add_argument("--pos-col", metavar="NAME", help="CSV column of the drive's position, m (default pos_m)")
+    parser.add_argument("--vel-col", metavar="NAME", help="CSV column of the drive's velocity, m/s (default vel_mps)")
+    parser.add_argument("--noise-n", type=float, default=0.005, metavar="SIGMA",
+                        help="force-sensor noise sigma in N, for the model-based detectors (default 0.005)")
     add_detector_arguments(parser, windows=True)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     parser.add_argument("--curve", metavar="OUT.csv", help="write t,force,k_anew,k_ba,kr,kr_opt per sample")
@@ -24,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.detector != "paper":
+        return run_registry(args)
+    if args.pos_col is not None or args.vel_col is not None:
+        from teleop.errors import UserError
+
+        raise UserError("--pos-col/--vel-col: the paper's detector reads force only; name a motion-aware --detector")
     from detection.analysis import analyse_curve
 
     params = params_from(args.a, args.b, args)
@@ -44,6 +67,95 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(summary(analysis))
     return 0
+
+
+def run_registry(args: argparse.Namespace) -> int:
+    """``--detector KEY`` other than ``paper``: step the registry detector over the recording."""
+    import math
+
+    import numpy as np
+
+    from detection.contract import SensorContext
+    from detection.io import csv_header, load_motion, stream_warnings
+    from detection.registry import get
+    from plant.interface import AxisMode, AxisState, ForceSample
+    from teleop.errors import UserError
+
+    if args.plot:
+        raise UserError("--plot: the paper's figure; only with --detector paper")
+    spec = get(args.detector)
+    if not (math.isfinite(args.noise_n) and args.noise_n > 0):
+        raise UserError(f"--noise-n {args.noise_n}: must be a noise sigma > 0 N")
+    curve, collision = load_input(args, 2, "two samples")
+    for warning in stream_warnings(curve, csv_header(curve.source)):
+        print(f"detect: warning: {warning}", file=sys.stderr)
+    t, f = curve.t_s, curve.force_n
+    pos = vel = None
+    if spec.needs_motion:
+        pos, vel = load_motion(curve, args.pos_col, args.vel_col,
+                               why=f": detector {args.detector} needs the drive's position and velocity")
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else math.nan
+    if not (math.isfinite(rate) and rate > 0):
+        raise UserError(f"{curve.source}: cannot tell the sample rate from its times")
+    try:
+        det = spec.make(SensorContext(sample_rate_hz=rate, noise_sigma_n=args.noise_n), args.threshold)
+    except Exception as exc:  # noqa: BLE001 - a bad threshold names itself
+        raise UserError(f"--threshold {args.threshold}: {exc}") from None
+    scores = np.empty(t.size)
+    detections: list[dict[str, object]] = []
+    was = False
+    for i in range(t.size):
+        axis = None if pos is None or vel is None else AxisState(float(t[i]), float(pos[i]), float(vel[i]), 0.0,
+                                                                  AxisMode.VELOCITY)
+        out = det.step(ForceSample(float(t[i]), float(f[i]), i + 1), axis)
+        scores[i] = out.score
+        if out.collision and not was:
+            detections.append({"index": i, "t": float(t[i]), "score": _json_float(out.score)})
+        was = out.collision
+    first = detections[0] if detections else None
+    first_t = first["t"] if first is not None else None
+    delay = (float(first_t) - collision) if (first_t is not None and collision is not None) else None  # type: ignore[arg-type]
+    if args.curve:
+        try:
+            with open(args.curve, "w", encoding="utf-8", newline="") as fh:
+                fh.write("t,force,score\n")
+                fh.writelines(f"{ti!r},{fi!r},{si!r}\n" for ti, fi, si in zip(t.tolist(), f.tolist(), scores.tolist()))
+        except OSError as exc:
+            raise UserError(f"{args.curve}: cannot write the curve: {exc.strerror or exc}") from None
+    doc = {
+        "file": curve.source,
+        "n_samples": int(t.size),
+        "sample_rate_hz": _json_float(rate),
+        "detector": args.detector,
+        "label": spec.label,
+        "score_unit": spec.score_unit,
+        "threshold": _json_float(det.threshold),
+        "uses_motion": spec.needs_motion,
+        "detections": detections,
+        "first_detection": first,
+        "collision_time": collision,
+        "delay_s": delay,
+    }
+    if args.json:
+        print(json.dumps(doc, allow_nan=False))
+    else:
+        lines = [f"{curve.source}: {t.size} samples at {rate:.1f} Hz",
+                 f"detector: {args.detector} ({spec.label}), threshold {det.threshold:g} {spec.score_unit}"
+                 + (", with the drive's position and velocity" if spec.needs_motion else "")]
+        if first is None:
+            lines.append("detection: none")
+        else:
+            more = f"; {len(detections)} detections in all" if len(detections) > 1 else ""
+            d = f", delay {delay:+.3f} s from the given collision time" if delay is not None else ""
+            lines.append(f"detection: first at {float(first_t):.3f} s (sample {first['index']}){d}{more}")  # type: ignore[arg-type]
+        print("\n".join(lines))
+    return 0
+
+
+def _json_float(x: float) -> float | None:
+    import math
+
+    return float(x) if math.isfinite(x) else None
 
 
 def write_curve_csv(analysis: CurveAnalysis, path: str) -> None:

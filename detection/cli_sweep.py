@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         a_values,
         b_values,
         min_slope_n_s=args.min_slope,
-        threshold=args.threshold,
+        threshold=10.0 if args.threshold is None else args.threshold,
         optimized=not args.unoptimized,
         collision_time_s=collision,
         source=curve.source,

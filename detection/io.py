@@ -342,3 +342,115 @@ def _number(cell: str, name: str, line: int, column: str, index: int) -> float:
     if not math.isfinite(value):
         raise UserError(f"{name} line {line}, column '{column}' ({index + 1}): value '{text}' is not finite")
     return value
+
+
+#: default names of the drive's position (m) and velocity (m/s) columns of a CSV recording
+POS_COLUMNS = ("pos_m", "position_m", "x_m")
+VEL_COLUMNS = ("vel_mps", "velocity_mps", "v_mps")
+
+
+def load_motion(curve: ForceCurve, pos_col: str | None = None, vel_col: str | None = None,
+                why: str = "") -> tuple[FloatArray, FloatArray]:
+    """The drive's position and velocity at each sample of ``curve`` (a motion-aware detector needs them).
+
+    CSV: the columns ``pos_m`` and ``vel_mps`` (or ``--pos-col`` / ``--vel-col``)
+    of the same rows. MCAP: the ``/rig/axis`` channel; ``.tlog``: the
+    RIG_AXIS_STATE messages; for either, the drive's latest state at or before
+    each force sample's time (what the slave knew when it stepped the
+    detector; the first samples take the first state).
+
+    Raises
+    ------
+    teleop.errors.UserError
+        The recording has no such columns / channel (one line, naming what is
+        missing and ``why`` it is needed), or a non-numeric or non-finite value.
+    """
+    p = Path(curve.source)
+    name = curve.source
+    suffix = p.suffix.lower()
+    if suffix in (".mcap", ".tlog"):
+        if pos_col is not None or vel_col is not None:
+            raise UserError(f"{name}: --pos-col/--vel-col apply to CSV files only, not to a {suffix}")
+        ts, xs, vs = _read_mcap_axis(p, name) if suffix == ".mcap" else _read_tlog_axis(p, name)
+        if not ts.size:
+            where = "channel /rig/axis" if suffix == ".mcap" else "RIG_AXIS_STATE messages"
+            raise UserError(f"{name}: no drive state ({where}){why}")
+        order = np.argsort(ts, kind="stable")
+        ts, xs, vs = ts[order], xs[order], vs[order]
+        k = np.clip(np.searchsorted(ts, curve.t_s, side="right") - 1, 0, ts.size - 1)
+        return xs[k], vs[k]
+    text = p.read_text(encoding="utf-8-sig")
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=_delimiter(text))
+    header = next(reader, None)
+    while header is not None and _skip(header):
+        header = next(reader, None)
+    assert header is not None  # load_force_curve read it
+    folded = [h.strip().lower() for h in header]
+    missing = [w for w, opt, cols in (("position", pos_col, POS_COLUMNS), ("velocity", vel_col, VEL_COLUMNS))
+               if not ((opt.strip().lower() in folded) if opt else any(c in folded for c in cols))]
+    if missing:
+        looked = " and ".join(f"{w} ({(pos_col if w == 'position' else vel_col) or ', '.join(POS_COLUMNS if w == 'position' else VEL_COLUMNS)})"
+                              for w in missing)
+        raise UserError(f"{name} line 1: no {looked} column{'s' if len(missing) > 1 else ''}{why}; "
+                        f"columns: {', '.join(h.strip() for h in header)}; name them with --pos-col/--vel-col")
+    pi = _pick(header, pos_col, POS_COLUMNS, "pos", name)
+    vi = _pick(header, vel_col, VEL_COLUMNS, "vel", name)
+    p_name, v_name = header[pi].strip(), header[vi].strip()
+    xs_l: list[float] = []
+    vs_l: list[float] = []
+    for row in reader:
+        if _skip(row):
+            continue
+        line = reader.line_num
+        if len(row) <= max(pi, vi):
+            raise UserError(f"{name} line {line}: {len(row)} cell(s), no value for column "
+                            f"'{p_name if len(row) <= pi else v_name}'")
+        xs_l.append(_number(row[pi], name, line, p_name, pi))
+        vs_l.append(_number(row[vi], name, line, v_name, vi))
+    if len(xs_l) != curve.t_s.size:  # pragma: no cover - the same rows as the force curve
+        raise UserError(f"{name}: {len(xs_l)} motion rows for {curve.t_s.size} force samples")
+    return np.asarray(xs_l, dtype=np.float64), np.asarray(vs_l, dtype=np.float64)
+
+
+def _read_mcap_axis(p: Path, name: str) -> tuple[FloatArray, FloatArray, FloatArray]:
+    import json
+
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    t: list[float] = []
+    x: list[float] = []
+    v: list[float] = []
+    try:
+        with p.open("rb") as fh:
+            for _schema, channel, message in make_reader(fh).iter_messages(topics=["/rig/axis"]):
+                rec = json.loads(message.data)
+                if rec.get("t_s") is None or rec.get("pos_m") is None or rec.get("vel_mps") is None:
+                    continue
+                t.append(float(rec["t_s"]))
+                x.append(float(rec["pos_m"]))
+                v.append(float(rec["vel_mps"]))
+    except (McapError, OSError, ValueError, KeyError, TypeError, EOFError) as exc:
+        raise UserError(f"{name}: cannot read the MCAP recording: {exc}") from None
+    return np.asarray(t), np.asarray(x), np.asarray(v)
+
+
+def _read_tlog_axis(p: Path, name: str) -> tuple[FloatArray, FloatArray, FloatArray]:
+    from plant.dialect.convert import to_axis_state
+    from plant.tlog import read_tlog
+
+    t: list[float] = []
+    x: list[float] = []
+    v: list[float] = []
+    try:
+        for rec in read_tlog(p):
+            if rec.msg.get_type() != "RIG_AXIS_STATE":
+                continue
+            s = to_axis_state(rec.msg)
+            if math.isfinite(s.t_s) and math.isfinite(s.pos_m) and math.isfinite(s.vel_mps):
+                t.append(s.t_s)
+                x.append(s.pos_m)
+                v.append(s.vel_mps)
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        raise UserError(f"{name}: cannot read drive states from the .tlog: {exc}") from None
+    return np.asarray(t), np.asarray(x), np.asarray(v)

@@ -9,7 +9,7 @@ validates against.
 from __future__ import annotations
 
 #: the production detector: what ``default`` means (SlaveConfig, slave, simulate, detect)
-PRODUCTION = "paper-guarded"
+PRODUCTION = "stiffness-kalman"
 
 #: every detector a user can name; ``default`` is an alias of :data:`PRODUCTION`, ``none`` detects nothing
 KEYS: tuple[str, ...] = (
@@ -22,6 +22,9 @@ KEYS: tuple[str, ...] = (
     "window-slope",
     "cusum",
     "glr",
+    "stiffness-kalman",
+    "stiffness-lsq",
+    "stiffness-window",
     "none",
     "default",
 )

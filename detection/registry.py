@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from detection import keys as _keys
+from detection import motion_aware
 from detection.baselines import cusum, force_level, glr, slope_ratio, window_slope
 from detection.contract import CollisionDetector, SensorContext, StreamingDetector, as_float_arrays
 
@@ -170,6 +171,38 @@ _SPECS = [
         score_unit="log-LR",
         factory=glr.make,
         default_threshold=_fixed(200.0),
+    ),
+    DetectorSpec(
+        key="stiffness-kalman",
+        label="stiffness Kalman + CUSUM",
+        description="Kalman filter of the force driven by the drive's travel (tissue stiffness, drag, level), "
+        "CUSUM on its innovations for a stiffness increase >= 4 N/mm, silent unless moving toward the bone",
+        score_unit="log-LR",
+        factory=motion_aware.make_kalman,
+        # above one sample's capped evidence (max_step_llr = 40): a single-sample spike, slip or jerk never
+        # declares; calibrated 40.9 on the evaluation's Nano-17-like rig (docs/evaluation.md)
+        default_threshold=_fixed(50.0),
+        needs_motion=True,
+    ),
+    DetectorSpec(
+        key="stiffness-lsq",
+        label="force-vs-position LS + CUSUM",
+        description="line of force against position over the past 0.3 s, CUSUM of the extrapolation error for a "
+        "stiffness increase >= 4 N/mm, silent unless moving toward the bone",
+        score_unit="log-LR",
+        factory=motion_aware.make_lsq,
+        default_threshold=_fixed(50.0),
+        needs_motion=True,
+    ),
+    DetectorSpec(
+        key="stiffness-window",
+        label="newest-window stiffness -dF/dx",
+        description="-dF/dx over the newest 0.05 s while moving toward the bone",
+        score_unit="N/mm",
+        factory=motion_aware.make_window,
+        default_threshold=_fixed(4.0),
+        needs_motion=True,
+        log_scale=False,
     ),
     DetectorSpec(
         key="none",

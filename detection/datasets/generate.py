@@ -103,17 +103,19 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     if scenario.noise_sigma_n is not None:
         sensor = replace(sensor, noise_std_n=float(scenario.noise_sigma_n))
     params = replace(params, sensor=sensor)
-    motion = scenario.motion(preset.speed_mps, rng)
-    # armed once the first pull is under way: the start position *is* contact
-    armed = float(motion.segment_ends_s()[0]) + 1e-3
-    op = _Operator(motion, params.contact.contact_pos_m, armed)
+    speed_mps = preset.speed_mps if scenario.speed_mm_s is None else scenario.speed_mm_s * 1e-3
+    motion = scenario.motion(speed_mps, rng)
+    start_m = params.contact.contact_pos_m - scenario.start_gap_m
+    # armed once the first pull is under way: the start position *is* contact (unless it starts away)
+    armed = float(motion.segment_ends_s()[0]) + 1e-3 if scenario.start_gap_m == 0.0 else 0.0
+    op = _Operator(motion, start_m, armed)
     from sim_plant.rig import SimRig
 
     if scenario.contact:
         duration = motion.duration_s + CONTACT_TIMEOUT_S + POST_CONTACT_S
     else:
         duration = float(scenario.duration_s or motion.duration_s)
-    rig = SimRig(params, seed=cseed)
+    rig = SimRig(params, seed=cseed, start_pos_m=None if scenario.start_gap_m == 0.0 else start_m)
     forces: list[ForceSample] = []
     # the drive's latest state when each force sample arrives (what a slave steps its detector with)
     drive: list[tuple[float, float]] = []
@@ -154,7 +156,7 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         sigma = math.sqrt(sigma**2 + sn.white_std_n**2 + sn.flicker_std_n**2 + sn.count_n**2 * mean_w2 / 12.0)
     tags: dict[str, str | float] = {
         "experiment": preset.id,
-        "speed_mm_s": preset.speed_mm_s,
+        "speed_mm_s": speed_mps * 1e3,
         "rate_hz": float(scenario.rate_hz),
         "noise_sigma_n": sensor.noise_std_n,
     }

@@ -69,6 +69,15 @@ def _after_pause(gap_mm: float, pause_s: float) -> MotionFn:
     return make
 
 
+def _approach(gap_m: float) -> MotionFn:
+    """From rest ``gap_m`` away from contact (tissue at its pretension there): push through contact."""
+
+    def make(v: float, rng: np.random.Generator) -> MotionProfile:
+        return MotionProfile.of([(START_HOLD_S, 0.0), (gap_m / v, v)])
+
+    return make
+
+
 def _irregular(v: float, rng: np.random.Generator) -> MotionProfile:
     """Fig. 12: irregular pushing with pauses and speed changes before contact."""
     pairs: list[tuple[float, float]] = _pull(v)
@@ -173,6 +182,11 @@ class Scenario:
         Injected sensor faults.
     duration_s : float or None
         Length of a tissue-only session (s).
+    speed_mm_s : float or None
+        The operator's nominal speed (mm/s); None: the experiment's own.
+    start_gap_m : float
+        The rig starts at rest this far from contact, the tissue at its
+        pretension there (0: the paper's start, fragments touching).
     """
 
     name: str
@@ -184,6 +198,8 @@ class Scenario:
     noise_sigma_n: float | None = None
     faults: SensorFaults = SensorFaults()
     duration_s: float | None = None
+    speed_mm_s: float | None = None
+    start_gap_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -234,6 +250,27 @@ def _full() -> list[Scenario]:
         out.append(Scenario(f"tissue-only/{e}", "tissue only", e, _tissue_session(120.0), contact=False, duration_s=120.0))
     for e in ("1.4", "1.6"):
         out.append(Scenario(f"creep/{e}", "tissue only", e, _tissue_session(60.0, creep=True), contact=False, duration_s=60.0))
+    # long approaches from rest 10-40 mm away: the strips go slack ~5 mm into the push (paper Sec. 3.3
+    # pretension, 0.15 N/mm static stiffness per strip), so the contact comes from a slack, flat force
+    for e in ("1.4", "4.3"):
+        for gap, speed in ((10, 1), (10, 9), (20, 3), (20, 7), (30, 5), (40, 1), (40, 9)):
+            out.append(Scenario(f"long/{e}/gap-{gap}mm/{speed}mm_s", "long approach", e, _approach(gap * MM),
+                                speed_mm_s=float(speed), start_gap_m=gap * MM))
+    # slack tissue right at contact after a short approach (light tissue, 8 mm), incl. the softest face
+    for e in ("1.1", "1.6", "3.1"):
+        out.append(Scenario(f"slack/{e}/gap-8mm", "slack tissue", e, _approach(8 * MM), start_gap_m=8 * MM))
+    # the softest contact (30°, experiment 3.1) at every speed of Table 4
+    for speed in (1, 3, 5, 7, 9):
+        out.append(Scenario(f"soft-30deg/{speed}mm_s", "softest contact 30°", "3.1", _protocol, speed_mm_s=float(speed)))
+        out.append(Scenario(f"soft-30deg/after-pause/{speed}mm_s", "softest contact 30°", "3.1",
+                            _after_pause(0.2, 0.5), speed_mm_s=float(speed)))
+    # non-collision operation for every sensor configuration, so that its threshold is calibrated on
+    # minutes of tissue-only motion and not only on the seconds before a few contacts
+    for sigma in NOISE_LEVELS_N:
+        out.append(Scenario(f"tissue-only/1.4/sigma-{sigma:g}N", "tissue only", "1.4", _tissue_session(60.0),
+                            contact=False, duration_s=60.0, noise_sigma_n=sigma))
+    out.append(Scenario("tissue-only/1.4/1kHz", "tissue only", "1.4", _tissue_session(60.0), contact=False,
+                        duration_s=60.0, rate_hz=1000.0))
     for kind, faults in FAULT_KINDS.items():
         out += [Scenario(f"fault-{kind}/{e}", f"fault: {kind}", e, _protocol, faults=faults) for e in ("1.1", "1.6", "4.5")]
         out.append(
@@ -249,6 +286,7 @@ def _quick() -> list[Scenario]:
         Scenario("noise/1.4/sigma-0.05N", "noise 0.05 N", "1.4", _protocol, noise_sigma_n=0.05),
         Scenario("rate-1kHz/1.4", "1 kHz", "1.4", _protocol, rate_hz=1000.0),
         Scenario("after-pause/1.4/gap-0.2mm", "contact after pause", "1.4", _after_pause(0.2, 1.0)),
+        Scenario("long/4.5/gap-20mm/9mm_s", "long approach", "4.5", _approach(20 * MM), start_gap_m=20 * MM),
         Scenario("tissue-only/1.4", "tissue only", "1.4", _tissue_session(15.0), contact=False, duration_s=15.0),
         Scenario("fault-spikes/tissue-only/1.4", "fault: spikes", "1.4", _tissue_session(10.0), contact=False, faults=SPIKES, duration_s=10.0),
     ]

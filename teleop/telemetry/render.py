@@ -86,12 +86,15 @@ def render_session(path: str | Path, out: str | Path, *, t0_wall_s: float | None
     ax_f.set_ylabel("Fz (N)\ntissue +, bone contact −")
     ax_f.axhline(0.0, color="0.7", lw=0.5)
 
+    # the detector's score (the channel's field is named kr_opt: it predates the detector registry);
+    # NaN while the detector warms up is recorded as null and not drawn
     tk, kk = series("/slave/detector", "kr_opt")
-    _, th = series("/slave/detector", "threshold")
+    tt, th = series("/slave/detector", "threshold")
     if tk:
-        ax_k.plot(tk, kk, lw=0.9, color="#fb8c00", label="KR_opt (paper Eq. 11)")
-        ax_k.plot(tk, th, lw=1.0, color="#e53935", ls="--", label=f"threshold {th[0]:g}")
-    ax_k.set_ylabel("detector score\nKR_opt (–)")
+        ax_k.plot(tk, kk, lw=0.9, color="#fb8c00", label="detector score")
+    if tt:
+        ax_k.plot(tt, th, lw=1.0, color="#e53935", ls="--", label=f"threshold {th[0]:g}")
+    ax_k.set_ylabel("detector score")
 
     states = [(t - t0, r["state_name"]) for t, r in ch.get("/slave/safety", [])]
     end = max([*(tf or te), *(t for t, _ in states)] or [1.0])

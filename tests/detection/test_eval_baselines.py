@@ -17,6 +17,8 @@ from detection.baselines.glr import RampGlrDetector
 from teleop.errors import ConfigError
 
 CTX = SensorContext(sample_rate_hz=100.0, noise_sigma_n=0.01)
+#: the detectors of force alone (the motion-aware ones: tests/detection/test_motion_aware.py, test_contract.py)
+FORCE_ONLY = sorted(k for k in COMPARED if not get(k).needs_motion)
 
 
 def kinked(seed: int, n: int = 400, jitter: float = 0.2, t0: float = 0.0):
@@ -29,7 +31,7 @@ def kinked(seed: int, n: int = 400, jitter: float = 0.2, t0: float = 0.0):
     return t, f
 
 
-@pytest.mark.parametrize("key", sorted(COMPARED))
+@pytest.mark.parametrize("key", FORCE_ONLY)
 def test_streaming_equals_offline(key):
     t, f = kinked(1)
     det = get(key).make(CTX)
@@ -42,7 +44,7 @@ def test_streaming_equals_offline(key):
     assert det.step(ForceSample(t[0], f[0], 0), None).score == stream[0] or math.isnan(stream[0])
 
 
-@pytest.mark.parametrize("key", sorted(COMPARED))
+@pytest.mark.parametrize("key", FORCE_ONLY)
 def test_large_timestamps_and_offsets_change_nothing(key):
     t, f = kinked(2)
     det = get(key).make(CTX)
@@ -52,7 +54,7 @@ def test_large_timestamps_and_offsets_change_nothing(key):
     np.testing.assert_allclose(shifted[ok], base[ok], rtol=1e-6, atol=1e-6)
 
 
-@pytest.mark.parametrize("key", sorted(COMPARED))
+@pytest.mark.parametrize("key", FORCE_ONLY)
 def test_contact_raises_the_score(key):
     t, f = kinked(3, jitter=0.0)
     s = get(key).make(CTX).score_curve(t, f)

@@ -1,0 +1,417 @@
+"""Motion-aware collision detectors: they relate the force to the drive's own travel.
+
+Why
+---
+Bone contact changes the *stiffness* the axis pushes against: ``dF/dx`` jumps
+from the tissue's 0.1–2 N/mm to the bone chain's 9 N/mm (30° face) or tens of
+N/mm. A force-*versus-time* slope confuses this with a change of speed (a 3×
+speed-up triples it), which is what the paper's slope ratio, the time-based
+CUSUM and GLR trip over. Against *travel*, a speed-up changes the tissue's
+apparent stiffness at most between its static and its instantaneous value
+(Eq. 1: ``K_t/2`` … ``K_t``), far below the bone's.
+
+Every detector here uses ``pos_m`` and ``vel_mps`` of the drive's latest
+state (``plant.interface.AxisState``) and is **silent unless the axis moves
+toward the bone** (``vel_mps > min_speed_mps``, the drive servoing): its
+score is 0 and its evidence is dropped while the axis stands still, moves
+away or is disabled. Without a drive state it is not ready.
+
+Detectors
+---------
+:class:`StiffnessKalman` (``stiffness-kalman``)
+    A Kalman filter of the force driven by the measured motion,
+    ``F_i = F_{i-1} - k Δx_i - c Δv_i + w_i`` with the tissue's stiffness
+    ``k`` and drag ``c`` as slowly varying states (their random walk scales
+    with travel, so they never drift while the axis stands still; the level's
+    random walk absorbs relaxation and creep at rest, Eq. 1's dashpot). A
+    one-sided CUSUM tests its innovations for a stiffness increase of at least
+    ``min_stiffness_change_n_per_m``: each sample adds the log-likelihood
+    ratio ``(δ e - δ²/2) / S`` with ``δ = -ΔK_min Δx``, the innovation ``e``
+    and its variance ``S``. Score: the CUSUM (log-LR).
+:class:`StiffnessLsq` (``stiffness-lsq``)
+    Least squares of force against *position* over the previous
+    ``ref_window_s`` (recursive least squares with a rectangular window),
+    extrapolated to the new sample; a CUSUM of the standardised extrapolation
+    error with the same stiffness-change alternative. Score: log-LR.
+:class:`StiffnessWindow` (``stiffness-window``)
+    The newest window's ``-dF/dx`` (N/mm), least squares of force against
+    position over the newest ``window_s``: the "window slope" baseline with
+    travel in place of time. Score: N/mm.
+
+The cores are pure functions of (state, inputs, params); the classes hold the
+state (filterpy style). :mod:`detection.registry` names them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from detection.contract import SensorContext, StreamingDetector
+from teleop.errors import ConfigError
+from teleop.validation import check_number
+
+__all__ = [
+    "KalmanParams",
+    "KalmanState",
+    "StiffnessKalman",
+    "StiffnessLsq",
+    "StiffnessWindow",
+    "kalman_step",
+]
+
+_NAN = math.nan
+
+
+def _check_sample(t: float, f: float, x: float, v: float, t_last: float) -> None:
+    if not (f - f == 0.0 and t - t == 0.0):
+        raise ValueError(f"sample must be finite, got t_s={t!r}, force_n={f!r}")
+    if not t > t_last:
+        raise ValueError(f"t_s must increase: {t!r} after {t_last!r}")
+    if x == x and not (x - x == 0.0 and v - v == 0.0):
+        raise ValueError(f"drive state must be finite, got pos_m={x!r}, vel_mps={v!r}")
+
+
+# --------------------------------------------------------------------------- Kalman + CUSUM
+
+
+@dataclass(frozen=True, slots=True)
+class KalmanParams:
+    """Parameters of :func:`kalman_step` (SI units).
+
+    Attributes
+    ----------
+    noise_sigma_n : float
+        Sensor noise σ including quantisation (N).
+    min_stiffness_change_n_per_m : float
+        The smallest stiffness increase that is bone (N/m): the weakest of the
+        CUSUM bank's alternatives (the others are 3× and 9× it). Softest bone
+        chain here ≈ 9 N/mm (30° face); tissue's unexplained stiffness stays
+        below half of it.
+    level_walk_n2_per_s : float
+        Random walk of the force level (N²/s): relaxation and creep that the
+        motion does not explain.
+    stiffness_walk_n2_per_m3 : float
+        Random walk of the tissue stiffness per metre of travel ((N/m)²/m).
+    drag_walk : float
+        Random walk of the drag coefficient per m/s of velocity change
+        ((N·s/m)²/(m/s)).
+    initial_stiffness_n_per_m, initial_stiffness_sigma_n_per_m : float
+        Prior of the tissue stiffness (N/m).
+    initial_drag_sigma_n_s_per_m : float
+        Prior σ of the drag coefficient (N·s/m), mean 0.
+    max_tissue_stiffness_n_per_m : float
+        The estimate is clipped to 0 … this (N/m): tissue is never as stiff
+        as bone, so the filter never learns the bone as tissue.
+    inertia_kg : float
+        Mass whose inertia the sensor sees when the drive accelerates (kg):
+        the innovation variance grows by ``(m a)²``, decaying with
+        ``ring_time_s`` (the frame rings after a jerk).
+    ring_time_s : float
+        Decay time of the disturbance variance (s): the acceleration term and
+        the innovations' excess over their model variance (self-scaling for
+        vibration and unmodelled disturbances).
+    max_step_llr : float
+        Evidence one sample may add (log-LR): a single-sample event (spike,
+        slip, jerk) cannot reach a threshold above it; a contact, which keeps
+        the force falling, adds evidence in every sample.
+    min_speed_mps : float
+        Toward the bone faster than this, or the detector is silent (m/s).
+    warmup_samples : int
+        Samples before the detector is ready.
+    """
+
+    noise_sigma_n: float
+    min_stiffness_change_n_per_m: float = 4000.0
+    level_walk_n2_per_s: float = 0.005
+    stiffness_walk_n2_per_m3: float = 2.0e8
+    drag_walk: float = 10.0
+    initial_stiffness_n_per_m: float = 500.0
+    initial_stiffness_sigma_n_per_m: float = 1000.0
+    initial_drag_sigma_n_s_per_m: float = 10.0
+    max_tissue_stiffness_n_per_m: float = 3000.0
+    inertia_kg: float = 0.2
+    ring_time_s: float = 0.1
+    max_step_llr: float = 40.0
+    min_speed_mps: float = 1.0e-4
+    warmup_samples: int = 5
+
+    def __post_init__(self) -> None:
+        check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
+        check_number(self, "min_stiffness_change_n_per_m", "N/m", lo=0.0, lo_open=True)
+        check_number(self, "level_walk_n2_per_s", "N²/s", lo=0.0)
+        check_number(self, "stiffness_walk_n2_per_m3", "(N/m)²/m", lo=0.0)
+        check_number(self, "drag_walk", "(N·s/m)²/(m/s)", lo=0.0)
+        check_number(self, "initial_stiffness_n_per_m", "N/m", lo=0.0)
+        check_number(self, "initial_stiffness_sigma_n_per_m", "N/m", lo=0.0, lo_open=True)
+        check_number(self, "initial_drag_sigma_n_s_per_m", "N·s/m", lo=0.0, lo_open=True)
+        check_number(self, "max_tissue_stiffness_n_per_m", "N/m", lo=0.0, lo_open=True)
+        check_number(self, "inertia_kg", "kg", lo=0.0)
+        check_number(self, "ring_time_s", "s", lo=0.0, lo_open=True)
+        check_number(self, "max_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "min_speed_mps", "m/s", lo=0.0)
+        check_number(self, "warmup_samples", "samples", lo=1, integer=True)
+
+
+#: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3): a plain tuple, cheap per sample
+KalmanState = tuple[int, float, float, float, float, float, float, float, float, float, float, float, float,
+                    float, float, float, float, float]
+#: time base of the acceleration estimate (s)
+_ACCEL_TIME_S = 0.01
+
+
+def kalman_initial() -> KalmanState:
+    """The state before the first sample (n = 0)."""
+    return (0, -math.inf, _NAN, _NAN, _NAN, _NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, servoed: bool,
+                p: KalmanParams) -> tuple[KalmanState, float]:
+    """One sample of the motion-driven Kalman filter and its CUSUM bank: ``(new state, score)``.
+
+    ``x``/``v`` NaN (no drive state): the state is unchanged and the score NaN.
+    """
+    n, t0, x0, v0, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3 = state
+    _check_sample(t, y, x, v, t0)
+    if x != x:
+        return state, _NAN
+    sig2 = p.noise_sigma_n * p.noise_sigma_n
+    if n == 0:
+        s_k = p.initial_stiffness_sigma_n_per_m
+        s_c = p.initial_drag_sigma_n_s_per_m
+        return (1, t, x, v, y, p.initial_stiffness_n_per_m, 0.0, sig2, 0.0, 0.0, s_k * s_k, 0.0, s_c * s_c,
+                0.0, v, 0.0, 0.0, 0.0), _NAN
+    u = x - x0
+    w = v - v0
+    dt = t - t0
+    # predict: F_i = F - k u - c w (the force falls as the axis travels toward the bone)
+    Fp = F - k * u - c * w
+    a00 = pFF - 2.0 * u * pFk - 2.0 * w * pFc + u * u * pkk + 2.0 * u * w * pkc + w * w * pcc
+    a0k = pFk - u * pkk - w * pkc
+    a0c = pFc - u * pkc - w * pcc
+    a00 += p.level_walk_n2_per_s * dt
+    bkk = pkk + p.stiffness_walk_n2_per_m3 * abs(u)
+    bcc = pcc + p.drag_walk * abs(w)
+    e = y - Fp
+    S = a00 + sig2
+    # disturbance variance (ringing down): the inertia of this sample's acceleration, and the excess of
+    # earlier *rising* innovations over their model variance (vibration rises as often as it falls;
+    # bone contact never makes the force rise, so its own innovations do not mask it)
+    decay = math.exp(-dt / p.ring_time_s)
+    # acceleration from the velocity's departure from its recent (10 ms) mean: the same at any sensor
+    # rate, and a speed-up only (it makes the sensed force fall; contact itself slows the axis)
+    vbar += (v - vbar) * (1.0 - math.exp(-dt / _ACCEL_TIME_S))
+    jerk = p.inertia_kg * (v - vbar) / _ACCEL_TIME_S
+    jerk2 = jerk * jerk if v > vbar else 0.0
+    vd *= decay
+    if jerk2 > vd:
+        vd = jerk2
+    Se = S + vd
+    if e > 0.0:
+        excess = e * e - Se
+        if excess > 0.0:
+            vd += excess * (1.0 - decay)
+    # sequential test: a stiffness increase of dK adds -dK * u to the innovation
+    toward = servoed and v > p.min_speed_mps and u > 0.0
+    if toward:
+        cap = p.max_step_llr
+        d = -p.min_stiffness_change_n_per_m * u
+        inc = (d * e - 0.5 * d * d) / Se
+        c1 += inc if inc < cap else cap
+        d *= 3.0
+        inc = (d * e - 0.5 * d * d) / Se
+        c2 += inc if inc < cap else cap
+        d *= 3.0
+        inc = (d * e - 0.5 * d * d) / Se
+        c3 += inc if inc < cap else cap
+        if c1 < 0.0:
+            c1 = 0.0
+        if c2 < 0.0:
+            c2 = 0.0
+        if c3 < 0.0:
+            c3 = 0.0
+    else:
+        c1 = c2 = c3 = 0.0
+    # update
+    inv = 1.0 / S
+    kF = a00 * inv
+    kk = a0k * inv
+    kc = a0c * inv
+    F = Fp + kF * e
+    k += kk * e
+    c += kc * e
+    pFF = a00 - a00 * kF
+    pFk = a0k - a00 * kk
+    pFc = a0c - a00 * kc
+    pkk = bkk - a0k * kk
+    pkc = pkc - a0k * kc
+    pcc = bcc - a0c * kc
+    kmax = p.max_tissue_stiffness_n_per_m
+    if k < 0.0:
+        k = 0.0
+    elif k > kmax:
+        k = kmax
+    n += 1
+    if n <= p.warmup_samples:
+        score = _NAN
+    elif toward:
+        score = c1 if c1 > c2 else c2
+        if c3 > score:
+            score = c3
+    else:
+        score = 0.0
+    return (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3), score
+
+
+class StiffnessKalman(StreamingDetector):
+    """Kalman filter of the force driven by the drive's motion, CUSUM on its innovations (log-LR)."""
+
+    needs_motion = True
+
+    def __init__(self, params: KalmanParams, threshold: float = math.inf) -> None:
+        super().__init__(threshold)
+        if not isinstance(params, KalmanParams):
+            raise ConfigError("params: must be a KalmanParams")
+        self.params = params
+        self.state = kalman_initial()
+
+    def reset(self) -> None:
+        self.state = kalman_initial()
+
+    @property
+    def stiffness_n_per_m(self) -> float:
+        """The tissue stiffness the filter currently explains the force with (N/m)."""
+        return self.state[5]
+
+    def update(self, t_s: float, force_n: float, pos_m: float = _NAN, vel_mps: float = _NAN,
+               servoed: bool = False) -> float:
+        self.state, score = kalman_step(self.state, float(t_s), float(force_n), float(pos_m), float(vel_mps),
+                                        servoed, self.params)
+        return score
+
+
+def make_kalman(ctx: SensorContext, threshold: float = math.inf) -> StiffnessKalman:
+    return StiffnessKalman(KalmanParams(noise_sigma_n=ctx.noise_sigma_n), threshold)
+
+
+# --------------------------------------------------------------------------- windowed LS in x
+
+
+class _TravelWindow(StreamingDetector):
+    """The last ``n`` (x, F) pairs; common input checks and the motion gate."""
+
+    needs_motion = True
+
+    def __init__(self, n: int, min_speed_mps: float, threshold: float) -> None:
+        super().__init__(threshold)
+        if n < 3:
+            raise ConfigError(f"window must hold >= 3 samples, got {n}")
+        self._n = n
+        self._min_speed = float(min_speed_mps)
+        self._x: deque[float] = deque(maxlen=n)
+        self._f: deque[float] = deque(maxlen=n)
+        self._t_last = -math.inf
+
+    def reset(self) -> None:
+        self._x.clear()
+        self._f.clear()
+        self._t_last = -math.inf
+
+    def _push(self, t: float, f: float, x: float, v: float) -> bool:
+        _check_sample(t, f, x, v, self._t_last)
+        self._t_last = t
+        if x != x:
+            return False
+        self._x.append(x)
+        self._f.append(f)
+        return True
+
+
+def _fit(xs: list[float], fs: list[float]) -> tuple[float, float, float, float, float]:
+    """Least-squares line of F on x: (slope, x_mean, f_mean, sxx, rss), centred for numerical safety."""
+    n = len(xs)
+    xm = sum(xs) / n
+    fm = sum(fs) / n
+    sxx = sxf = sff = 0.0
+    for xi, fi in zip(xs, fs):
+        dx = xi - xm
+        df = fi - fm
+        sxx += dx * dx
+        sxf += dx * df
+        sff += df * df
+    slope = sxf / sxx if sxx > 0.0 else 0.0
+    rss = sff - slope * sxf
+    return slope, xm, fm, sxx, rss if rss > 0.0 else 0.0
+
+
+class StiffnessLsq(_TravelWindow):
+    """CUSUM of the error of a force-vs-position line fitted to the previous window (log-LR)."""
+
+    def __init__(self, n_ref: int, sigma_n: float, min_stiffness_change_n_per_m: float = 4000.0,
+                 min_speed_mps: float = 1.0e-4, threshold: float = math.inf) -> None:
+        super().__init__(n_ref + 1, min_speed_mps, threshold)
+        if not (math.isfinite(sigma_n) and sigma_n > 0):
+            raise ConfigError(f"sigma_n must be > 0 N, got {sigma_n!r}")
+        self._sigma2 = float(sigma_n) ** 2
+        self._dk = float(min_stiffness_change_n_per_m)
+        self._cus = 0.0
+
+    def reset(self) -> None:
+        super().reset()
+        self._cus = 0.0
+
+    def update(self, t_s: float, force_n: float, pos_m: float = _NAN, vel_mps: float = _NAN,
+               servoed: bool = False) -> float:
+        t, f, x, v = float(t_s), float(force_n), float(pos_m), float(vel_mps)
+        if not self._push(t, f, x, v):
+            return _NAN
+        if len(self._x) < self._n:
+            return _NAN
+        xs = list(self._x)
+        fs = list(self._f)
+        slope, xm, fm, sxx, _ = _fit(xs[:-1], fs[:-1])
+        # a slope the tissue cannot have (a fit over almost no travel) is not extrapolated
+        slope = min(max(slope, -3000.0), 0.0) if sxx > 0.0 else 0.0
+        dx = x - xm
+        u = x - xs[-2]
+        pred = fm + slope * dx
+        var = self._sigma2 * (1.0 + 1.0 / (self._n - 1) + (dx * dx / sxx if sxx > 0.0 else 0.0))
+        e = f - pred
+        toward = servoed and v > self._min_speed and u > 0.0
+        if toward:
+            # the alternative: a stiffness step of dK at the previous sample's position, growing with travel
+            d = -self._dk * (x - xs[-2])
+            self._cus = max(0.0, self._cus + (d * e - 0.5 * d * d) / var)
+            return self._cus
+        self._cus = 0.0
+        return 0.0
+
+
+class StiffnessWindow(_TravelWindow):
+    """``-dF/dx`` of the newest window, N/mm, while the axis moves toward the bone (else 0)."""
+
+    def __init__(self, n: int, min_travel_m: float = 5.0e-6, min_speed_mps: float = 1.0e-4,
+                 threshold: float = math.inf) -> None:
+        super().__init__(n, min_speed_mps, threshold)
+        self._min_travel = float(min_travel_m)
+
+    def update(self, t_s: float, force_n: float, pos_m: float = _NAN, vel_mps: float = _NAN,
+               servoed: bool = False) -> float:
+        t, f, x, v = float(t_s), float(force_n), float(pos_m), float(vel_mps)
+        if not self._push(t, f, x, v):
+            return _NAN
+        if len(self._x) < self._n:
+            return _NAN
+        if not (servoed and v > self._min_speed) or x - self._x[0] < self._min_travel:
+            return 0.0
+        slope, _, _, _, _ = _fit(list(self._x), list(self._f))
+        return -slope * 1e-3  # N/m -> N/mm
+
+
+def make_lsq(ctx: SensorContext, threshold: float = math.inf, ref_window_s: float = 0.3) -> StiffnessLsq:
+    return StiffnessLsq(ctx.samples(ref_window_s, minimum=5), ctx.noise_sigma_n, threshold=threshold)
+
+
+def make_window(ctx: SensorContext, threshold: float = math.inf, window_s: float = 0.05) -> StiffnessWindow:
+    return StiffnessWindow(ctx.samples(window_s, minimum=4), threshold=threshold)

@@ -1,0 +1,128 @@
+"""The motion-aware detectors: physics claims and invariants, on generated and out-of-model curves."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from detection import keys
+from detection.contract import SensorContext
+from detection.datasets.other_tissue import cases as other_tissue_cases
+from detection.motion_aware import KalmanParams, StiffnessKalman, kalman_initial, kalman_step
+from detection.registry import get, make
+from plant.interface import AxisMode, AxisState, ForceSample
+
+MOTION_KEYS = [k for k in keys.KEYS if k != "default" and get(k).needs_motion]
+CTX = SensorContext(100.0, 0.005)
+
+
+def _linear_tissue(speeds_mm_s, seconds_each=1.0, k_n_per_mm=0.8, rate=100.0, sigma=0.005, seed=0):
+    """Force of a linear tissue (no bone) against travel at piecewise-constant speeds, white noise."""
+    rng = np.random.default_rng(seed)
+    v = np.repeat(np.asarray(speeds_mm_s, float) * 1e-3, int(seconds_each * rate))
+    t = np.arange(v.size) / rate
+    x = np.cumsum(v) / rate
+    f = 5.0 - k_n_per_mm * 1e3 * x + rng.normal(0.0, sigma, v.size)
+    return t, f, x, v
+
+
+def test_the_production_detector_is_motion_aware():
+    assert get("default").needs_motion and keys.PRODUCTION in MOTION_KEYS
+
+
+@pytest.mark.parametrize("key", MOTION_KEYS)
+def test_a_ninefold_speed_up_through_tissue_is_not_a_collision(key):
+    # the force-vs-time slope jumps 9x (what fools the slope ratio); against travel nothing changes
+    t, f, x, v = _linear_tissue([1, 9, 1, 3, 9, 1])
+    det = make(key, CTX)
+    s = det.score_curve(t, f, x, v)
+    assert not np.any(s[np.isfinite(s)] >= det.threshold)
+    paper = make("paper", CTX).score_curve(t, f)
+    assert np.nanmax(paper) >= 7.0  # ... while the paper's ratio sees (most of) the speed ratio
+
+
+@pytest.mark.parametrize("key", MOTION_KEYS)
+def test_a_stiffness_step_to_bone_is_detected_within_two_samples(key):
+    t, f, x, v = _linear_tissue([1.0] * 4)
+    i0 = 250
+    f = f - 9e3 * np.clip(x - x[i0 - 1], 0.0, None) * (np.arange(t.size) >= i0)  # 9 N/mm: the softest face
+    det = make(key, CTX)
+    s = det.score_curve(t, f, x, v)
+    fired = np.flatnonzero(s >= det.threshold)
+    assert fired.size and fired[0] >= i0
+    if key != "stiffness-window":  # the window baseline needs its window to fill
+        assert fired[0] - i0 <= 2
+
+
+def test_the_filter_learns_the_tissue_stiffness_and_never_the_bone():
+    t, f, x, v = _linear_tissue([2.0] * 3, k_n_per_mm=0.6)
+    det = StiffnessKalman(KalmanParams(noise_sigma_n=0.005))
+    for i in range(t.size):
+        det.update(t[i], f[i], x[i], v[i], True)
+    assert det.stiffness_n_per_m == pytest.approx(600.0, rel=0.15)
+    for i in range(50):  # 50 samples pushing into 40 N/mm
+        tt = t[-1] + (i + 1) * 0.01
+        xx = x[-1] + (i + 1) * 2e-5
+        det.update(tt, f[-1] - 4e4 * (i + 1) * 2e-5, xx, 0.002, True)
+    assert det.stiffness_n_per_m <= det.params.max_tissue_stiffness_n_per_m
+
+
+_step = st.tuples(
+    st.floats(-5.0, 5.0),  # force change, N (anything the tissue, a spike or the bone could do)
+    st.floats(-1e-4, 0.0),  # travel this sample, m: never toward the bone
+    st.floats(-0.02, 1e-4),  # reported velocity, m/s: at most the standstill band toward the bone
+    st.booleans(),  # drive servoing
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_step, min_size=1, max_size=300), st.sampled_from(MOTION_KEYS))
+def test_never_declares_while_the_axis_stands_still_or_moves_away(steps, key):
+    det = make(key, CTX, threshold=1e-9)  # the most sensitive setting: any evidence would fire it
+    t, f, x = 0.0, 3.0, 0.0
+    for df, dx, vel, servo in steps:
+        t += 0.01
+        f += df
+        x += dx
+        out = det.step(ForceSample(t, f, 1), AxisState(t, x, vel, 0.0, AxisMode.VELOCITY if servo else AxisMode.DISABLED))
+        assert not out.collision
+        assert not out.score > 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-2.0, 2.0), st.floats(-1e-4, 1e-4), st.floats(-0.02, 0.02)), min_size=1,
+                max_size=200))
+def test_the_kalman_core_is_pure_and_its_covariance_stays_valid(steps):
+    p = KalmanParams(noise_sigma_n=0.005)
+    state = kalman_initial()
+    t, f, x = 0.0, 3.0, 0.0
+    for df, dx, v in steps:
+        t += 0.01
+        f += df
+        x += dx
+        again = kalman_step(state, t, f, x, v, True, p)
+        new, score = kalman_step(state, t, f, x, v, True, p)
+        assert new == again[0] and (score == again[1] or (math.isnan(score) and math.isnan(again[1])))
+        state = new
+        pff, pkk, pcc = state[7], state[10], state[12]
+        assert pff > 0.0 and pkk >= 0.0 and pcc >= 0.0
+        assert 0.0 <= state[5] <= p.max_tissue_stiffness_n_per_m
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_out_of_model_tissue_every_contact_detected_and_no_false_alarm(rate):
+    # Fung strips that go slack, drag of the surrounding tissue, Hertzian contact: not the rig's physics;
+    # the production detector at its default threshold (nothing calibrated on these curves)
+    for case in other_tissue_cases(rate_hz=rate):
+        det = make("default", SensorContext(case.sample_rate_hz, case.noise_sigma_n))
+        s = det.score_curve(case.t_s, case.force_n, case.pos_m, case.vel_mps)
+        fired = case.t_s[s >= det.threshold]
+        if case.contact_time_s is None:
+            assert fired.size == 0, case.name
+        else:
+            assert fired.size and fired[0] >= case.contact_time_s, case.name
+            assert fired[0] - case.contact_time_s <= 0.05, case.name
