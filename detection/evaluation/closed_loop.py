@@ -46,7 +46,7 @@ ALL_EXPERIMENTS: tuple[str, ...] = tuple(
 #: experiments run closed-loop per suite (the ``paper experiments`` group)
 CLOSED_LOOP_EXPERIMENTS: dict[str, tuple[str, ...]] = {"quick": ("4.5",), "full": ALL_EXPERIMENTS}
 #: the session's detector choices compared when none are asked for
-SESSION_DETECTORS: tuple[str, ...] = ("paper", "none")
+SESSION_DETECTORS: tuple[str, ...] = ("default", "none")
 #: seed of the closed-loop runs (a test-split seed)
 SEED = 101
 #: the issue's closed-loop targets
