@@ -28,7 +28,6 @@ from detection.datasets.scenarios import POST_CONTACT_S, Scenario, SuiteSpec
 
 if TYPE_CHECKING:  # imported lazily at run time: sim_plant is heavy
     from plant.interface import AxisCommand
-    from sim_plant.rig import RigState
 
 #: force limit the scripted operator's slave requests from the drive (N), as the paper's protocol
 FORCE_LIMIT_N = 120.0
@@ -64,15 +63,15 @@ class _Operator:
         self.contact_s = math.nan
         self.seq = 0
 
-    def watch(self, state: RigState) -> None:
-        onset = state.contact_onset_s
+    def watch(self, onset: float) -> None:
+        """Note the rig's latest contact onset (``RigState.contact_onset_s``)."""
         if self.contact_s != self.contact_s and onset == onset and onset >= self.armed_after:
             self.contact_s = float(onset)
 
-    def __call__(self, t: float, state: RigState) -> AxisCommand:
+    def __call__(self, t: float, onset: float) -> AxisCommand:
         from plant.interface import AxisCommand, AxisMode
 
-        self.watch(state)
+        self.watch(onset)
         self.seq += 1
         m = self.motion
         if m.has_tremor and t >= m.tremor_from_s:
@@ -122,14 +121,14 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     axis = (math.nan, math.nan)
     for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1):
         t_cmd = k * COMMAND_PERIOD_S
-        cmd = op(t_cmd, rig.state)
+        cmd = op(t_cmd, rig.contact_onset_s)  # not rig.state: building the whole state costs more
         for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd):
             if isinstance(o, AxisState):
                 axis = (o.pos_m, o.vel_mps)
             elif isinstance(o, ForceSample):
                 forces.append(o)
                 drive.append(axis)
-        op.watch(rig.state)
+        op.watch(rig.contact_onset_s)
         if scenario.contact and op.contact_s == op.contact_s and rig.t_s >= op.contact_s + POST_CONTACT_S:
             break
     t = np.array([s.t_s for s in forces])
