@@ -25,9 +25,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from teleop.validation import check_number
+
+if TYPE_CHECKING:
+    from teleop.messages import SafetyStatus
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +141,15 @@ class HapticDevice(Protocol):
 
     def close(self) -> None:
         """Zero the force, stop effects and release the device (idempotent)."""
+        ...
+
+
+@runtime_checkable
+class ConsoleWatcher(Protocol):
+    """A device whose operator also reads the slave's status (the virtual operator)."""
+
+    def see_status(self, status: SafetyStatus) -> None:
+        """The newest :class:`~teleop.messages.SafetyStatus` from the slave."""
         ...
 
 

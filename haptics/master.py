@@ -9,7 +9,7 @@ it to a :class:`~haptics.device.HapticDevice`.
 
 from __future__ import annotations
 
-from haptics.device import DeviceCapabilities, HapticDevice
+from haptics.device import ConsoleWatcher, DeviceCapabilities, HapticDevice
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig, RenderOutput
 from teleop.errors import UserError
@@ -49,6 +49,8 @@ class MasterHaptics:
         :class:`SafetyStatus`. The cue for a collision is commanded to the
         device within this call.
         """
+        if status is not None and isinstance(self.device, ConsoleWatcher):
+            self.device.see_status(status)
         reading = self.device.read()
         output = self.renderer.step(reading, t_s, feedback=feedback, collision=collision, status=status)
         self.writer.write(output)

@@ -46,6 +46,7 @@ import numpy as np
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from teleop.errors import ConfigError
+from teleop.messages import Awaiting, SafetyState, SafetyStatus
 from teleop.validation import check_number
 
 PROFILES = ("steady", "hurried", "irregular", "tremor")
@@ -87,6 +88,13 @@ class VirtualOperatorConfig:
     #: (inf: never), for ``reset_hold_s``; the deadman comes back ``reset_hold_s`` later
     reset_at_s: float = math.inf
     reset_hold_s: float = 0.2
+    #: enable as a person at the console does: press the deadman only once the slave shows it
+    #: is ready and waiting for the press (DISABLED, awaiting PRESS or REPRESS; a REPRESS means
+    #: the press came too early, so let go and press again), ``reaction_time_s`` after seeing it.
+    #: Only until the slave has first followed: after that the operator never re-presses by
+    #: itself, so a stall or fault shows what the slave does, not what a helpful operator would.
+    #: False: hold the deadman from ``enable_at_s`` whatever the slave shows (pure model runs).
+    enable_when_ready: bool = False
     axis_index: int = 1
     axis_invert: bool = True  #: mimic a joystick: pushing forward reads negative
     seed: int = 0
@@ -159,6 +167,9 @@ class OperatorInputs:
 
     force_n: float = 0.0
     effect: PeriodicEffect | None = None
+    #: the slave's newest safety state and what it awaits, as the console shows them (None: nothing new)
+    slave_state: SafetyState | None = None
+    slave_awaiting: Awaiting | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,6 +185,8 @@ class OperatorState:
     react_at_s: float = math.nan
     n_cues: int = 0
     effect_since_s: float = math.nan  #: the effect now playing started
+    press_at_s: float = math.nan  #: enable_when_ready: the deadman is held from this time (NaN: not yet)
+    slave_followed: bool = False  #: enable_when_ready: the slave has been seen FOLLOWING
 
 
 def hand_updfcn(t: float, x: np.ndarray, u: np.ndarray, params: dict[str, float]) -> np.ndarray:
@@ -246,6 +259,26 @@ def _is_collision(effect: PeriodicEffect, config: VirtualOperatorConfig) -> bool
     return abs(effect.frequency_hz - config.collision_frequency_hz) <= 0.25 * config.collision_frequency_hz
 
 
+def _watch_console(
+    s: OperatorState, inputs: OperatorInputs, t_s: float, config: VirtualOperatorConfig, plan: OperatorPlan
+) -> OperatorState:
+    """Start-up enabling by what the console shows (:attr:`VirtualOperatorConfig.enable_when_ready`)."""
+    if s.slave_followed or inputs.slave_state is None:
+        return s
+    if inputs.slave_state == SafetyState.FOLLOWING:
+        return replace(s, slave_followed=True)
+    if inputs.slave_state != SafetyState.DISABLED:
+        return s
+    reaction = plan.reaction_times_s[0]
+    if inputs.slave_awaiting == Awaiting.PRESS and math.isnan(s.press_at_s):
+        return replace(s, press_at_s=t_s + reaction)
+    holding = not math.isnan(s.press_at_s) and t_s >= s.press_at_s
+    if inputs.slave_awaiting == Awaiting.REPRESS and (math.isnan(s.press_at_s) or holding):
+        # pressed before the slave was ready (or never seen released): let go, press again
+        return replace(s, press_at_s=t_s + reaction)
+    return s
+
+
 def step(
     state: OperatorState, inputs: OperatorInputs, t_s: float, config: VirtualOperatorConfig, plan: OperatorPlan
 ) -> tuple[OperatorState, DeviceInput]:
@@ -303,6 +336,9 @@ def step(
     # The deadman stays pressed from enable_at_s to release_at_s whatever happens to the
     # process (a stall included): only the profile lets go of it.
     deadman = config.enable_at_s <= t_rel < config.release_at_s
+    if config.enable_when_ready:
+        s = _watch_console(s, inputs, t_s, config, plan)
+        deadman = deadman and not math.isnan(s.press_at_s) and t_s >= s.press_at_s
     since_reset = t_rel - config.reset_at_s
     reset = 0.0 <= since_reset < config.reset_hold_s
     if 0.0 <= since_reset < 2.0 * config.reset_hold_s:
@@ -338,6 +374,7 @@ class VirtualOperatorDevice:
         self._clock = clock
         self._force_n = 0.0
         self._effect: PeriodicEffect | None = None
+        self._status: SafetyStatus | None = None
         self._closed = False
         #: (time, "collision" | "alert") at each newly perceived cue episode
         self.perceived: list[tuple[float, str]] = []
@@ -347,7 +384,9 @@ class VirtualOperatorDevice:
     def read(self) -> DeviceInput:
         t = self._clock()
         before = (self.state.n_cues, self.state.cue_kind)
-        self.state, reading = step(self.state, OperatorInputs(self._force_n, self._effect), t, self.config, self.plan)
+        st, self._status = self._status, None
+        inputs = OperatorInputs(self._force_n, self._effect, st.state if st else None, st.awaiting if st else None)
+        self.state, reading = step(self.state, inputs, t, self.config, self.plan)
         if (self.state.n_cues, self.state.cue_kind) != before:
             self.perceived.append((t, self.state.cue_kind))
         return reading
@@ -356,6 +395,10 @@ class VirtualOperatorDevice:
         if not self._closed:
             self._force_n = clip_force(force_n, self.config.max_force_n)
             self.last_force_n = self._force_n
+
+    def see_status(self, status: SafetyStatus) -> None:
+        """The slave's newest status, as the operator reads it on the console (taken by the next read)."""
+        self._status = status
 
     def play_effect(self, effect: PeriodicEffect) -> None:
         if self._closed:

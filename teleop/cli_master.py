@@ -123,7 +123,7 @@ def _device(args: argparse.Namespace, dm: Any = None) -> Any:
     if args.device == "virtual":
         from haptics.virtual_operator import VirtualOperatorConfig
 
-        config = VirtualOperatorConfig(profile=args.operator, seed=args.seed)
+        config = VirtualOperatorConfig(profile=args.operator, seed=args.seed, enable_when_ready=True)
     elif args.device == "sdl":
         from haptics.sdl_device import SdlConfig
 

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from haptics.device import HapticDevice, PeriodicEffect
 from haptics.virtual_operator import (
@@ -251,3 +253,111 @@ def test_a_profile_can_request_a_fault_reset_with_the_deadman_released() -> None
     assert at[1.1] == (False, False, True)  # reset pressed, deadman released
     assert at[1.3] == (False, False, False)  # reset let go, deadman still released (a clean press follows)
     assert at[1.5] == (True, False, False)
+
+
+# -- enabling by what the console shows (the demo's start-up race, issue 10) ---------------------
+
+def _status(state, awaiting):
+    from teleop.messages import SafetyStatus
+
+    return SafetyStatus(t_s=0.0, seq=0, state=state, awaiting=awaiting)
+
+
+def _run_console(dev: VirtualOperatorDevice, clock: Clock, shows, t_end: float) -> dict[float, bool]:
+    """Step the device at 1 kHz; ``shows(t)`` gives the status the slave shows at t (or None)."""
+    held: dict[float, bool] = {}
+    while clock.t < t_end - 1e-9:
+        clock.t = round(clock.t + DT, 9)
+        st = shows(clock.t)
+        if st is not None:
+            dev.see_status(st)
+        held[round(clock.t, 3)] = dev.read().buttons[0]
+    return held
+
+
+def test_the_virtual_operator_presses_only_once_the_slave_shows_it_is_ready() -> None:
+    from teleop.messages import Awaiting, SafetyState
+
+    D = SafetyState.DISABLED
+    dev, clock = make(enable_when_ready=True, enable_at_s=0.2, reaction_sd_s=0.0, reaction_time_s=0.2)
+    # the rig's telemetry is late: the slave shows "clearing" until 1.0 s, then "press"
+    held = _run_console(dev, clock, lambda t: _status(D, Awaiting.CLEARING if t < 1.0 else Awaiting.PRESS), 1.5)
+    assert not any(v for t, v in held.items() if t < 1.2)
+    assert all(v for t, v in held.items() if t >= 1.201)
+
+
+def test_a_press_made_too_early_is_let_go_and_made_again() -> None:
+    from teleop.messages import Awaiting, SafetyState
+
+    D = SafetyState.DISABLED
+    dev, clock = make(enable_when_ready=True, enable_at_s=0.0, reaction_sd_s=0.0, reaction_time_s=0.2)
+    released_seen = []
+
+    def shows(t: float):
+        # ready at 0.1 s, but (stale status) the slave saw the press while still blocked: REPRESS
+        # until it sees the deadman released, then PRESS
+        if t < 0.1:
+            return None
+        if t < 0.5:
+            return _status(D, Awaiting.PRESS)
+        if not released_seen:
+            return _status(D, Awaiting.REPRESS)
+        return _status(D, Awaiting.PRESS)
+
+    held = _run_console(dev, clock, shows, 0.5)
+    assert held[0.31] and not held[0.29]  # pressed a reaction time after "press"
+    dev.see_status(shows(0.5))
+    clock.t = 0.501
+    assert not dev.read().buttons[0]  # let go on REPRESS ...
+    released_seen.append(True)
+    held = _run_console(dev, clock, shows, 1.0)
+    assert not held[0.69] and held[0.71]  # ... and pressed again a reaction time later
+
+
+def test_after_the_slave_has_followed_the_operator_never_re_presses_by_itself() -> None:
+    # a stall or a fault must show what the slave does, not a helpful operator (issue 10 item 2)
+    from teleop.messages import Awaiting, SafetyState
+
+    dev, clock = make(enable_when_ready=True, enable_at_s=0.0, reaction_sd_s=0.0, reaction_time_s=0.2)
+
+    def shows(t: float):
+        if t < 0.5:
+            return _status(SafetyState.DISABLED, Awaiting.PRESS)
+        if t < 1.0:
+            return _status(SafetyState.FOLLOWING, Awaiting.NOTHING)
+        if t < 1.5:
+            return _status(SafetyState.HOLD, Awaiting.REPRESS)
+        return _status(SafetyState.DISABLED, Awaiting.REPRESS)
+
+    held = _run_console(dev, clock, shows, 2.5)
+    assert all(v for t, v in held.items() if t >= 0.201)  # held from the first press on, never let go
+
+
+@given(st.lists(st.tuples(st.sampled_from(["DISABLED", "FOLLOWING", "HOLD", "FAULT", "COLLISION_CLAMPED"]),
+                          st.sampled_from(["NOTHING", "CLEARING", "REPRESS", "PRESS", "RESET", "CLAMP_RELEASE"]),
+                          st.integers(1, 400)), max_size=12))
+@settings(max_examples=60, deadline=None)
+def test_console_enabling_invariants(shows_list) -> None:
+    """Over any status sequence: no press before the slave showed DISABLED and ready; once it has
+    shown FOLLOWING the operator makes no new decision (the press time is fixed) and never lets go."""
+    from teleop.messages import Awaiting, SafetyState
+
+    dev, clock = make(enable_when_ready=True, enable_at_s=0.0, reaction_sd_s=0.0, reaction_time_s=0.2)
+    ready_seen = followed = False
+    last = None
+    press_at = math.nan
+    for state, awaiting, n in shows_list:
+        st_ = _status(SafetyState[state], Awaiting[awaiting])
+        for _ in range(n):
+            clock.t = round(clock.t + DT, 9)
+            dev.see_status(st_)
+            held = dev.read().buttons[0]
+            ready_seen |= st_.state == SafetyState.DISABLED and st_.awaiting in (Awaiting.PRESS, Awaiting.REPRESS)
+            if held:
+                assert ready_seen
+            if followed:
+                assert not (last and not held)
+                assert dev.state.press_at_s == press_at or (math.isnan(press_at) and math.isnan(dev.state.press_at_s))
+            followed |= st_.state == SafetyState.FOLLOWING
+            press_at = dev.state.press_at_s
+            last = held

@@ -66,13 +66,11 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     rec = tmp_path / "session"
     s = _demo(rec)
     starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS]
-    # KNOWN DEFECT (open, see the session-2 note): the virtual operator presses its deadman once, 0.2 s
-    # after the master starts; when the slave's rig telemetry becomes ready only after that press, the
-    # slave (rightly) waits for a release and a new press that the virtual operator never makes, and the
-    # demo never enables (seen in about 1 of 3 demo runs on a quiet host). One retry until it is fixed.
-    never_enabled = s.get("enable_time_s") is None
-    if starved or never_enabled:  # one retry
-        print(f"first run starved of CPU: {starved}; never enabled: {never_enabled}; loops {s['loops']}")
+    # The demo must enable every time (the virtual operator presses when the slave shows it is
+    # ready): no retry for that, only for a run starved of CPU.
+    assert s.get("enable_time_s") is not None, s
+    if starved:  # one retry
+        print(f"first run starved of CPU: {starved}; loops {s['loops']}")
         rec = tmp_path / "session-2"  # a recorded session is never overwritten
         s = _demo(rec)
     assert all(k in s for k in KEYS)
