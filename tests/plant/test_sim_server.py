@@ -8,6 +8,7 @@ import threading
 import time
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from plant.dialect import RIG_COMPONENT_ID, RIG_SYSTEM_ID
@@ -94,8 +95,12 @@ def test_force_rate_within_2_percent_of_sensor_rate():
     with serving(speedup=speedup, sensor_rate_hz=rate, state_rate_hz=20.0) as (_, url), PlantLink.open(url) as link:
         Collector(link).run_for(0.3)  # settle
         c = Collector(link).run_for(2.5, period_s=0.005)
-        rx = [r.rx_s for r in c.forces()]
-        measured_hz = (len(rx) - 1) / (rx[-1] - rx[0]) / speedup  # per rig second
+        rx = np.array([r.rx_s for r in c.forces()])
+        seq = np.array([r.value.seq for r in c.forces()], dtype=float)
+        # wall time per sample as the least-squares slope of arrival time against sequence number:
+        # one burst delayed by a loaded host at either end of the window does not bias it, as the
+        # first-to-last difference did (measured 105 Hz under load 5)
+        measured_hz = 1.0 / float(np.polyfit(seq, rx, 1)[0]) / speedup  # per rig second
         assert measured_hz == pytest.approx(rate, rel=0.02)
         health = link.health()
         assert health.force_rate_hz == pytest.approx(rate * speedup, rel=0.1)
