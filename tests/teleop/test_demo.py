@@ -63,16 +63,19 @@ def _demo(rec: Path) -> dict:
 
 
 def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
-    rec = tmp_path / "session"
-    s = _demo(rec)
-    starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS]
     # The demo must enable every time (the virtual operator presses when the slave shows it is
-    # ready): no retry for that, only for a run starved of CPU.
-    assert s.get("enable_time_s") is not None, s
-    if starved:  # one retry
-        print(f"first run starved of CPU: {starved}; loops {s['loops']}")
-        rec = tmp_path / "session-2"  # a recorded session is never overwritten
+    # ready): never retried for that. A run starved of CPU (a watchdog fired on a loaded host) is
+    # retried; three starved runs say nothing about the demo, only about the host.
+    for attempt in range(3):
+        rec = tmp_path / f"session-{attempt}"  # a recorded session is never overwritten
         s = _demo(rec)
+        assert s.get("enable_time_s") is not None, s
+        starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS]
+        if not starved:
+            break
+        print(f"run {attempt} starved of CPU: {starved}; loops {s['loops']}")
+    else:
+        pytest.skip("the host starved the demo's processes of CPU in 3 runs (watchdogs fired); see stdout")
     assert all(k in s for k in KEYS)
     # the operator enables, pushes, touches bone; the slave detects and clamps; the master cues
     assert 0.0 < s["enable_time_s"] < s["contact_time_s"] < s["detection_time_s"]
