@@ -26,6 +26,14 @@ class AxisSample:
 
 
 @dataclass(frozen=True, slots=True)
+class ForceSample:
+    rx_s: float
+    t_s: float  #: the sensor's clock
+    fz_n: float  #: tissue tension +, bone contact -
+    flags: int
+
+
+@dataclass(frozen=True, slots=True)
 class StatusSample:
     rx_s: float
     commands_accepted: int
@@ -36,9 +44,10 @@ class StatusSample:
 
 @dataclass
 class RigMonitor:
-    """Collect RIG_AXIS_STATE and RIG_STATUS from a ``sim-plant --out udp:127.0.0.1:<port>``."""
+    """Collect RIG_AXIS_STATE, RIG_FORCE_SAMPLE and RIG_STATUS from a ``sim-plant --out udp:127.0.0.1:<port>``."""
 
     axis: list[AxisSample] = field(default_factory=list)
+    forces: list[ForceSample] = field(default_factory=list)
     status: list[StatusSample] = field(default_factory=list)
     texts: list[tuple[float, str]] = field(default_factory=list)
 
@@ -78,6 +87,8 @@ class RigMonitor:
                     if kind == "RIG_AXIS_STATE":
                         self.axis.append(AxisSample(now, wall, msg.time_usec * 1e-6, msg.pos_m, msg.vel_mps, msg.mode,
                                                     msg.command_seq))
+                    elif kind == "RIG_FORCE_SAMPLE":
+                        self.forces.append(ForceSample(now, msg.time_usec * 1e-6, msg.fz_n, msg.flags))
                     elif kind == "RIG_STATUS":
                         # the commander fields are MAVLink 2 extensions: a rig without them reads as 0
                         self.status.append(StatusSample(now, msg.commands_accepted,
