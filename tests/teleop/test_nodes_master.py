@@ -12,7 +12,7 @@ import time
 import pytest
 
 from teleop.link import SlaveLink, free_tcp_endpoint
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.messages import Awaiting, CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.transport_options import TransportOptions
 
 pytestmark = pytest.mark.multiprocess
@@ -25,7 +25,14 @@ def _master(endpoint: str, rig_id: str, *extra: str) -> subprocess.Popen[str]:
     )
 
 
+_SHOWS = {SafetyState.DISABLED: Awaiting.PRESS, SafetyState.FOLLOWING: Awaiting.NOTHING,
+          SafetyState.COLLISION_CLAMPED: Awaiting.CLAMP_RELEASE}
+
+
 def _feed(slave: SlaveLink, state: SafetyState, seconds: float, force_n: float = 1.0) -> None:
+    # as a real slave does: the state in the feedback and a status saying what it awaits (the
+    # virtual operator presses its deadman only once the status shows the slave ready)
+    slave.publish(SafetyStatus(0.0, 0, state, (), "", awaiting=_SHOWS[state]))
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         slave.publish(Feedback(0.0, 0, force_n, 0.0, 0.0, 1.0, state))
@@ -43,6 +50,7 @@ def test_master_claims_commands_cues_and_a_second_master_is_refused() -> None:
         while slave.holder != "master-one" and time.monotonic() < deadline:
             _feed(slave, SafetyState.DISABLED, 0.05)
         assert slave.holder == "master-one"
+        _feed(slave, SafetyState.DISABLED, 0.5)  # ready: the operator presses a reaction time later
         _feed(slave, SafetyState.FOLLOWING, 1.5)  # the virtual operator enables and pushes
         inputs = slave.inputs()
         assert inputs.command is not None and inputs.command.deadman and inputs.command.force_cmd_n > 0.0
