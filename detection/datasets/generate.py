@@ -92,7 +92,7 @@ class _Operator:
 
 def generate(scenario: Scenario, split: str, seed: int) -> Case:
     """Simulate one case of ``scenario`` (deterministic for ``seed``)."""
-    from plant.interface import ForceSample
+    from plant.interface import AxisState, ForceSample
     from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(scenario.experiment)
@@ -103,27 +103,41 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     if scenario.noise_sigma_n is not None:
         sensor = replace(sensor, noise_std_n=float(scenario.noise_sigma_n))
     params = replace(params, sensor=sensor)
-    motion = scenario.motion(preset.speed_mps, rng)
-    # armed once the first pull is under way: the start position *is* contact
-    armed = float(motion.segment_ends_s()[0]) + 1e-3
-    op = _Operator(motion, params.contact.contact_pos_m, armed)
+    speed_mps = preset.speed_mps if scenario.speed_mm_s is None else scenario.speed_mm_s * 1e-3
+    motion = scenario.motion(speed_mps, rng)
+    start_m = params.contact.contact_pos_m - scenario.start_gap_m
+    # armed once the first pull is under way: the start position *is* contact (unless it starts away)
+    armed = float(motion.segment_ends_s()[0]) + 1e-3 if scenario.start_gap_m == 0.0 else 0.0
+    op = _Operator(motion, start_m, armed)
     from sim_plant.rig import SimRig
 
     if scenario.contact:
         duration = motion.duration_s + CONTACT_TIMEOUT_S + POST_CONTACT_S
     else:
         duration = float(scenario.duration_s or motion.duration_s)
-    rig = SimRig(params, seed=cseed)
+    rig = SimRig(params, seed=cseed, start_pos_m=None if scenario.start_gap_m == 0.0 else start_m)
     forces: list[ForceSample] = []
+    # the drive's latest state when each force sample arrives (what a slave steps its detector with)
+    drive: list[tuple[float, float]] = []
+    axis = (math.nan, math.nan)
     for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1):
         t_cmd = k * COMMAND_PERIOD_S
         cmd = op(t_cmd, rig.state)
-        forces += [o for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd) if isinstance(o, ForceSample)]
+        for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd):
+            if isinstance(o, AxisState):
+                axis = (o.pos_m, o.vel_mps)
+            elif isinstance(o, ForceSample):
+                forces.append(o)
+                drive.append(axis)
         op.watch(rig.state)
         if scenario.contact and op.contact_s == op.contact_s and rig.t_s >= op.contact_s + POST_CONTACT_S:
             break
     t = np.array([s.t_s for s in forces])
     f = np.array([s.force_n for s in forces])
+    pv = np.array(drive, dtype=float).reshape(-1, 2)
+    if pv.size and not np.isfinite(pv[0, 0]):  # a sample before the drive's first state: its first state
+        first = pv[np.isfinite(pv[:, 0])][0]
+        pv[~np.isfinite(pv[:, 0])] = first
     contact: float | None = op.contact_s if op.contact_s == op.contact_s else None
     if scenario.contact and contact is None:
         raise RuntimeError(f"{scenario.name} seed {seed}: the motion never reached the bone")
@@ -131,8 +145,10 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         raise RuntimeError(f"{scenario.name} seed {seed}: a tissue-only session touched the bone at {contact:.3f} s")
     if contact is not None:
         keep = t <= contact + POST_CONTACT_S
-        t, f = t[keep], f[keep]
+        t, f, pv = t[keep], f[keep], pv[keep]
+    t_all = t
     t, f = apply_faults(t, f, scenario.faults, rng, clean_until_s=contact)
+    pv = pv[np.searchsorted(t_all, t)]  # dropouts remove samples, never the drive's state
     sigma = math.sqrt(sensor.noise_std_n**2 + sensor.resolution_n**2 / 12.0)
     sn = params.disturbances.sensor_noise
     if sn.enabled:  # realistic rig: white + flicker + the gauge counts (docs/sim_plant.md)
@@ -140,7 +156,7 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         sigma = math.sqrt(sigma**2 + sn.white_std_n**2 + sn.flicker_std_n**2 + sn.count_n**2 * mean_w2 / 12.0)
     tags: dict[str, str | float] = {
         "experiment": preset.id,
-        "speed_mm_s": preset.speed_mm_s,
+        "speed_mm_s": speed_mps * 1e3,
         "rate_hz": float(scenario.rate_hz),
         "noise_sigma_n": sensor.noise_std_n,
     }
@@ -158,6 +174,8 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
         noise_sigma_n=sigma,
         sensor=sensor_label(scenario.rate_hz, sensor.noise_std_n),
         tags=tags,
+        pos_m=np.ascontiguousarray(pv[:, 0]),
+        vel_mps=np.ascontiguousarray(pv[:, 1]),
     )
 
 
