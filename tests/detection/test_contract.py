@@ -92,9 +92,10 @@ def _choices(module, option: str) -> tuple[str, ...]:
 
 
 def test_cli_detector_choices_are_the_registry_keys():
+    from detection import cli_detect
     from teleop import cli_campaign, cli_simulate, cli_slave
 
-    for module in (cli_slave, cli_simulate, cli_campaign):
+    for module in (cli_slave, cli_simulate, cli_campaign, cli_detect):
         assert _choices(module, "--detector") == keys.KEYS, module.__name__
 
 
