@@ -25,7 +25,7 @@ from haptics.device import DeviceInput  # noqa: E402
 from haptics.master import MasterHaptics  # noqa: E402
 from haptics.renderer import Renderer, RendererConfig  # noqa: E402
 from haptics.virtual_operator import VirtualOperatorConfig, VirtualOperatorDevice  # noqa: E402
-from teleop.messages import CollisionEvent, Feedback, SafetyState  # noqa: E402
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState  # noqa: E402
 
 
 def measure(name: str, fn: Callable[[int], object], steps: int) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from teleop.messages import SafetyState
+from teleop.protocol.messages import SafetyState
 from teleop.session import Injection, SessionSpec, run_session
 from teleop.slave.invariants import format_violations
 

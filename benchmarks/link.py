@@ -54,7 +54,7 @@ def _endpoint() -> str:
 
 def _slave(endpoint: str, rig: str, n: int, rate_hz: float, start: mp.Event, keys: str | None = None) -> None:
     from teleop.link import SlaveLink
-    from teleop.messages import CollisionEvent, Feedback, SafetyState
+    from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState
 
     link = SlaveLink(_options(rig, keys, listen=(endpoint,)), "bench-slave")
     try:
@@ -119,7 +119,7 @@ def _event_to_cue(n: int, rate_hz: float) -> None:
     from haptics.master import MasterHaptics
     from haptics.open import open_device
     from teleop.link import MasterLink, wire_clock
-    from teleop.realtime import DeadlineLoop
+    from teleop.core.realtime import DeadlineLoop
 
     ctx = mp.get_context("spawn")
     endpoint, rig = _endpoint(), "bench2"

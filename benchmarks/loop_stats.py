@@ -1,4 +1,4 @@
-"""Cost of the whole-run loop statistics (teleop.realtime.LoopStats, HDR histograms): prints, asserts nothing.
+"""Cost of the whole-run loop statistics (teleop.core.realtime.LoopStats, HDR histograms): prints, asserts nothing.
 
     python benchmarks/loop_stats.py [--periods 200000]
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from teleop.realtime import LoopStats
+from teleop.core.realtime import LoopStats
 
 
 def main() -> None:

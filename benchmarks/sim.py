@@ -10,8 +10,7 @@ from __future__ import annotations
 import time
 
 from plant.interface import AxisCommand, AxisMode
-from sim_plant.experiments import PAPER_EXPERIMENTS, run_protocol
-from sim_plant.params import RigParams
+from sim_plant.experiments import PAPER_EXPERIMENTS, rig_params_for, run_protocol
 from sim_plant.rig import SimRig
 
 
@@ -33,7 +32,7 @@ def protocol() -> None:
 
 
 def stepping(call_period_s: float, sensor_rate_hz: float, duration_s: float = 5.0) -> None:
-    params = RigParams.from_experiment("4.5")
+    params = rig_params_for("4.5")
     if sensor_rate_hz != params.sensor.rate_hz:
         from dataclasses import replace
 

@@ -1,4 +1,4 @@
-"""Real-time slave loop: 1 kHz teleop.realtime.DeadlineLoop around SlaveCore.step (prints numbers, asserts nothing).
+"""Real-time slave loop: 1 kHz teleop.core.realtime.DeadlineLoop around SlaveCore.step (prints numbers, asserts nothing).
 
     python benchmarks/slave_loop.py [--periods 5000] [--spin-ms 0.2]
 
@@ -15,8 +15,8 @@ import argparse
 import time
 
 from plant.interface import AxisMode, AxisState, ForceSample, Received
-from teleop.messages import Heartbeat, OperatorCommand
-from teleop.realtime import DeadlineLoop, quiet_gc, set_realtime_priority
+from teleop.protocol.messages import Heartbeat, OperatorCommand
+from teleop.core.realtime import DeadlineLoop, quiet_gc, set_realtime_priority
 from teleop.slave import SlaveConfig, SlaveCore
 
 

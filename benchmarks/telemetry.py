@@ -34,8 +34,8 @@ import time
 from pathlib import Path
 
 from plant.interface import AxisMode, AxisState, ForceSample, Received
-from teleop.messages import Heartbeat, OperatorCommand
-from teleop.realtime import DeadlineLoop, quiet_gc
+from teleop.protocol.messages import Heartbeat, OperatorCommand
+from teleop.core.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
 from teleop.telemetry import channels as tc
 from teleop.telemetry.hub import Telemetry

@@ -6,7 +6,7 @@ import argparse
 import math
 from typing import TYPE_CHECKING
 
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 if TYPE_CHECKING:
     from detection.io import ForceCurve

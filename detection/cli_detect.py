@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
 def write_curve_csv(analysis: CurveAnalysis, path: str) -> None:
     """Columns ``t,force,k_anew,k_ba,kr,kr_opt``; every value round-trips exactly (NaN as ``nan``)."""
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     c = analysis.curves
     assert c is not None  # analyse_curve always keeps them

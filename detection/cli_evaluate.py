@@ -15,7 +15,7 @@ import math
 import sys
 import time
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 HELP = "compare the slope-ratio detector with baselines on a simulated scenario suite (table, report, plots)"
 
@@ -68,7 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="crossings within this time after an alarm are the same alarm, s (default 1)",
     )
-    from teleop.parallel import add_parallel_arguments
+    from teleop.core.parallel import add_parallel_arguments
 
     add_parallel_arguments(parser, "suite's simulations")
     parser.add_argument("--no-hindsight", action="store_true", help="skip the offline hindsight bound (ruptures)")
@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
     max_delay = _positive(args.max_delay_s, "--max-delay-s", "s")
     refractory = _positive(args.refractory_s, "--refractory-s", "s", allow_zero=True)
-    from teleop.parallel import check_jobs
+    from teleop.core.parallel import check_jobs
 
     jobs = check_jobs(args.jobs)
 

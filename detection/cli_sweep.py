@@ -7,7 +7,7 @@ import json
 from typing import TYPE_CHECKING
 
 from detection._cli_common import add_detector_arguments, add_input_arguments, fmt, load_input, params_from
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 if TYPE_CHECKING:
     from detection.sweep import SweepResult

@@ -121,7 +121,7 @@ def slope_ratio_curves(
     ------
     InvalidSampleError
         Non-finite values or non-increasing time.
-    teleop.errors.ConfigError
+    teleop.core.errors.ConfigError
         Bad ``a``, ``b`` or ``min_slope``.
     """
     from detection.params import SlopeRatioParams

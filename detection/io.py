@@ -1,6 +1,6 @@
 """Loading force curves from files (CSV, a MAVLink ``.tlog`` or an MCAP recording of the rig).
 
-Every problem a user can cause raises :class:`teleop.errors.UserError` with a
+Every problem a user can cause raises :class:`teleop.core.errors.UserError` with a
 one-line message naming the file and, for CSV, the line and column.
 """
 
@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from detection.slope import FloatArray
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 #: accepted header names (case-insensitive), in order of preference
 TIME_COLUMNS = ("t", "time", "time_s", "t_s")
@@ -65,7 +65,7 @@ def load_force_curve(
 
     Raises
     ------
-    teleop.errors.UserError
+    teleop.core.errors.UserError
         Missing or unreadable file, no header or no data, unknown column,
         non-numeric or non-finite cell, time not strictly increasing, too few
         samples.

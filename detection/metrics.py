@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 __all__ = [
     "AlarmPolicy",

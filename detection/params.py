@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

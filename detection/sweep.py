@@ -87,7 +87,7 @@ def sweep_windows(
 
     Raises
     ------
-    teleop.errors.ConfigError
+    teleop.core.errors.ConfigError
         A bad a, b, A or threshold (the message names it).
     detection.InvalidSampleError
         Bad samples, or fewer than a+b+1 of them for some pair.

@@ -166,7 +166,7 @@ def _write_map(path: str, listing: dict[str, Any], max_force_n: float) -> None:
 
     from haptics.device_map import DeviceMap, device_map_toml
     from haptics.mapping import CommandMapping
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     sdl = [j for j in listing["sdl"] if j["force_feedback"]] or listing["sdl"]
     ev = [d for d in listing["evdev"] if d["force_feedback"]]
@@ -214,7 +214,7 @@ def _print_list(listing: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     import math
 

@@ -31,8 +31,8 @@ from enum import IntEnum
 from functools import lru_cache
 
 from haptics.device import PeriodicEffect, Waveform
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 
 class CueKind(IntEnum):

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol, runtime_checkable
 
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from haptics.mapping import CommandMapping
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 BACKENDS = ("sdl", "evdev")
 _DEVICE_KEYS = {"backend": str, "joystick": (int, str), "path": str, "max_force_n": (int, float)}

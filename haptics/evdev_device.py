@@ -32,8 +32,8 @@ from types import ModuleType
 from typing import Any
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, Waveform, clip_force, to_level
-from teleop.errors import UserError
-from teleop.validation import check_number
+from teleop.core.errors import UserError
+from teleop.core.validation import check_number
 
 log = logging.getLogger(__name__)
 

@@ -23,8 +23,8 @@ import math
 from dataclasses import dataclass
 
 from haptics.device import DeviceInput
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,8 +12,8 @@ from __future__ import annotations
 from haptics.device import DeviceCapabilities, HapticDevice
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig, RenderOutput
-from teleop.errors import UserError
-from teleop.messages import CollisionEvent, Feedback, SafetyStatus
+from teleop.core.errors import UserError
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyStatus
 
 
 class MasterHaptics:

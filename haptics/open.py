@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from haptics.device import HapticDevice
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 DEVICE_KINDS = ("sdl", "evdev", "virtual")
 

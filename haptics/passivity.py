@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)

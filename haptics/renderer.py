@@ -3,7 +3,7 @@
 Run it at the render rate (1 kHz) with whatever arrived from the slave since the
 last step. One step:
 
-1. maps the stick and buttons to the :class:`~teleop.messages.OperatorCommand`
+1. maps the stick and buttons to the :class:`~teleop.protocol.messages.OperatorCommand`
    (:mod:`haptics.mapping`);
 2. scales the slave's reduction force to the device (``force_scale`` device-N
    per slave-N, minus ``feedback_bias_n``), holds it between slave updates and
@@ -36,9 +36,9 @@ from haptics import passivity as pc
 from haptics.cues import CueConfig, CueKind, cue_effect, wall_edge, wall_force
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from haptics.mapping import CommandMapping, deflection, map_command, map_reset
-from teleop.errors import ConfigError
-from teleop.messages import Awaiting, CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import Awaiting, CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
+from teleop.core.validation import check_number
 
 #: longest step the filters integrate; a longer gap (a paused process) is not
 #: extrapolated over

@@ -42,7 +42,7 @@ from types import ModuleType
 from typing import Any
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, Waveform, clip_force, to_level
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 log = logging.getLogger(__name__)
 

@@ -45,8 +45,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 PROFILES = ("steady", "hurried", "irregular", "tremor")
 

@@ -16,7 +16,7 @@ from collections import deque
 from typing import Any
 
 from plant.interface import ForceSample, SensorFlag
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 #: newtons per unit of each pynetft ForceUnit value
 _N_PER_UNIT = {"N": 1.0, "kN": 1e3, "lbf": 4.4482216152605, "klbf": 4448.2216152605, "kgf": 9.80665}

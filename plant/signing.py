@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 KEY_BYTES = 32
 SIGNATURE_BLOCK_LEN = 13  # link id (1) + timestamp (6) + signature (6)

@@ -24,7 +24,7 @@ from typing import Any, BinaryIO, Protocol
 
 import numpy as np
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 _STAMP = struct.Struct(">Q")
 _V1, _V2 = 0xFE, 0xFD

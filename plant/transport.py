@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 #: largest datagram read; a MAVLink 2 frame is at most 280 bytes
 MAX_DATAGRAM = 4096

@@ -23,46 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from teleop.validation import check_number
-
-
-@dataclass(frozen=True, slots=True)
-class Calibration:
-    """The fitted constants of one rig (realistic or ideal)."""
-
-    k_tissue_n_per_m: float  #: K_t1 = K_t2 per strip
-    tau_tissue_s: float  #: η_t / (K_t1 + K_t2)
-    softening_per_cycle: float
-    kwire_free_length_m: tuple[float, float, float, float]  #: femur of table 1 … 4
-    #: long-term relaxation arm per strip as a fraction of K_t, and its time constant: assumed, not fitted
-    slow_stiffness_ratio: float = 0.0
-    slow_tau_s: float = 15.0
-
-    def __post_init__(self) -> None:
-        check_number(self, "slow_stiffness_ratio", "(ratio)", lo=0.0, hi=10.0)
-        check_number(self, "slow_tau_s", "s", lo=0.01, hi=1e5)
-        check_number(self, "k_tissue_n_per_m", "N/m", lo=1.0, hi=1e5)
-        check_number(self, "tau_tissue_s", "s", lo=0.01, hi=100.0)
-        check_number(self, "softening_per_cycle", "(fraction per cycle)", lo=0.0, hi=0.5)
-        lengths = tuple(float(v) for v in self.kwire_free_length_m)
-        if len(lengths) != 4 or not all(1e-3 <= v <= 0.5 for v in lengths):
-            from teleop.errors import ConfigError
-
-            raise ConfigError(f"Calibration.kwire_free_length_m = {lengths!r} m: needs 4 lengths in 0.001 … 0.5")
-        object.__setattr__(self, "kwire_free_length_m", lengths)
-
-    @property
-    def eta_n_s_per_m(self) -> float:
-        return 2.0 * self.k_tissue_n_per_m * self.tau_tissue_s
-
-    def kwire(self, specimen: int) -> float:
-        return self.kwire_free_length_m[specimen - 1]
-
-    def to_json_dict(self) -> dict[str, Any]:
-        return {"k_tissue_n_per_m": self.k_tissue_n_per_m, "tau_tissue_s": self.tau_tissue_s,
-                "eta_tissue_n_s_per_m": self.eta_n_s_per_m, "softening_per_cycle": self.softening_per_cycle,
-                "kwire_free_length_m": list(self.kwire_free_length_m),
-                "slow_stiffness_ratio": self.slow_stiffness_ratio, "slow_tau_s": self.slow_tau_s}
+from sim_plant.params import Calibration
+from teleop.core.jsonable import finite_or_none
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,18 +124,14 @@ def table5_peaks(results: dict[str, Any]) -> list[dict[str, Any]]:
             "id": pid,
             "before": {"paper_nip": before[0], "paper_mip": before[1],
                        "sim_nip_per_seed": [s.nip_raw for s in r.seeds],
-                       "sim_mip_per_seed": [_jf(s.mip_raw) for s in r.seeds],
-                       "sim_mip_median": _jf(mip_raw),
-                       "mip_ratio": _jf(mip_raw / before[1]) if before[1] > 0 else None},
+                       "sim_mip_per_seed": [finite_or_none(s.mip_raw) for s in r.seeds],
+                       "sim_mip_median": finite_or_none(mip_raw),
+                       "mip_ratio": finite_or_none(mip_raw / before[1]) if before[1] > 0 else None},
             "after": {"paper_nip": after[0], "paper_mip": after[1],
                       "sim_nip_per_seed": [s.nip for s in r.seeds],
-                      "sim_mip_per_seed": [_jf(s.mip) for s in r.seeds]},
+                      "sim_mip_per_seed": [finite_or_none(s.mip) for s in r.seeds]},
         })
     return rows
-
-
-def _jf(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
 
 
 def calibration_report(results: dict[str, Any], constants: Calibration | None = None) -> dict[str, Any]:

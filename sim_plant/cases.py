@@ -20,8 +20,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sim_plant.params import RigParams
-from teleop.errors import ConfigError, UserError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError, UserError
+from teleop.core.validation import check_number
 
 __all__ = ["CASES", "TrainingCase", "case_names", "get_case"]
 

@@ -10,6 +10,8 @@ import sys
 import time
 from typing import Any
 
+from teleop.core.jsonable import finite_or_none
+
 HELP = "simulate the paper's 19 collision experiments and report K1, K2, KR and the detector's VTP/NIP/MIP"
 
 
@@ -55,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from sim_plant.experiments import get_preset, irregular_motion_record
     from sim_plant.report import PAPER_TRENDS, DetectorSettings, run_experiments, select, trends
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     settings = DetectorSettings(a=args.a, b=args.b, min_slope_n_s=args.min_slope, threshold=args.threshold)
     settings.params()  # validates a, b, A, threshold (ConfigError -> one line, exit 2)
@@ -121,10 +123,10 @@ def run(args: argparse.Namespace) -> int:
             "seeds": args.seeds,
             "sensor_rate_hz": args.sensor_rate,
             "experiments": [r.to_json_dict() for r in results],
-            "simulated_s": _j(sum(s.duration_s for r in results for s in r.seeds)),
+            "simulated_s": finite_or_none(sum(s.duration_s for r in results for s in r.seeds)),
             "calibration": calibration,
             "acceptance": acceptance(by_id),
-            "trends": {k: {"sim": _j(v), "paper": PAPER_TRENDS.get(k)} for k, v in found.items()},
+            "trends": {k: {"sim": finite_or_none(v), "paper": PAPER_TRENDS.get(k)} for k, v in found.items()},
             "irregular": irregular,
             "files": {"csv": csv_files, "figures": figures},
             "elapsed_s": elapsed,
@@ -174,7 +176,7 @@ def _customised(preset: Any, args: argparse.Namespace) -> Any:
 
 
 def _write(record: Any, path: str) -> None:
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     try:
         record.to_csv(path)
@@ -189,10 +191,6 @@ def _irregular_summary(rec: Any, settings: Any) -> dict[str, Any]:
     d = s.to_json_dict()
     d.pop("k1"), d.pop("k2"), d.pop("kr")
     return d
-
-
-def _j(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
 
 
 def _f(v: float | None, spec: str = ".1f") -> str:

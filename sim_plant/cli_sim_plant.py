@@ -56,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "contact and tissue force): what only a simulated rig knows, for scoring")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds of wall time (default: run until SIGINT/SIGTERM)")
-    from teleop.realtime import add_rt_priority_argument
+    from teleop.core.realtime import add_rt_priority_argument
 
     add_rt_priority_argument(parser)  # under load a normal-priority rig stalls and trips the slave's watchdog
     parser.add_argument("--quiet", action="store_true", help="no event lines on stderr")
@@ -71,7 +71,9 @@ def _rig_params(args: argparse.Namespace) -> Any:
     from sim_plant.params import RigParams
 
     if args.experiment is not None:
-        params = RigParams.from_experiment(args.experiment)
+        from sim_plant.experiments import rig_params_for
+
+        params = rig_params_for(args.experiment)
     elif args.scenario is not None:
         from sim_plant import scenarios
 
@@ -98,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
     from plant.transport import is_loopback, open_transport
     from sim_plant.server import ServerConfig, SimPlantServer
 
-    from teleop.credentials import KeysDir
-    from teleop.errors import UserError
+    from teleop.protocol.credentials import KeysDir
+    from teleop.core.errors import UserError
 
     if args.duration is not None and not args.duration > 0.0:  # also NaN
         raise UserError(f"--duration {args.duration} s: must be > 0 (omit it to run until Ctrl-C)")
@@ -140,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"sim-plant: {line}", file=sys.stderr, flush=True)
 
     server = SimPlantServer(rig, endpoint, config, log=log)
-    from teleop.realtime import apply_rt_priority
+    from teleop.core.realtime import apply_rt_priority
 
     scheduling = apply_rt_priority(args.rt_priority, "sim-plant", announce=not args.quiet)
     stop = threading.Event()

@@ -39,8 +39,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_plant.params import ContactParams
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)

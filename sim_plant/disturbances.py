@@ -42,8 +42,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from sim_plant.random_streams import normal, uniform
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 #: counter-based random streams (distinct from sim_plant.sensor's 1-4)
 STREAM_FLICKER = 11
@@ -320,8 +321,6 @@ def flicker_coefficients(sn: SensorNoise, rate_hz: float) -> tuple[tuple[float, 
 
 def flicker_initial(sn: SensorNoise, seed: int) -> tuple[float, ...]:
     """Stationary start of the flicker poles (drawn from the seed)."""
-    from sim_plant.sensor import normal
-
     sigma = sn.flicker_std_n / math.sqrt(len(sn.flicker_tau_s))
     return tuple(sigma * normal(seed, STREAM_FLICKER, (1 << 40) + i) for i in range(len(sn.flicker_tau_s)))
 
@@ -329,23 +328,17 @@ def flicker_initial(sn: SensorNoise, seed: int) -> tuple[float, ...]:
 def flicker_step(coeffs: tuple[tuple[float, float], ...], state: tuple[float, ...], seed: int, k: int
                  ) -> tuple[tuple[float, ...], float]:
     """Advance the flicker poles to sample ``k``; returns (state, noise N)."""
-    from sim_plant.sensor import normal
-
     new = tuple(a * y + b * normal(seed, STREAM_FLICKER, k * 8 + i) for i, ((a, b), y) in enumerate(zip(coeffs, state)))
     return new, sum(new)
 
 
 def white_noise_n(sn: SensorNoise, seed: int, k: int) -> float:
     """The white noise of sample k summed over the channels, without quantisation (N)."""
-    from sim_plant.sensor import normal
-
     return sn.white_std_n * normal(seed, STREAM_WHITE, k)
 
 
 def gauge_reading_n(sn: SensorNoise, seed: int, k: int, force_n: float) -> float:
     """Fz of sample k from the gauge channels: share + own white noise, quantised per channel (N)."""
-    from sim_plant.sensor import normal
-
     n = len(sn.gauge_weights)
     root = math.sqrt(n)
     sigma = sn.white_std_n / root
@@ -370,8 +363,6 @@ def thermal_drift_n(td: ThermalDrift, t_s: float) -> float:
 
 def screw_phases(seed: int) -> tuple[float, float]:
     """Phases (rad) of the lead error and of the step error (the screw's angle at the start)."""
-    from sim_plant.sensor import uniform
-
     return 2.0 * math.pi * uniform(seed, STREAM_PHASE, 0), 2.0 * math.pi * uniform(seed, STREAM_PHASE, 1)
 
 
@@ -409,8 +400,6 @@ def backlash_offset(ls: LeadScrew, offset_m: float, nut_step_m: float, load_n: f
 
 def stick_threshold_mu(ss: StickSlip, seed: int, event: int) -> float:
     """Static friction coefficient of stick event ``event``: μ_k + a log-normal excess (mean μ_s − μ_k)."""
-    from sim_plant.sensor import normal
-
     excess = ss.mu_static - ss.mu_kinetic
     cv = ss.mu_static_cv
     if cv <= 0.0 or excess <= 0.0:

@@ -27,12 +27,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.interface import AxisCommand, AxisMode, ForceSample
-from sim_plant.calibration import Calibration
 from sim_plant.contact import BoneGeometry, contact_from_geometry
 from sim_plant.disturbances import Disturbances
-from sim_plant.params import STRIP_MASS_KG, AxisParams, RigParams, SensorParams, TissueParams
+from sim_plant.params import STRIP_MASS_KG, AxisParams, Calibration, RigParams, SensorParams, TissueParams
 from sim_plant.rig import RigState, rig_initial_state, rig_step
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 FloatArray = NDArray[np.float64]
 

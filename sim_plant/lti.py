@@ -117,7 +117,7 @@ def axis_servo_model(params: RigParams | AxisParams, mode: str = "velocity", loa
         inputs = ["x_ref", "f_ext"]
         states = ["x", "v", "integ", "v_f"]
     else:
-        from teleop.errors import ConfigError
+        from teleop.core.errors import ConfigError
 
         raise ConfigError(f"mode = {mode!r}: must be 'velocity' or 'position'")
     return ct.ss(a, bm, c, d, inputs=inputs, outputs=["pos", "vel", "motor_force"], states=states,

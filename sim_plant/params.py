@@ -13,8 +13,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from sim_plant.disturbances import Disturbances
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 #: mass of one muscle strip in the paper's bench (Sec. 3.1: 6 ± 0.2 g)
 STRIP_MASS_KG = 0.006
@@ -262,22 +262,6 @@ class RigParams:
                 f"ContactParams.contact_pos_m = {self.contact.contact_pos_m:g} m: must lie inside the axis "
                 f"travel [{self.axis.travel_min_m:g}, {self.axis.travel_max_m:g}] m")
 
-    @classmethod
-    def from_experiment(cls, preset: Any, **overrides: Any) -> RigParams:
-        """Rig parameters of one of the paper's experiments.
-
-        Parameters
-        ----------
-        preset : ExperimentPreset or str
-            A preset of :data:`sim_plant.experiments.PAPER_EXPERIMENTS` or its id ("1.1" … "4.5").
-        **overrides
-            Replacement sub-configurations (``tissue=``, ``contact=``, ``axis=``, ``sensor=``,
-            ``disturbances=``) or ``rig="ideal"|"realistic"`` (default realistic).
-        """
-        from sim_plant.experiments import rig_params_for
-
-        return rig_params_for(preset, **overrides)
-
     def to_json_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for part in ("tissue", "contact", "axis", "sensor"):
@@ -294,3 +278,40 @@ class RigParams:
         if not names:
             return "ideal"
         return "realistic" if names == Disturbances.realistic().enabled_names else "custom"
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """The fitted constants of one rig (realistic or ideal); fitted by :mod:`sim_plant.calibration`."""
+
+    k_tissue_n_per_m: float  #: K_t1 = K_t2 per strip
+    tau_tissue_s: float  #: η_t / (K_t1 + K_t2)
+    softening_per_cycle: float
+    kwire_free_length_m: tuple[float, float, float, float]  #: femur of table 1 … 4
+    #: long-term relaxation arm per strip as a fraction of K_t, and its time constant: assumed, not fitted
+    slow_stiffness_ratio: float = 0.0
+    slow_tau_s: float = 15.0
+
+    def __post_init__(self) -> None:
+        check_number(self, "slow_stiffness_ratio", "(ratio)", lo=0.0, hi=10.0)
+        check_number(self, "slow_tau_s", "s", lo=0.01, hi=1e5)
+        check_number(self, "k_tissue_n_per_m", "N/m", lo=1.0, hi=1e5)
+        check_number(self, "tau_tissue_s", "s", lo=0.01, hi=100.0)
+        check_number(self, "softening_per_cycle", "(fraction per cycle)", lo=0.0, hi=0.5)
+        lengths = tuple(float(v) for v in self.kwire_free_length_m)
+        if len(lengths) != 4 or not all(1e-3 <= v <= 0.5 for v in lengths):
+            raise ConfigError(f"Calibration.kwire_free_length_m = {lengths!r} m: needs 4 lengths in 0.001 … 0.5")
+        object.__setattr__(self, "kwire_free_length_m", lengths)
+
+    @property
+    def eta_n_s_per_m(self) -> float:
+        return 2.0 * self.k_tissue_n_per_m * self.tau_tissue_s
+
+    def kwire(self, specimen: int) -> float:
+        return self.kwire_free_length_m[specimen - 1]
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return {"k_tissue_n_per_m": self.k_tissue_n_per_m, "tau_tissue_s": self.tau_tissue_s,
+                "eta_tissue_n_s_per_m": self.eta_n_s_per_m, "softening_per_cycle": self.softening_per_cycle,
+                "kwire_free_length_m": list(self.kwire_free_length_m),
+                "slow_stiffness_ratio": self.slow_stiffness_ratio, "slow_tau_s": self.slow_tau_s}

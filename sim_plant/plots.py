@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 if TYPE_CHECKING:
     from sim_plant.experiments import ProtocolRecord

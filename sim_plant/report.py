@@ -17,6 +17,7 @@ import numpy as np
 
 from sim_plant.experiments import (FIT_POINTS, PAPER_EXPERIMENTS, PAPER_TABLE5, ExperimentPreset, ProtocolRecord,
                                    fit_contact_slopes, rig_params_for, run_protocol)
+from teleop.core.jsonable import finite_or_none
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,16 +62,12 @@ class SeedResult:
     analysis: Any = field(default=None, repr=False, compare=False)
 
     def to_json_dict(self) -> dict[str, Any]:
-        return {"seed": self.seed, "k1": _j(self.k1), "k2": _j(self.k2), "kr": _j(self.kr), "vtp": _j(self.vtp),
-                "nip": self.nip, "mip": _j(self.mip),
-                "before_optimisation": {"vtp": _j(self.vtp_raw), "nip": self.nip_raw, "mip": _j(self.mip_raw)},
-                "detected": self.detected, "false_alarms": self.false_alarms, "detection_time_s": _j(self.detection_time_s),
-                "delay_s": _j(self.delay_s), "contact_time_s": _j(self.contact_time_s),
-                "min_force_n": _j(self.min_force_n), "saturated": self.saturated, "duration_s": _j(self.duration_s)}
-
-
-def _j(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
+        return {"seed": self.seed, "k1": finite_or_none(self.k1), "k2": finite_or_none(self.k2), "kr": finite_or_none(self.kr), "vtp": finite_or_none(self.vtp),
+                "nip": self.nip, "mip": finite_or_none(self.mip),
+                "before_optimisation": {"vtp": finite_or_none(self.vtp_raw), "nip": self.nip_raw, "mip": finite_or_none(self.mip_raw)},
+                "detected": self.detected, "false_alarms": self.false_alarms, "detection_time_s": finite_or_none(self.detection_time_s),
+                "delay_s": finite_or_none(self.delay_s), "contact_time_s": finite_or_none(self.contact_time_s),
+                "min_force_n": finite_or_none(self.min_force_n), "saturated": self.saturated, "duration_s": finite_or_none(self.duration_s)}
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
@@ -100,20 +97,20 @@ class ExperimentResult:
         paper = PAPER_TABLE5.get(self.id)
         out: dict[str, Any] = {"id": self.id, **self.preset.factors()}
         for name in ("k1", "k2", "kr", "vtp", "mip", "delay_s"):
-            out[name] = _j(self.mean(name))
+            out[name] = finite_or_none(self.mean(name))
         out["nip"] = max(s.nip for s in self.seeds)
-        out["before_optimisation"] = {"vtp": _j(self.mean("vtp_raw")), "nip": max(s.nip_raw for s in self.seeds),
-                                      "mip": _j(max(s.mip_raw for s in self.seeds)),
+        out["before_optimisation"] = {"vtp": finite_or_none(self.mean("vtp_raw")), "nip": max(s.nip_raw for s in self.seeds),
+                                      "mip": finite_or_none(max(s.mip_raw for s in self.seeds)),
                                       "nip_median": float(np.median([s.nip_raw for s in self.seeds])),
-                                      "mip_median": _j(float(np.median([s.mip_raw for s in self.seeds])))}
-        out["mip_max"] = _j(max(s.mip for s in self.seeds))
+                                      "mip_median": finite_or_none(float(np.median([s.mip_raw for s in self.seeds])))}
+        out["mip_max"] = finite_or_none(max(s.mip for s in self.seeds))
         out["detected"] = self.detected
         out["false_alarms"] = sum(s.false_alarms for s in self.seeds)
-        out["detection_time_s"] = _j(self.mean("detection_time_s"))
-        out["min_force_n"] = _j(min(s.min_force_n for s in self.seeds))
+        out["detection_time_s"] = finite_or_none(self.mean("detection_time_s"))
+        out["min_force_n"] = finite_or_none(min(s.min_force_n for s in self.seeds))
         out["saturated"] = any(s.saturated for s in self.seeds)
-        out["duration_s"] = _j(self.mean("duration_s"))  # simulated time of one run (mean over the seeds)
-        out["duration_total_s"] = _j(sum(s.duration_s for s in self.seeds))
+        out["duration_s"] = finite_or_none(self.mean("duration_s"))  # simulated time of one run (mean over the seeds)
+        out["duration_total_s"] = finite_or_none(sum(s.duration_s for s in self.seeds))
         out["paper"] = None if paper is None else {
             "before_optimisation": dict(zip(("nip", "mip", "vtp"), paper[0])),
             "after_optimisation": dict(zip(("nip", "mip", "vtp"), paper[1]))}

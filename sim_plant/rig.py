@@ -137,7 +137,7 @@ def rig_initial_state(params: RigParams, seed: int = 0, start_pos_m: float | Non
 
     The tissue strips are drawn from ``seed`` and rest at their initial tension.
     """
-    from teleop.errors import ConfigError
+    from teleop.core.errors import ConfigError
 
     seed = int(seed)
     if seed < 0:  # numpy's SeedSequence takes only non-negative integers

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 from sim_plant.params import RigParams
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 
 def _paper(pid: str) -> Callable[[], RigParams]:

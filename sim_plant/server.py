@@ -49,7 +49,7 @@ from plant.endpoint import MavEndpoint
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample
 from sim_plant.axis import check_command
 from sim_plant.rig import SimRig
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 _STATUSTEXT_LEN = 50
 _U32 = 0xFFFFFFFF

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from teleop import __version__
-from teleop.errors import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, UserError
+from teleop.core.errors import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, UserError
 
 PROG = "fracture-teleop"
 

@@ -9,14 +9,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 HELP = ("Monte-Carlo campaign of closed-loop reductions (experiment/tissue, speed, operator, link latency, seed) "
         "on local processes or a Dask cluster; --sample K measures the per-case cost and estimates the whole")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from teleop.parallel import add_parallel_arguments
+    from teleop.core.parallel import add_parallel_arguments
 
     parser.add_argument("--runs", type=int, default=10_000, help="cases in the campaign (default 10000)")
     parser.add_argument("--campaign-seed", type=int, default=0, help="seed of the draw (same seed, same campaign)")
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teleop.parallel import available_cores, check_jobs, map_cases
+    from teleop.core.parallel import available_cores, check_jobs, map_cases
     from teleop.session.campaign import CampaignSpec, draw, run_case, summarise
 
     jobs = check_jobs(args.jobs)

@@ -45,7 +45,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from teleop.cli_master import json_safe
+from teleop.core.jsonable import json_safe
 
 HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
 
@@ -101,7 +101,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # the demo
 # ---------------------------------------------------------------------------
 def run(args: argparse.Namespace) -> int:
-    from teleop.errors import EXIT_INTERRUPTED, UserError
+    from teleop.core.errors import EXIT_INTERRUPTED, UserError
 
     if not 0.0 <= args.device_wait <= 600.0:
         raise UserError(f"--device-wait {args.device_wait} s: expected 0..600 s")
@@ -124,9 +124,9 @@ def run(args: argparse.Namespace) -> int:
             args.foxglove = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
     if not 0 <= args.rt_priority <= 99:
         raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
-    from sim_plant.params import RigParams
+    from sim_plant.experiments import rig_params_for
 
-    RigParams.from_experiment(args.experiment)  # an unknown id fails here, not in a child process
+    rig_params_for(args.experiment)  # an unknown id fails here, not in a child process
     record = Path(args.record) if args.record else None
     if record is not None:
         try:
@@ -161,12 +161,12 @@ def run(args: argparse.Namespace) -> int:
 def rt_priority_argv(priority: int, refusal: str | None | bool = True) -> tuple[str, ...]:
     """``--rt-priority N`` for the rig and the slave when this user may; else () and one warning line.
 
-    ``refusal`` is :func:`teleop.realtime.realtime_refusal`'s answer (True: ask it).
+    ``refusal`` is :func:`teleop.core.realtime.realtime_refusal`'s answer (True: ask it).
     """
     if priority == 0:
         return ()
     if refusal is True:
-        from teleop.realtime import realtime_refusal
+        from teleop.core.realtime import realtime_refusal
 
         refusal = realtime_refusal(priority)
     if not refusal:

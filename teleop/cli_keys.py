@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from teleop.credentials import ROLES, init_keys, parse_hosts
+    from teleop.credentials import init_keys, parse_hosts
+    from teleop.protocol.credentials import ROLES
 
     hosts = parse_hosts(args.hosts)
     keys = init_keys(args.dir, hosts, valid_days=args.days)

@@ -10,7 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
+from teleop.core.jsonable import json_safe
 from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
 
@@ -86,7 +87,7 @@ def device_map(args: argparse.Namespace) -> Any:
     import dataclasses
 
     from haptics.device_map import DeviceMap, load_device_map
-    from teleop.errors import ConfigError
+    from teleop.core.errors import ConfigError
 
     dm = load_device_map(args.map) if args.map is not None else DeviceMap()
     changes: dict[str, Any] = {}
@@ -238,17 +239,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_human(report.as_dict())
     return 0
-
-
-def json_safe(x: Any) -> Any:
-    """JSON has no NaN/inf: report them as null."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    return x
 
 
 def _print_human(rep: dict[str, Any]) -> None:

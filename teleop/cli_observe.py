@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     import threading
     import time
 
-    from teleop.errors import EXIT_INTERRUPTED, UserError
+    from teleop.core.errors import EXIT_INTERRUPTED, UserError
     from teleop.observer import Observer
     from teleop.telemetry import close_telemetry, open_telemetry, server_port
     from teleop.telemetry.channels import OBSERVER_CHANNELS
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if telemetry is not None:
         report["telemetry"] = telemetry.stats.as_dict()
     if args.json:
-        from teleop.cli_master import json_safe
+        from teleop.core.jsonable import json_safe
 
         print(json.dumps(json_safe(report)))
     return EXIT_INTERRUPTED if interrupted else 0

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 HELP = "run closed-loop reductions in lockstep: scripted operator, slave (admittance, clamp, supervisor), simulated rig"
 
@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", choices=("realistic", "ideal"), default="realistic",
                         help="simulated rig: realistic (default; sensor noise spectrum, drift, lead-screw ripple and "
                              "backlash, vibration, slow tissue relaxation) or ideal (docs/sim_plant.md)")
-    from teleop.parallel import add_parallel_arguments
+    from teleop.core.parallel import add_parallel_arguments
 
     add_parallel_arguments(parser, "runs")
     parser.add_argument("--json", action="store_true", help="print one JSON object with a list 'runs'")
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.operator not in OPERATORS:
         raise UserError(f"--operator {args.operator!r}: expected one of {', '.join(OPERATORS)}")
-    from teleop.parallel import check_jobs, map_cases
+    from teleop.core.parallel import check_jobs, map_cases
 
     n_jobs = check_jobs(args.jobs)
     config = load_config(args.config) if args.config else SlaveConfig()
@@ -185,7 +185,7 @@ def _plot(path: Path, results: list[dict[str, Any]], traces: list[Any]) -> None:
     import matplotlib.pyplot as plt
 
     if len(results) == 1 and traces[0]:
-        from teleop.messages import SafetyState
+        from teleop.protocol.messages import SafetyState
         from teleop.slave import SlaveConfig
 
         tr, r = traces[0], results[0]

@@ -2,7 +2,7 @@
 
 One process, one loop (:class:`teleop.node_slave.SlaveNode`), one
 :class:`~teleop.slave.SlaveCore` — the same object as the lockstep session —
-paced by :class:`~teleop.realtime.DeadlineLoop` on the slave's monotonic clock
+paced by :class:`~teleop.core.realtime.DeadlineLoop` on the slave's monotonic clock
 and talking to a real rig or to ``fracture-teleop sim-plant`` through
 :class:`plant.link.PlantLink`. The operator's input comes from
 
@@ -43,7 +43,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 from teleop.telemetry import add_telemetry_arguments
 from teleop.transport_options import add_transport_arguments
 
@@ -79,7 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spin-ms", type=float, default=0.2,
                         help="busy-wait before each deadline (ms; 0 = sleep only, for a host shared with "
                              "master and rig)")
-    from teleop.realtime import add_rt_priority_argument
+    from teleop.core.realtime import add_rt_priority_argument
 
     add_rt_priority_argument(parser)
     parser.add_argument("--node-id", default=None, help="zenoh node id (default slave-<host>-<pid>)")
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     from plant.link import PlantLink
     from teleop.node_slave import SlaveNode, SlaveNodeConfig
     from teleop.operator_source import LocalOperator, ZenohMaster
-    from teleop.realtime import apply_rt_priority
+    from teleop.core.realtime import apply_rt_priority
     from teleop.session.lockstep import operator_damping
     from teleop.session.operators import OPERATORS, OperatorProfile, make_operator
     from teleop.slave import SlaveConfig, load_config
@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from plant.transport import is_loopback
-    from teleop.credentials import KeysDir
+    from teleop.protocol.credentials import KeysDir
 
     key_file = args.signing_key or (str(KeysDir(Path(args.keys)).rig_key) if args.keys else None)
     if key_file is None and not is_loopback(args.plant):
@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
     report["plant_url"] = args.plant
     if args.json:
-        from teleop.cli_master import json_safe
+        from teleop.core.jsonable import json_safe
 
         json.dump(json_safe(report), sys.stdout)
         sys.stdout.write("\n")

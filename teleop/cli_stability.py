@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import EXIT_UNSTABLE, UserError
+from teleop.core.errors import EXIT_UNSTABLE, UserError
 
 HELP = ("prove the slave's interaction loop stable: gain/phase margins, spectral radius and passivity per "
         "environment (tissue, bone contact, latency), for the configuration or your own --controller")

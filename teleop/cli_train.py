@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 HELP = "training on the simulated rig: scored attempts on a case library, progress per trainee (SQLite)"
 
@@ -105,7 +105,7 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
     import datetime as dt
 
     from sim_plant.cases import get_case
-    from teleop.errors import EXIT_INTERRUPTED
+    from teleop.core.errors import EXIT_INTERRUPTED
     from teleop.training.attempt import ATTEMPT_FILE, load_trace, run_attempt
     from teleop.training.progress import next_case
     from teleop.training.score import ScoringConfig, score_attempt

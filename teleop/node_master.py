@@ -1,6 +1,6 @@
 """The master node: operator device + renderer at 1 kHz, joined to the slave over zenoh.
 
-One loop, paced by :class:`~teleop.realtime.DeadlineLoop` (sleep only, no spin):
+One loop, paced by :class:`~teleop.core.realtime.DeadlineLoop` (sleep only, no spin):
 
 1. take what the link's callbacks stored since the last period (newest
    feedback, newest status, the latest collision event);
@@ -31,14 +31,14 @@ from haptics.cues import CueKind
 from haptics.device import HapticDevice
 from haptics.master import MasterHaptics, reset_available
 from haptics.renderer import RendererConfig
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 from teleop.link import LinkError, MasterLink, wire_clock
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
-from teleop.realtime import DeadlineLoop
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.core.realtime import DeadlineLoop
 from teleop.transport_options import TransportOptions
 from teleop.observer import RigStatus
 from teleop.telemetry import channels as tc
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 if TYPE_CHECKING:
     from teleop.telemetry.hub import Telemetry

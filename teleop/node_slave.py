@@ -2,7 +2,7 @@
 
 ``fracture-teleop slave`` (:mod:`teleop.cli_slave`) runs :class:`SlaveNode`:
 one loop at the control rate (1 kHz), paced by
-:class:`~teleop.realtime.DeadlineLoop`, with the cyclic garbage collector
+:class:`~teleop.core.realtime.DeadlineLoop`, with the cyclic garbage collector
 frozen while it runs:
 
 1. ``source.inputs(now)``: the operator's newest command and heartbeat from an
@@ -36,18 +36,18 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 from teleop.link.base import LinkError, wire_clock
-from teleop.link.heartbeat import HEARTBEAT_PERIOD_S
-from teleop.messages import SafetyState
+from teleop.protocol.heartbeat import HEARTBEAT_PERIOD_S
+from teleop.protocol.messages import SafetyState
 from teleop.operator_source import OperatorSource, ZenohMaster
-from teleop.realtime import DeadlineLoop, quiet_gc
+from teleop.core.realtime import DeadlineLoop, quiet_gc
 from teleop.slave import SlaveConfig, SlaveCore
 from teleop.slave.invariants import SlaveObserver
 from teleop.telemetry import channels as tc
 from teleop.telemetry.channels import ChannelSpec
 from teleop.telemetry.hub import Telemetry
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 log = logging.getLogger("teleop.slave.node")
 
@@ -98,7 +98,7 @@ class SlaveReport:
     final_state: str = ""
     final_cause: str = ""  #: why the slave ended in final_state, and what clears it ("" in FOLLOWING)
     peak_force_n: float = math.nan  #: largest |Fz| the slave measured
-    #: the control loop's timing (teleop.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
+    #: the control loop's timing (teleop.core.realtime.LoopSummary.to_json_dict: period p50/p99/max, overruns, …)
     loop: dict[str, Any] = field(default_factory=dict)
     streams: dict[str, Any] = field(default_factory=dict)
     #: what the claim binding refused (teleop.link.SlaveLink.security_counters; empty without zenoh)

@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from teleop.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
+from teleop.protocol.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
 
 log = logging.getLogger("teleop.observer")
 
@@ -86,8 +86,8 @@ class Observer:
     """
 
     def __init__(self, options: Any, telemetry: Any = None) -> None:
-        from teleop.link.keys import RigKeys
-        from teleop.link.stats import StreamStats
+        from teleop.protocol.keys import RigKeys
+        from teleop.protocol.stats import StreamStats
 
         self.options = options
         self.keys = RigKeys(options.rig_id)
@@ -101,7 +101,7 @@ class Observer:
 
     def open(self) -> Observer:
         from teleop.link.config import open_session
-        from teleop.messages import WireError, decode
+        from teleop.protocol.messages import WireError, decode
         from teleop.telemetry import channels as tc
 
         self._session = open_session(self.options)

@@ -23,7 +23,7 @@ import logging
 import math
 from typing import Any, Protocol
 
-from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyStatus
+from teleop.protocol.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyStatus
 
 log = logging.getLogger("teleop.slave.node")
 
@@ -38,7 +38,7 @@ class OperatorSource(Protocol):
     name: str
 
     def open(self) -> str:
-        """Connect (may raise :class:`~teleop.errors.UserError`); returns this node's id."""
+        """Connect (may raise :class:`~teleop.core.errors.UserError`); returns this node's id."""
         ...
 
     def start(self, now_s: float) -> None:

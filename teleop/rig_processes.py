@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import ConfigError, UserError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError, UserError
+from teleop.core.validation import check_number
 
 DEVICES = ("virtual", "sdl", "evdev")
 
@@ -220,7 +220,7 @@ def run_rig_session(spec: RigSessionSpec, logs: Path) -> RigSessionResult:
 
     SIGINT/SIGTERM during the run stop it (``interrupted``); a child that
     exits with an error, or a master or slave that gives no report, raises
-    :class:`~teleop.errors.UserError` naming it with the tail of its log.
+    :class:`~teleop.core.errors.UserError` naming it with the tail of its log.
     """
     from teleop.link.config import free_tcp_endpoint
 

@@ -30,8 +30,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
+from teleop.protocol.keys import NAME_PATTERN
 
 MODES = ("peer", "client", "router")
 DEFAULT_RIG_ID = "rig0"
@@ -40,8 +41,6 @@ DEFAULT_RIG_ID = "rig0"
 #: application heartbeat, not on the lease.
 DEFAULT_LEASE_MS = 1000
 
-#: rig and node ids: they become zenoh key-expression chunks (no / * $ ? #).
-NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 # zenoh locators: <protocol>/<address>[#<metadata>]; zenoh itself checks the rest.
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/[^\s/].*$")
 

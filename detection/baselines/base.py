@@ -27,8 +27,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 
 @runtime_checkable

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from detection.baselines._lsq import fit_lines
 from detection.baselines.base import SensorContext, WindowedStream
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 #: default reference window: 0.4 s, the paper's b = 40 samples at 100 Hz
 DEFAULT_REF_WINDOW_S = 0.4

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from detection.baselines.base import SensorContext, WindowedStream
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 #: default window: 0.3 s
 DEFAULT_WINDOW_S = 0.3

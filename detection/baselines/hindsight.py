@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from detection.baselines.base import as_float_arrays
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 #: label used in tables
 LABEL = "hindsight bound (ruptures Dynp, clinear)"

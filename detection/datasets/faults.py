@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True)

@@ -174,8 +174,8 @@ def _generate_job(job: tuple[str, int]) -> Case:
 
 
 def process_pool(jobs: int) -> Any:
-    """Kept for callers of the old name: :func:`teleop.parallel.process_pool`."""
-    from teleop.parallel import process_pool as pool
+    """Kept for callers of the old name: :func:`teleop.core.parallel.process_pool`."""
+    from teleop.core.parallel import process_pool as pool
 
     return pool(jobs)
 
@@ -196,7 +196,7 @@ def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int 
     scheduler : str or distributed.Client, optional
         Run the cases on this Dask cluster instead (``tcp://HOST:PORT``).
     """
-    from teleop.parallel import map_cases
+    from teleop.core.parallel import map_cases
 
     items = spec.items()
     if (jobs <= 1 or len(items) <= 1) and scheduler is None:

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 MM = 1e-3
 

@@ -24,7 +24,7 @@ import numpy as np
 from detection.datasets.case import CALIBRATION, TEST
 from detection.datasets.faults import SensorFaults
 from detection.datasets.motion import MM, MotionProfile
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 #: distance pulled away from contact before every scenario's own motion (paper Sec. 3.3)
 GAP_M = 4.0 * MM

@@ -65,7 +65,7 @@ def closed_loop_results(
     if progress:
         progress(f"closed loop: {len(items)} lockstep sessions (hurried operator, slave detector vs none)")
     try:
-        from teleop.parallel import map_cases
+        from teleop.core.parallel import map_cases
 
         runs = map_cases(_run_one, items, jobs=jobs, scheduler=scheduler)
     except Exception as exc:  # noqa: BLE001 - another team's module: report, do not crash the evaluation

@@ -20,6 +20,7 @@ import numpy as np
 
 from detection.evaluation.runner import ALL, DetectorResult, EvaluationResult
 from detection.metrics import DelayStats, Summary, SweepResult
+from teleop.core.jsonable import finite_or_none
 
 
 def _num(x: float | None, fmt: str = "{:.0f}") -> str:
@@ -146,7 +147,7 @@ def _delay_dict(d: DelayStats) -> dict[str, Any]:
 
 def _sweep_dict(s: SweepResult) -> dict[str, Any]:
     def lst(a: np.ndarray) -> list[float | None]:
-        return [None if not np.isfinite(x) else float(x) for x in a]
+        return [finite_or_none(x) for x in a]
 
     return {
         "thresholds": lst(s.thresholds),
@@ -191,7 +192,7 @@ def to_json(result: EvaluationResult) -> dict[str, Any]:
                         "delay_samples": c.delay_samples,
                         "delay_ms": c.delay_ms,
                         "false_alarms": c.false_alarms,
-                        "peak_score": None if not math.isfinite(c.peak_score) else c.peak_score,
+                        "peak_score": finite_or_none(c.peak_score),
                     }
                     for c in d.cases
                 ],

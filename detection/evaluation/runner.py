@@ -33,8 +33,8 @@ from detection.metrics import (
     summarize,
     threshold_sweep,
 )
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 Progress = Callable[[str], None]
 

@@ -13,12 +13,12 @@ from typing import Any
 
 import zenoh
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 from teleop.link.config import open_session
-from teleop.link.keys import RigKeys
-from teleop.link.stats import StreamStats, StreamSummary
-from teleop.messages import Heartbeat, M, Message, WireError, decode, encode
-from teleop.transport_options import NAME_PATTERN, TransportOptions
+from teleop.protocol.keys import NAME_PATTERN, RigKeys
+from teleop.protocol.stats import StreamStats, StreamSummary
+from teleop.protocol.messages import Heartbeat, M, Message, WireError, decode, encode
+from teleop.transport_options import TransportOptions
 
 log = logging.getLogger("teleop.link")
 
@@ -120,7 +120,7 @@ class LinkBase:
         return None
 
     def send_heartbeat(self) -> Heartbeat:
-        """One heartbeat (call every :data:`~teleop.link.heartbeat.HEARTBEAT_PERIOD_S`)."""
+        """One heartbeat (call every :data:`~teleop.protocol.heartbeat.HEARTBEAT_PERIOD_S`)."""
         return self.publish(Heartbeat(0.0, 0, self.node_id))
 
     # -- receiving -------------------------------------------------------
@@ -136,7 +136,7 @@ class LinkBase:
         """Decode every sample on ``key`` and call ``handler(msg, rx_local, rx_wire)``.
 
         ``authenticated``: the handler also gets ``(payload, attachment)``
-        to check the sender's claim tag (:mod:`teleop.link.auth`).
+        to check the sender's claim tag (:mod:`teleop.protocol.auth`).
         """
         stats = self._stream(name)
 

@@ -8,7 +8,7 @@ import socket
 
 import zenoh
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 from teleop.transport_options import TransportOptions
 
 
@@ -69,7 +69,7 @@ def zenoh_config(options: TransportOptions, role: str = "observer") -> zenoh.Con
             # starts a moment before its peer or reconnects after a restart.
             cfg.insert_json5("connect/retry", _RETRY)
         if options.keys_dir is not None:
-            from teleop.credentials import KeysDir
+            from teleop.protocol.credentials import KeysDir
             from teleop.link.security import secure
 
             if not options.listen and (options.config_file is None or _is_default_listen(cfg)):

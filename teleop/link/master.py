@@ -16,10 +16,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from teleop.link.auth import new_claim_key, tag
+from teleop.protocol.auth import new_claim_key, tag
 from teleop.link.base import ClaimRefused, LinkBase, LinkError, log, wire_clock
-from teleop.link.heartbeat import HeartbeatMonitor, HeartbeatView
-from teleop.messages import (
+from teleop.protocol.heartbeat import HeartbeatMonitor, HeartbeatView
+from teleop.protocol.messages import (
     ClaimReply,
     ClaimRequest,
     CollisionEvent,
@@ -66,7 +66,7 @@ class MasterLink(LinkBase):
     ) -> None:
         super().__init__(options, node_id)
         self.token = 0
-        #: this session's claim key (teleop.link.auth): sent once in the claim query, never published
+        #: this session's claim key (teleop.protocol.auth): sent once in the claim query, never published
         self._claim_key = new_claim_key()
         self._on_feedback = on_feedback
         self._on_event = on_event

@@ -28,7 +28,7 @@ Two layers, both enforced by zenoh itself on every node (docs/security.md):
 zenoh 1.10's Python API does not say which session a sample or query came
 from (``Sample.source_info`` is ``None`` unless the *sender* fills it in,
 so it proves nothing); the claim is therefore bound to its session by a
-per-claim secret carried only in the claim's reply (:mod:`teleop.link.auth`).
+per-claim secret carried only in the claim's reply (:mod:`teleop.protocol.auth`).
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ from typing import Any
 
 import zenoh
 
-from teleop.credentials import ROLES, KeysDir
-from teleop.errors import UserError
-from teleop.link.keys import RigKeys
+from teleop.protocol.credentials import ROLES, KeysDir
+from teleop.core.errors import UserError
+from teleop.protocol.keys import RigKeys
 
 
 def _rule(rule_id: str, messages: list[str], keys: list[str], flows: tuple[str, ...] = ("ingress",)) -> dict[str, Any]:

@@ -5,7 +5,7 @@ snapshot, never blocking) and hands it to the slave core, whose watchdog turns
 a heartbeat older than 50 ms into HOLD. Commands and heartbeats count only
 when they come from the master *session* holding the claim: they must carry
 the claim's token and a valid tag under the holder's claim key
-(:mod:`teleop.link.auth`); anything else is dropped and counted
+(:mod:`teleop.protocol.auth`); anything else is dropped and counted
 (:meth:`SlaveLink.security_counters`). Every new claim restarts the sequence
 state of the command and heartbeat streams.
 """
@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 import zenoh
 
-from teleop.link.auth import verify
+from teleop.protocol.auth import verify
 from teleop.link.base import LinkBase, LinkError, local_clock, log, wire_clock
-from teleop.link.claim import ClaimArbiter, ClaimDecision
-from teleop.link.heartbeat import HeartbeatMonitor, HeartbeatView
-from teleop.messages import (
+from teleop.protocol.claim import ClaimArbiter, ClaimDecision
+from teleop.protocol.heartbeat import HeartbeatMonitor, HeartbeatView
+from teleop.protocol.messages import (
     ClaimReply,
     ClaimRequest,
     CollisionEvent,

@@ -6,7 +6,7 @@ angle: the 19 rigs of Tables 1-4), the reduction speed, the operator
 profile, the master-slave link latency and the rig seed (tissue spread and
 the sensor's noise realisation). The same seed gives the same campaign, so a
 campaign is a reproducible experiment; every run is independent, so it fans
-out over :func:`teleop.parallel.map_cases` (local processes or a Dask
+out over :func:`teleop.core.parallel.map_cases` (local processes or a Dask
 cluster) with results independent of where it ran.
 """
 
@@ -32,7 +32,7 @@ class CampaignSpec:
     detector: str = "paper"
 
     def __post_init__(self) -> None:
-        from teleop.errors import ConfigError
+        from teleop.core.errors import ConfigError
         from teleop.session.operators import OPERATORS
 
         if self.runs < 1:

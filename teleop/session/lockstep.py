@@ -26,8 +26,9 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from plant.interface import AxisCommand, AxisState, DriveFault, ForceSample, Received, SensorFlag
-from teleop.errors import ConfigError, UserError
-from teleop.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
+from teleop.core.errors import ConfigError, UserError
+from teleop.core.jsonable import finite_or_none
+from teleop.protocol.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
 from teleop.session.operators import OperatorProfile, make_operator
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
@@ -154,28 +155,25 @@ class RunResult:
     records: list[PeriodRecord] | None = None  #: the monitor's per-period records (with ``record``)
 
     def to_json_dict(self) -> dict[str, Any]:
-        def num(x: float, nd: int = 6) -> float | None:
-            return None if not math.isfinite(x) else round(x, nd)
-
         return {
             "experiment": self.experiment,
             "speed_mm_s": self.speed_mm_s,
             "operator": self.operator,
             "detector": self.detector,
-            "contact_time_s": num(self.contact_time_s),
-            "detection_time_s": num(self.detection_time_s),
-            "clamp_time_s": num(self.clamp_time_s),
-            "standstill_time_s": num(self.standstill_time_s),
-            "travel_after_contact_mm": num(self.travel_after_contact_mm, 4),
-            "peak_contact_force_n": num(self.peak_contact_force_n, 3),
+            "contact_time_s": finite_or_none(self.contact_time_s, 6),
+            "detection_time_s": finite_or_none(self.detection_time_s, 6),
+            "clamp_time_s": finite_or_none(self.clamp_time_s, 6),
+            "standstill_time_s": finite_or_none(self.standstill_time_s, 6),
+            "travel_after_contact_mm": finite_or_none(self.travel_after_contact_mm, 4),
+            "peak_contact_force_n": finite_or_none(self.peak_contact_force_n, 3),
             "final_state": self.final_state,
             "faults": list(self.faults),
             "detected": self.detected,
             "false_detections": self.false_detections,
-            "clamp_delay_periods": num(self.clamp_delay_periods, 3),
-            "peak_abs_sensor_force_n": num(self.peak_abs_sensor_force_n, 3),
-            "duration_s": num(self.duration_s, 3),
-            "speed_at_contact_mm_s": num(self.speed_at_contact_mm_s, 3),
+            "clamp_delay_periods": finite_or_none(self.clamp_delay_periods, 3),
+            "peak_abs_sensor_force_n": finite_or_none(self.peak_abs_sensor_force_n, 3),
+            "duration_s": finite_or_none(self.duration_s, 3),
+            "speed_at_contact_mm_s": finite_or_none(self.speed_at_contact_mm_s, 3),
             "invariant_violations": len(self.violations),
         }
 

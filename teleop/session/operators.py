@@ -1,8 +1,8 @@
 """Scripted operators for the lockstep session.
 
 An operator sees what a person at the master would see — the slave's
-:class:`~teleop.messages.Feedback` (position, velocity, force), its
-:class:`~teleop.messages.SafetyStatus` and the collision cue — and produces
+:class:`~teleop.protocol.messages.Feedback` (position, velocity, force), its
+:class:`~teleop.protocol.messages.SafetyStatus` and the collision cue — and produces
 the master's command: a force along +x, the deadman and the acknowledge.
 
 The motion follows the paper's protocol (Sec. 3.3): enable at contact, wait
@@ -27,8 +27,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from teleop.errors import UserError
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.core.errors import UserError
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 
 __all__ = ["OPERATORS", "OperatorAction", "OperatorProfile", "ScriptedOperator", "make_operator"]
 

@@ -2,7 +2,7 @@
 
 Every value is SI with its unit in the name; every dataclass is frozen and
 validated in ``__post_init__`` so a bad value is refused at start-up with a
-:class:`~teleop.errors.ConfigError` that names the field and its unit. Files
+:class:`~teleop.core.errors.ConfigError` that names the field and its unit. Files
 (``--config FILE``) are TOML or JSON with one table per section, e.g.::
 
     control_rate_hz = 1000
@@ -23,8 +23,8 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 __all__ = [
     "AdmittanceParams",

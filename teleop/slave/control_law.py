@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 if TYPE_CHECKING:
     import control

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
-from teleop.messages import (
+from teleop.protocol.messages import (
     Awaiting,
     CollisionEvent,
     Feedback,
@@ -120,7 +120,7 @@ class SlaveCore:
 
             self.detector: Detector | None = SlopeRatioDetector.from_params(config.detector)
         elif isinstance(detector, str):
-            from teleop.errors import ConfigError
+            from teleop.core.errors import ConfigError
 
             raise ConfigError(f"detector = {detector!r}: must be 'paper' or None")
         else:
@@ -128,7 +128,7 @@ class SlaveCore:
         self._T = config.control_period_s
         self._adm: VelocityLaw = Admittance(config.admittance, self._T)
         if law is not None:
-            from teleop.errors import ConfigError
+            from teleop.core.errors import ConfigError
             from teleop.slave.control_law import ConditionedLaw
 
             if abs(law.period_s - self._T) > 1e-9 * self._T:
@@ -270,7 +270,7 @@ class SlaveCore:
 
     @property
     def awaiting(self) -> Awaiting:
-        """What the core waits for before it moves again (see :class:`teleop.messages.Awaiting`)."""
+        """What the core waits for before it moves again (see :class:`teleop.protocol.messages.Awaiting`)."""
         st = self.state
         if st == SafetyState.FOLLOWING:
             return Awaiting.NOTHING

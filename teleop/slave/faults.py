@@ -29,7 +29,7 @@ class Reaction(Enum):
 
 
 class Fault(str, Enum):
-    """Names published in :class:`teleop.messages.SafetyStatus.faults`."""
+    """Names published in :class:`teleop.protocol.messages.SafetyStatus.faults`."""
 
     HEARTBEAT_LOST = "HEARTBEAT_LOST"
     COMMAND_LOST = "COMMAND_LOST"

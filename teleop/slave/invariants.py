@@ -43,7 +43,7 @@ faults) — a harness that feeds the slave can use it to fill
 
 Example
 -------
->>> from teleop.messages import SafetyState
+>>> from teleop.protocol.messages import SafetyState
 >>> recs = [PeriodRecord(0.001 * k, SafetyState.HOLD, "HEARTBEAT_LOST", 0.0) for k in range(3)]
 >>> check_trace(recs, MonitorLimits())
 []
@@ -57,8 +57,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
-from teleop.errors import ConfigError
-from teleop.messages import OperatorCommand, SafetyState
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import OperatorCommand, SafetyState
 
 __all__ = [
     "INVARIANTS",

@@ -3,7 +3,7 @@
 ``fracture-teleop slave`` calls :func:`check_config_against_rig` once the rig
 has answered and before the first command that could enable the drive: a
 configuration the drive would refuse or could not follow is a one-line
-:class:`~teleop.errors.ConfigError` (exit 2), never a run that ends in
+:class:`~teleop.core.errors.ConfigError` (exit 2), never a run that ends in
 PLANT_FAULT. The lockstep session checks the same limits against the
 simulated rig's parameters (:func:`teleop.session.lockstep.check_config_for_rig`).
 """
@@ -11,7 +11,7 @@ simulated rig's parameters (:func:`teleop.session.lockstep.check_config_for_rig`
 from __future__ import annotations
 
 from plant.dialect.convert import AxisConfig, SensorConfig
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from teleop.slave.config import SlaveConfig
 
 __all__ = ["check_config_against_rig"]

@@ -43,7 +43,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from teleop.errors import ConfigError, StabilityError
+from teleop.core.errors import ConfigError, StabilityError
+from teleop.core.jsonable import finite_or_none
 from teleop.slave.admittance import discrete_coefficients
 from teleop.slave.config import SlaveConfig
 
@@ -305,16 +306,13 @@ class StabilityReport:
         return min(c.phase_margin_deg for c in self.cases)
 
     def to_json_dict(self) -> dict[str, Any]:
-        def num(x: float) -> float | None:
-            return None if not math.isfinite(x) else round(x, 4)
-
         def case(c: StabilityCase) -> dict[str, Any]:
             return {
                 "environment": c.environment,
                 "stiffness_n_per_m": c.stiffness_n_per_m,
                 "latency_s": c.latency_s,
-                "gain_margin_db": num(c.gain_margin_db),
-                "phase_margin_deg": num(c.phase_margin_deg),
+                "gain_margin_db": finite_or_none(c.gain_margin_db, 4),
+                "phase_margin_deg": finite_or_none(c.phase_margin_deg, 4),
                 "spectral_radius": round(c.spectral_radius, 6),
                 "ok": c.ok,
             }
@@ -323,10 +321,10 @@ class StabilityReport:
         return {
             "ok": self.ok,
             "reason": self.reason,
-            "k_max_n_per_m": num(self.k_max_n_per_m),
+            "k_max_n_per_m": finite_or_none(self.k_max_n_per_m, 4),
             "stiffness_margin": self.stiffness_margin,
-            "worst_gain_margin_db": num(self.worst_gain_margin_db),
-            "worst_phase_margin_deg": num(self.worst_phase_margin_deg),
+            "worst_gain_margin_db": finite_or_none(self.worst_gain_margin_db, 4),
+            "worst_phase_margin_deg": finite_or_none(self.worst_phase_margin_deg, 4),
             "worst_case": case(worst),
             "passivity_min_re": self.passivity_min_re,
             "passivity_min_re_continuous": (self.passivity_min_re_continuous
@@ -636,7 +634,7 @@ def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float |
     """:func:`check_stability` (memoised, :func:`prove`), refusing a configuration or ``law`` outside the
     proven region.
 
-    The refusal is a :class:`~teleop.errors.StabilityError` (a ConfigError,
+    The refusal is a :class:`~teleop.core.errors.StabilityError` (a ConfigError,
     exit status 3) whose one line names the failing case. The proof takes
     a second or two; its result is kept in memory and in
     ``$XDG_CACHE_HOME/fracture-teleop/`` (set ``FRACTURE_TELEOP_NO_CACHE=1``

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from teleop.messages import SafetyState
+from teleop.protocol.messages import SafetyState
 from teleop.slave.config import LimitParams
 from teleop.slave.faults import FAULTS, Fault, Reaction
 

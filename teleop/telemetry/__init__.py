@@ -1,7 +1,7 @@
 """Live view and recordings in the ecosystem's tools: Foxglove WebSocket and MCAP.
 
 - :mod:`teleop.telemetry.channels`: every channel's topic and JSON schema, derived once
-  from :mod:`plant.interface` and :mod:`teleop.messages`;
+  from :mod:`plant.interface` and :mod:`teleop.protocol.messages`;
 - :mod:`teleop.telemetry.hub`: :class:`Telemetry`, what the nodes call (``emit``), and
   the :class:`ChannelSink` protocol;
 - :mod:`teleop.telemetry.sinks`: the Foxglove WebSocket server and the MCAP file;
@@ -71,7 +71,7 @@ def open_telemetry(
     sinks: list[ChannelSink] = []
     if record is not None:
         if record.suffix.lower() != ".mcap":
-            from teleop.errors import UserError
+            from teleop.core.errors import UserError
 
             raise UserError(f"--record {record}: the recording is an MCAP file (name it *.mcap)")
         sinks.append(McapFileSink(record, metadata))

@@ -4,7 +4,7 @@ Every channel a node shows live (Foxglove WebSocket) or records (MCAP) is a
 :class:`ChannelSpec` here: a topic, a schema name and the dataclass whose
 fields it carries. The JSON schema and the record encoder are *derived* from
 that dataclass (:func:`json_schema`, :func:`record_of`), so the rig's values
-(:mod:`plant.interface`) and the master-slave messages (:mod:`teleop.messages`)
+(:mod:`plant.interface`) and the master-slave messages (:mod:`teleop.protocol.messages`)
 appear under exactly their own field names and units (``force_n``, ``pos_m``,
 ``vel_mps``, ``t_s``); a field added there appears here without an edit.
 
@@ -37,8 +37,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from plant.interface import AxisState, ForceSample
-from teleop.link.stats import StreamSummary
-from teleop.messages import CollisionEvent, Feedback, OperatorCommand, SafetyStatus
+from teleop.core.jsonable import finite_or_none
+from teleop.protocol.stats import StreamSummary
+from teleop.protocol.messages import CollisionEvent, Feedback, OperatorCommand, SafetyStatus
 
 #: Bumped on any incompatible change of a channel's fields (written into channel metadata).
 TELEMETRY_VERSION = 1
@@ -69,7 +70,7 @@ class FaultChange:
 
 @dataclass(frozen=True, slots=True)
 class LinkLatency:
-    """One received stream's one-way latency, jitter and loss (:class:`teleop.link.stats.StreamSummary`)."""
+    """One received stream's one-way latency, jitter and loss (:class:`teleop.protocol.stats.StreamSummary`)."""
 
     t_s: float
     stream: str  #: e.g. ``command`` (at the slave), ``feedback`` (at the master)
@@ -107,10 +108,6 @@ class LogLine:
 # ---------------------------------------------------------------------------
 # derivation
 # ---------------------------------------------------------------------------
-def _finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None
-
-
 def _field_codec(name: str, tp: Any) -> tuple[dict[str, Any], Callable[[Any, dict[str, Any]], None]]:
     """The JSON-schema properties of one field and a writer that puts its value into a record."""
     if isinstance(tp, type) and issubclass(tp, enum.IntFlag):
@@ -133,7 +130,7 @@ def _field_codec(name: str, tp: Any) -> tuple[dict[str, Any], Callable[[Any, dic
                  name + "_name": {"type": "string", "enum": [m.name for m in tp]}}, put_enum)
     if tp is float:
         def put_float(v: Any, out: dict[str, Any]) -> None:
-            out[name] = _finite(float(v))
+            out[name] = finite_or_none(v)
 
         return {name: {"type": ["number", "null"]}}, put_float
     if tp is bool:
@@ -255,7 +252,7 @@ class ChannelSpec:
         """The JSON record of one value (a ``cls`` instance)."""
         if self.encode is not None:
             return self.encode(value)
-        out: dict[str, Any] = {"session_t_s": _finite(session_t_s)}
+        out: dict[str, Any] = {"session_t_s": finite_or_none(session_t_s)}
         for attr, write in self._writers:  # type: ignore[attr-defined]  # set in __post_init__
             write(getattr(value, attr), out)
         return out

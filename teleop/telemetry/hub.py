@@ -2,7 +2,7 @@
 
 A node holds one :class:`Telemetry` and calls :meth:`Telemetry.emit` with a
 :class:`~teleop.telemetry.channels.ChannelSpec` and the value (a
-:class:`~plant.interface.ForceSample`, a :class:`~teleop.messages.Feedback`, …)
+:class:`~plant.interface.ForceSample`, a :class:`~teleop.protocol.messages.Feedback`, …)
 from inside its loop. ``emit`` only appends a tuple to a deque (a few hundred
 ns, no lock, no I/O); a background thread wakes every ``flush_period_s``,
 encodes each value once to JSON (:meth:`ChannelSpec.payload`) and hands the

@@ -22,7 +22,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 _STATE_COLOURS = {"DISABLED": "#9e9e9e", "FOLLOWING": "#4caf50", "COLLISION_CLAMPED": "#e53935",
                   "HOLD": "#fb8c00", "FAULT": "#6a1b9a"}

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 from teleop.telemetry.channels import TELEMETRY_VERSION, ChannelSpec
 
 #: MCAP chunk size: compressing one costs well under a millisecond (see McapFileSink)

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from sim_plant.cases import TrainingCase
-from teleop.errors import UserError
+from teleop.core.errors import UserError
+from teleop.core.jsonable import json_safe
 from teleop.training.score import AttemptTrace
 
 #: what an attempt's folder holds (MCAP when the demo records one)
@@ -69,14 +70,8 @@ def run_attempt(case: TrainingCase, folder: Path, *, device: str, operator: str,
     result = run_rig_session(spec, folder)
     reports = {"master": result.master, "slave": result.slave, "plant": result.plant,
                "endpoints": result.endpoints}
-    (folder / REPORTS_FILE).write_text(json.dumps(_json_safe(reports)) + "\n", encoding="utf-8")
+    (folder / REPORTS_FILE).write_text(json.dumps(json_safe(reports)) + "\n", encoding="utf-8")
     return AttemptRun(folder, reports, result.interrupted)
-
-
-def _json_safe(x: Any) -> Any:
-    from teleop.cli_master import json_safe
-
-    return json_safe(x)
 
 
 def _read_csv(path: Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:

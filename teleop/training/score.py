@@ -53,8 +53,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.jsonable import finite_or_none
+from teleop.core.validation import check_number
 
 __all__ = [
     "COMPONENTS",
@@ -258,7 +259,7 @@ class ComponentScore:
     bar: Bar
 
     def to_json_dict(self) -> dict[str, Any]:
-        return {"value": _finite(self.value), "unit": self.unit, "subscore": round(self.subscore, 1),
+        return {"value": finite_or_none(self.value), "unit": self.unit, "subscore": round(self.subscore, 1),
                 "weight": self.weight, "points": round(self.points, 2),
                 "good": self.bar.good, "bad": self.bar.bad}
 
@@ -288,24 +289,20 @@ class AttemptScore:
 
     def to_json_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"score": self.score}
-        out.update({c.name: _finite(c.value) for c in self.components})
+        out.update({c.name: finite_or_none(c.value) for c in self.components})
         out.update({
             "duration_s": round(self.duration_s, 3),
             "reduced": self.reduced,
-            "contact_time_s": _finite(self.contact_time_s),
+            "contact_time_s": finite_or_none(self.contact_time_s),
             "components": {c.name: c.to_json_dict() for c in self.components},
             "weakest": self.weakest,
             "feedback": self.feedback,
             "system_faults": list(self.system_faults),
-            "system_fault_times_s": [_finite(round(t, 3)) for t in self.system_fault_times_s],
+            "system_fault_times_s": [finite_or_none(t, 3) for t in self.system_fault_times_s],
             "disturbed": self.disturbed,
             "scoring_version": SCORING_VERSION,
         })
         return out
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
 
 
 # ---------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 __all__ = ["MIGRATIONS", "SCHEMA_VERSION", "AttemptRecord", "StoreError", "TrainingStore", "default_db_path"]
 

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from detection import InvalidSampleError, slope_ratio_curves
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 from .reference import assert_close_scaled, reference_curves, signal
 

@@ -10,7 +10,7 @@ import pytest
 from detection.baselines import DETECTORS, HindsightBound, SensorContext, get
 from detection.baselines.cusum import LineCusumDetector
 from detection.baselines.glr import RampGlrDetector
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 CTX = SensorContext(sample_rate_hz=100.0, noise_sigma_n=0.01)
 

@@ -18,7 +18,7 @@ from detection.datasets.scenarios import (
     _protocol,
     _tissue_session,
 )
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 PROTOCOL = Scenario("paper/4.5", "paper 100 Hz", "4.5", _protocol)
 

@@ -14,7 +14,7 @@ from detection.metrics import (
     summarize,
     threshold_sweep,
 )
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 RATE_HZ = 100.0
 T = np.arange(1000) / RATE_HZ  # 10 s at 100 Hz

@@ -12,7 +12,7 @@ from detection.evaluation import EvalConfig, evaluate
 from detection.evaluation.calibration import choose_threshold
 from detection.evaluation.report import text_table, to_json, write_markdown
 from detection.metrics import AlarmPolicy
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 
 def synth(name: str, split: str, seed: int, contact: bool = True, sigma: float = 0.005, sensor: str = "s1",

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from detection.io import load_force_curve
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 
 def _write(tmp_path, text: str, name: str = "curve.csv"):

@@ -64,7 +64,7 @@ def test_detect_reads_an_mcap_like_the_csv_it_came_from(tmp_path: Path, capsys: 
 
 def test_detect_on_an_mcap_without_sensor_samples_says_what_it_holds(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from teleop.messages import Feedback, SafetyState
+    from teleop.protocol.messages import Feedback, SafetyState
 
     path = tmp_path / "observer.mcap"
     hub = Telemetry([McapFileSink(path)], tc.OBSERVER_CHANNELS)

@@ -11,7 +11,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from detection import InvalidSampleError, SlopeRatioDetector, SlopeRatioParams, SlopeRatioResult, slope_ratio_curves
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 from .reference import assert_close_scaled, reference_curves, signal
 

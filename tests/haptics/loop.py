@@ -3,7 +3,7 @@
 The slave is a first-order admittance ``B v = F_cmd + F_env`` on a tissue
 spring and a stiff bone contact (``F_env`` is the sensor's Fz: tension +, contact
 -), with an optional collision clamp that forbids +x motion and publishes a
-:class:`~teleop.messages.CollisionEvent`. It stands in for the slave node only
+:class:`~teleop.protocol.messages.CollisionEvent`. It stands in for the slave node only
 as far as the master's stability and cue behaviour are concerned.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig, VirtualOperatorDevice
-from teleop.messages import CollisionEvent, Feedback, SafetyState
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState
 
 
 @dataclass

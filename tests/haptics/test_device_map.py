@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from haptics.device_map import DeviceMap, device_map_toml, load_device_map, parse_device_map
 from haptics.mapping import CommandMapping
 from teleop.cli import main
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 
 @settings(max_examples=150, deadline=None)

@@ -14,7 +14,7 @@ from evdev.device import AbsInfo
 
 from haptics.device import HapticDevice, PeriodicEffect, Waveform
 from haptics.evdev_device import EvdevConfig, EvdevDevice, constant_effect, periodic_effect, rumble_effect
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 
 def snapshot(effect: ff.Effect) -> dict[str, Any]:

@@ -6,7 +6,7 @@ import pytest
 
 from haptics.device import DeviceInput
 from haptics.mapping import CommandMapping, map_command, shaped_command
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 M = CommandMapping(axis_index=1, axis_invert=True, deadband=0.1, expo=0.0, max_force_cmd_n=20.0)
 

@@ -14,8 +14,8 @@ from haptics.master import MasterHaptics
 from haptics.output import AppliedEffects, DeviceWriter, render_to_device
 from haptics.mapping import CommandMapping
 from haptics.renderer import Renderer, RendererConfig
-from teleop.errors import UserError
-from teleop.messages import CollisionEvent, Feedback, SafetyState
+from teleop.core.errors import UserError
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState
 from tests.haptics.test_evdev import FakeInputDevice
 
 

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from haptics import passivity as pc
 from haptics.renderer import RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from tests.haptics.loop import band_amplitude, run_loop
 
 

@@ -11,8 +11,8 @@ from haptics.cues import CueConfig, CueKind
 from haptics.device import DeviceCapabilities, DeviceInput
 from haptics.mapping import CommandMapping
 from haptics.renderer import Renderer, RendererConfig, RenderOutput
-from teleop.errors import ConfigError
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 
 CFG = RendererConfig(device_max_force_n=3.0, force_scale=0.1)
 DT = 0.001
@@ -323,7 +323,7 @@ def test_wall_stays_put_through_a_deadman_release() -> None:
 
 def test_hold_waiting_for_a_fresh_press_has_its_own_cue() -> None:
     # issue 10 item 2: the master shows that a release-and-press is needed (the cause has cleared)
-    from teleop.messages import Awaiting
+    from teleop.protocol.messages import Awaiting
 
     r = Renderer(CFG)
     run(r, 0.0, 1.0, force_n=-1.0)

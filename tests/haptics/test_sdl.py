@@ -23,8 +23,8 @@ from haptics.sdl_device import (
     periodic_effect,
     rumble_strengths,
 )
-from teleop.errors import ConfigError, UserError
-from teleop.messages import CollisionEvent, Feedback, SafetyState
+from teleop.core.errors import ConfigError, UserError
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState
 
 sdl2 = load_sdl()
 NAME = b"fracture-teleop virtual stick"

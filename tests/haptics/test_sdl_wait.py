@@ -17,7 +17,7 @@ import pytest
 from haptics.sdl_device import WAITING_MESSAGE, SdlConfig, SdlDevice, load_sdl, wait_for_joystick
 from teleop.cli import main
 from teleop.cli_master import DEVICE_WAIT_UNATTENDED_S, device_wait_s
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 from tests.haptics.test_sdl import VirtualStick
 
 sdl2 = load_sdl()

@@ -16,7 +16,7 @@ from haptics.virtual_operator import (
     hand_updfcn,
     make_plan,
 )
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 DT = 0.001
 

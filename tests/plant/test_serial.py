@@ -67,7 +67,7 @@ def test_serial_link_frames_a_byte_stream_split_anywhere():
 
 
 def test_missing_serial_device_is_a_user_error():
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     with pytest.raises(UserError, match="serial:/dev/does-not-exist"):
         PlantLink.open("serial:/dev/does-not-exist:115200")
@@ -76,7 +76,7 @@ def test_missing_serial_device_is_a_user_error():
 def test_without_pyserial_the_error_names_the_extra(monkeypatch):
     import sys
 
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     monkeypatch.setitem(sys.modules, "serial", None)  # import serial -> ImportError
     with pytest.raises(UserError, match=r"fracture-teleop\[serial\]"):

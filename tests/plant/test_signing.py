@@ -11,7 +11,7 @@ from plant.dialect import convert
 from plant.interface import AxisCommand, AxisMode
 from plant.link import PlantLink
 from plant.signing import SignatureVerifier, Verdict, load_key, new_key_file
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 from .conftest import url_of, wait_for
 

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from teleop.cli import main
-from teleop.realtime import realtime_refusal
+from teleop.core.realtime import realtime_refusal
 
 PRIORITY = 7
 
@@ -29,7 +29,7 @@ def test_refusal_agrees_with_the_kernel() -> None:
     if setpriv is None:
         pytest.skip("setpriv not installed: cannot drop CAP_SYS_NICE for the refused case")
     dropped = [setpriv, "--bounding-set=-sys_nice", "--inh-caps=-sys_nice"]
-    code = "from teleop.realtime import realtime_refusal as r; import sys; sys.exit(0 if r(%d) is None else 1)"
+    code = "from teleop.core.realtime import realtime_refusal as r; import sys; sys.exit(0 if r(%d) is None else 1)"
     said_allowed = subprocess.run([*dropped, sys.executable, "-c", code % PRIORITY]).returncode == 0
     assert said_allowed == _fifo_allowed_in_a_child(dropped)
 

@@ -16,6 +16,7 @@ from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceS
 from plant.link import PlantLink
 from plant.tlog import TlogWriter, read_force_curve
 from plant.transport import UdpListener
+from sim_plant.experiments import rig_params_for
 from sim_plant.params import RigParams
 from sim_plant.rig import SimRig
 from sim_plant.server import ServerConfig, SimPlantServer
@@ -24,7 +25,7 @@ from .conftest import wait_for
 
 
 def _params(sensor_rate_hz=100.0, state_rate_hz=100.0, experiment=None):
-    p = RigParams.from_experiment(experiment) if experiment else RigParams()
+    p = rig_params_for(experiment) if experiment else RigParams()
     return replace(p, sensor=replace(p.sensor, rate_hz=sensor_rate_hz), axis=replace(p.axis, state_rate_hz=state_rate_hz))
 
 

@@ -13,7 +13,7 @@ from plant.dialect import convert
 from plant.interface import AxisCommand, AxisMode, ForceSample
 from plant.link import PlantLink
 from plant.tlog import TlogWriter, read_force_curve, read_tlog
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 from .conftest import url_of, wait_for
 
@@ -112,7 +112,7 @@ def _pack(value):
 
 
 def test_an_existing_recording_is_never_overwritten(tmp_path):
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     path = tmp_path / "session.tlog"
     path.write_bytes(b"an earlier session")

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from teleop.credentials import KeysDir, init_keys
+from teleop.credentials import init_keys
+from teleop.protocol.credentials import KeysDir
 
 
 @pytest.fixture(scope="session")

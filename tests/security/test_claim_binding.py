@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from teleop.credentials import KeysDir
+from teleop.protocol.credentials import KeysDir
 from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint
 from teleop.transport_options import TransportOptions
 from tests.security import attacker as atk
@@ -141,7 +141,7 @@ def test_a_spoofed_liveliness_token_does_not_keep_a_dead_holder_in_command() -> 
         master.session.close()  # the holder's session dies without releasing
         t_dead = time.monotonic()
         # the wire's schema version byte (a constant of the protocol, docs/link.md; not a project code path)
-        from teleop.messages import SCHEMA_VERSION as version
+        from teleop.protocol.messages import SCHEMA_VERSION as version
         # heartbeats in its name, untagged, do not refresh the watchdog
         for i in range(20):
             rogue.put(f"fracture/{rig}/heartbeat/master", atk.forge_heartbeat(version, 100 + i, "m1"))

@@ -14,10 +14,11 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from teleop.credentials import ROLES, KeysDir, certificate_common_name, parse_hosts
-from teleop.errors import UserError
+from teleop.credentials import certificate_common_name, parse_hosts
+from teleop.protocol.credentials import ROLES, KeysDir
+from teleop.core.errors import UserError
 from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint
-from teleop.messages import Feedback, SafetyState
+from teleop.protocol.messages import Feedback, SafetyState
 from teleop.transport_options import TransportOptions
 from tests.security import attacker as atk
 from tests.security.conftest import until

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from teleop.credentials import KeysDir
+from teleop.protocol.credentials import KeysDir
 from teleop.link import free_tcp_endpoint
 from teleop.rig_processes import free_udp_port
 from tests.security import attacker as atk

@@ -17,7 +17,7 @@ from sim_plant.experiments import DWELL_S, RECORD_LEAD_S, as_rig, rig_params_for
 from sim_plant.params import RigParams
 from sim_plant.report import DetectorSettings, evaluate_record
 from sim_plant.rig import SimRig, rig_initial_state, rig_step
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 from .conftest import pos_cmd
 

@@ -11,10 +11,9 @@ from detection.io import load_force_curve
 from sim_plant import scenarios
 from sim_plant.experiments import (PAPER_EXPERIMENTS, RECORD_LEAD_S, ExperimentPreset, irregular_motion_record,
                                    rig_params_for, run_protocol)
-from sim_plant.params import RigParams
 from sim_plant.report import DetectorSettings, evaluate_record
 from teleop.cli import main
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 TABLES = {
     "1": [(m, 12, 90, 1) for m in (6, 12, 18, 24, 30, 36)],
@@ -31,7 +30,7 @@ def test_the_19_presets_are_tables_1_to_4():
             p = PAPER_EXPERIMENTS[f"{table}.{k}"]
             assert (p.tissue_mass_g, p.collision_area_mm2, p.collision_angle_deg, p.speed_mm_s) == factors
             assert p.n_strips == p.tissue_mass_g // 6
-    params = RigParams.from_experiment("1.6")
+    params = rig_params_for("1.6")
     assert params.tissue.n_strips == 6 and params.tissue.initial_tension_n == 0.8
 
 

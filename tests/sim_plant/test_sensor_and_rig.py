@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 from plant.interface import AxisState, ForceSample, SensorFlag
 from sim_plant import sensor as sn
 from sim_plant.contact import contact_force
+from sim_plant.experiments import rig_params_for
 from sim_plant.params import ContactParams, RigParams, SensorParams
 from sim_plant.rig import SimRig, rig_initial_state, rig_step
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from tests.sim_plant.conftest import ideal_params, pos_cmd, vel_cmd
 
 
@@ -84,7 +85,7 @@ def test_dropped_samples_flag_the_next_one():
 
 
 def test_same_seed_same_telemetry_whatever_the_call_partition():
-    params = RigParams.from_experiment("4.5")
+    params = rig_params_for("4.5")
 
     def run(step: float) -> list:
         rig = SimRig(params, seed=9)
@@ -175,7 +176,7 @@ def test_config_errors_name_field_and_unit():
 @settings(max_examples=12, deadline=None)
 @given(st.lists(st.floats(-0.02, 0.02), min_size=5, max_size=25), st.integers(0, 2**31))
 def test_any_motion_keeps_the_physics_and_telemetry_valid(velocities, seed):
-    params = RigParams.from_experiment("1.4")
+    params = rig_params_for("1.4")
     rig = SimRig(params, seed=seed)
     last_t = -1.0
     for k, v in enumerate(velocities, start=1):
@@ -195,7 +196,7 @@ def test_any_motion_keeps_the_physics_and_telemetry_valid(velocities, seed):
 def test_contact_substeps_converge():
     """The servo axis pushing into the stiff contact: 4 sub-steps agree with 16."""
     def final_forces(substeps: int) -> np.ndarray:
-        base = RigParams.from_experiment("1.1")
+        base = rig_params_for("1.1")
         params = replace(base, axis=replace(base.axis, contact_substeps=substeps), sensor=base.sensor.ideal())
         rig = SimRig(params, seed=0, start_pos_m=-0.0005)
         got = []

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from teleop.cli import main
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from teleop.slave import SlaveConfig
 
 DEEP = 200_000

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as hst
 
-from teleop.errors import StabilityError, UserError
+from teleop.core.errors import StabilityError, UserError
 from teleop.slave import stability as st
 from teleop.slave.admittance import Admittance
 from teleop.slave.config import AdmittanceParams, SlaveConfig
@@ -271,7 +271,7 @@ def test_require_stable_caches_per_law(monkeypatch, tmp_path) -> None:
 
 
 def _records(run) -> list:  # type: ignore[no-untyped-def]
-    from teleop.messages import SafetyState
+    from teleop.protocol.messages import SafetyState
     from teleop.slave.invariants import PeriodRecord
 
     tr = run.trace
@@ -314,7 +314,7 @@ def test_every_safety_stage_after_a_user_law_still_holds(name, injected) -> None
 def test_core_with_the_built_in_equivalent_law_is_the_built_in_core(segments) -> None:
     """Generated operator/force sequences (deadman edges, neutral, pushes, force ramps): every output equal."""
     from plant.interface import AxisMode, AxisState, ForceSample, Received
-    from teleop.messages import Heartbeat, OperatorCommand
+    from teleop.protocol.messages import Heartbeat, OperatorCommand
     from teleop.slave.core import SlaveCore
 
     cfg = SlaveConfig()

@@ -13,7 +13,7 @@ from collections import deque
 import pytest
 
 from plant.interface import AxisCommand, AxisMode, AxisState, ForceSample, Received
-from teleop.messages import Heartbeat, OperatorCommand, SafetyState
+from teleop.protocol.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import Fault, SlaveConfig, SlaveCore
 from teleop.slave.drive_watch import DriveWatch, DriveWatchParams
 

@@ -11,8 +11,8 @@ import math
 import pytest
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample
-from teleop.errors import ConfigError
-from teleop.messages import OperatorCommand, SafetyState
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import OperatorCommand, SafetyState
 from teleop.slave.config import SlaveConfig
 from teleop.slave.invariants import (
     InputWatch,

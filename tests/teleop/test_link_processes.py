@@ -14,8 +14,9 @@ from collections.abc import Iterator
 
 import pytest
 
-from teleop.link import ClaimRefused, HEARTBEAT_PERIOD_S, MasterLink, SlaveLink, free_tcp_endpoint
-from teleop.messages import CollisionEvent, Feedback, SafetyState
+from teleop.link import ClaimRefused, MasterLink, SlaveLink, free_tcp_endpoint
+from teleop.protocol.heartbeat import HEARTBEAT_PERIOD_S
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState
 from teleop.transport_options import TransportOptions
 
 pytestmark = pytest.mark.multiprocess

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint, open_session
-from teleop.messages import SCHEMA_VERSION, Feedback, Heartbeat, SafetyState, SafetyStatus, encode
+from teleop.protocol.messages import SCHEMA_VERSION, Feedback, Heartbeat, SafetyState, SafetyStatus, encode
 from teleop.transport_options import TransportOptions
 
 

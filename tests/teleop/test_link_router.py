@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint, open_session
-from teleop.messages import Feedback, SafetyState
+from teleop.protocol.messages import Feedback, SafetyState
 from teleop.transport_options import TransportOptions
 
 

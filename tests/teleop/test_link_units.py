@@ -8,9 +8,13 @@ import math
 
 import pytest
 
-from teleop.errors import ConfigError, UserError
-from teleop.link import ClaimArbiter, HeartbeatMonitor, RigKeys, StreamStats, zenoh_config
-from teleop.messages import Heartbeat
+from teleop.core.errors import ConfigError, UserError
+from teleop.link import zenoh_config
+from teleop.protocol.claim import ClaimArbiter
+from teleop.protocol.heartbeat import HeartbeatMonitor
+from teleop.protocol.keys import RigKeys
+from teleop.protocol.stats import StreamStats
+from teleop.protocol.messages import Heartbeat
 from teleop.transport_options import TransportOptions, add_transport_arguments
 
 

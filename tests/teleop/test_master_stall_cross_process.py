@@ -164,7 +164,7 @@ def test_a_second_slave_on_the_rig_is_refused_and_the_rig_never_takes_two_stream
 
 def test_the_recorded_rig_trace_keeps_the_safety_invariants(stalled_master_run: dict[str, Any]) -> None:
     """The rig's measured velocity and position under the slave's recorded state, period by period."""
-    from teleop.messages import SafetyState
+    from teleop.protocol.messages import SafetyState
     from teleop.slave import SlaveConfig
     from teleop.slave.invariants import MonitorLimits, PeriodRecord, check_trace, format_violations
 

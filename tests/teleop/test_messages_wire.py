@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from teleop import messages as m
+from teleop.protocol import messages as m
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 anyfloat = st.floats(width=64)

@@ -23,7 +23,7 @@ import pytest
 import zenoh
 
 from teleop.link import free_tcp_endpoint, open_session
-from teleop.messages import Feedback, Heartbeat, SafetyState, SafetyStatus, WireError, decode
+from teleop.protocol.messages import Feedback, Heartbeat, SafetyState, SafetyStatus, WireError, decode
 from teleop.transport_options import TransportOptions
 
 pytestmark = pytest.mark.multiprocess

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from teleop.link import SlaveLink, free_tcp_endpoint
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.transport_options import TransportOptions
 
 pytestmark = pytest.mark.multiprocess

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.observer import RigStatus
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 from teleop.operator_source import LocalOperator
 from teleop.session.operators import OperatorProfile, make_operator
 from teleop.transport_options import TransportOptions, add_transport_arguments

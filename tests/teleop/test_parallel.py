@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from detection.datasets.generate import _generate_job
-from teleop.errors import UserError
-from teleop.parallel import available_cores, check_jobs, map_cases
+from teleop.core.errors import UserError
+from teleop.core.parallel import available_cores, check_jobs, map_cases
 
 #: two of the quick suite's cases (about 0.15 s each)
 CASES = [("quick", 0), ("quick", 1)]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from teleop.rig_processes import RigSessionSpec
 
 

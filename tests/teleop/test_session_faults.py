@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from teleop.errors import ConfigError
-from teleop.messages import SafetyState
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import SafetyState
 from teleop.session import Injection, SessionSpec, run_session
 from tests.teleop.monitor import run_checked
 from teleop.slave.config import LimitParams, SlaveConfig

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from teleop.slave.admittance import Admittance, admittance_outfcn, admittance_updfcn
 from teleop.slave.clamp import CollisionClamp
 from teleop.slave.config import (
@@ -184,7 +184,7 @@ def test_clamp_latches_and_releases_only_on_operator_action() -> None:
 
 
 def test_state_machine_transitions() -> None:
-    from teleop.messages import SafetyState as S
+    from teleop.protocol.messages import SafetyState as S
     from teleop.slave.faults import Fault as F
     from teleop.slave.supervisor import hold_bounds, next_state
 

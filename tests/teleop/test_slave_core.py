@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import pytest
 
 from plant.interface import AxisMode, AxisState, ForceSample, Received
-from teleop.messages import Heartbeat, OperatorCommand, SafetyState
+from teleop.protocol.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import Fault, SlaveConfig, SlaveCore
 from teleop.slave.config import LimitParams
 from tests.teleop.monitor import MonitoredCore

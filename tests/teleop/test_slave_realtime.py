@@ -1,10 +1,10 @@
-"""teleop.realtime: DeadlineLoop and LoopStats with an injected clock (behaviour, not speed)."""
+"""teleop.core.realtime: DeadlineLoop and LoopStats with an injected clock (behaviour, not speed)."""
 
 from __future__ import annotations
 
 import pytest
 
-from teleop.realtime import DeadlineLoop, LoopStats, quiet_gc
+from teleop.core.realtime import DeadlineLoop, LoopStats, quiet_gc
 
 
 class FakeClock:

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from plant.interface import AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
-from teleop.messages import Heartbeat, OperatorCommand, SafetyState
+from teleop.protocol.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import SlaveConfig, SlaveCore
 from teleop.slave.config import LimitParams
 from teleop.slave.invariants import format_violations

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from teleop.slave import stability as st
 from teleop.slave.admittance import Admittance
 from teleop.slave.config import AdmittanceParams, SlaveConfig

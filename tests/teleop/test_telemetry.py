@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from plant.interface import AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
-from teleop.errors import UserError
-from teleop.link.stats import StreamSummary
-from teleop.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
+from teleop.core.errors import UserError
+from teleop.protocol.stats import StreamSummary
+from teleop.protocol.messages import CollisionEvent, Feedback, OperatorCommand, SafetyState, SafetyStatus
 from teleop.telemetry import channels as tc
 from teleop.telemetry.hub import Telemetry
 from teleop.telemetry.sinks import FoxgloveServerSink, McapFileSink, parse_host_port

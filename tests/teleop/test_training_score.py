@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 from teleop.training.score import (
     COMPONENTS,
     AttemptTrace,

@@ -11,7 +11,7 @@ import pytest
 from sim_plant import scenarios
 from sim_plant.cases import CASES, get_case
 from teleop.cli import main
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 from teleop.training.progress import next_case, report
 from teleop.training.store import MIGRATIONS, SCHEMA_VERSION, StoreError, TrainingStore, default_db_path
 

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from teleop.errors import ConfigError, UserError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError, UserError
+from teleop.core.validation import check_number
 
 
 @dataclass(frozen=True, slots=True)

@@ -23,7 +23,7 @@ class StreamSummary:
     received: int
     lost: int  #: messages missing by sequence number
     reordered: int  #: duplicates or older than the newest (dropped by latest-value receivers)
-    decode_errors: int  #: payloads that failed :func:`teleop.messages.decode`
+    decode_errors: int  #: payloads that failed :func:`teleop.protocol.messages.decode`
     rejected: int  #: well-formed but refused (e.g. a command without the claim token)
     latency_p50_ms: float
     latency_p99_ms: float

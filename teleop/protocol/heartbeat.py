@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from teleop.messages import Heartbeat
+from teleop.protocol.messages import Heartbeat
 
 #: The master's and slave's heartbeat period: 5 beats fit in the slave's 50 ms watchdog.
 HEARTBEAT_PERIOD_S = 0.010

@@ -19,12 +19,13 @@ Observers (recorders, dashboards) subscribe to ``fracture/<rig_id>/**``.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
-from teleop.errors import ConfigError
-from teleop.transport_options import NAME_PATTERN
-
+from teleop.core.errors import ConfigError
 ROOT = "fracture"
+#: rig and node ids: they become zenoh key-expression chunks (no / * $ ? #).
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 
 @dataclass(frozen=True, slots=True)

@@ -22,7 +22,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 __all__ = ["available_cores", "add_parallel_arguments", "check_jobs", "map_cases", "process_pool"]
 

@@ -4,7 +4,7 @@ Every configuration dataclass of the project validates itself in
 ``__post_init__``; :func:`check_number` is the shared check for the common case
 "this field is a real number inside these bounds", so that every package
 refuses the same inputs (bools, NaN, strings) with the same kind of one-line
-:class:`~teleop.errors.ConfigError`::
+:class:`~teleop.core.errors.ConfigError`::
 
     AdmittanceParams.mass_kg = -1 kg: must be > 0
 
@@ -19,7 +19,7 @@ import numbers
 import operator
 from typing import NoReturn, SupportsIndex, cast
 
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 __all__ = ["check_number"]
 

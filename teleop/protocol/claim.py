@@ -3,7 +3,7 @@
 Pure decision logic run by the slave (its zenoh queryable on
 ``fracture/<rig>/claim`` calls it). A master asks; the claim is granted when
 the rig is free or already held by that same master *session* (an idempotent
-retry: same master id and the same claim key, see :mod:`teleop.link.auth`),
+retry: same master id and the same claim key, see :mod:`teleop.protocol.auth`),
 and refused otherwise, naming the holder. A request that names the holder
 but brings another key (a forged claim with an id read from a heartbeat) is
 refused, and so is a release without the holder's key. The holder keeps the
@@ -20,7 +20,7 @@ import math
 from collections.abc import Collection
 from dataclasses import dataclass
 
-from teleop.link.auth import same_key
+from teleop.protocol.auth import same_key
 
 #: A granted master whose liveliness token never shows up loses the claim after this.
 DEFAULT_LIVELINESS_GRACE_S = 2.0

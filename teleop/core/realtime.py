@@ -141,7 +141,7 @@ def apply_rt_priority(priority: int, who: str, announce: bool = True) -> str:
     """
     import sys
 
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     if not 0 <= priority <= 99:
         raise UserError(f"--rt-priority {priority}: must be 0 … 99")

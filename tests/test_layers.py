@@ -1,0 +1,255 @@
+"""The dependency rule of docs/ARCHITECTURE.md, checked on the import graph.
+
+The graph is read with :mod:`ast` from every module of the project's packages
+(nothing is imported to build it). Each import is one of three kinds, counted
+separately:
+
+- ``top``: at module level (runs when the module is imported);
+- ``function``: inside a function or method (runs when it is called; still a
+  dependency, and still part of a cycle);
+- ``type_checking``: inside ``if TYPE_CHECKING:`` (never runs; mypy only).
+
+Rules:
+
+1. No import cycle between modules, counting top-level and function-level
+   imports (``TYPE_CHECKING`` imports are exempt: they never execute).
+2. The kernel (:mod:`teleop.core`, :mod:`teleop.protocol`) imports nothing else
+   of the project: ``teleop.core`` only itself; ``teleop.protocol`` only
+   itself and ``teleop.core``. All three kinds count.
+3. Outside ``teleop/`` (haptics, detection, plant, sim_plant), the only parts
+   of teleop imported are the kernel. All three kinds count: a type named in a
+   signature is a dependency of the interface, even if it is never imported at
+   run time.
+
+Run ``python tests/test_layers.py [ROOT]`` to print the measurements (edges by
+kind, cross-package imports of teleop internals, cycles) for any checkout.
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("teleop", "haptics", "detection", "plant", "sim_plant")
+KERNEL = ("teleop.core", "teleop.protocol")
+#: what each kernel package may import of the project (besides itself)
+KERNEL_ALLOWED = {"teleop.core": ("teleop.core",), "teleop.protocol": ("teleop.protocol", "teleop.core")}
+#: Imports of teleop internals from outside teleop that are known and scheduled to go
+#: (issue 11, phase 2). Each entry is (importer, imported); the test fails if one
+#: disappears without being removed from here, so the list can only shrink.
+KNOWN_OUTSIDE_EXCEPTIONS: frozenset[tuple[str, str]] = frozenset({
+    # the evaluation runs the lockstep session behind `except ImportError`; to be
+    # inverted (the studies layer calls the evaluation with a runner)
+    ("detection.evaluation.closed_loop", "teleop.session"),
+})
+
+
+@dataclass(frozen=True, slots=True)
+class Edge:
+    importer: str  #: dotted module name of the importing module
+    imported: str  #: dotted module name of the imported project module
+    kind: str  #: "top", "function" or "type_checking"
+    line: int
+
+
+def module_name(root: Path, path: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def project_modules(root: Path = ROOT) -> dict[str, Path]:
+    """Dotted name -> file of every module of the project's packages."""
+    out: dict[str, Path] = {}
+    for pkg in PACKAGES:
+        for path in sorted((root / pkg).rglob("*.py")):
+            out[module_name(root, path)] = path
+    return out
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.AST) -> Iterator[tuple[ast.Import | ast.ImportFrom, str]]:
+    """Every import statement with its kind, walking the tree with its context."""
+
+    def walk(node: ast.AST, kind: str) -> Iterator[tuple[ast.Import | ast.ImportFrom, str]]:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.Import, ast.ImportFrom)):
+                yield child, kind
+            elif isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                yield from walk(child, "function" if kind == "top" else kind)
+            elif isinstance(child, ast.If) and _is_type_checking(child.test):
+                for stmt in child.body:
+                    yield from walk(ast.Module(body=[stmt], type_ignores=[]), "type_checking")
+                for stmt in child.orelse:
+                    yield from walk(ast.Module(body=[stmt], type_ignores=[]), kind)
+            else:
+                yield from walk(child, kind)
+
+    yield from walk(tree, "top")
+
+
+def _resolve(importer: str, is_package: bool, node: ast.Import | ast.ImportFrom,
+             modules: Iterable[str]) -> list[str]:
+    """The project modules an import statement loads (the most specific existing module per name)."""
+    known = set(modules)
+    targets: list[str] = []
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        base = node.module or ""
+        if node.level:
+            pkg = importer.split(".") if is_package else importer.split(".")[:-1]
+            pkg = pkg[: len(pkg) - (node.level - 1)]
+            base = ".".join(pkg + ([base] if base else []))
+        names = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
+    for name in names:
+        parts = name.split(".")
+        while parts and ".".join(parts) not in known:
+            parts.pop()
+        if parts:
+            targets.append(".".join(parts))
+    return list(dict.fromkeys(targets))
+
+
+def import_graph(root: Path = ROOT) -> list[Edge]:
+    modules = project_modules(root)
+    edges: list[Edge] = []
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node, kind in _imports(tree):
+            for target in _resolve(name, path.name == "__init__.py", node, modules):
+                if target != name:
+                    edges.append(Edge(name, target, kind, node.lineno))
+    return edges
+
+
+def within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def cycles(edges: Iterable[Edge], kinds: tuple[str, ...] = ("top", "function")) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan), over edges of ``kinds``."""
+    graph: dict[str, set[str]] = {}
+    for e in edges:
+        if e.kind in kinds:
+            graph.setdefault(e.importer, set()).add(e.imported)
+            graph.setdefault(e.imported, set())
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+    counter = 0
+
+    def strongconnect(v: str) -> None:
+        nonlocal counter
+        index[v] = low[v] = counter
+        counter += 1
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                strongconnect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    sys.setrecursionlimit(max(10000, sys.getrecursionlimit()))
+    for v in sorted(graph):
+        if v not in index:
+            strongconnect(v)
+    return out
+
+
+def outside_teleop_internals(edges: Iterable[Edge]) -> list[Edge]:
+    """Imports of teleop's non-kernel modules from the other packages."""
+    return [e for e in edges
+            if not within(e.importer, "teleop") and within(e.imported, "teleop")
+            and not any(within(e.imported, k) for k in KERNEL)]
+
+
+def kernel_violations(edges: Iterable[Edge]) -> list[Edge]:
+    bad = []
+    for e in edges:
+        for pkg, allowed in KERNEL_ALLOWED.items():
+            if within(e.importer, pkg) and not any(within(e.imported, a) for a in allowed):
+                bad.append(e)
+    return bad
+
+
+def _fmt(edges: Iterable[Edge]) -> str:
+    return "\n".join(f"  {e.importer}:{e.line} -> {e.imported} ({e.kind})" for e in edges)
+
+
+# ---------------------------------------------------------------------------
+# the rules
+# ---------------------------------------------------------------------------
+EDGES = import_graph()
+
+
+def test_the_graph_sees_the_project() -> None:
+    kinds = Counter(e.kind for e in EDGES)
+    # a parser that silently found nothing would pass every rule below
+    assert len(project_modules()) > 140
+    assert kinds["top"] > 300 and kinds["function"] > 50 and kinds["type_checking"] > 0, kinds
+    assert Edge("teleop.protocol.heartbeat", "teleop.protocol.messages", "top", 13) in EDGES
+
+
+def test_no_import_cycle_counting_function_level_imports() -> None:
+    found = cycles(EDGES)
+    assert not found, "import cycles (top-level and function-level imports):\n" + "\n".join(
+        "  " + " <-> ".join(c) for c in found)
+
+
+def test_the_kernel_imports_nothing_else_of_the_project() -> None:
+    bad = kernel_violations(EDGES)
+    assert not bad, "teleop.core may import only itself, teleop.protocol only itself and teleop.core:\n" + _fmt(bad)
+
+
+def test_outside_teleop_only_the_kernel_is_imported() -> None:
+    found = outside_teleop_internals(EDGES)
+    unexpected = [e for e in found if (e.importer, e.imported) not in KNOWN_OUTSIDE_EXCEPTIONS]
+    assert not unexpected, ("outside teleop/ only teleop.core and teleop.protocol may be imported:\n"
+                            + _fmt(unexpected))
+    stale = KNOWN_OUTSIDE_EXCEPTIONS - {(e.importer, e.imported) for e in found}
+    assert not stale, f"remove from KNOWN_OUTSIDE_EXCEPTIONS (no longer imported): {sorted(stale)}"
+
+
+def main(argv: list[str]) -> int:
+    root = Path(argv[1]).resolve() if len(argv) > 1 else ROOT
+    edges = import_graph(root)
+    print(f"{root}: {len(project_modules(root))} modules, edges by kind {dict(Counter(e.kind for e in edges))}")
+    out = outside_teleop_internals(edges)
+    print(f"imports of teleop internals from outside teleop: {len(out)} "
+          f"(statements; {len({(e.importer, e.imported) for e in out})} distinct module pairs)")
+    print(_fmt(out))
+    cyc = cycles(edges)
+    print(f"cycles (top+function): {len(cyc)}")
+    for c in cyc:
+        print("  " + " <-> ".join(c))
+    print(f"cycles (top only): {len(cycles(edges, ('top',)))}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv))
