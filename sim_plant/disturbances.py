@@ -332,11 +332,6 @@ def flicker_step(coeffs: tuple[tuple[float, float], ...], state: tuple[float, ..
     return new, sum(new)
 
 
-def white_noise_n(sn: SensorNoise, seed: int, k: int) -> float:
-    """The white noise of sample k summed over the channels, without quantisation (N)."""
-    return sn.white_std_n * normal(seed, STREAM_WHITE, k)
-
-
 def gauge_reading_n(sn: SensorNoise, seed: int, k: int, force_n: float) -> float:
     """Fz of sample k from the gauge channels: share + own white noise, quantised per channel (N)."""
     n = len(sn.gauge_weights)
