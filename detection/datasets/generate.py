@@ -28,7 +28,7 @@ from detection.datasets.scenarios import POST_CONTACT_S, Scenario, SuiteSpec
 
 if TYPE_CHECKING:  # imported lazily at run time: sim_plant is heavy
     from plant.interface import AxisCommand
-    from sim_plant.rig import RigState
+    from sim_plant.rig_model import RigState
 
 #: force limit the scripted operator's slave requests from the drive (N), as the paper's protocol
 FORCE_LIMIT_N = 120.0
