@@ -49,8 +49,8 @@ from collections import deque
 from dataclasses import dataclass
 
 from detection.contract import SensorContext, StreamingDetector
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 __all__ = [
     "KalmanParams",

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Generic, TypeVar
 
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 if TYPE_CHECKING:
     from haptics.device import HapticDevice

@@ -36,7 +36,7 @@ from typing import Any
 
 from haptics.backends import joystick_backends
 from haptics.mapping import CommandMapping
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 #: the backends a device map may name: the registered joysticks (haptics.backends)
 BACKENDS = joystick_backends()

@@ -62,9 +62,9 @@ from haptics.operator_profiles import (
     make_profile,
     profile_names,
 )
-from teleop.errors import ConfigError
-from teleop.messages import Awaiting, SafetyState, SafetyStatus
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import Awaiting, SafetyState, SafetyStatus
+from teleop.core.validation import check_number
 
 PROFILES = profile_names()
 
@@ -402,7 +402,7 @@ def push_deflection_for(speed_mps: float, config: VirtualOperatorConfig | None =
 def virtual_operator_config(profile: str, seed: int = 0, speed_mm_s: float | None = None,
                             gap_mm: float = 4.0) -> VirtualOperatorConfig:
     """The virtual operator of ``master --operator PROFILE [--speed-mm-s V] [--gap-mm MM]`` (UserError if bad)."""
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     if speed_mm_s is not None and not (0.1 <= speed_mm_s <= 20.0):  # also NaN
         raise UserError(f"--speed-mm-s {speed_mm_s}: must be 0.1 … 20 mm/s")

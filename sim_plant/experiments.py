@@ -27,12 +27,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.interface import AxisCommand, AxisMode, ForceSample
-from sim_plant.calibration import Calibration
 from sim_plant.contact import BoneGeometry, contact_from_geometry
 from sim_plant.disturbances import Disturbances
-from sim_plant.params import STRIP_MASS_KG, AxisParams, RigParams, SensorParams, TissueParams
-from sim_plant.rig import RigState, SimRig
-from teleop.errors import ConfigError, UserError
+from sim_plant.params import STRIP_MASS_KG, AxisParams, Calibration, RigParams, SensorParams, TissueParams
+from sim_plant.rig import SimRig
+from sim_plant.rig_model import RigState
+from teleop.core.errors import ConfigError, UserError
 
 FloatArray = NDArray[np.float64]
 

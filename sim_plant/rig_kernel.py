@@ -1,7 +1,7 @@
 """The rig's servo-tick loop compiled with numba: the fast path of :mod:`sim_plant.rig`.
 
 :func:`sim_plant.rig.rig_step` is the reference: readable, pure, one frozen
-:class:`~sim_plant.rig.RigState` in and out. Stepping it costs about 20 µs of
+:class:`~sim_plant.rig_model.RigState` in and out. Stepping it costs about 20 µs of
 per-call bookkeeping (unpacking and rebuilding 45 state fields, enum and
 parameter look-ups) plus 4–12 µs per 0.5 ms servo tick in CPython. This module
 keeps the same arithmetic, operation for operation, in one loop compiled by
@@ -618,14 +618,14 @@ def available() -> bool:
 class RigEngine:
     """The rig's state held in arrays between calls, stepped by the compiled kernel.
 
-    Build it from a :class:`sim_plant.rig.RigState` (:meth:`from_state`),
+    Build it from a :class:`sim_plant.rig_model.RigState` (:meth:`from_state`),
     :meth:`advance` it like :func:`sim_plant.rig.rig_step`, and read the state
     back with :meth:`to_state` (built only when asked).
     """
 
     def __init__(self, state: Any, params: Any) -> None:
         from sim_plant import disturbances as dm
-        from sim_plant import rig as rg
+        from sim_plant.rig_model import step_plan
 
         k = kernel()
         if k is None:
@@ -633,7 +633,7 @@ class RigEngine:
         self._kernel = k
         self.params = params
         spec = state.specimen
-        plan = rg._plan(params, spec)
+        plan = step_plan(params, spec)
         self._plan = plan
         ap, sp, cp, dist = params.axis, params.sensor, params.contact, params.disturbances
         ls, ss, sno, tdr, fvb = dist.lead_screw, dist.stick_slip, dist.sensor_noise, dist.thermal, dist.vibration
@@ -709,7 +709,7 @@ class RigEngine:
             FL[1] = [b for _, b in coef]
         self.FL = FL
         self.W = np.array(sno.gauge_weights, dtype=float)
-        from sim_plant.sensor import _MASK, _splitmix64
+        from sim_plant.random_streams import _MASK, _splitmix64
 
         s0 = _splitmix64(self.seed & _MASK)
         self.B = np.array([_splitmix64(s0 ^ stream) for stream in _STREAMS], dtype=np.uint64)
@@ -755,8 +755,8 @@ class RigEngine:
         self.pending: deque[tuple[float, ForceSample]] = deque(state.pending)
 
     def to_state(self) -> Any:
-        """The current state as a :class:`sim_plant.rig.RigState` (equal to the reference path's)."""
-        from sim_plant.rig import RigState
+        """The current state as a :class:`sim_plant.rig_model.RigState` (equal to the reference path's)."""
+        from sim_plant.rig_model import RigState
 
         F, I_, plan, spec = self.F, self.I, self._plan, self.specimen
         s_list = self.G[G_S]
@@ -875,7 +875,7 @@ class RigEngine:
 
     def truth(self) -> Any:
         """:func:`sim_plant.rig.rig_truth` of the current state."""
-        from sim_plant.rig import RigTruth
+        from sim_plant.rig_model import RigTruth
 
         x, v, acc, f_t, f_c, t_contact, c_pos, f_ta = self.F[[F_X, F_V, F_ACC, F_FT, F_FC, F_TCONTACT, F_CPOS,
                                                                F_FTA]].tolist()

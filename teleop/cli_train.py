@@ -20,7 +20,7 @@ from typing import Any
 
 from haptics.backends import BACKENDS
 from haptics.operator_profiles import PROFILES
-from teleop.errors import UserError
+from teleop.core.errors import UserError
 
 HELP = "training on the simulated rig: scored attempts on a case library, progress per trainee (SQLite)"
 
@@ -106,7 +106,7 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
     import datetime as dt
 
     from sim_plant.cases import get_case
-    from teleop.errors import EXIT_INTERRUPTED
+    from teleop.core.errors import EXIT_INTERRUPTED
     from teleop.training.attempt import ATTEMPT_FILE, load_trace, run_attempt
     from teleop.training.progress import next_case
     from teleop.training.score import ScoringConfig, score_attempt

@@ -26,7 +26,7 @@ from haptics.operator_profiles import (
     time_to_travel,
 )
 from teleop.cli import build_parser
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 V = 0.004  # m/s
 GAP = 0.004  # m

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from teleop.credentials import KeysDir, init_keys
+from teleop.credentials import init_keys
+from teleop.protocol.credentials import KeysDir
 
 
 @pytest.fixture(scope="session")

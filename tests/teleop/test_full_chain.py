@@ -13,7 +13,7 @@ import pytest
 from haptics.cues import CueConfig, CueKind
 from haptics.renderer import RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig
-from teleop.messages import OperatorCommand, SafetyState, decode, encode
+from teleop.protocol.messages import OperatorCommand, SafetyState, decode, encode
 from teleop.session.chain import ChainSpec, ChainTrace, InProcessLink, run_chain
 from teleop.slave.invariants import assert_invariants
 from teleop.training.score import AttemptTrace, score_attempt
