@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if args.detector != "paper":
         return run_registry(args)
     if args.pos_col is not None or args.vel_col is not None:
-        from teleop.errors import UserError
+        from teleop.core.errors import UserError
 
         raise UserError("--pos-col/--vel-col: the paper's detector reads force only; name a motion-aware --detector")
     from detection.analysis import analyse_curve
@@ -79,7 +79,7 @@ def run_registry(args: argparse.Namespace) -> int:
     from detection.io import csv_header, load_motion, stream_warnings
     from detection.registry import get
     from plant.interface import AxisMode, AxisState, ForceSample
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     if args.plot:
         raise UserError("--plot: the paper's figure; only with --detector paper")
@@ -160,7 +160,7 @@ def _json_float(x: float) -> float | None:
 
 def write_curve_csv(analysis: CurveAnalysis, path: str) -> None:
     """Columns ``t,force,k_anew,k_ba,kr,kr_opt``; every value round-trips exactly (NaN as ``nan``)."""
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     c = analysis.curves
     assert c is not None  # analyse_curve always keeps them

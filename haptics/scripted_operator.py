@@ -1,8 +1,8 @@
 """A scripted operator at the master: a profile of :mod:`haptics.operator_profiles` as force commands.
 
 An operator sees what a person at the master would see — the slave's
-:class:`~teleop.messages.Feedback` (position, velocity, force), its
-:class:`~teleop.messages.SafetyStatus` and the collision cue — and produces
+:class:`~teleop.protocol.messages.Feedback` (position, velocity, force), its
+:class:`~teleop.protocol.messages.SafetyStatus` and the collision cue — and produces
 the master's command: a force along +x, the deadman and the acknowledge. The
 lockstep session (``fracture-teleop simulate``) and the real-time slave's
 in-process operator (``fracture-teleop slave --operator``) both run it.
@@ -33,8 +33,8 @@ from haptics.operator_profiles import (
     command,
     make_profile,
 )
-from teleop.errors import ConfigError, UserError
-from teleop.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.core.errors import ConfigError, UserError
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 
 __all__ = ["OperatorAction", "ScriptedOperator", "ScriptedParams", "make_operator"]
 

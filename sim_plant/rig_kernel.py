@@ -1,7 +1,7 @@
 """The rig's servo-tick loop compiled with numba: the fast path of :mod:`sim_plant.rig`.
 
 :func:`sim_plant.rig.rig_step` is the reference: readable, pure, one frozen
-:class:`~sim_plant.rig.RigState` in and out. Stepping it costs about 20 µs of
+:class:`~sim_plant.rig_model.RigState` in and out. Stepping it costs about 20 µs of
 per-call bookkeeping (unpacking and rebuilding 45 state fields, enum and
 parameter look-ups) plus 4–12 µs per 0.5 ms servo tick in CPython. This module
 keeps the same arithmetic, operation for operation, in one loop compiled by
@@ -640,12 +640,14 @@ def warm() -> None:
     k = kernel()
     if k is None:
         return
-    from sim_plant.params import RigParams
-    from sim_plant.rig import rig_initial_state
-
-    params = RigParams()
-    e = RigEngine(rig_initial_state(params, 0), params)
-    k(0, e.F, e.I, e.P, e.Q, e.G, e.FL, e.W, e.B, e.SG, e.OF, e.OI)  # the first call loads: nothing is stepped
+    # arrays of the kernel's types (no rig needed: sim_plant.rig imports this module); rates and the
+    # acceleration limit non-zero because the call's preamble divides by them; zero ticks: nothing steps
+    P = np.zeros(N_P)
+    P[P_PERIOD] = P[P_SRATE] = P[P_STRATE] = P[P_ACCLIM] = P[P_DECLIM] = 1.0
+    Q = np.zeros(N_Q, dtype=np.int64)
+    Q[Q_NGROUPS] = 1
+    k(0, np.zeros(N_F), np.zeros(N_I, dtype=np.int64), P, Q, np.zeros((N_G, 1)), np.zeros((3, 1)), np.ones(1),
+      np.zeros(N_B, dtype=np.uint64), np.zeros((2, 1)), np.zeros((4, 4)), np.zeros((4, 2), dtype=np.int64))
 
 
 def note_reference_ticks(n: int) -> None:
@@ -693,14 +695,14 @@ def available() -> bool:
 class RigEngine:
     """The rig's state held in arrays between calls, stepped by the compiled kernel.
 
-    Build it from a :class:`sim_plant.rig.RigState` (:meth:`from_state`),
+    Build it from a :class:`sim_plant.rig_model.RigState` (:meth:`from_state`),
     :meth:`advance` it like :func:`sim_plant.rig.rig_step`, and read the state
     back with :meth:`to_state` (built only when asked).
     """
 
     def __init__(self, state: Any, params: Any) -> None:
         from sim_plant import disturbances as dm
-        from sim_plant import rig as rg
+        from sim_plant.rig_model import step_plan
 
         k = kernel()
         if k is None:
@@ -708,7 +710,7 @@ class RigEngine:
         self._kernel = k
         self.params = params
         spec = state.specimen
-        plan = rg._plan(params, spec)
+        plan = step_plan(params, spec)
         self._plan = plan
         ap, sp, cp, dist = params.axis, params.sensor, params.contact, params.disturbances
         ls, ss, sno, tdr, fvb = dist.lead_screw, dist.stick_slip, dist.sensor_noise, dist.thermal, dist.vibration
@@ -786,7 +788,7 @@ class RigEngine:
             FL[1] = [b for _, b in coef]
         self.FL = FL
         self.W = np.array(sno.gauge_weights, dtype=float)
-        from sim_plant.sensor import _MASK, _splitmix64
+        from sim_plant.random_streams import _MASK, _splitmix64
 
         s0 = _splitmix64(self.seed & _MASK)
         self.B = np.array([_splitmix64(s0 ^ stream) for stream in _STREAMS], dtype=np.uint64)
@@ -833,8 +835,8 @@ class RigEngine:
         self.pending: deque[tuple[float, ForceSample]] = deque(state.pending)
 
     def to_state(self) -> Any:
-        """The current state as a :class:`sim_plant.rig.RigState` (equal to the reference path's)."""
-        from sim_plant.rig import RigState
+        """The current state as a :class:`sim_plant.rig_model.RigState` (equal to the reference path's)."""
+        from sim_plant.rig_model import RigState
 
         F, I_ = self.F.tolist(), self.I.tolist()  # one conversion each: numpy scalar reads cost more
         plan, spec = self._plan, self.specimen
@@ -965,7 +967,7 @@ class RigEngine:
 
     def truth(self) -> Any:
         """:func:`sim_plant.rig.rig_truth` of the current state."""
-        from sim_plant.rig import RigTruth
+        from sim_plant.rig_model import RigTruth
 
         F = self.F.tolist()  # one conversion: numpy scalar reads cost more than the list
         x, c_pos, f_c, f_ta = F[F_X], F[F_CPOS], F[F_FC], F[F_FTA]

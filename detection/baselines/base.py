@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from detection.contract import SensorContext, StreamingDetector, as_float_arrays
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 __all__ = ["SensorContext", "WindowedStream", "as_float_arrays", "relative_time"]
 

@@ -3,7 +3,7 @@
 Every part is the one the real-time nodes run — the virtual operator's
 :class:`~haptics.virtual_operator.VirtualOperatorDevice`, the master's
 :class:`~haptics.master.MasterHaptics` (renderer, cues, passivity controller,
-device writer), the wire encoding of :mod:`teleop.messages`,
+device writer), the wire encoding of :mod:`teleop.protocol.messages`,
 :class:`~teleop.slave.core.SlaveCore` with its detector, and
 :class:`~sim_plant.rig.SimRig` — joined without sockets, threads or clocks:
 :meth:`FullChain.step` advances all of them by one period at a time passed in.
@@ -43,8 +43,8 @@ from haptics.virtual_operator import VirtualOperatorConfig, VirtualOperatorDevic
 from plant.interface import AxisCommand, Received
 from sim_plant.params import RigParams
 from sim_plant.rig import SimRig
-from teleop.errors import ConfigError
-from teleop.messages import (
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import (
     CollisionEvent,
     Feedback,
     Heartbeat,
@@ -58,7 +58,7 @@ from teleop.messages import (
 from teleop.slave.config import SlaveConfig
 from teleop.slave.core import SlaveCore
 from teleop.slave.invariants import MonitorLimits, SlaveObserver, Violation
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 __all__ = ["ChainSpec", "ChainTrace", "FullChain", "InProcessLink", "run_chain"]
 
@@ -66,8 +66,8 @@ __all__ = ["ChainSpec", "ChainTrace", "FullChain", "InProcessLink", "run_chain"]
 class InProcessLink:
     """One direction of the master↔slave link: real wire bytes, a fixed latency, no sockets.
 
-    :meth:`send` encodes the message (:func:`teleop.messages.encode`);
-    :meth:`receive` decodes (:func:`teleop.messages.decode`) every one whose
+    :meth:`send` encodes the message (:func:`teleop.protocol.messages.encode`);
+    :meth:`receive` decodes (:func:`teleop.protocol.messages.decode`) every one whose
     arrival time has come, in the order sent.
     """
 

@@ -92,14 +92,15 @@ def _choices(module, option: str) -> tuple[str, ...]:
 
 
 def test_cli_detector_choices_are_the_registry_keys():
+    from detection import cli_detect
     from teleop import cli_campaign, cli_simulate, cli_slave
 
-    for module in (cli_slave, cli_simulate, cli_campaign):
+    for module in (cli_slave, cli_simulate, cli_campaign, cli_detect):
         assert _choices(module, "--detector") == keys.KEYS, module.__name__
 
 
 def test_slave_config_takes_a_registry_key():
-    from teleop.errors import ConfigError
+    from teleop.core.errors import ConfigError
     from teleop.slave import SlaveConfig, SlaveCore
 
     for key in keys.KEYS:

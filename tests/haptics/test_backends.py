@@ -13,7 +13,7 @@ from haptics.backends import BACKENDS, DeviceOptions, backend, joystick_backends
 from haptics.device_map import DeviceMap
 from haptics.open import open_device
 from teleop.cli import COMMANDS, build_parser
-from teleop.errors import ConfigError, UserError
+from teleop.core.errors import ConfigError, UserError
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -18,7 +18,7 @@ from haptics.virtual_operator import (
     hand_updfcn,
     make_plan,
 )
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 DT = 0.001
 
@@ -258,7 +258,7 @@ def test_a_profile_can_request_a_fault_reset_with_the_deadman_released() -> None
 # -- enabling by what the console shows (the demo's start-up race, issue 10) ---------------------
 
 def _status(state, awaiting):
-    from teleop.messages import SafetyStatus
+    from teleop.protocol.messages import SafetyStatus
 
     return SafetyStatus(t_s=0.0, seq=0, state=state, awaiting=awaiting)
 
@@ -276,7 +276,7 @@ def _run_console(dev: VirtualOperatorDevice, clock: Clock, shows, t_end: float) 
 
 
 def test_the_virtual_operator_presses_only_once_the_slave_shows_it_is_ready() -> None:
-    from teleop.messages import Awaiting, SafetyState
+    from teleop.protocol.messages import Awaiting, SafetyState
 
     D = SafetyState.DISABLED
     dev, clock = make(enable_when_ready=True, enable_at_s=0.2, reaction_sd_s=0.0, reaction_time_s=0.2)
@@ -287,7 +287,7 @@ def test_the_virtual_operator_presses_only_once_the_slave_shows_it_is_ready() ->
 
 
 def test_a_press_made_too_early_is_let_go_and_made_again() -> None:
-    from teleop.messages import Awaiting, SafetyState
+    from teleop.protocol.messages import Awaiting, SafetyState
 
     D = SafetyState.DISABLED
     dev, clock = make(enable_when_ready=True, enable_at_s=0.0, reaction_sd_s=0.0, reaction_time_s=0.2)
@@ -316,7 +316,7 @@ def test_a_press_made_too_early_is_let_go_and_made_again() -> None:
 
 def test_after_the_slave_has_followed_the_operator_never_re_presses_by_itself() -> None:
     # a stall or a fault must show what the slave does, not a helpful operator (issue 10 item 2)
-    from teleop.messages import Awaiting, SafetyState
+    from teleop.protocol.messages import Awaiting, SafetyState
 
     dev, clock = make(enable_when_ready=True, enable_at_s=0.0, reaction_sd_s=0.0, reaction_time_s=0.2)
 
@@ -340,7 +340,7 @@ def test_after_the_slave_has_followed_the_operator_never_re_presses_by_itself() 
 def test_console_enabling_invariants(shows_list) -> None:
     """Over any status sequence: no press before the slave showed DISABLED and ready; once it has
     shown FOLLOWING the operator makes no new decision (the press time is fixed) and never lets go."""
-    from teleop.messages import Awaiting, SafetyState
+    from teleop.protocol.messages import Awaiting, SafetyState
 
     dev, clock = make(enable_when_ready=True, enable_at_s=0.0, reaction_sd_s=0.0, reaction_time_s=0.2)
     ready_seen = followed = False

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teleop.errors import ConfigError
-from teleop.messages import SafetyState
+from teleop.core.errors import ConfigError
+from teleop.protocol.messages import SafetyState
 from teleop.session import Injection, SessionSpec
 from teleop.session.injections import INJECTIONS, RIG_LINK_DELAY_S, injections_for
 from teleop.slave.faults import FAULTS, Fault, Reaction

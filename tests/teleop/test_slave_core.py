@@ -7,7 +7,7 @@ import math
 import pytest
 
 from plant.interface import AxisMode, AxisState, ForceSample, Received
-from teleop.messages import Heartbeat, OperatorCommand, SafetyState
+from teleop.protocol.messages import Heartbeat, OperatorCommand, SafetyState
 from teleop.slave import Fault, SlaveConfig, SlaveCore
 from teleop.slave.config import LimitParams
 from detection.contract import Detection, detection_of
