@@ -56,7 +56,7 @@ from teleop.messages import (
     encode,
 )
 from teleop.slave.config import SlaveConfig
-from teleop.slave.core import SlaveCore
+from teleop.slave.core import SlaveCore, detector_for
 from teleop.slave.invariants import MonitorLimits, SlaveObserver, Violation
 from teleop.validation import check_number
 
@@ -107,7 +107,8 @@ class ChainSpec:
     slave
         The slave's configuration.
     detector
-        ``"paper"`` (the slope-ratio detector) or ``"none"``.
+        A detector registry key (:data:`detection.keys.KEYS`; ``"default"``: the
+        production detector, as the slave runs it) or ``"none"``.
     link_latency_s
         Master ↔ slave latency each way, s.
     command_rate_hz, heartbeat_rate_hz
@@ -123,7 +124,7 @@ class ChainSpec:
     operator: VirtualOperatorConfig = field(default_factory=VirtualOperatorConfig)
     renderer: RendererConfig | None = None
     slave: SlaveConfig = field(default_factory=SlaveConfig)
-    detector: str = "paper"
+    detector: str = "default"
     link_latency_s: float = 0.001
     command_rate_hz: float = 500.0
     heartbeat_rate_hz: float = 100.0
@@ -131,8 +132,10 @@ class ChainSpec:
     monitor: MonitorLimits | None = None
 
     def __post_init__(self) -> None:
-        if self.detector not in ("paper", "none"):
-            raise ConfigError(f"detector {self.detector!r}: expected 'paper' or 'none'")
+        from detection.keys import KEYS
+
+        if self.detector not in KEYS:
+            raise ConfigError(f"detector {self.detector!r}: expected a registry key, one of {', '.join(KEYS)}")
         check_number(self, "gap_m", "m", lo=0.0, hi=0.05)
         check_number(self, "link_latency_s", "s", lo=0.0, hi=0.5)
         check_number(self, "command_rate_hz", "Hz", lo=1.0, hi=1000.0)
@@ -167,7 +170,7 @@ class FullChain:
         self.t_s = 0.0
         self.device = VirtualOperatorDevice(spec.operator, clock=lambda: self.t_s)
         self.master = MasterHaptics(self.device, spec.renderer)
-        self.core = SlaveCore(cfg, detector="paper" if spec.detector == "paper" else None)
+        self.core = SlaveCore(cfg, detector=detector_for(cfg, spec.detector))
         self.observer = SlaveObserver(cfg, spec.monitor)
         self.to_slave = InProcessLink(spec.link_latency_s)
         self.to_master = InProcessLink(spec.link_latency_s)
