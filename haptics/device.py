@@ -27,10 +27,10 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
-from teleop.validation import check_number
+from teleop.core.validation import check_number
 
 if TYPE_CHECKING:
-    from teleop.messages import SafetyStatus
+    from teleop.protocol.messages import SafetyStatus
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,7 +145,7 @@ class ConsoleWatcher(Protocol):
     """A device whose operator also reads the slave's status (the virtual operator)."""
 
     def see_status(self, status: SafetyStatus) -> None:
-        """The newest :class:`~teleop.messages.SafetyStatus` from the slave."""
+        """The newest :class:`~teleop.protocol.messages.SafetyStatus` from the slave."""
         ...
 
 

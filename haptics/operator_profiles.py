@@ -46,8 +46,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from teleop.errors import ConfigError
-from teleop.validation import check_number
+from teleop.core.errors import ConfigError
+from teleop.core.validation import check_number
 
 if TYPE_CHECKING:  # numpy only where a plan is drawn: the CLI builds its parsers from this registry
     import numpy as np

@@ -10,6 +10,8 @@ import sys
 import time
 from typing import Any
 
+from teleop.core.jsonable import finite_or_none
+
 HELP = "simulate the paper's 19 collision experiments and report K1, K2, KR and the detector's VTP/NIP/MIP"
 
 
@@ -35,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     custom.add_argument("--speed-mm-s", type=float, metavar="MM_S", help="reduction speed in mm/s (0.2 … 20)")
     parser.add_argument("--seeds", type=_positive_int, default=1, metavar="N",
                         help="simulate seeds 0 … N-1 per experiment and report means (default 1)")
-    from teleop.parallel import add_parallel_arguments
+    from teleop.core.parallel import add_parallel_arguments
 
     add_parallel_arguments(parser, "runs (experiment × seed)")
     parser.add_argument("--a", type=int, default=20, help="detector's newest window, samples (default 20)")
@@ -58,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from sim_plant.experiments import get_preset, irregular_motion_record
     from sim_plant.report import PAPER_TRENDS, DetectorSettings, run_experiments, select, trends
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     settings = DetectorSettings(a=args.a, b=args.b, min_slope_n_s=args.min_slope, threshold=args.threshold)
     settings.params()  # validates a, b, A, threshold (ConfigError -> one line, exit 2)
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise UserError(f"--out {args.out}: cannot create the folder: {exc.strerror or exc}") from None
 
-    from teleop.parallel import check_jobs
+    from teleop.core.parallel import check_jobs
 
     jobs = check_jobs(args.jobs)
     total = len(presets) * args.seeds
@@ -128,10 +130,10 @@ def run(args: argparse.Namespace) -> int:
             "seeds": args.seeds,
             "sensor_rate_hz": args.sensor_rate,
             "experiments": [r.to_json_dict() for r in results],
-            "simulated_s": _j(sum(s.duration_s for r in results for s in r.seeds)),
+            "simulated_s": finite_or_none(sum(s.duration_s for r in results for s in r.seeds)),
             "calibration": calibration,
             "acceptance": acceptance(by_id),
-            "trends": {k: {"sim": _j(v), "paper": PAPER_TRENDS.get(k)} for k, v in found.items()},
+            "trends": {k: {"sim": finite_or_none(v), "paper": PAPER_TRENDS.get(k)} for k, v in found.items()},
             "irregular": irregular,
             "files": {"csv": csv_files, "figures": figures},
             "elapsed_s": elapsed,
@@ -181,7 +183,7 @@ def _customised(preset: Any, args: argparse.Namespace) -> Any:
 
 
 def _write(record: Any, path: str) -> None:
-    from teleop.errors import UserError
+    from teleop.core.errors import UserError
 
     try:
         record.to_csv(path)
@@ -196,10 +198,6 @@ def _irregular_summary(rec: Any, settings: Any) -> dict[str, Any]:
     d = s.to_json_dict()
     d.pop("k1"), d.pop("k2"), d.pop("kr")
     return d
-
-
-def _j(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
 
 
 def _f(v: float | None, spec: str = ".1f") -> str:

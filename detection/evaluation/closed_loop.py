@@ -184,7 +184,7 @@ def closed_loop_results(
     if progress:
         progress(f"closed loop: {len(cases)} lockstep sessions (detectors {', '.join(keys)})")
     try:
-        from teleop.parallel import map_cases
+        from teleop.core.parallel import map_cases
 
         runs = map_cases(run_case, cases, jobs=jobs, scheduler=scheduler)
     except Exception as exc:  # noqa: BLE001 - another team's module: report, do not crash the evaluation

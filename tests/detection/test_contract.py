@@ -99,7 +99,7 @@ def test_cli_detector_choices_are_the_registry_keys():
 
 
 def test_slave_config_takes_a_registry_key():
-    from teleop.errors import ConfigError
+    from teleop.core.errors import ConfigError
     from teleop.slave import SlaveConfig, SlaveCore
 
     for key in keys.KEYS:

@@ -14,7 +14,7 @@ from detection.registry import get
 from plant.interface import ForceSample
 from detection.baselines.cusum import LineCusumDetector
 from detection.baselines.glr import RampGlrDetector
-from teleop.errors import ConfigError
+from teleop.core.errors import ConfigError
 
 CTX = SensorContext(sample_rate_hz=100.0, noise_sigma_n=0.01)
 #: the detectors of force alone (the motion-aware ones: tests/detection/test_motion_aware.py, test_contract.py)

@@ -18,7 +18,7 @@ import numpy as np
 from haptics.output import DeviceWriter
 from haptics.renderer import Renderer, RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig, VirtualOperatorDevice
-from teleop.messages import Feedback, SafetyState
+from teleop.protocol.messages import Feedback, SafetyState
 
 
 @dataclass
