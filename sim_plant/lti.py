@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from plant.description import three_element_coefficients
 from sim_plant.contact import (ANGLE_RANGE_DEG, AREA_RANGE_MM2, BoneGeometry, contact_stiffness_n_per_m)
 from sim_plant.params import AxisParams, ContactParams, RigParams, TissueParams
 from sim_plant.tissue import TissueSpecimen
@@ -32,7 +33,7 @@ def _control() -> Any:
 def _three_element_tf(ks: float, kk: float, eta: float) -> Any:
     """ΔF/Δx = −ks·(kk + η·s) / (ks + kk + η·s)."""
     ct = _control()
-    return ct.tf([-ks * eta, -ks * kk], [eta, ks + kk])
+    return ct.tf(*three_element_coefficients(ks, kk, eta))
 
 
 def tissue_tf(params: RigParams | TissueParams | TissueSpecimen) -> Any:
@@ -92,16 +93,7 @@ def axis_servo_model(params: RigParams | AxisParams, mode: str = "velocity", loa
     wf = 2.0 * math.pi * ap.vel_filter_hz
     # states: x, v, integ, v_f, (x_ref)
     if mode == "velocity":
-        a = np.array([
-            [0.0, 1.0, 0.0, 0.0, 0.0],
-            [(-kp - k) / m, -b / m, ki / m, -kd / m, kp / m],
-            [-1.0, 0.0, 0.0, 0.0, 1.0],
-            [0.0, wf, 0.0, -wf, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0],
-        ])
-        bm = np.array([[0.0, 0.0], [kd / m, 1.0 / m], [0.0, 0.0], [0.0, 0.0], [1.0, 0.0]])
-        c = np.array([[1.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0], [-kp, 0, ki, -kd, kp]])
-        d = np.array([[0.0, 0.0], [0.0, 0.0], [kd, 0.0]])
+        a, bm, c, d = ap.drive_model().velocity_servo(load_stiffness_n_per_m, load_damping_n_s_per_m)
         inputs = ["v_ref", "f_ext"]
         states = ["x", "v", "integ", "v_f", "x_ref"]
     elif mode == "position":

@@ -8,10 +8,10 @@ K-wire fixation, the linear axis with its drive, and the ATI Nano-17 sensor.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from plant.description import DriveModel
 from sim_plant.disturbances import Disturbances
 from teleop.core.errors import ConfigError
 from teleop.core.validation import check_number
@@ -192,15 +192,19 @@ class AxisParams:
     def mass_kg(self) -> float:
         return self.carriage_mass_kg + self.payload_mass_kg
 
+    def drive_model(self) -> DriveModel:
+        """The drive's servo as a rig description names it (:class:`plant.description.DriveModel`)."""
+        return DriveModel(mass_kg=self.mass_kg, viscous_n_s_per_m=self.viscous_n_s_per_m,
+                          bandwidth_hz=self.bandwidth_hz, vel_filter_hz=self.vel_filter_hz,
+                          servo_rate_hz=self.servo_rate_hz)
+
     @property
     def servo_period_s(self) -> float:
         return 1.0 / self.servo_rate_hz
 
     def gains(self) -> tuple[float, float, float]:
         """(kp N/m, kd N·s/m, ki N/(m·s)): PID placing a triple pole at the bandwidth."""
-        w = 2.0 * math.pi * self.bandwidth_hz
-        m = self.mass_kg
-        return 3.0 * m * w * w, 3.0 * m * w, m * w ** 3
+        return self.drive_model().gains()
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,7 +51,14 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or with ``only`` of that one subcommand alone.
+
+    A running node parses its own arguments only (``only``): importing every
+    subcommand's module would load the simulator's, the evaluation's and the
+    studies' command modules into the real-time slave and master
+    (tests/test_layers.py measures what they load).
+    """
     parser = _OneLineParser(
         prog=PROG,
         description="Teleoperated fracture reduction with slope-ratio bone collision detection.",
@@ -60,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
     sub.required = True
     for name, module_name in COMMANDS.items():
+        if only is not None and name != only:
+            continue
         module = importlib.import_module(module_name)
         cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(cmd)
@@ -67,9 +76,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word, when that is a known command), else None."""
+    return argv[0] if argv and argv[0] in COMMANDS else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(only=_command_of(words))
+    args = parser.parse_args(words)
     try:
         return int(args._run(args) or 0)
     except UserError as exc:

@@ -60,6 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", required=True, metavar="URL",
                         help="rig link: udp:HOST:PORT (rig there), udpin:HOST:PORT, serial:DEV:BAUD")
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
+    parser.add_argument("--rig-file", type=Path, metavar="RIG.toml",
+                        help="the rig's own description: drive dynamics and the stiffest contact the proof covers, "
+                             "checked against the rig's RIG_AXIS_CONFIG (default: the reference rig of the paper)")
     parser.add_argument("--controller", metavar="FILE.py:NAME",
                         help="your own control law in place of the admittance (NAME(period_s) returns a discrete "
                              "SISO control.StateSpace, force error N -> velocity setpoint m/s); proven before enabling")
@@ -105,11 +108,12 @@ def run(args: argparse.Namespace) -> int:
 
     from plant.link import PlantLink
     from teleop.node_slave import SlaveNode, SlaveNodeConfig
-    from teleop.operator_source import LocalOperator, ZenohMaster
+    from teleop.operator_source import LocalOperator, OperatorSource, ZenohMaster
     from teleop.core.realtime import apply_rt_priority
-    from teleop.session.lockstep import operator_damping
     from haptics.scripted_operator import ScriptedParams, make_operator
     from teleop.slave import SlaveConfig, load_config
+    from plant.description import REFERENCE_RIG, load_rig_file
+    from teleop.slave.control_law import operator_damping
     from teleop.slave.stability import require_stable
     from teleop.transport_options import TransportOptions
 
@@ -133,7 +137,10 @@ def run(args: argparse.Namespace) -> int:
         from teleop.slave.control_law import load_controller
 
         law = load_controller(args.controller, config.control_period_s)
-    require_stable(config, law=law)  # exit 3, one line, before anything is opened or enabled
+    # the rig's own description: its drive and the stiffest contact it can meet (checked against the
+    # rig's RIG_AXIS_CONFIG once it answers)
+    rig = load_rig_file(args.rig_file) if args.rig_file else REFERENCE_RIG
+    require_stable(config, rig, law=law)  # exit 3, one line, before anything is opened or enabled
     node_cfg = SlaveNodeConfig(duration_s=args.duration, node_id=args.node_id, record_csv=args.record_csv,
                                spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period,
                                check_invariants=args.check_invariants)
@@ -142,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
                                 ("--zenoh-config", args.zenoh_config)) if v]
         if given:
             raise UserError(f"--operator {args.operator} replaces the zenoh master: {', '.join(given)} not used")
-        source: object = LocalOperator(make_operator(args.operator, ScriptedParams(
+        source: OperatorSource = LocalOperator(make_operator(args.operator, ScriptedParams(
             speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=operator_damping(config, law),
             gap_m=None if args.gap_mm is None else args.gap_mm * 1e-3, seed=args.operator_seed)),
             config.control_period_s)
@@ -179,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
         close_telemetry(telemetry)
         raise
     node = SlaveNode(source, plant, config, node_cfg, detector="paper" if args.detector == "paper" else None,
-                     status_out=sys.stderr, law=law, telemetry=telemetry)
+                     status_out=sys.stderr, law=law, telemetry=telemetry, rig=rig)
     node.report.scheduling = scheduling
     # SIGINT/SIGTERM end the loop cleanly: the drive is left holding and the report printed
     previous = {sig: signal.signal(sig, lambda *_: node.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}

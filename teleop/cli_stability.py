@@ -20,9 +20,12 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from teleop.core.errors import EXIT_UNSTABLE, UserError
+
+if TYPE_CHECKING:
+    from plant.description import RigDescription
 
 HELP = ("prove the slave's interaction loop stable: gain/phase margins, spectral radius and passivity per "
         "environment (tissue, bone contact, latency), for the configuration or your own --controller")
@@ -30,6 +33,9 @@ HELP = ("prove the slave's interaction loop stable: gain/phase margins, spectral
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, metavar="FILE", help="slave configuration (TOML or JSON)")
+    parser.add_argument("--rig-file", type=Path, metavar="RIG.toml",
+                        help="the rig's own description: drive dynamics and the stiffest contact the proof covers "
+                             "(plant/description.py; default: the reference rig of the paper)")
     parser.add_argument("--controller", metavar="FILE.py:NAME",
                         help="your own control law: NAME(period_s) returns a discrete SISO control.StateSpace, "
                              "force error F_cmd - F_load (N) -> velocity setpoint (m/s)")
@@ -63,11 +69,13 @@ def run(args: argparse.Namespace) -> int:
     import warnings
 
     from teleop.slave.config import SlaveConfig, load_config
+    from plant.description import REFERENCE_RIG, load_rig_file
     from teleop.slave.stability import describe_case, prove
 
     if not 2 <= args.chart_grid <= 40:
         raise UserError(f"--chart-grid {args.chart_grid}: must be 2 … 40")
     config = load_config(args.config) if args.config else SlaveConfig()
+    rig = load_rig_file(args.rig_file) if args.rig_file else REFERENCE_RIG
     latencies = _latencies(args.latency_ms, config.sensor_period_s)
     law = None
     if args.controller:
@@ -77,9 +85,9 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         # always computed afresh for the command (no file cache); memoised in this process only
-        report = prove(config, law=law, latencies_s=latencies, file_cache=False)
+        report = prove(config, rig, law=law, latencies_s=latencies, file_cache=False)
     if args.plot is not None:
-        _plot(args.plot, config, law, report, args.chart_grid)
+        _plot(args.plot, config, law, report, args.chart_grid, rig)
     if args.json:
         json.dump(report.to_json_dict(), sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -134,7 +142,7 @@ def _print(config: Any, law: Any, report: Any) -> None:
           "motion's position; with K_d > 0 the spring's reference), passive")
 
 
-def _plot(path: Path, config: Any, law: Any, report: Any, grid: int) -> None:
+def _plot(path: Path, config: Any, law: Any, report: Any, grid: int, rig: RigDescription) -> None:
     import warnings
 
     import matplotlib
@@ -146,10 +154,9 @@ def _plot(path: Path, config: Any, law: Any, report: Any, grid: int) -> None:
     from teleop.slave.stability import design_chart, environments, frequency_response, lifted_loop
 
     worst = report.worst_case
-    env = next(e for e in environments(report.k_max_n_per_m, report.stiffness_margin) if e.name == worst.environment)
-    from sim_plant.params import AxisParams
-
-    L = lifted_loop(config, AxisParams(), env, worst.latency_s, law)
+    env = next(e for e in environments(report.k_max_n_per_m, report.stiffness_margin, bound=rig.environment)
+               if e.name == worst.environment)
+    L = lifted_loop(config, rig.drive, env, worst.latency_s, law)
     w_nyq = math.pi / L.dt
     omega = np.geomspace(w_nyq * 1e-4, w_nyq * (1 - 1e-6), 800)
     resp = frequency_response(L, omega)
@@ -182,7 +189,7 @@ def _plot(path: Path, config: Any, law: Any, report: Any, grid: int) -> None:
     dampings = np.geomspace(300.0, 10000.0, grid)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        score = design_chart(config, masses, dampings, k_max_n_per_m=report.k_max_n_per_m)
+        score = design_chart(config, masses, dampings, rig, k_max_n_per_m=report.k_max_n_per_m)
     ax = axes[1, 1]
     mesh = ax.pcolormesh(masses, dampings, np.minimum(score, 3.0), shading="nearest", cmap="RdYlGn", vmin=0, vmax=2)
     if np.nanmax(score) >= 1.0 > np.nanmin(score):

@@ -33,8 +33,9 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
+from plant.description import REFERENCE_RIG, RigDescription
 from plant.interface import AxisMode, AxisState, ForceSample, Plant, Received
 from teleop.core.errors import UserError
 from teleop.link.base import LinkError, wire_clock
@@ -48,6 +49,10 @@ from teleop.telemetry import channels as tc
 from teleop.telemetry.channels import ChannelSpec
 from teleop.telemetry.hub import Telemetry
 from teleop.core.validation import check_number
+
+if TYPE_CHECKING:
+    from teleop.slave.control_law import LinearLaw
+    from teleop.transport_options import TransportOptions
 
 log = logging.getLogger("teleop.slave.node")
 
@@ -144,17 +149,19 @@ class SlaveNode:
 
     def __init__(
         self,
-        source: OperatorSource | Any,
+        source: OperatorSource | TransportOptions,
         plant: Plant,
         config: SlaveConfig | None = None,
         node: SlaveNodeConfig | None = None,
         detector: str | None = "paper",
         status_out: TextIO | None = None,
         telemetry: Telemetry | None = None,
-        law: Any = None,
+        law: LinearLaw | None = None,
+        rig: RigDescription = REFERENCE_RIG,
     ) -> None:
         from teleop.transport_options import TransportOptions
 
+        self.rig = rig
         self.node = node or SlaveNodeConfig()
         self.source: OperatorSource = (
             ZenohMaster(source, self.node.node_id) if isinstance(source, TransportOptions) else source
@@ -317,7 +324,7 @@ class SlaveNode:
             return got
         self._refuse_if_busy(link)
         assert link.axis_config is not None
-        check_config_against_rig(self.config, link.axis_config, link.sensor_config)
+        check_config_against_rig(self.config, link.axis_config, link.sensor_config, rig=self.rig)
         return got
 
     def _refuse_if_busy(self, link: Any) -> None:

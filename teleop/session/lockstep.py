@@ -32,10 +32,11 @@ from teleop.core.errors import ConfigError, UserError
 from teleop.core.jsonable import finite_or_none
 from teleop.protocol.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
 from teleop.slave.config import SlaveConfig
+from teleop.slave.control_law import operator_damping
 from teleop.slave.core import SlaveCore
 from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
 
-__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "operator_damping",
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig",
            "run_session"]
 
 #: fault injections the session supports (docs/safety.md, "injected by")
@@ -247,20 +248,6 @@ class _FaultyDetector:
 
     def reset(self) -> None:
         self.inner.reset()
-
-
-def operator_damping(config: SlaveConfig, law: Any = None) -> float:
-    """The damping the scripted operator has learned to push against (N·s/m).
-
-    The built-in admittance's ``D_d``; with a user's law, the damping it
-    presents in steady motion (``1/Y(1)``), or ``D_d`` if it has none (an
-    integrating law).
-    """
-    if law is not None:
-        d = float(law.equivalent_damping_n_s_per_m())
-        if math.isfinite(d) and d > 0.0:
-            return d
-    return config.admittance.damping_n_s_per_m
 
 
 def _rig_for(spec: SessionSpec) -> tuple[Any, float]:

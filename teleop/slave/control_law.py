@@ -59,7 +59,7 @@ from teleop.core.errors import UserError
 if TYPE_CHECKING:
     import control
 
-    from teleop.slave.config import AdmittanceParams
+    from teleop.slave.config import AdmittanceParams, SlaveConfig
 
 __all__ = [
     "ConditionedLaw",
@@ -364,3 +364,17 @@ def load_controller(spec: str, period_s: float) -> LinearLaw:
         return LinearLaw.from_statespace(sys, period_s, name=f"{path.name}:{name}")
     except UserError as exc:
         raise UserError(f"--controller {spec}: {str(exc).split(': ', 1)[-1]}") from None
+
+
+def operator_damping(config: SlaveConfig, law: LinearLaw | None = None) -> float:
+    """The damping the scripted operator has learned to push against (N·s/m).
+
+    The built-in admittance's ``D_d``; with a user's law, the damping it
+    presents in steady motion (``1/Y(1)``), or ``D_d`` if it has none (an
+    integrating law).
+    """
+    if law is not None:
+        d = float(law.equivalent_damping_n_s_per_m())
+        if math.isfinite(d) and d > 0.0:
+            return d
+    return config.admittance.damping_n_s_per_m

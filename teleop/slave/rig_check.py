@@ -10,6 +10,7 @@ simulated rig's parameters (:func:`teleop.session.lockstep.check_config_for_rig`
 
 from __future__ import annotations
 
+from plant.description import RigDescription, axis_mismatch
 from plant.dialect.convert import AxisConfig, SensorConfig
 from teleop.core.errors import ConfigError
 from teleop.slave.config import SlaveConfig
@@ -17,8 +18,10 @@ from teleop.slave.config import SlaveConfig
 __all__ = ["check_config_against_rig"]
 
 
-def check_config_against_rig(config: SlaveConfig, axis: AxisConfig, sensor: SensorConfig | None = None) -> None:
-    """Refuse ``config`` if the rig's drive (or sensor) cannot carry it out.
+def check_config_against_rig(config: SlaveConfig, axis: AxisConfig, sensor: SensorConfig | None = None,
+                              rig: RigDescription | None = None) -> None:
+    """Refuse ``config`` if the rig's drive (or sensor) cannot carry it out, or ``rig`` (the description
+    the stability proof used) if its axis is not the one this rig reports.
 
     Raises
     ------
@@ -46,5 +49,8 @@ def check_config_against_rig(config: SlaveConfig, axis: AxisConfig, sensor: Sens
     if sensor is not None and abs(config.sensor_rate_hz - sensor.sample_rate_hz) > 1e-6 * sensor.sample_rate_hz:
         problems.append(f"sensor_rate_hz {config.sensor_rate_hz:g} Hz vs the rig's sensor at {sensor.sample_rate_hz:g} Hz "
                         "(RIG_SENSOR_CONFIG.sample_rate_hz)")
+    if rig is not None:
+        problems += [f"rig description {rig.name!r}: {p}" for p in axis_mismatch(
+            rig, axis.pos_min_m, axis.pos_max_m, axis.vel_max_mps, axis.force_max_n)]
     if problems:
         raise ConfigError("configuration refused by the rig's limits: " + "; ".join(problems))

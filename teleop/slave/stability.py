@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from plant.description import REFERENCE_RIG, DriveModel, EnvironmentBound, RigDescription, three_element_coefficients
 from teleop.core.errors import ConfigError, StabilityError
 from teleop.core.jsonable import finite_or_none
 from teleop.slave.admittance import discrete_coefficients
@@ -54,7 +55,9 @@ if TYPE_CHECKING:
     from teleop.slave.control_law import LinearLaw
 
 __all__ = [
+    "Contact",
     "Environment",
+    "Strips",
     "StabilityCase",
     "StabilityReport",
     "check_stability",
@@ -74,16 +77,34 @@ MIN_PHASE_MARGIN_DEG = 45.0
 
 
 @dataclass(frozen=True, slots=True)
+class Strips:
+    """``n`` tissue strips in parallel, each a spring in series with a Kelvin element (Eq. 1)."""
+
+    n: int
+    k_series_n_per_m: float
+    k_kelvin_n_per_m: float
+    eta_n_s_per_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """A closed bone contact (Eq. 4): the same three-element model."""
+
+    k_elastic_n_per_m: float
+    k_kelvin_n_per_m: float
+    eta_n_s_per_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class Environment:
     """A linear environment: tissue (Eq. 1) and/or a closed bone contact (Eq. 4), in parallel.
 
-    ``None`` parts are absent; both ``None`` is free motion. The transfer
-    functions are the simulated rig's own (:mod:`sim_plant.lti`).
+    ``None`` parts are absent; both ``None`` is free motion.
     """
 
     name: str
-    tissue: Any = None  #: sim_plant.params.TissueParams
-    contact: Any = None  #: sim_plant.params.ContactParams
+    tissue: Strips | None = None
+    contact: Contact | None = None
     tissue_scale: float = 1.0  #: stiffness and viscosity scale of the tissue (specimen spread)
 
     @property
@@ -91,20 +112,24 @@ class Environment:
         """Instantaneous stiffness (sum of the series springs)."""
         k = 0.0
         if self.tissue is not None:
-            k += self.tissue.n_strips * self.tissue.k_series_n_per_m * self.tissue_scale
+            k += self.tissue.n * self.tissue.k_series_n_per_m * self.tissue_scale
         if self.contact is not None:
             k += self.contact.k_elastic_n_per_m
         return k
 
     def fz_tf(self) -> control.TransferFunction | None:
         """ΔFz/Δx (N/m, negative DC gain), or None in free motion."""
-        from sim_plant.lti import contact_tf, tissue_tf
+        import control
 
         parts = []
         if self.tissue is not None:
-            parts.append(tissue_tf(self.tissue) * self.tissue_scale)
+            t = self.tissue
+            parts.append(control.tf(*three_element_coefficients(t.k_series_n_per_m, t.k_kelvin_n_per_m,
+                                                                t.eta_n_s_per_m)) * (t.n * self.tissue_scale))
         if self.contact is not None:
-            parts.append(contact_tf(self.contact))
+            c = self.contact
+            parts.append(control.tf(*three_element_coefficients(c.k_elastic_n_per_m, c.k_kelvin_n_per_m,
+                                                                c.eta_n_s_per_m)))
         if not parts:
             return None
         total = parts[0]
@@ -113,18 +138,18 @@ class Environment:
         return total
 
 
-def plant_model(axis: Any, env: Environment) -> control.StateSpace:
+def plant_model(drive: DriveModel, env: Environment) -> control.StateSpace:
     """Continuous plant: velocity setpoint (m/s) → force the environment opposes, −ΔFz (N).
 
-    The drive is ``sim_plant.lti.axis_servo_model(axis, "velocity")`` (PID with
+    The drive is :meth:`plant.description.DriveModel.velocity_servo` (PID with
     velocity feed-forward on ``x_ref = ∫v_ref``, velocity filter, carriage);
     the environment's force acts back on the carriage (``f_ext = ΔFz``) and
     is what the sensor measures.
     """
     import control
-    from sim_plant.lti import axis_servo_model
 
-    servo = axis_servo_model(axis, "velocity")
+    servo = control.ss(*drive.velocity_servo(), inputs=["v_ref", "f_ext"], outputs=["pos", "vel", "motor_force"],
+                       states=["x", "v", "integ", "v_f", "x_ref"], name="axis_servo_velocity")
     fz = env.fz_tf()
     if fz is None:
         pos = control.ss(servo[0, 0])  # v_ref → pos; nothing to measure but zero
@@ -138,7 +163,7 @@ def plant_model(axis: Any, env: Environment) -> control.StateSpace:
         )
         plant = control.ss(closed.A, closed.B, -closed.C, -closed.D)  # measured load = −ΔFz
     # the drive samples at its servo rate: about half a servo tick of extra input delay
-    num, den = control.pade(0.5 / axis.servo_rate_hz, 2)
+    num, den = control.pade(0.5 / drive.servo_rate_hz, 2)
     return control.series(control.ss(control.tf(num, den)), plant)
 
 
@@ -220,7 +245,7 @@ def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int, la
     return Phi, Gam, Cl
 
 
-def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: float, law: LinearLaw | None = None
+def lifted_loop(config: SlaveConfig, drive: DriveModel, env: Environment, latency_s: float, law: LinearLaw | None = None
                 ) -> control.StateSpace:
     """Open loop ``L(z)`` at the sensor period, broken at the force sample (negative-feedback convention).
 
@@ -236,7 +261,7 @@ def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: flo
             f"sensor_latency_max_s = {latency_s} s: the proof covers latencies below one sensor period "
             f"({config.sensor_period_s} s)"
         )
-    plant_d = _sampled_plant(axis, env, T)
+    plant_d = _sampled_plant(drive, env, T)
     Phi, Gam, Cl = _lift(config, plant_d, d, law)
     # closed loop is y[n] = C X[n] fed back with a + sign inside Φ (the admittance's −F_load):
     # that is negative feedback of L = −C (zI − Φ)⁻¹ Γ.
@@ -246,18 +271,18 @@ def lifted_loop(config: SlaveConfig, axis: Any, env: Environment, latency_s: flo
 _PLANTS: dict[tuple[Any, ...], Any] = {}
 
 
-def _sampled_plant(axis: Any, env: Environment, period_s: float) -> control.StateSpace:
+def _sampled_plant(drive: DriveModel, env: Environment, period_s: float) -> control.StateSpace:
     """``plant_model`` sampled with a ZOH at ``period_s``, memoised (the design chart reuses it)."""
     import control
 
     try:
-        key: tuple[Any, ...] | None = (axis, env, period_s)
+        key: tuple[Any, ...] | None = (drive, env, period_s)
         hash(key)
     except TypeError:
         key = None
     if key is not None and key in _PLANTS:
         return _PLANTS[key]
-    plant_d = control.sample_system(plant_model(axis, env), period_s, method="zoh")
+    plant_d = control.sample_system(plant_model(drive, env), period_s, method="zoh")
     if key is not None:
         if len(_PLANTS) > 256:
             _PLANTS.clear()
@@ -340,30 +365,34 @@ class StabilityReport:
 def environments(
     k_max_n_per_m: float,
     stiffness_margin: float = 2.0,
-    max_strips: int = 6,
+    max_strips: int | None = None,
     tissue_scale: float = 1.25,
-    contact_relaxation_s: float = 0.02,
+    contact_relaxation_s: float | None = None,
     n_contact: int = 10,
+    bound: EnvironmentBound = REFERENCE_RIG.environment,
 ) -> list[Environment]:
-    """The swept environments (the rig's models, nominal strip constants of ``TissueParams``).
+    """The swept environments, from the rig's :class:`~plant.description.EnvironmentBound`.
 
-    Free motion; tissue of 1 and ``max_strips`` strips at ``1/tissue_scale``
-    and ``tissue_scale`` times the nominal strip; bone contact from 1 kN/m up
-    to ``stiffness_margin`` × the rig's highest contact stiffness (K_m1 = K_m2
-    = k, η = 2·k·τ as ``sim_plant.contact.contact_from_geometry`` derives
-    them), in parallel with the stiffest tissue.
+    Free motion; tissue of 1 and ``max_strips`` strips (default the bound's)
+    at ``1/tissue_scale`` and ``tissue_scale`` times the bound's strip; bone
+    contact from 1 kN/m up to ``stiffness_margin`` × ``k_max_n_per_m``
+    (K_m1 = K_m2 = k, η = 2·k·τ as ``sim_plant.contact.contact_from_geometry``
+    derives them), in parallel with the stiffest tissue.
     """
-    from sim_plant.params import ContactParams, TissueParams
+    strips = bound.tissue_max_strips if max_strips is None else max_strips
+    tau = bound.contact_relaxation_s if contact_relaxation_s is None else contact_relaxation_s
+
+    def tissue(n: int) -> Strips:
+        return Strips(n, bound.tissue_k_series_n_per_m, bound.tissue_k_kelvin_n_per_m, bound.tissue_eta_n_s_per_m)
 
     envs = [Environment("free")]
-    for n in sorted({1, max_strips}):
+    for n in sorted({1, strips}):
         for s in (1.0 / tissue_scale, tissue_scale):
-            envs.append(Environment(f"tissue {n} strips x{s:.2f}", TissueParams(n_strips=n), None, s))
-    stiff = TissueParams(n_strips=max_strips)
+            envs.append(Environment(f"tissue {n} strips x{s:.2f}", tissue(n), None, s))
+    stiff = tissue(strips)
     for k in np.geomspace(1e3, k_max_n_per_m * stiffness_margin, n_contact):
         k = float(k)
-        c = ContactParams(k_elastic_n_per_m=k, k_kelvin_n_per_m=k, eta_n_s_per_m=2.0 * k * contact_relaxation_s)
-        envs.append(Environment(f"contact {k:.0f} N/m", stiff, c, tissue_scale))
+        envs.append(Environment(f"contact {k:.0f} N/m", stiff, Contact(k, k, 2.0 * k * tau), tissue_scale))
     return envs
 
 
@@ -460,7 +489,7 @@ def _margins(L: control.StateSpace, n_freq: int = 300) -> tuple[float, float]:
 
 def check_stability(
     config: SlaveConfig,
-    axis: Any = None,
+    rig: RigDescription = REFERENCE_RIG,
     k_max_n_per_m: float | None = None,
     stiffness_margin: float = 2.0,
     envs: list[Environment] | None = None,
@@ -469,23 +498,19 @@ def check_stability(
 ) -> StabilityReport:
     """Margins of every swept environment at latencies 0, nominal and maximum.
 
-    ``axis`` (``sim_plant.params.AxisParams``) and ``k_max_n_per_m`` default
-    to the simulated rig's: its axis and its highest contact stiffness
-    (``sim_plant.lti.max_contact_stiffness_n_per_m``). ``law``: a user's
-    control law in place of the built-in admittance (its own checks — decay,
-    conditioning, passivity — are part of the proof). ``latencies_s``: prove
-    at these sensor latencies instead (each below one sensor period).
+    ``rig``: the rig's own description (its drive and the stiffest contact it
+    can meet, ``environment.contact_stiffness_max_n_per_m``; ``k_max_n_per_m``
+    overrides that bound). ``law``: a user's control law in place of the
+    built-in admittance (its own checks — decay, conditioning, passivity — are
+    part of the proof). ``latencies_s``: prove at these sensor latencies
+    instead (each below one sensor period).
     """
     import warnings
 
-    if axis is None:
-        from sim_plant.params import AxisParams
-
-        axis = AxisParams()
     if k_max_n_per_m is None:
-        k_max_n_per_m = rig_max_contact_stiffness()
+        k_max_n_per_m = rig.environment.contact_stiffness_max_n_per_m
     if envs is None:
-        envs = environments(k_max_n_per_m, stiffness_margin)
+        envs = environments(k_max_n_per_m, stiffness_margin, bound=rig.environment)
     if latencies_s is None:
         latencies = sorted({0.0, config.sensor_latency_s, config.sensor_latency_max_s})
     else:
@@ -494,7 +519,7 @@ def check_stability(
     reasons: list[str] = list(law_problems(law)) if law is not None else []
     for env in envs:
         for lat in latencies:
-            L = lifted_loop(config, axis, env, lat, law)
+            L = lifted_loop(config, rig.drive, env, lat, law)
             rho = closed_loop_spectral_radius(L, free=env.fz_tf() is None)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # python-control warns when there is no crossover
@@ -518,7 +543,8 @@ def check_stability(
         "law": law.to_json_dict() if law is not None else {
             "name": "built-in admittance", **{k: v for k, v in config.to_json_dict()["admittance"].items()}},
         "latencies_s": latencies,
-        "stiffness_source": "sim_plant.lti.max_contact_stiffness_n_per_m (the simulated rig's specimens)",
+        "stiffness_source": f"rig description {rig.name!r} (environment.contact_stiffness_max_n_per_m)",
+        "rig": rig.to_json_dict(),
     }
     return StabilityReport(tuple(cases), p_d, p_c, ok, "; ".join(reasons), k_max_n_per_m, stiffness_margin, meta)
 
@@ -541,34 +567,17 @@ def law_problems(law: LinearLaw) -> list[str]:
     return problems
 
 
-def rig_max_contact_stiffness() -> float:
-    """The simulated rig's highest contact stiffness over the paper's factor ranges (N/m)."""
-    try:
-        from sim_plant.lti import max_contact_stiffness_n_per_m
-
-        return float(max_contact_stiffness_n_per_m())
-    except ImportError:
-        from sim_plant.contact import contact_stiffness_n_per_m
-
-        return max(contact_stiffness_n_per_m(a, ang) for a in (12, 24, 36, 48) for ang in (30, 50, 70, 90))
-
-
 _CACHE: dict[str, StabilityReport] = {}
 
 
-def _cache_key(config: SlaveConfig, axis: Any, k_max: float | None, law: LinearLaw | None = None,
+def _cache_key(config: SlaveConfig, rig: RigDescription, k_max: float | None, law: LinearLaw | None = None,
                latencies_s: Sequence[float] | None = None) -> str:
     import hashlib
     import json
-    from dataclasses import asdict
 
-    if axis is None:
-        from sim_plant.params import AxisParams
-
-        axis = AxisParams()
     if k_max is None:
-        k_max = rig_max_contact_stiffness()
-    blob = json.dumps({"v": 2, "config": config.to_json_dict(), "axis": asdict(axis), "k_max": k_max,
+        k_max = rig.environment.contact_stiffness_max_n_per_m
+    blob = json.dumps({"v": 3, "config": config.to_json_dict(), "rig": rig.to_json_dict(), "k_max": k_max,
                        "law": law.to_json_dict() if law is not None else None,
                        "latencies_s": sorted(float(x) for x in latencies_s) if latencies_s is not None else None},
                       sort_keys=True, default=str)
@@ -594,21 +603,22 @@ def _from_json(d: dict[str, Any]) -> StabilityReport:
                       f(c["phase_margin_deg"]), c["spectral_radius"], c["ok"])
         for c in d["cases"]
     )
-    meta: dict[str, Any] = {k: d[k] for k in ("law", "latencies_s", "stiffness_source") if k in d}
+    meta: dict[str, Any] = {k: d[k] for k in ("law", "latencies_s", "stiffness_source", "rig") if k in d}
     p_c = d.get("passivity_min_re_continuous")
     return StabilityReport(cases, d["passivity_min_re"], math.nan if p_c is None else float(p_c), d["ok"],
                            d["reason"], f(d["k_max_n_per_m"]), d["stiffness_margin"], meta)
 
 
-def prove(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None, law: LinearLaw | None = None,
+def prove(config: SlaveConfig, rig: RigDescription = REFERENCE_RIG, k_max_n_per_m: float | None = None,
+          law: LinearLaw | None = None,
           latencies_s: Sequence[float] | None = None, file_cache: bool = True) -> StabilityReport:
     """:func:`check_stability`, memoised: in memory (this process) and, with ``file_cache``, in
     ``$XDG_CACHE_HOME/fracture-teleop/``, keyed by a hash of everything the proof depends on
-    (configuration, law, axis, maximum stiffness, latencies; ``FRACTURE_TELEOP_NO_CACHE=1`` turns the
+    (configuration, law, rig description, maximum stiffness, latencies; ``FRACTURE_TELEOP_NO_CACHE=1`` turns the
     file cache off)."""
     import json
 
-    key = _cache_key(config, axis, k_max_n_per_m, law, latencies_s)
+    key = _cache_key(config, rig, k_max_n_per_m, law, latencies_s)
     report = _CACHE.get(key)
     cache = _cache_dir() if file_cache else None
     path = cache / f"stability-{key}.json" if cache is not None else None
@@ -618,7 +628,7 @@ def prove(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = N
         except (OSError, ValueError, KeyError, TypeError):
             report = None
     if report is None:
-        report = check_stability(config, axis, k_max_n_per_m, law=law, latencies_s=latencies_s)
+        report = check_stability(config, rig, k_max_n_per_m, law=law, latencies_s=latencies_s)
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -629,7 +639,7 @@ def prove(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = N
     return report
 
 
-def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float | None = None,
+def require_stable(config: SlaveConfig, rig: RigDescription = REFERENCE_RIG, k_max_n_per_m: float | None = None,
                    law: LinearLaw | None = None) -> StabilityReport:
     """:func:`check_stability` (memoised, :func:`prove`), refusing a configuration or ``law`` outside the
     proven region.
@@ -640,7 +650,7 @@ def require_stable(config: SlaveConfig, axis: Any = None, k_max_n_per_m: float |
     ``$XDG_CACHE_HOME/fracture-teleop/`` (set ``FRACTURE_TELEOP_NO_CACHE=1``
     to always recompute).
     """
-    report = prove(config, axis, k_max_n_per_m, law)
+    report = prove(config, rig, k_max_n_per_m, law)
     if not report.ok:
         what = f"control law {law.name}" if law is not None else "configuration"
         raise StabilityError(f"{what} outside the proven stable region: {report.reason}")
@@ -658,7 +668,7 @@ def design_chart(
     config: SlaveConfig,
     masses_kg: Sequence[float] | np.ndarray,
     dampings_n_s_per_m: Sequence[float] | np.ndarray,
-    axis: Any = None,
+    rig: RigDescription = REFERENCE_RIG,
     k_max_n_per_m: float | None = None,
     n_contact: int = 4,
 ) -> np.ndarray:
@@ -674,13 +684,9 @@ def design_chart(
     import warnings
     from dataclasses import replace
 
-    if axis is None:
-        from sim_plant.params import AxisParams
-
-        axis = AxisParams()
     if k_max_n_per_m is None:
-        k_max_n_per_m = rig_max_contact_stiffness()
-    full = environments(k_max_n_per_m)
+        k_max_n_per_m = rig.environment.contact_stiffness_max_n_per_m
+    full = environments(k_max_n_per_m, bound=rig.environment)
     tissue = [e for e in full if e.contact is None and e.tissue is not None]
     contact = [e for e in full if e.contact is not None]
     envs = [tissue[0], tissue[-1], *contact[-n_contact:]]
@@ -693,7 +699,7 @@ def design_chart(
             score = math.inf
             for env in envs:
                 for lat in latencies:
-                    L = lifted_loop(cfg, axis, env, lat)
+                    L = lifted_loop(cfg, rig.drive, env, lat)
                     rho = closed_loop_spectral_radius(L)
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")

@@ -340,11 +340,11 @@ def test_core_with_the_built_in_equivalent_law_is_the_built_in_core(segments) ->
 def test_virtual_spring_configuration_is_proven_its_conserved_offset_set_aside() -> None:
     """K_d > 0: x_a and the drive's x_ref integrate the same velocity — one simple eigenvalue at z = 1
     (their offset), set aside; every other mode inside the unit circle and the margins as required."""
-    from sim_plant.params import AxisParams
+    from plant.description import REFERENCE_RIG
 
     cfg = SlaveConfig(admittance=AdmittanceParams(stiffness_n_per_m=500.0))
-    env = st.environments(st.rig_max_contact_stiffness())[-1]
-    L = st.lifted_loop(cfg, AxisParams(), env, cfg.sensor_latency_max_s)
+    env = st.environments(REFERENCE_RIG.environment.contact_stiffness_max_n_per_m)[-1]
+    L = st.lifted_loop(cfg, REFERENCE_RIG.drive, env, cfg.sensor_latency_max_s)
     lam = np.linalg.eigvals(np.asarray(L.A) - np.asarray(L.B) @ np.asarray(L.C))
     assert np.sum(np.abs(lam - 1.0) < 1e-9) == 1  # exactly one, simple
     assert st.closed_loop_spectral_radius(L) < 0.99

@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
+from plant.description import REFERENCE_RIG
 from teleop.core.errors import ConfigError
 from teleop.slave import stability as st
 from teleop.slave.admittance import Admittance
@@ -49,10 +50,8 @@ def test_admittance_is_passive(report) -> None:
 
 
 def _stiffest(config: SlaveConfig) -> tuple[st.Environment, object]:
-    from sim_plant.params import AxisParams
-
-    env = st.environments(st.rig_max_contact_stiffness())[-1]
-    return env, AxisParams()
+    env = st.environments(REFERENCE_RIG.environment.contact_stiffness_max_n_per_m)[-1]
+    return env, REFERENCE_RIG.drive
 
 
 def test_gain_margin_agrees_with_closed_loop_eigenvalues() -> None:
@@ -128,7 +127,7 @@ def test_configuration_outside_the_proven_region_is_refused(monkeypatch, tmp_pat
     env, axis = _stiffest(weak)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        bad = st.check_stability(weak, axis, envs=[env])
+        bad = st.check_stability(weak, envs=[env])
     assert not bad.ok
     assert "contact" in bad.reason and "margin" in bad.reason
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
