@@ -20,6 +20,12 @@ Rules:
    of teleop imported are the kernel. All three kinds count: a type named in a
    signature is a dependency of the interface, even if it is never imported at
    run time.
+4. The real-time runtime — ``fracture-teleop slave`` and ``master`` (their CLI
+   modules and nodes), ``plant/`` and ``haptics/`` devices — reaches no study
+   module (:data:`STUDIES`: the simulator, lockstep sessions, campaigns,
+   training, evaluation, datasets, experiments, reports, plots) through
+   top-level or function-level imports; and the running processes, measured
+   from outside with ``PYTHONPROFILEIMPORTTIME=1``, load none of them.
 
 Run ``python tests/test_layers.py [ROOT]`` to print the measurements (edges by
 kind, cross-package imports of teleop internals, cycles) for any checkout.
@@ -34,6 +40,10 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
+
+from tests.support.node_imports import NodeImports, importers, run_chain
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("teleop", "haptics", "detection", "plant", "sim_plant")
 KERNEL = ("teleop.core", "teleop.protocol")
@@ -47,6 +57,18 @@ KNOWN_OUTSIDE_EXCEPTIONS: frozenset[tuple[str, str]] = frozenset({
     # inverted (the studies layer calls the evaluation with a runner)
     ("detection.evaluation.closed_loop", "teleop.session"),
 })
+
+
+#: the studies layer: may import anything; the real-time runtime never imports it
+STUDIES = ("sim_plant", "teleop.session", "teleop.training", "teleop.cli_stability", "teleop.cli_simulate",
+           "teleop.cli_campaign", "teleop.cli_train", "teleop.cli_demo", "teleop.rig_processes",
+           "detection.evaluation", "detection.datasets", "detection.plotting", "detection.cli_evaluate",
+           "detection.cli_sweep")
+#: the modules the running slave and master start from
+RUNTIME_ROOTS = ("teleop.cli_slave", "teleop.cli_master", "teleop.node_slave", "teleop.node_master")
+#: module-name words of study code, wherever it lives
+STUDY_WORDS = ("session", "studies", "study", "evaluation", "dataset", "experiment", "report", "plot", "campaign",
+               "training")
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,6 +219,31 @@ def kernel_violations(edges: Iterable[Edge]) -> list[Edge]:
     return bad
 
 
+def reachable(edges: Iterable[Edge], roots: Iterable[str], kinds: tuple[str, ...] = ("top", "function")
+              ) -> dict[str, Edge | None]:
+    """Every module reachable from ``roots`` over edges of ``kinds``, with the edge that first reached it."""
+    graph: dict[str, list[Edge]] = {}
+    for e in edges:
+        if e.kind in kinds:
+            graph.setdefault(e.importer, []).append(e)
+    seen: dict[str, Edge | None] = {r: None for r in roots}
+    todo = list(roots)
+    while todo:
+        v = todo.pop()
+        for e in graph.get(v, ()):
+            if e.imported not in seen:
+                seen[e.imported] = e
+                todo.append(e.imported)
+    return seen
+
+
+def _chain(seen: dict[str, Edge | None], module: str) -> str:
+    out = [module]
+    while (e := seen[out[-1]]) is not None:
+        out.append(f"{e.importer}:{e.line}")
+    return " <- ".join(out)
+
+
 def _fmt(edges: Iterable[Edge]) -> str:
     return "\n".join(f"  {e.importer}:{e.line} -> {e.imported} ({e.kind})" for e in edges)
 
@@ -233,6 +280,48 @@ def test_outside_teleop_only_the_kernel_is_imported() -> None:
                             + _fmt(unexpected))
     stale = KNOWN_OUTSIDE_EXCEPTIONS - {(e.importer, e.imported) for e in found}
     assert not stale, f"remove from KNOWN_OUTSIDE_EXCEPTIONS (no longer imported): {sorted(stale)}"
+
+
+def test_the_runtime_reaches_no_study_module() -> None:
+    roots = [*RUNTIME_ROOTS, *(m for m in project_modules() if (within(m, "plant") or within(m, "haptics"))
+                                and ".cli_" not in m)]
+    seen = reachable(EDGES, roots)
+    bad = [m for m in seen if any(within(m, s) for s in STUDIES)]
+    assert not bad, "the real-time runtime imports study modules:\n" + "\n".join("  " + _chain(seen, m) for m in bad)
+
+
+@pytest.fixture(scope="module")
+def running_nodes() -> NodeImports:
+    got = run_chain(seconds=2.0)
+    assert got.enabled, "the chain never reached FOLLOWING:\n" + got.slave_stderr[-2000:]
+    return got
+
+
+def _study_like(module: str) -> bool:
+    return (module.split(".")[0] in ("teleop", "haptics", "detection", "plant", "sim_plant")
+            and (any(within(module, s) for s in STUDIES) or any(w in module for w in STUDY_WORDS)))
+
+
+@pytest.mark.parametrize("node", ["slave", "master"])
+def test_the_running_node_loads_no_study_module(running_nodes: NodeImports, node: str) -> None:
+    """``fracture-teleop slave`` / ``master`` as real processes: no simulator, session, study, evaluation,
+    dataset, experiment, report or plot module of the project is loaded."""
+    loaded = getattr(running_nodes, node)
+    assert "teleop.node_" + node in loaded  # the node really ran (the measurement is not of a parser error)
+    bad = sorted({m for m in loaded if _study_like(m)})
+    assert not bad, f"the running {node} loaded {bad}"
+
+
+@pytest.mark.parametrize("node", ["slave", "master"])
+def test_no_project_module_of_the_running_node_loads_matplotlib(running_nodes: NodeImports, node: str) -> None:
+    """matplotlib is loaded by nothing of the project; the slave's stability proof runs on python-control,
+    whose package imports matplotlib when it is imported (control 0.10): that one importer is allowed here,
+    and the master loads no matplotlib at all."""
+    err = getattr(running_nodes, node + "_stderr")
+    tops = importers(err, "matplotlib")
+    assert tops <= {"control"}, f"the running {node} loaded matplotlib under {sorted(tops)}"
+    if node == "master":
+        assert not tops
 
 
 def main(argv: list[str]) -> int:

@@ -24,7 +24,7 @@ from pathlib import Path
 from teleop.link import free_tcp_endpoint
 from tests.support import free_udp_port
 
-_LINE = re.compile(r"^import time:\s+\d+\s+\|\s+\d+\s+\|\s+(?P<indent>\s*)(?P<name>[\w.]+)\s*$")
+_LINE = re.compile(r"^import time:\s+\d+ \|\s+\d+ \| (?P<indent>\s*)(?P<name>[\w.]+)\s*$")
 PROJECT = ("teleop", "haptics", "detection", "plant", "sim_plant")
 
 
@@ -42,7 +42,25 @@ class NodeImports:
 
 
 def parse_importtime(stderr: str) -> tuple[str, ...]:
+    """Every module name of the ``-X importtime`` lines, in the order they finished importing."""
     return tuple(m.group("name") for line in stderr.splitlines() if (m := _LINE.match(line)))
+
+
+def importers(stderr: str, module_prefix: str) -> set[str]:
+    """The top-level imports (the outermost importing module) under which ``module_prefix…`` was loaded.
+
+    ``-X importtime`` prints a module after its own imports, indented two
+    spaces per level of nesting; the outermost importer is the next line at
+    indentation 0.
+    """
+    rows = [(len(m.group("indent")) // 2, m.group("name")) for line in stderr.splitlines()
+            if (m := _LINE.match(line))]
+    out: set[str] = set()
+    for i, (level, name) in enumerate(rows):
+        if name == module_prefix or name.startswith(module_prefix + "."):
+            top = next((n for lv, n in rows[i:] if lv == 0), name)
+            out.add(top)
+    return out
 
 
 def run_chain(seconds: float = 3.0, env_extra: dict[str, str] | None = None) -> NodeImports:
@@ -82,10 +100,10 @@ def run_chain(seconds: float = 3.0, env_extra: dict[str, str] | None = None) -> 
             # run until the slave has been ENABLED by the master's operator, then a little longer
             deadline = time.monotonic() + 90.0
             while time.monotonic() < deadline and slave.poll() is None and master.poll() is None:
-                if " ENABLED faults=" in slave_log.read_text():
+                if " FOLLOWING faults=" in slave_log.read_text():
                     break
                 time.sleep(0.1)
-            enabled = " ENABLED faults=" in slave_log.read_text()
+            enabled = " FOLLOWING faults=" in slave_log.read_text()
             time.sleep(seconds)
             for p in (master, slave):
                 if p.poll() is None:

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as hst
 
+from plant.description import REFERENCE_RIG
 from teleop.core.errors import StabilityError, UserError
 from teleop.slave import stability as st
 from teleop.slave.admittance import Admittance
@@ -254,7 +255,7 @@ def test_structural_problems_of_a_law_are_refused() -> None:
 
 def test_require_stable_caches_per_law(monkeypatch, tmp_path) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    key = st._cache_key(SlaveConfig(), None, None, _law("underdamped"))
+    key = st._cache_key(SlaveConfig(), REFERENCE_RIG, None, _law("underdamped"))
     st._CACHE.pop(key, None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -340,7 +341,7 @@ def test_core_with_the_built_in_equivalent_law_is_the_built_in_core(segments) ->
 def test_virtual_spring_configuration_is_proven_its_conserved_offset_set_aside() -> None:
     """K_d > 0: x_a and the drive's x_ref integrate the same velocity — one simple eigenvalue at z = 1
     (their offset), set aside; every other mode inside the unit circle and the margins as required."""
-    from plant.description import REFERENCE_RIG
+
 
     cfg = SlaveConfig(admittance=AdmittanceParams(stiffness_n_per_m=500.0))
     env = st.environments(REFERENCE_RIG.environment.contact_stiffness_max_n_per_m)[-1]
