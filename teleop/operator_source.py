@@ -21,9 +21,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from teleop.protocol.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyStatus
+
+if TYPE_CHECKING:
+    from haptics.scripted_operator import ScriptedOperator
+    from teleop.link.slave import SlaveLink
+    from teleop.transport_options import TransportOptions
 
 log = logging.getLogger("teleop.slave.node")
 
@@ -77,13 +82,18 @@ class ZenohMaster:
 
     name = "zenoh"
 
-    def __init__(self, options: Any, node_id: str | None = None) -> None:
+    def __init__(self, options: TransportOptions, node_id: str | None = None) -> None:
         self.options = options
         self.node_id = node_id
-        self.link: Any = None
+        self.link: SlaveLink | None = None
         self._last_command: OperatorCommand | None = None
         self._last_beat: Heartbeat | None = None
         self._holder = ""
+
+    def _open(self) -> SlaveLink:
+        if self.link is None:
+            raise RuntimeError("ZenohMaster: open() first")
+        return self.link
 
     def open(self) -> str:
         from teleop.link import SlaveLink  # zenoh: only when a master is the source
@@ -95,7 +105,7 @@ class ZenohMaster:
         pass
 
     def inputs(self, now_s: float) -> tuple[OperatorCommand | None, Heartbeat | None]:
-        inputs = self.link.inputs(now_s)
+        inputs = self._open().inputs(now_s)
         # The core takes what arrived *since the last period* (None if
         # nothing): it re-accepts a repeated message once its watchdog has
         # expired (a restarted master's sequence starts again), so handing it
@@ -108,16 +118,16 @@ class ZenohMaster:
             # out the heartbeat watchdog.
             command = dataclasses.replace(self._last_command, seq=self._last_command.seq + 1, deadman=False,
                                           acknowledge=False, force_cmd_n=0.0)
-            log.warning("%s: master %s gone: deadman released", self.link.node_id, self._holder)
+            log.warning("%s: master %s gone: deadman released", self._open().node_id, self._holder)
         self._holder = inputs.master_id
         self._last_command, self._last_beat = inputs.command, inputs.last_heartbeat
         return command, beat
 
     def publish(self, msg: SlaveMessage) -> float:
-        return float(self.link.publish(msg).t_s)
+        return float(self._open().publish(msg).t_s)
 
     def send_heartbeat(self) -> None:
-        self.link.send_heartbeat()
+        self._open().send_heartbeat()
 
     def stats(self) -> dict[str, Any]:
         return {k: v.as_dict() for k, v in self.link.stats().items()} if self.link is not None else {}
@@ -148,7 +158,7 @@ class LocalOperator:
         The name its heartbeats carry.
     """
 
-    def __init__(self, operator: Any, period_s: float, node_id: str = "local-operator") -> None:
+    def __init__(self, operator: ScriptedOperator, period_s: float, node_id: str = "local-operator") -> None:
         self.operator = operator
         self.period_s = period_s
         self.node_id = node_id

@@ -35,7 +35,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from haptics.operator_profiles import PROFILES, time_to_travel
 from haptics.scripted_operator import ScriptedParams, make_operator
@@ -49,6 +49,9 @@ from teleop.slave.control_law import operator_damping
 from teleop.slave.core import SlaveCore
 from teleop.slave.faults import Fault
 from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
+
+if TYPE_CHECKING:
+    from sim_plant.params import RigParams
 
 __all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig",
            "run_session"]
@@ -197,7 +200,7 @@ class RunResult:
         }
 
 
-def check_config_for_rig(config: SlaveConfig, rig_params: Any) -> None:
+def check_config_for_rig(config: SlaveConfig, rig_params: RigParams) -> None:
     """Refuse a slave configuration that the rig's drive cannot follow (ConfigError naming the field)."""
     ax = rig_params.axis
     lim = config.limits
@@ -246,7 +249,7 @@ class _FaultyDetector:
         self.inner.reset()
 
 
-def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
+def _rig_for(spec: SessionSpec) -> tuple[RigParams, float]:
     from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(spec.experiment)
@@ -256,7 +259,7 @@ def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
     return rig_params_for(preset, rig=spec.rig), speed
 
 
-def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
+def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunResult:
     """Run one closed-loop reduction; see the module docstring."""
     from sim_plant.rig import SimRig
 
