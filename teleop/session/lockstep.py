@@ -35,7 +35,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from haptics.operator_profiles import PROFILES, time_to_travel
 from haptics.scripted_operator import ScriptedParams, make_operator
@@ -45,11 +45,15 @@ from teleop.core.jsonable import finite_or_none
 from teleop.protocol.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
 from teleop.session.injections import HIJACK_VEL_MPS, INJECTIONS, RIG_LINK_DELAY_S
 from teleop.slave.config import SlaveConfig
+from teleop.slave.control_law import operator_damping
 from teleop.slave.core import SlaveCore
 from teleop.slave.faults import Fault
 from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, Violation
 
-__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "operator_damping",
+if TYPE_CHECKING:
+    from sim_plant.params import RigParams
+
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig",
            "run_session"]
 
 #: the push goes on this far past the bone the operator knows of (paper Sec. 3.3: 4 mm pulled, 5 mm
@@ -198,7 +202,7 @@ class RunResult:
         }
 
 
-def check_config_for_rig(config: SlaveConfig, rig_params: Any) -> None:
+def check_config_for_rig(config: SlaveConfig, rig_params: RigParams) -> None:
     """Refuse a slave configuration that the rig's drive cannot follow (ConfigError naming the field)."""
     ax = rig_params.axis
     lim = config.limits
@@ -256,21 +260,7 @@ class _FaultyDetector:
         return self.inner.score_curve(*args, **kwargs)
 
 
-def operator_damping(config: SlaveConfig, law: Any = None) -> float:
-    """The damping the scripted operator has learned to push against (N·s/m).
-
-    The built-in admittance's ``D_d``; with a user's law, the damping it
-    presents in steady motion (``1/Y(1)``), or ``D_d`` if it has none (an
-    integrating law).
-    """
-    if law is not None:
-        d = float(law.equivalent_damping_n_s_per_m())
-        if math.isfinite(d) and d > 0.0:
-            return d
-    return config.admittance.damping_n_s_per_m
-
-
-def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
+def _rig_for(spec: SessionSpec) -> tuple[RigParams, float]:
     from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(spec.experiment)
@@ -280,7 +270,7 @@ def _rig_for(spec: SessionSpec) -> tuple[Any, float]:
     return rig_params_for(preset, rig=spec.rig), speed
 
 
-def run_session(spec: SessionSpec, rig_params: Any = None) -> RunResult:
+def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunResult:
     """Run one closed-loop reduction; see the module docstring."""
     from sim_plant.rig import SimRig
 
