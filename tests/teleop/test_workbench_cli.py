@@ -82,7 +82,7 @@ def test_built_in_equivalent_law_gives_the_built_in_results_on_all_19_experiment
     from sim_plant.experiments import PAPER_EXPERIMENTS
 
     from sim_plant.rig_kernel import prefer_compiled
-    from teleop.parallel import map_cases
+    from teleop.core.parallel import map_cases
 
     assert len(PAPER_EXPERIMENTS) == 19
     # 38 lockstep sessions: on both cores, with the compiled rig (each pair is independent; results in order)
