@@ -214,7 +214,7 @@ def stream_warnings(curve: ForceCurve, header: tuple[str, ...] = ()) -> list[str
     folded = {h.strip().lower() for h in header}
     if folded and all(c in folded for c in _NOT_SENSOR_COLUMNS):
         out.append(f"{curve.source}: this is the slave's feedback stream (columns {', '.join(_NOT_SENSOR_COLUMNS)}), "
-                   "a force estimate, not the force sensor's samples; detect session.mcap or session.tlog instead")
+                   "a force estimate, not the force sensor's samples; detect force.csv, session.mcap or session.tlog instead")
     f = curve.force_n
     if f.size >= 10:
         # A quantised sensor repeats values where the force is flat, but most runs of equal
@@ -225,7 +225,7 @@ def stream_warnings(curve: ForceCurve, header: tuple[str, ...] = ()) -> list[str
         if typical >= 2.0:
             out.append(f"{curve.source}: samples come in runs of {typical:g} identical values (median of "
                        f"{runs.size} runs): a resampled stream, each sensor sample repeated, gives wrong slopes; "
-                       "use the sensor's own samples (session.mcap, session.tlog)")
+                       "use the sensor's own samples (force.csv, session.mcap, session.tlog of demo --record)")
     return out
 
 

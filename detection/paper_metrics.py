@@ -310,6 +310,24 @@ class _KneeScorer:
         return score
 
 
+def push_extreme_index(force_n: ArrayLike, head: int = 5) -> int:
+    """Index of the sample farthest from the record's start value: where the push stopped.
+
+    In a reduction the force moves away from its starting value while the axis
+    pushes (through tissue, then faster on bone contact) and turns back once
+    the push stops — the slave's collision clamp, the operator letting go, a
+    pull-away. That turning point (the peak contact force, a trough when the
+    push drives Fz down) is the strongest knee of the whole record, but it is
+    not the collision: the collision is the steepening before it. The start
+    value is the median of the first ``head`` samples (sensor noise).
+    """
+    f = np.asarray(force_n, dtype=np.float64)
+    if f.size == 0:
+        return 0
+    start = float(np.median(f[: max(1, head)]))
+    return int(np.argmax(np.abs(f - start)))
+
+
 def estimate_collision(t_s: ArrayLike, force_n: ArrayLike, half_width: int = 20) -> TwoSegmentFit:
     """Estimate the collision from the force curve alone (see :func:`estimate_collision_time`).
 
@@ -318,7 +336,31 @@ def estimate_collision(t_s: ArrayLike, force_n: ArrayLike, half_width: int = 20)
     """
     t = np.asarray(t_s, dtype=np.float64)
     f = np.asarray(force_n, dtype=np.float64)
-    fit = fit_two_segments(t, f)
+    end = push_extreme_index(f) + 1
+    stopped = end < t.size - 3  # the push stopped (and the force turned back) before the record ended
+    if stopped and end >= 2 * 3 + 1:  # enough to fit either side of a knee: cut where the push stopped
+        t, f = t[:end], f[:end]
+    fit = _refine_locally(t, f, fit_two_segments(t, f), half_width)
+    if stopped and t.size > 2 * half_width + 1:
+        # A stop soon after contact (the slave's clamp: tens of ms) leaves the contact's steep
+        # segment short, and a longer record's strongest knee is then elsewhere (where the axis
+        # started moving). The collision is the knee just before the stop where the force
+        # steepens most toward the push: try it, keep whichever knee steepens more.
+        direction = 1.0 if f[-1] >= float(np.median(f[:5])) else -1.0
+        tail = slice(t.size - 2 * half_width - 1, t.size)
+        late = _refine_locally(t, f, fit_two_segments(t[tail], f[tail]), half_width)
+        if _steepening(late, direction) > _steepening(fit, direction):
+            fit = late
+    return fit
+
+
+def _steepening(fit: TwoSegmentFit, direction: float) -> float:
+    """How much steeper toward the push (``direction`` +1 or -1) the force gets at the knee, N/s."""
+    return direction * (fit.slope_after_n_s - fit.slope_before_n_s)
+
+
+def _refine_locally(t: FloatArray, f: FloatArray, fit: TwoSegmentFit, half_width: int) -> TwoSegmentFit:
+    """Refit on the ``half_width`` samples either side of the knee while that window moves (at most 5 times)."""
     if half_width < 3 or t.size <= 2 * half_width + 1:
         return fit
     previous: tuple[int, int] | None = None
@@ -337,8 +379,10 @@ def estimate_collision_time(t_s: ArrayLike, force_n: ArrayLike, half_width: int 
     """Estimate the collision time from the force curve alone, s.
 
     The paper's "inflection point of the curve": the knee of the best
-    continuous two-segment linear fit (:func:`fit_two_segments`) of the whole
-    record, then refitted on the ``half_width`` samples either side of it
+    continuous two-segment linear fit (:func:`fit_two_segments`) of the
+    record up to where the push stopped (:func:`push_extreme_index`: a
+    recording that goes on past the clamp has its strongest knee there, not
+    at the contact), then refitted on the ``half_width`` samples either side of it
     (the paper fits 20 points on each side, Sec. 4.1), which keeps the
     curvature of the contact force (Eq. 5) from pulling the knee early. The
     local refit is repeated while its window moves (at most 5 times).

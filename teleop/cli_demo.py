@@ -52,7 +52,13 @@ from teleop.core.jsonable import json_safe
 HELP = "run the simulated rig, the slave and the master (virtual operator) as three processes: one reduction"
 
 #: what ``--record DIR`` writes
-RECORD_FILES = ("session.mcap", "session.tlog", "feedback.csv", "summary.json", "demo.png", "plant.log", "slave.log", "master.log")
+RECORD_FILES = ("session.mcap", "session.tlog", "force.csv", "rig_truth.csv", "feedback.csv", "summary.json", "demo.png",
+                "plant.log", "slave.log", "master.log")
+
+#: ``force.csv``: each force-sensor sample once. ``t_s``: the sensor's clock (the rig's, as ``t_s`` in
+#: rig_truth.csv and in the tlog); ``session_t_s``: when the slave received it, s from the master's start
+#: (the summary's clock: its contact, detection and cue times)
+FORCE_CSV_COLUMNS = ("t_s", "force_n", "seq", "flags", "session_t_s")
 
 
 #: the rig's and the slave's SCHED_FIFO priority in the demo: under load a normal-priority rig stalls
@@ -187,7 +193,8 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: P
     spec = RigSessionSpec(
         duration_s=args.duration, rig_argv=("--experiment", args.experiment, "--rig", args.rig), gap_mm=args.gap_mm, seed=args.seed,
         device=args.device, operator=args.operator, speed_mm_s=args.speed_mm_s, device_wait_s=args.device_wait, record=record,
-        label="demo", verbose=args.verbose, keys=keys, plant_argv=rt_argv,
+        label="demo", verbose=args.verbose, keys=keys,
+        plant_argv=(*rt_argv, *(("--truth", str(record / "rig_truth.csv")) if record is not None else ())),
         slave_argv=(*rt_argv, *(("--foxglove", args.foxglove) if args.foxglove is not None else ())),
         status_period_s=(args.status_period if args.status_period is not None
                          else 1.0 if sys.stderr.isatty() else 0.0),
@@ -201,6 +208,11 @@ def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: P
     summary["secured"] = keys is not None
     if record is not None:
         summary["record"] = str(record)
+        try:
+            summary["force_samples"] = write_force_csv(record / "session.mcap", record / "force.csv",
+                                                       summary["t0_wall_s"])
+        except Exception as exc:  # session.mcap and session.tlog hold the same samples
+            summary["force_csv_error"] = f"{type(exc).__name__}: {exc}"
         try:
             _plot(record, summary)
         except Exception as exc:  # a plot is a convenience; the data is already saved
@@ -286,6 +298,37 @@ def _print_summary(s: dict[str, Any]) -> None:
     print("  longest loop stall " + ", ".join(f"{k} {_fmt(v, 'ms', digits=1)}" for k, v in stalls.items()))
     if s.get("record"):
         print(f"  recorded in        {s['record']}")
+
+
+def write_force_csv(mcap: Path, out: Path, t0_wall_s: float) -> int:
+    """Write ``out`` (:data:`FORCE_CSV_COLUMNS`): the ``/rig/force`` samples of ``mcap``, each once, in sensor time.
+
+    The slave's own feedback CSV is no substitute: it repeats each 100 Hz
+    sample five times at 500 Hz and holds the slave's estimate. Returns the
+    number of samples written (0, and no file, when ``mcap`` is missing).
+    """
+    import csv
+    import json as _json
+
+    from mcap.reader import make_reader
+
+    if not mcap.exists():
+        return 0
+    rows: dict[int, tuple[Any, ...]] = {}
+    with mcap.open("rb") as fh:
+        for _schema, _channel, message in make_reader(fh).iter_messages(topics=["/rig/force"]):
+            rec = _json.loads(message.data)
+            seq = int(rec["seq"])
+            if seq in rows or rec.get("t_s") is None:
+                continue
+            force = rec.get("force_n")
+            rows[seq] = (f"{rec['t_s']:.6f}", "nan" if force is None else repr(float(force)), seq,
+                         int(rec.get("flags") or 0), f"{message.log_time * 1e-9 - t0_wall_s:.6f}")
+    with open(out, "x", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(FORCE_CSV_COLUMNS)
+        writer.writerows(sorted(rows.values(), key=lambda r: float(r[0])))
+    return len(rows)
 
 
 def _plot(record: Path, summary: dict[str, Any]) -> None:

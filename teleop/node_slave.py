@@ -56,6 +56,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("teleop.slave.node")
 
+#: ``--record-csv``: one row per feedback message (500 Hz). ``wall_s``: when it was sent (host wall clock);
+#: ``t_s``: seconds since the slave's session started (its loop's first period, as ``session_t_s`` in
+#: session.mcap), not the host's monotonic clock (seconds since boot)
 CSV_COLUMNS = ("wall_s", "t_s", "force_n", "pos_m", "vel_mps", "kr_opt", "state")
 
 
@@ -438,7 +441,7 @@ class SlaveNode:
                     if math.isfinite(f.force_n):
                         peak = max(peak, abs(f.force_n))
                     if rows is not None:
-                        rows.writerow((f"{sent:.6f}", f"{f.t_s:.6f}", f.force_n, f.pos_m, f.vel_mps, f.kr_opt, f.state.name))
+                        rows.writerow((f"{sent:.6f}", f"{f.t_s - start:.6f}", f.force_n, f.pos_m, f.vel_mps, f.kr_opt, f.state.name))
                 for ev in out.events:
                     sent = source.publish(ev)
                     rep.detections += 1

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from detection.paper_metrics import (
     estimate_collision_time,
@@ -109,3 +111,40 @@ def test_estimate_on_the_noisy_example_is_within_two_samples():
     curve = load_force_curve(example_path())
     estimate = estimate_collision_time(curve.t_s, curve.force_n)
     assert abs(estimate - EXAMPLE_CONTACT_TIME_S) <= 0.02
+
+
+def _clamped_reduction(contact_s: float, approach_n_s: float, contact_n_s: float, stop_after_s: float,
+                       sign: float, noise_n: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A demo-like recording at 100 Hz: rest, a push through tissue from 1 s, bone contact, a clamp that
+    stops the push ``stop_after_s`` later, then the force relaxing back for several seconds."""
+    t = np.arange(0.0, contact_s + 8.0, 0.01)
+    stop = contact_s + stop_after_s
+    push = approach_n_s * np.clip(t - 1.0, 0.0, stop - 1.0) + contact_n_s * np.clip(t - contact_s, 0.0, stop_after_s)
+    peak = approach_n_s * (stop - 1.0) + contact_n_s * stop_after_s
+    relax = np.where(t > stop, 0.6 * peak * (1.0 - np.exp(-(t - stop) / 0.8)), 0.0)
+    f = 3.2 + sign * (push - relax) + np.random.default_rng(seed).normal(0.0, noise_n, t.size)
+    return t, f
+
+
+def test_estimate_finds_the_contact_not_the_clamp_that_stops_the_push():
+    # demo --record on the simulated rig (experiment 4.5): Fz falls ~4 N/s through tissue, ~65 N/s on bone,
+    # the clamp stops the push ~25 ms after contact and the force relaxes for 10 s. The whole record's
+    # strongest knee is the stop (or the start of motion); the estimate must be the contact.
+    t, f = _clamped_reduction(2.4165, 4.0, 65.0, 0.025, -1.0, 0.003, 0)
+    assert estimate_collision_time(t, f) == pytest.approx(2.4165, abs=0.006)
+
+
+@settings(max_examples=40, deadline=None)
+@given(contact_s=st.floats(1.6, 6.0), approach_n_s=st.floats(0.5, 6.0), ratio=st.floats(8.0, 40.0),
+       stop_ms=st.integers(25, 60), sign=st.sampled_from([-1.0, 1.0]), seed=st.integers(0, 2**16))
+def test_estimate_on_clamped_reductions_is_within_a_sample(contact_s: float, approach_n_s: float, ratio: float,
+                                                           stop_ms: int, sign: float, seed: int) -> None:
+    t, f = _clamped_reduction(contact_s, approach_n_s, approach_n_s * ratio, stop_ms * 1e-3, sign, 0.002, seed)
+    assert estimate_collision_time(t, f) == pytest.approx(contact_s, abs=0.011)
+
+
+def test_a_record_that_keeps_pushing_is_fitted_as_before():
+    # no stop: the record's end is its extreme, nothing is cut (the paper's Fig. 9 records)
+    t = np.arange(0.0, 6.0, 0.01)
+    f = 0.5 * t + 9.0 * np.maximum(0.0, t - 3.0)
+    assert estimate_collision_time(t, f) == pytest.approx(3.0, abs=1e-3)

@@ -91,10 +91,35 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     # starved host (then HOLD is the right reaction); no other state is ever acceptable
     late = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS and f["t_s"] > s["clamp_time_s"]]
     assert s["final_state"] == "COLLISION_CLAMPED" or (late and s["final_state"] == "HOLD"), (s["faults"], s["loops"])
-    for name in ("session.tlog", "feedback.csv", "demo.png", "summary.json"):
+    for name in ("session.tlog", "force.csv", "rig_truth.csv", "feedback.csv", "demo.png", "summary.json"):
         assert (rec / name).stat().st_size > 0, name
-    header = (rec / "feedback.csv").read_text().splitlines()[0]
-    assert header == "wall_s,t_s,force_n,pos_m,vel_mps,kr_opt,state"
+    _check_recording(rec, s)
+
+
+def _check_recording(rec: Path, s: dict) -> None:
+    """The recording gives right answers: each sensor sample once, on the rig's clock; the knee is the contact."""
+    import numpy as np
+
+    from detection.io import load_force_curve, stream_warnings
+    from detection.paper_metrics import estimate_collision_time
+
+    feedback = (rec / "feedback.csv").read_text().splitlines()
+    assert feedback[0] == "wall_s,t_s,force_n,pos_m,vel_mps,kr_opt,state"
+    assert 0.0 <= float(feedback[1].split(",")[1]) < 0.1  # session time, not seconds since boot
+    force = np.genfromtxt(rec / "force.csv", delimiter=",", names=True)
+    assert force.dtype.names == ("t_s", "force_n", "seq", "flags", "session_t_s")
+    assert np.unique(force["seq"]).size == force.size == s["force_samples"]  # each sample once
+    assert np.all(np.diff(force["t_s"]) > 0.0)
+    assert force.size >= 0.9 * 100.0 * s["duration_s"]  # the 100 Hz sensor, the whole session
+    curve = load_force_curve(rec / "force.csv")
+    assert stream_warnings(curve, ("t_s", "force_n", "seq", "flags", "session_t_s")) == []
+    truth = np.genfromtxt(rec / "rig_truth.csv", delimiter=",", names=True)
+    contact_t_s = float(truth["t_s"][np.argmax(truth["in_contact"] > 0.5)])
+    # the collision estimated from the force alone (detect without --collision-time) is the rig's contact
+    assert estimate_collision_time(curve.t_s, curve.force_n) == pytest.approx(contact_t_s, abs=0.012)
+    # ... and on the summary's clock the sensor saw it near the rig's reported contact
+    i = int(np.searchsorted(force["t_s"], contact_t_s))
+    assert abs(force["session_t_s"][i] - s["contact_time_s"]) < 0.1
 
 
 def test_ctrl_c_stops_every_process(tmp_path: Path) -> None:
