@@ -18,6 +18,7 @@ Example (``examples/device-map.toml``)::
     max_force_cmd_n = 20.0
     deadman_button = 0
     acknowledge_button = 1
+    reset_button = 2         # false: no reset button
 
     [renderer]
     force_scale = 0.1        # device N per slave N

@@ -86,12 +86,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="flip the axis so that pushing reads positive")
     dev.add_argument("--deadman-button", type=int, default=None, metavar="N", help="enable (deadman) button index")
     dev.add_argument("--ack-button", type=int, default=None, metavar="N", help="acknowledge button index")
+    dev.add_argument("--reset-button", type=_button_or_none, default=None, metavar="N|none",
+                     help="FAULT reset button index (pressed with the deadman released), or 'none' for no reset "
+                          "button (default: the map's, else 2)")
     dev.add_argument("--force-scale", type=float, default=None, metavar="X",
                      help="device N per slave N of the rendered reduction force")
     parser.add_argument("--record-commands", metavar="FILE.csv", default=None,
                         help="record every command sent to the slave (wall time, force, deadman, acknowledge)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log claims, cues and link changes")
     add_transport_arguments(parser)
+
+
+#: ``--reset-button none``: no reset button (stands apart from "not given", which is None)
+NO_BUTTON = -1
+
+
+def _button_or_none(text: str) -> int:
+    """``--reset-button``: a button index, or ``none`` (:data:`NO_BUTTON`)."""
+    if text.strip().lower() == "none":
+        return NO_BUTTON
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a button index or 'none', got {text!r}") from None
 
 
 def device_map(args: argparse.Namespace) -> DeviceMap:
@@ -107,6 +124,9 @@ def device_map(args: argparse.Namespace) -> DeviceMap:
                       ("deadman_button", "deadman_button"), ("ack_button", "acknowledge_button")):
         if getattr(args, flag) is not None:
             changes[key] = getattr(args, flag)
+    reset = getattr(args, "reset_button", None)
+    if reset is not None:
+        changes["reset_button"] = None if reset == NO_BUTTON else reset
     try:
         mapping = dataclasses.replace(dm.mapping, **changes)
         top: dict[str, Any] = {"mapping": mapping}
@@ -119,7 +139,7 @@ def device_map(args: argparse.Namespace) -> DeviceMap:
         return dataclasses.replace(dm, **top)
     except ConfigError as exc:
         flags = {"axis_index": "--axis", "deadman_button": "--deadman-button", "acknowledge_button": "--ack-button",
-                 "force_scale": "--force-scale"}
+                 "reset_button": "--reset-button", "force_scale": "--force-scale"}
         flags.update(axis_invert="--invert-axis")
         name = ", ".join(flags[k] for k in [*changes, *(["force_scale"] if args.force_scale is not None else [])]
                          if k in str(exc))
@@ -163,6 +183,7 @@ def run(args: argparse.Namespace) -> int:
     given = [f for f, v in (("--map", args.map), ("--joystick", args.joystick), ("--evdev-path", args.evdev_path),
                             ("--axis", args.axis), ("--invert-axis", args.invert_axis),
                             ("--deadman-button", args.deadman_button), ("--ack-button", args.ack_button),
+                            ("--reset-button", args.reset_button),
                             ("--force-scale", args.force_scale)) if v is not None]
     chosen = BACKENDS[args.device]
     if not chosen.joystick and given:

@@ -58,7 +58,7 @@ def test_a_bad_map_is_one_line_naming_the_file_and_key(tmp_path: Path, text: str
 
 def _args(**kw: object) -> argparse.Namespace:
     base = dict(map=None, joystick=None, evdev_path=None, axis=None, invert_axis=None, deadman_button=None,
-                ack_button=None, force_scale=None)
+                ack_button=None, reset_button=None, force_scale=None)
     base.update(kw)
     return argparse.Namespace(**base)
 
@@ -75,6 +75,35 @@ def test_flags_override_the_file(tmp_path: Path) -> None:
             dm.mapping.acknowledge_button) == (0, False, 4, 6)
     with pytest.raises(UserError, match="--ack-button"):
         device_map(_args(map=p, ack_button=4))  # the same as the deadman
+
+
+def test_reset_button_flag_sets_clears_and_is_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from teleop.cli_master import NO_BUTTON, device_map
+
+    p = tmp_path / "m.toml"
+    p.write_text("[mapping]\nreset_button = 5\n")
+    assert device_map(_args(map=p)).mapping.reset_button == 5
+    assert device_map(_args(map=p, reset_button=7)).mapping.reset_button == 7
+    assert device_map(_args(map=p, reset_button=NO_BUTTON)).mapping.reset_button is None  # --reset-button none
+    with pytest.raises(UserError, match="--reset-button"):
+        device_map(_args(reset_button=0))  # the deadman's button
+    # through the command line: parsed, refused in one line, and a joystick's setting only
+    assert main(["master", "--device", "virtual", "--reset-button", "3", "--connect", "tcp/127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "--reset-button" in err and "virtual" in err
+    with pytest.raises(SystemExit) as bad:
+        main(["master", "--reset-button", "x"])
+    assert bad.value.code == 2 and "none" in capsys.readouterr().err
+
+
+def test_reset_button_reaches_the_mapping_that_reads_the_device() -> None:
+    from haptics.device import DeviceInput
+    from haptics.mapping import map_reset
+    from teleop.cli_master import device_map
+
+    mapping = device_map(_args(reset_button=4)).mapping
+    pressed = DeviceInput(t_s=0.0, axes=(0.0, 0.0), buttons=(False, False, False, False, True))
+    assert map_reset(pressed, mapping) and not map_reset(pressed, CommandMapping())
 
 
 def test_master_refuses_joystick_settings_for_the_virtual_operator(capsys: pytest.CaptureFixture[str]) -> None:
