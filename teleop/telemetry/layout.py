@@ -1,7 +1,12 @@
 """The Foxglove layout shipped in ``docs/foxglove-layout.json``: force, score and state on one screen.
 
-Built with foxglove-sdk's layout types (``foxglove.layouts``), so the file is
-in the format the Foxglove app imports (Layouts -> Import from file)::
+Built with foxglove-sdk's layout types (``foxglove.layouts``: panel configs
+under the app's own key names), then written in the format the Foxglove app
+exports and imports (*Layouts -> Import from file*): ``configById`` (each
+panel's config under an id ``"<PanelType>!<id>"``, its title under
+``foxglovePanelTitle``), ``layout`` (the react-mosaic tree: ``first``,
+``second``, ``direction``, ``splitPercentage``), ``globalVariables``,
+``userNodes``, ``playbackConfig`` — what the app's *Export layout* writes::
 
     python -m teleop.telemetry.layout docs/foxglove-layout.json
 
@@ -97,11 +102,59 @@ def build_layout() -> Any:
     ]))
 
 
+#: the app's panel type where it differs from foxglove-sdk's ``panelType`` (the Log panel is "RosOut" in the app)
+_APP_PANEL_TYPE = {"Log": "RosOut"}
+#: the key of a panel's user-chosen title inside its config (the app's PANEL_TITLE_CONFIG_KEY)
+PANEL_TITLE_KEY = "foxglovePanelTitle"
+
+
+def app_layout(sdk_layout: dict[str, Any]) -> dict[str, Any]:
+    """foxglove-sdk's layout JSON (``content`` tree of splits and panels) -> the app's export format.
+
+    A split of n items becomes a chain of binary mosaic nodes: the first item
+    against the rest, ``splitPercentage`` its share of the proportions. Panel
+    ids are ``<PanelType>!<name>`` with a stable name from the panel's place
+    in the tree (the app accepts any unique suffix).
+    """
+    config_by_id: dict[str, dict[str, Any]] = {}
+
+    def panel(node: dict[str, Any], where: str) -> str:
+        kind = _APP_PANEL_TYPE.get(node["panelType"], node["panelType"])
+        pid = f"{kind}!{where}"
+        config = dict(node.get("config") or {})
+        if node.get("title"):
+            config[PANEL_TITLE_KEY] = node["title"]
+        config_by_id[pid] = config
+        return pid
+
+    def tree(node: dict[str, Any], where: str) -> Any:
+        if node.get("type") == "panel":
+            return panel(node, where)
+        items = node["items"]
+        if not items:
+            raise ValueError("a split without items")
+
+        def chain(k: int) -> Any:
+            first = tree(items[k]["content"], f"{where}{k}")
+            if k == len(items) - 1:
+                return first
+            rest = sum(float(it.get("proportion", 1.0)) for it in items[k:])
+            share = float(items[k].get("proportion", 1.0)) / rest
+            return {"first": first, "second": chain(k + 1), "direction": node["direction"],
+                    "splitPercentage": round(100.0 * share, 3)}
+
+        return chain(0)
+
+    root = tree(sdk_layout["content"], "p")
+    return {"configById": config_by_id, "globalVariables": {}, "userNodes": {},
+            "playbackConfig": {"speed": 1.0}, "layout": root}
+
+
 def layout_json() -> str:
-    """The layout file's text (pretty-printed, stable)."""
+    """The layout file's text in the app's export format (pretty-printed, stable)."""
     import json
 
-    return json.dumps(json.loads(build_layout().to_json()), indent=2, sort_keys=True) + "\n"
+    return json.dumps(app_layout(json.loads(build_layout().to_json())), indent=2, sort_keys=True) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -272,6 +272,33 @@ def test_the_shipped_layout_is_the_generated_one_and_names_real_fields() -> None
         assert field in spec.schema["properties"], path  # type: ignore[index]
 
 
+def test_the_shipped_layout_is_in_the_apps_export_format() -> None:
+    """What the Foxglove app's *Export layout* writes and *Import from file* reads: configById + a mosaic tree."""
+    import re
+
+    from teleop.telemetry.layout import PANEL_TITLE_KEY
+
+    layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text(encoding="utf-8"))
+    assert set(layout) == {"configById", "globalVariables", "userNodes", "playbackConfig", "layout"}
+    by_id = layout["configById"]
+
+    def leaves(node: Any) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        assert set(node) == {"first", "second", "direction", "splitPercentage"}, node
+        assert node["direction"] in ("row", "column") and 0.0 < node["splitPercentage"] < 100.0
+        return leaves(node["first"]) + leaves(node["second"])
+
+    ids = leaves(layout["layout"])
+    assert sorted(ids) == sorted(by_id)  # every panel placed once, nothing placed that has no config
+    for pid in ids:
+        kind = re.fullmatch(r"([A-Za-z0-9 ]+)![A-Za-z0-9]+", pid)
+        assert kind is not None and kind[1] in {"Plot", "StateTransitions", "RawMessages", "RosOut"}, pid
+        assert by_id[pid][PANEL_TITLE_KEY]  # every panel says what it shows
+    kinds = sorted(pid.split("!")[0] for pid in ids)
+    assert kinds.count("Plot") >= 2 and "StateTransitions" in kinds  # force, score, state on one screen
+
+
 def test_render_draws_a_recording(tmp_path: Path) -> None:
     from teleop.telemetry.render import render_session
 
