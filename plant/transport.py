@@ -145,7 +145,7 @@ def _udp_socket(family: int) -> socket.socket:
     return sock
 
 
-def _drain(sock: socket.socket) -> list[tuple[bytes, tuple[str, int]]]:
+def _drain(sock: socket.socket, on_refused: Callable[[], None] | None = None) -> list[tuple[bytes, tuple[str, int]]]:
     chunks: list[tuple[bytes, tuple[str, int]]] = []
     for _ in range(MAX_DATAGRAMS_PER_RECV):
         try:
@@ -154,6 +154,8 @@ def _drain(sock: socket.socket) -> list[tuple[bytes, tuple[str, int]]]:
             break
         except ConnectionRefusedError:
             # ICMP port unreachable from an earlier send (the peer is not up yet)
+            if on_refused is not None:
+                on_refused()
             continue
         except OSError as exc:
             if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
@@ -179,6 +181,9 @@ class UdpClient:
             self._sock.close()
             raise UserError(f"udp:{host}:{port}: {exc.strerror or exc}") from None
         self._remote = (host, port)
+        #: ICMP "port unreachable" replies seen (sends or receives refused): nothing listens there. A
+        #: rig that listens but never answers (MAVLink signing, no key here) gives none.
+        self.refused = 0
 
     @property
     def description(self) -> str:
@@ -192,14 +197,20 @@ class UdpClient:
     def send(self, data: bytes) -> int:
         try:
             self._sock.send(data)
-        except (ConnectionRefusedError, BlockingIOError, InterruptedError):
-            return 1  # nobody listening yet / buffer full: a lost datagram, like on a wire
+        except ConnectionRefusedError:
+            self.refused += 1
+            return 1  # nobody listening (yet): a lost datagram, like on a wire
+        except (BlockingIOError, InterruptedError):
+            return 1  # buffer full: a lost datagram
         except OSError:
             return 1
         return 0
 
     def recv(self) -> list[bytes]:
-        return [data for data, _ in _drain(self._sock)]
+        return [data for data, _ in _drain(self._sock, self._count_refused)]
+
+    def _count_refused(self) -> None:
+        self.refused += 1
 
     def close(self) -> None:
         self._sock.close()

@@ -287,12 +287,23 @@ class SlaveNode:
                 f"({counters.rx_signed}): the rig uses MAVLink signing and refuses this slave's unsigned commands; "
                 "start the slave with the rig's --signing-key FILE"
             )
-        if counters is not None and getattr(counters, "rx_frames", 1) == 0 and signing is False:
-            raise LinkError(
-                f"no telemetry from the rig within {timeout_s:g} s (no frame at all): is it running at that address? A rig "
-                "started with --signing-key (MAVLink signing) also stays silent to a slave without the key: "
-                "then start the slave with the same --signing-key FILE"
-            )
+        if counters is not None and getattr(counters, "rx_frames", 1) == 0:
+            endpoint = getattr(self.plant, "endpoint", None)
+            transport = getattr(endpoint, "transport", None)
+            where = getattr(transport, "description", "the rig's address")
+            if getattr(transport, "refused", 0) > 0:  # ICMP port unreachable: a closed port, no rig
+                raise LinkError(
+                    f"no telemetry from the rig within {timeout_s:g} s: nothing listens there ({where}: port "
+                    "unreachable); is the rig (or sim-plant) running at that address?"
+                )
+            if signing is False:
+                # The port is open (no "port unreachable" came back) yet not one frame in 5 s: a rig with
+                # MAVLink signing drops this slave's unsigned frames and stays silent to it.
+                raise LinkError(
+                    f"no telemetry from the rig within {timeout_s:g} s: it receives ({where}, no port-unreachable "
+                    "reply) but refuses this slave's unsigned frames: the rig uses MAVLink signing; start the slave "
+                    "with the rig's --signing-key FILE (or --keys DIR)"
+                )
         raise LinkError(
             f"no telemetry from the rig within {timeout_s:g} s "
             f"({'no force samples' if ForceSample not in kinds else 'no axis state'}): is the rig (or sim-plant) running?"

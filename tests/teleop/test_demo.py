@@ -94,6 +94,10 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     for name in ("session.tlog", "force.csv", "rig_truth.csv", "feedback.csv", "demo.png", "summary.json"):
         assert (rec / name).stat().st_size > 0, name
     _check_recording(rec, s)
+    # the logs --record promises are there without -v: the master's has its status lines
+    for name in ("plant.log", "slave.log", "master.log"):
+        assert (rec / name).stat().st_size > 0, name
+    assert "master t=" in (rec / "master.log").read_text()
 
 
 def _check_recording(rec: Path, s: dict) -> None:

@@ -91,3 +91,38 @@ def test_a_slave_without_the_rigs_signing_key_is_told_so(tmp_path: Path) -> None
             rig.stderr.close()
     assert slave.returncode == 2
     _one_line(slave.stderr.strip().splitlines()[-1], "signing", "--signing-key")
+
+
+def _slave_error(url: str) -> str:
+    """What a slave says when its rig at ``url`` never sends a frame (waiting 0.6 s instead of 5 s)."""
+    import io
+
+    from haptics.scripted_operator import ScriptedParams, make_operator
+    from plant.link import PlantLink
+    from teleop.link.base import LinkError
+    from teleop.node_slave import SlaveNode, SlaveNodeConfig
+    from teleop.operator_source import LocalOperator
+    from teleop.slave import SlaveConfig
+
+    cfg = SlaveConfig()
+    operator = LocalOperator(make_operator("steady", ScriptedParams(
+        speed_mps=0.002, damping_n_s_per_m=cfg.admittance.damping_n_s_per_m)), cfg.control_period_s)
+    node = SlaveNode(operator, PlantLink.open(url), cfg,
+                     SlaveNodeConfig(duration_s=2.0, spin_s=0.0, telemetry_wait_s=0.6), detector=None,
+                     status_out=io.StringIO())
+    with pytest.raises(LinkError) as exc:
+        node.run()
+    return str(exc.value)
+
+
+def test_a_slave_tells_no_rig_from_a_rig_that_refuses_its_unsigned_frames() -> None:
+    # nothing at the port: the kernel answers "port unreachable"
+    port = _free_port()
+    closed = _slave_error(f"udp:127.0.0.1:{port}")
+    assert "nothing listens" in closed and "port unreachable" in closed and "signing" not in closed
+    # something receives there and stays silent -- what a rig with MAVLink signing does to a slave without its key
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
+        silent.bind(("127.0.0.1", 0))
+        said = _slave_error(f"udp:127.0.0.1:{silent.getsockname()[1]}")
+        assert silent.recv(4096)  # the slave's heartbeats did arrive
+    assert "refuses this slave's unsigned frames" in said and "--signing-key" in said and "\n" not in said
