@@ -221,6 +221,12 @@ class ChannelSpec:
         secret is nobody's business on a dashboard).
     live
         Also served on the Foxglove WebSocket (raw MAVLink frames: recorded only).
+    live_max_hz
+        Served live at most this often (None: every message); the recording keeps
+        every one. The live server drops the *oldest* queued messages of a client
+        that falls behind, whatever their channel: without a cap the 1 kHz axis
+        state and the 500 Hz feedback crowd out the 100 Hz force samples (a client
+        reading 250 messages/s got 82 force samples in 6 s; measured).
     """
 
     topic: str
@@ -229,6 +235,7 @@ class ChannelSpec:
     description: str
     exclude: tuple[str, ...] = ()
     live: bool = True
+    live_max_hz: float | None = None
     schema: dict[str, Any] | None = None
     encode: Callable[[Any], dict[str, Any]] | None = None
 
@@ -326,13 +333,17 @@ def _encode_mavlink(v: MavlinkFrame) -> dict[str, Any]:
 # ---------------------------------------------------------------------------
 RIG_FORCE = ChannelSpec("/rig/force", "fracture.ForceSample", ForceSample,
                         "every force-sensor sample the slave received, once each (sensor clock t_s)")
-RIG_AXIS = ChannelSpec("/rig/axis", "fracture.AxisState", AxisState, "drive telemetry: position, velocity, faults")
+#: the live cap of the high-rate channels (the force sensor's rate: a plot shows no more)
+LIVE_MAX_HZ = 100.0
+RIG_AXIS = ChannelSpec("/rig/axis", "fracture.AxisState", AxisState, "drive telemetry: position, velocity, faults",
+                       live_max_hz=LIVE_MAX_HZ)
 RIG_MAVLINK = ChannelSpec("/rig/mavlink", "fracture.MavlinkFrame", None,
                           "raw MAVLink frames", live=False, schema=_MAVLINK_SCHEMA, encode=_encode_mavlink)
 DETECTOR = ChannelSpec("/slave/detector", "fracture.DetectorScore", DetectorScore,
                        "the slope-ratio detector's KR_opt after each force sample, with its threshold")
 FEEDBACK = ChannelSpec("/slave/feedback", "fracture.Feedback", Feedback,
-                       "the slave's feedback to the master (force estimate, position, KR_opt, state)")
+                       "the slave's feedback to the master (force estimate, position, KR_opt, state)",
+                       live_max_hz=LIVE_MAX_HZ)
 SAFETY = ChannelSpec("/slave/safety", "fracture.SafetyStatus", SafetyStatus,
                      "the supervisor's state, active faults and why (on change and at 10 Hz)")
 COLLISION = ChannelSpec("/slave/collision", "fracture.CollisionEvent", CollisionEvent,
@@ -340,7 +351,7 @@ COLLISION = ChannelSpec("/slave/collision", "fracture.CollisionEvent", Collision
 FAULTS = ChannelSpec("/slave/faults", "fracture.FaultChange", FaultChange, "each fault raised or cleared")
 OPERATOR_COMMAND = ChannelSpec("/operator/command", "fracture.OperatorCommand", OperatorCommand,
                                "the operator's command (force, deadman, acknowledge) as the node saw it",
-                               exclude=("token",))
+                               exclude=("token",), live_max_hz=LIVE_MAX_HZ)
 LINK_LATENCY = ChannelSpec("/link/latency", "fracture.LinkLatency", LinkLatency,
                            "one-way latency (ms), jitter and loss of each received stream, once per second")
 CUE = ChannelSpec("/master/cue", "fracture.CueChange", CueChange, "the master's haptic cue, on change")

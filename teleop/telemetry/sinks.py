@@ -92,6 +92,16 @@ class FoxgloveServerSink(_FoxgloveChannels):
 
     _live_only = True
 
+    def write(self, channel: ChannelSpec, payload: bytes, log_time_ns: int) -> None:
+        """Every message, except that a channel with ``live_max_hz`` is thinned to that rate."""
+        if channel.live_max_hz is not None:
+            key = id(channel)
+            last = self._last_live_ns.get(key)
+            if last is not None and log_time_ns - last < 1e9 / channel.live_max_hz:
+                return
+            self._last_live_ns[key] = log_time_ns
+        super().write(channel, payload, log_time_ns)
+
     def __init__(self, host: str, port: int, name: str = "fracture-teleop") -> None:
         fox = _foxglove()
         self._fox = fox
@@ -105,6 +115,7 @@ class FoxgloveServerSink(_FoxgloveChannels):
         self.port = int(self.server.port)
         self.name = f"foxglove ws://{host}:{self.port}"
         self._channels: dict[int, Any] = {}
+        self._last_live_ns: dict[int, int] = {}  #: per thinned channel: the log time last served
 
 
     def flush(self) -> None:

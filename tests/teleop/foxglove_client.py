@@ -30,6 +30,8 @@ class Capture:
     channels: dict[int, dict[str, Any]] = field(default_factory=dict)  #: channel id -> advertisement
     messages: list[tuple[str, int, bytes]] = field(default_factory=list)  #: (topic, log time ns, payload)
     subscribed_at: float = float("nan")
+    #: when the first message of ``start_topic`` arrived (monotonic; NaN: none, or no start topic)
+    first_data_at: float = float("nan")
 
     def by_topic(self) -> dict[str, dict[str, Any]]:
         return {c["topic"]: c for c in self.channels.values()}
@@ -41,7 +43,8 @@ class Capture:
         return [json.loads(p) for t, _, p in self.messages if t == topic]
 
 
-async def _capture(url: str, listen_s: float, want_topics: set[str], connect_timeout_s: float) -> Capture:
+async def _capture(url: str, listen_s: float, want_topics: set[str], connect_timeout_s: float,
+                   start_topic: str | None = None) -> Capture:
     import websockets
 
     cap = Capture()
@@ -81,15 +84,25 @@ async def _capture(url: str, listen_s: float, want_topics: set[str], connect_tim
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": sub}))
                     if want_topics <= set(cap.by_topic()) and cap.subscribed_at != cap.subscribed_at:
                         cap.subscribed_at = time.monotonic()
-                        end = cap.subscribed_at + listen_s
+                        # with a start topic: until it flows (a node advertises before its loop runs)
+                        end = cap.subscribed_at + (listen_s if start_topic is None else connect_timeout_s)
             elif frame[0] == _MESSAGE_DATA and cap.subscribed_at == cap.subscribed_at:
                 _, sub_id, log_ns = _HEADER.unpack_from(frame)
                 topic = cap.channels[subs[sub_id]]["topic"]
                 cap.messages.append((topic, log_ns, bytes(frame[_HEADER.size:])))
+                if topic == start_topic and cap.first_data_at != cap.first_data_at:
+                    cap.first_data_at = time.monotonic()
+                    end = cap.first_data_at + listen_s
             if cap.subscribed_at == cap.subscribed_at and time.monotonic() >= end:
                 return cap
 
 
-def capture(url: str, listen_s: float, want_topics: set[str], connect_timeout_s: float = 20.0) -> Capture:
-    """Connect (retrying until the server is up), subscribe to everything, record ``listen_s`` of messages."""
-    return asyncio.run(_capture(url, listen_s, want_topics, connect_timeout_s))
+def capture(url: str, listen_s: float, want_topics: set[str], connect_timeout_s: float = 20.0,
+            start_topic: str | None = None) -> Capture:
+    """Connect (retrying until the server is up), subscribe to everything, record ``listen_s`` of messages.
+
+    With ``start_topic`` the ``listen_s`` start when its first message arrives (at most
+    ``connect_timeout_s`` after subscribing): a node serves its channels from start-up, before its
+    loop runs, and on a loaded host the rig may take seconds to answer the slave.
+    """
+    return asyncio.run(_capture(url, listen_s, want_topics, connect_timeout_s, start_topic))

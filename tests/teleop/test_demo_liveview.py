@@ -35,7 +35,9 @@ def test_demo_live_view_and_mcap_recording(tmp_path: Path) -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        cap = capture(f"ws://127.0.0.1:{port}", 6.0, set(WANTED) - {"/slave/collision"}, connect_timeout_s=30.0)
+        # 6 s from the first force sample: the slave serves from start-up, its loop runs once the rig answers
+        cap = capture(f"ws://127.0.0.1:{port}", 6.0, set(WANTED) - {"/slave/collision"}, connect_timeout_s=30.0,
+                      start_topic="/rig/force")
     finally:
         out, err = demo.communicate(timeout=90)
     assert demo.returncode == 0, err[-2000:]
@@ -45,7 +47,10 @@ def test_demo_live_view_and_mcap_recording(tmp_path: Path) -> None:
         assert chans[topic]["schemaName"] == WANTED[topic]
         assert chans[topic]["schemaEncoding"] == "jsonschema" and json.loads(chans[topic]["schema"])["properties"]
     assert "/slave/collision" in chans  # advertised up front, even before the first collision
-    print(f"plain client: {len(cap.messages)} messages in 6 s after subscribing ({cap.subprotocol})")
+    wait = cap.first_data_at - cap.subscribed_at
+    print(f"plain client: {len(cap.messages)} messages ({cap.count('/rig/force')} /rig/force) from subscribing to "
+          f"6 s after the first force sample, which came {wait:.2f} s after subscribing ({cap.subprotocol})")
+    assert cap.first_data_at == cap.first_data_at, "no /rig/force message within 30 s of subscribing"
     assert len(cap.messages) >= 100
     assert cap.count("/rig/force") >= 100
 

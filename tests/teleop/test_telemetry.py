@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import jsonschema
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -270,6 +271,41 @@ def test_the_shipped_layout_is_the_generated_one_and_names_real_fields() -> None
         topic, field = re.match(r"(/[a-z_/]+)(?:\{[^}]*\})?\.(\w+)$", path).groups()  # type: ignore[union-attr]
         spec = next(c for c in tc.SLAVE_CHANNELS if c.topic == topic)
         assert field in spec.schema["properties"], path  # type: ignore[index]
+
+
+def test_the_live_server_thins_the_high_rate_channels_and_serves_every_force_sample() -> None:
+    """A client that falls behind loses the oldest messages of any channel: the 1 kHz axis state and the
+    500 Hz feedback are capped at 100 Hz live, so the 100 Hz force samples are not crowded out."""
+    server = FoxgloveServerSink("127.0.0.1", 0)
+    server.advertise(tc.SLAVE_CHANNELS)
+    served: dict[str, list[int]] = {}
+
+    class Recorder:
+        def __init__(self, topic: str) -> None:
+            self.topic = topic
+
+        def log(self, payload: bytes, log_time: int) -> None:
+            served.setdefault(self.topic, []).append(log_time)
+
+    for spec in (tc.RIG_AXIS, tc.FEEDBACK, tc.RIG_FORCE, tc.DETECTOR):
+        server._channels[id(spec)].close()
+        server._channels[id(spec)] = Recorder(spec.topic)
+    try:
+        for k in range(2000):  # 2 s: axis at 1 kHz, feedback at 500 Hz, force and score at 100 Hz
+            t_ns = 1_000_000_000 + k * 1_000_000
+            server.write(tc.RIG_AXIS, b"{}", t_ns)
+            if k % 2 == 0:
+                server.write(tc.FEEDBACK, b"{}", t_ns)
+            if k % 10 == 0:
+                server.write(tc.RIG_FORCE, b"{}", t_ns)
+                server.write(tc.DETECTOR, b"{}", t_ns)
+    finally:
+        server._channels.clear()
+        server.close()
+    assert len(served["/rig/force"]) == len(served["/slave/detector"]) == 200  # every one
+    for topic in ("/rig/axis", "/slave/feedback"):
+        gaps = np.diff(served[topic])
+        assert 190 <= len(served[topic]) <= 200 and gaps.min() >= 10_000_000, topic  # <= 100 Hz
 
 
 def test_the_shipped_layout_is_in_the_apps_export_format() -> None:
