@@ -128,7 +128,7 @@ def _model(params: EstimatorParams, dt: float) -> tuple[np.ndarray, np.ndarray, 
 
 
 def filterpy_filter(params: EstimatorParams, dt: float, t0_s: float = 0.0, z0_n: float = 0.0) -> KalmanFilter:
-    """The same filter as a filterpy ``KalmanFilter`` (the reference for tests)."""
+    """The same filter as a filterpy ``KalmanFilter`` (the reference for tests; filterpy is in the ``test`` extra)."""
     import numpy as np
     from filterpy.kalman import KalmanFilter
 
