@@ -36,7 +36,9 @@ class RigStatus:
     pos_m: float = math.nan
     travelled_m: float = 0.0  #: sum of |position change| between feedback messages
     faults: tuple[str, ...] = ()
-    cause: str = ""  #: why HOLD/FAULT (the status's cause, else its detail)
+    cause: str = ""  #: why HOLD/FAULT: the fault(s) that put it there (SafetyStatus.cause), kept while in it
+    detail: str = ""  #: the status's detail (e.g. how old the heartbeat is)
+    clears: str = ""  #: what clears it, for a person
     collisions: int = 0
     feedback_count: int = 0
     last_t_s: float = math.nan
@@ -54,8 +56,9 @@ class RigStatus:
     def on_status(self, st: SafetyStatus) -> None:
         self.state = st.state
         self.faults = st.faults
-        cause = str(getattr(st, "cause", "") or "")  # SafetyStatus.cause, once the supervisor reports it
-        self.cause = cause or st.detail
+        self.cause = st.cause
+        self.detail = st.detail
+        self.clears = st.clears
         self.last_t_s = st.t_s
 
     def on_event(self, ev: CollisionEvent) -> None:
@@ -68,8 +71,20 @@ class RigStatus:
         text = (f"{who} t={elapsed_s:6.1f}s {state:<17} force {force} travelled {self.travelled_m * 1e3:6.2f} mm"
                 f" collisions {self.collisions}")
         if self.state in (SafetyState.HOLD, SafetyState.FAULT):
-            why = ", ".join(self.faults) or "?"
-            text += f" | {self.state.name.lower()} because {why}" + (f": {self.cause}" if self.cause else "")
+            # the cause stays while the state does; the faults are those active now (a cleared
+            # heartbeat loss still holds until the deadman is pressed again)
+            why = self.cause or ", ".join(self.faults) or "no cause reported"
+            text += f" | {self.state.name.lower()} because {why}"
+            if self.detail and self.detail != why:
+                text += f": {self.detail}"
+            if self.cause:
+                now = [f for f in self.faults if f not in self.cause.split(", ")]
+                if not self.faults:
+                    text += " (cleared)"
+                elif now:
+                    text += f" (active now: {', '.join(self.faults)})"
+            if self.clears:
+                text += f"; {self.clears}"
         return text
 
 

@@ -45,6 +45,13 @@ def test_status_line_names_state_force_distance_and_the_cause_of_a_hold() -> Non
     assert s.line(4.0).endswith("| hold because HEARTBEAT_LOST: master heartbeat 52 ms old")
     s.on_status(SafetyStatus(0.3, 4, SafetyState.FAULT, ("PLANT_FAULT",), ""))
     assert s.line(5.0).endswith("| fault because PLANT_FAULT")
+    # the supervisor's cause outlives the fault: a cleared heartbeat loss still holds, and says what clears it
+    s.on_status(SafetyStatus(0.4, 5, SafetyState.HOLD, (), "", cause="HEARTBEAT_LOST",
+                             clears="release and press the deadman to resume"))
+    assert s.line(6.0).endswith("| hold because HEARTBEAT_LOST (cleared); release and press the deadman to resume")
+    s.on_status(SafetyStatus(0.5, 6, SafetyState.HOLD, ("COMMAND_LOST", "HEARTBEAT_LOST"), "", cause="HEARTBEAT_LOST"))
+    assert s.line(7.0).endswith("| hold because HEARTBEAT_LOST (active now: COMMAND_LOST, HEARTBEAT_LOST)")
+    assert "?" not in s.line(7.0)
 
 
 @pytest.mark.multiprocess
