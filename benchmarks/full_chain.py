@@ -1,4 +1,4 @@
-"""The whole chain in one process (teleop.session.chain): how fast it runs (prints numbers, asserts nothing).
+"""The whole chain in one process (teleop.studies.chain): how fast it runs (prints numbers, asserts nothing).
 
     python benchmarks/full_chain.py [--seconds 3] [--profile steady]
 
@@ -22,7 +22,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
 
 def main() -> None:
     from haptics.virtual_operator import VirtualOperatorConfig
-    from teleop.session.chain import ChainSpec, FullChain
+    from teleop.studies.chain import ChainSpec, FullChain
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated time (default 3 s)")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from teleop.protocol.messages import SafetyState
-from teleop.session import Injection, SessionSpec, run_session
+from teleop.studies import Injection, SessionSpec, run_session
 from teleop.slave.invariants import format_violations
 
 

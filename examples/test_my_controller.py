@@ -103,7 +103,7 @@ def test_law_is_passive(proof) -> None:  # type: ignore[no-untyped-def]
 
 @pytest.mark.parametrize("experiment", _experiments())
 def test_closed_loop_on_the_paper_experiment(config, law, experiment) -> None:  # type: ignore[no-untyped-def]
-    from teleop.session.lockstep import SessionSpec, run_session
+    from teleop.studies.lockstep import SessionSpec, run_session
 
     r = run_session(SessionSpec(experiment=experiment, config=config, controller=law))
     assert r.detected and r.false_detections == 0, (r.detections_s, r.contact_time_s)

@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from teleop.core.parallel import available_cores, check_jobs, map_cases
-    from teleop.session.campaign import CampaignSpec, draw, run_case, summarise
+    from teleop.studies.campaign import CampaignSpec, draw, run_case, summarise
 
     jobs = check_jobs(args.jobs)
     try:

@@ -79,7 +79,7 @@ def _experiments(text: str) -> list[str]:
 
 
 def _run_one(args: tuple[Any, ...]) -> dict[str, Any]:
-    from teleop.session.lockstep import SessionSpec, run_session
+    from teleop.studies.lockstep import SessionSpec, run_session
 
     exp, speed, operator, detector, config, seed, record, law, rig, gap_m = args
     r = run_session(SessionSpec(experiment=exp, speed_mm_s=speed, operator=operator, detector=detector,

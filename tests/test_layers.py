@@ -56,12 +56,12 @@ KERNEL_ALLOWED = {"teleop.core": ("teleop.core",), "teleop.protocol": ("teleop.p
 KNOWN_OUTSIDE_EXCEPTIONS: frozenset[tuple[str, str]] = frozenset({
     # the evaluation runs the lockstep session behind `except ImportError`; to be
     # inverted (the studies layer calls the evaluation with a runner)
-    ("detection.evaluation.closed_loop", "teleop.session"),
+    ("detection.evaluation.closed_loop", "teleop.studies"),
 })
 
 
 #: the studies layer: may import anything; the real-time runtime never imports it
-STUDIES = ("sim_plant", "teleop.session", "teleop.training", "teleop.cli_stability", "teleop.cli_simulate",
+STUDIES = ("sim_plant", "teleop.studies", "teleop.training", "teleop.cli_stability", "teleop.cli_simulate",
            "teleop.cli_campaign", "teleop.cli_train", "teleop.cli_demo", "teleop.rig_processes",
            "detection.evaluation", "detection.datasets", "detection.plotting", "detection.cli_evaluate",
            "detection.cli_sweep")

@@ -1,6 +1,6 @@
 """Closed-loop evaluation: the slave with any detector, judged by what the bone feels.
 
-Runs the slave's lockstep session (:func:`teleop.session.run_session`: a
+Runs the slave's lockstep session (:func:`teleop.studies.run_session`: a
 scripted operator of :mod:`haptics.operator_profiles` -> slave core with
 admittance, detector, clamp and supervisor -> simulated rig, the realistic
 rig by default) for groups of cases, once per slave detector, and reports per
@@ -102,7 +102,7 @@ def closed_loop_cases(suite: str, detectors: Sequence[str] = SESSION_DETECTORS) 
 
 def run_case(case: ClosedLoopCase) -> dict[str, Any]:
     """One lockstep run, as its JSON dict plus the case's group (picklable in and out: for workers)."""
-    from teleop.session import SessionSpec, run_session
+    from teleop.studies import SessionSpec, run_session
 
     r = run_session(SessionSpec(experiment=case.experiment, speed_mm_s=case.speed_mm_s, operator=case.operator,
                                 detector=case.detector, seed=case.seed,
@@ -176,7 +176,7 @@ def closed_loop_results(
     ``detectors``: slave detector keys (default :data:`SESSION_DETECTORS`).
     """
     try:
-        import teleop.session  # noqa: F401
+        import teleop.studies  # noqa: F401
     except ImportError as exc:
         return {"available": False, "reason": f"the closed-loop lockstep session is not in this build ({exc})"}
     keys = tuple(detectors) if detectors else SESSION_DETECTORS
@@ -207,7 +207,7 @@ def _fmt(x: float | None, nd: int = 2) -> str:
 
 def _markdown(runs: Sequence[dict[str, Any]], summary: dict[str, Any], ratios: dict[str, Any]) -> str:
     lines = [
-        "Lockstep sessions (`teleop.session.run_session`, realistic rig, seed "
+        "Lockstep sessions (`teleop.studies.run_session`, realistic rig, seed "
         f"{SEED}): the slave with each detector as configured, scripted operators of "
         "`haptics.operator_profiles`; ground truth from the rig. Targets: no missed contact, no false detection, "
         f"peak contact force <= {TARGET_PEAK_FORCE_N:g} N, travel after contact <= {TARGET_TRAVEL_MM:g} mm.",

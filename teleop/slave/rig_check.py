@@ -5,7 +5,7 @@ has answered and before the first command that could enable the drive: a
 configuration the drive would refuse or could not follow is a one-line
 :class:`~teleop.core.errors.ConfigError` (exit 2), never a run that ends in
 PLANT_FAULT. The lockstep session checks the same limits against the
-simulated rig's parameters (:func:`teleop.session.lockstep.check_config_for_rig`).
+simulated rig's parameters (:func:`teleop.studies.lockstep.check_config_for_rig`).
 """
 
 from __future__ import annotations

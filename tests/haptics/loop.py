@@ -5,7 +5,7 @@ spring and a stiff bone contact (``F_env`` is the sensor's Fz: tension +, contac
 -), with any admittance and delay the test asks for: the plant a delayed link
 drives into a limit cycle, which the master's passivity controller must damp.
 Everything else about the whole chain (the real slave core, its detector and
-the simulated rig) runs in :mod:`teleop.session.chain` (tests/teleop/test_full_chain.py).
+the simulated rig) runs in :mod:`teleop.studies.chain` (tests/teleop/test_full_chain.py).
 """
 
 from __future__ import annotations

@@ -101,7 +101,7 @@ def test_simulate_records_equal() -> None:
 
 def test_closed_loop_session_equal(monkeypatch: pytest.MonkeyPatch) -> None:
     """A lockstep session (operator, slave, rig) on the realistic rig: its result and whole trace."""
-    from teleop.session.lockstep import SessionSpec, run_session
+    from teleop.studies.lockstep import SessionSpec, run_session
 
     spec = SessionSpec(experiment="4.5", rig="realistic", seed=1, record=True)
     monkeypatch.setattr(rig_kernel, "auto_compiled", lambda: True)

@@ -14,7 +14,7 @@ from typing import Any
 
 from plant.interface import Received
 from teleop.protocol.messages import Heartbeat, OperatorCommand
-from teleop.session import RunResult, SessionSpec, run_session
+from teleop.studies import RunResult, SessionSpec, run_session
 from teleop.slave.core import SlaveCore, SlaveOutput
 from teleop.slave.invariants import MonitorLimits, SlaveObserver, assert_invariants
 

@@ -288,7 +288,7 @@ def _records(run) -> list:  # type: ignore[no-untyped-def]
 def test_every_safety_stage_after_a_user_law_still_holds(name, injected) -> None:
     """The independent invariant monitor over whole traces: stop bounds, decel ramps, hold travel, force limit —
     also for laws the proof refuses (run here without it); the clamp, and a heartbeat lost mid-push."""
-    from teleop.session.lockstep import Injection, SessionSpec, run_session
+    from teleop.studies.lockstep import Injection, SessionSpec, run_session
     from teleop.slave.invariants import MonitorLimits, check_trace
 
     cfg = SlaveConfig()

@@ -1,4 +1,4 @@
-"""The collision story through the whole chain in one process (teleop.session.chain): the virtual
+"""The collision story through the whole chain in one process (teleop.studies.chain): the virtual
 operator's stick -> the master's renderer -> the wire bytes over a 20 ms link -> the slave core and its
 detector -> the simulated rig, and back. Every period is judged by the invariant monitor; the training
 scorer judges the same runs as attempts."""
@@ -14,7 +14,7 @@ from haptics.cues import CueConfig, CueKind
 from haptics.renderer import RendererConfig
 from haptics.virtual_operator import VirtualOperatorConfig
 from teleop.protocol.messages import OperatorCommand, SafetyState, decode, encode
-from teleop.session.chain import ChainSpec, ChainTrace, InProcessLink, run_chain
+from teleop.studies.chain import ChainSpec, ChainTrace, InProcessLink, run_chain
 from teleop.slave.invariants import assert_invariants
 from teleop.training.score import AttemptTrace, score_attempt
 

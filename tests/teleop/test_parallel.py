@@ -84,7 +84,7 @@ def test_a_campaign_is_reproducible_and_independent_of_the_job_count(capsys: pyt
     import json
 
     from teleop.cli import main
-    from teleop.session.campaign import CampaignSpec, draw
+    from teleop.studies.campaign import CampaignSpec, draw
 
     assert draw(CampaignSpec(runs=50, campaign_seed=3)) == draw(CampaignSpec(runs=50, campaign_seed=3))
     assert draw(CampaignSpec(runs=50, campaign_seed=3)) != draw(CampaignSpec(runs=50, campaign_seed=4))

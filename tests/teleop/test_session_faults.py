@@ -1,6 +1,6 @@
 """Every fault of docs/safety.md injected in the lockstep simulation (rig, slave core, scripted operator).
 
-The injections come from the registry (:mod:`teleop.session.injections`): every ``Fault`` member must
+The injections come from the registry (:mod:`teleop.studies.injections`): every ``Fault`` member must
 have one and a row in docs/safety.md's fault table naming it. Each run: experiment 4.5 at 9 mm/s, the fault injected 0.3 s into the approach
 (while moving toward the proximal fragment), run until 0.9 s after it.
 Checked: the state and fault name, the reaction's time bound, that every
@@ -19,8 +19,8 @@ import pytest
 
 from teleop.core.errors import ConfigError
 from teleop.protocol.messages import SafetyState
-from teleop.session import Injection, SessionSpec
-from teleop.session.injections import INJECTIONS, RIG_LINK_DELAY_S, injections_for
+from teleop.studies import Injection, SessionSpec
+from teleop.studies.injections import INJECTIONS, RIG_LINK_DELAY_S, injections_for
 from teleop.slave.faults import FAULTS, Fault, Reaction
 from tests.teleop.monitor import run_checked
 from teleop.slave.config import LimitParams, SlaveConfig
@@ -51,7 +51,7 @@ def test_every_fault_has_an_injection_and_a_row_in_the_docs_naming_it() -> None:
     rows = _fault_table_rows()
     for fault in Fault:
         kinds = injections_for(fault)
-        assert kinds, f"{fault.value}: no injection in teleop.session.injections"
+        assert kinds, f"{fault.value}: no injection in teleop.studies.injections"
         assert fault.value in rows, f"{fault.value}: no row in docs/safety.md's fault table"
         for kind in kinds:
             assert f"`[{kind.name}]`" in rows[fault.value], f"{fault.value}: its row does not name [{kind.name}]"

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from teleop.session import SessionSpec
+from teleop.studies import SessionSpec
 from tests.teleop.monitor import run_checked
 
 T = 0.001

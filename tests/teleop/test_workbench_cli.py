@@ -96,7 +96,7 @@ def test_built_in_equivalent_law_gives_the_built_in_results_on_all_19_experiment
 
 def _built_in_and_equivalent(exp: str) -> tuple[tuple[object, ...], tuple[object, ...]]:
     """One experiment with the built-in admittance and with the equivalent user law (run in a worker)."""
-    from teleop.session.lockstep import SessionSpec, run_session
+    from teleop.studies.lockstep import SessionSpec, run_session
     from teleop.slave.control_law import load_controller
 
     law = load_controller(f"{CONTROLLERS}:builtin_equivalent", 0.001)

@@ -4,7 +4,7 @@ Each :class:`InjectionKind` names the :class:`~teleop.slave.faults.Fault` it cau
 where between the parts of the closed loop it is injected, and the detection bound the
 fault table promises (docs/safety.md, "Fault table"). The defined reaction is the
 table's own (:data:`teleop.slave.faults.FAULTS`: HOLD or FAULT). The session
-(:func:`teleop.session.lockstep.run_session`) carries them out;
+(:func:`teleop.studies.lockstep.run_session`) carries them out;
 ``tests/teleop/test_session_faults.py`` asserts that every ``Fault`` member has an
 injection here and a row in docs/safety.md naming it, and runs each one, judging the
 reaction and every period with the invariant monitor.

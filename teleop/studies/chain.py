@@ -157,7 +157,7 @@ class ChainPeriod:
 
 
 class FullChain:
-    """The chain of :mod:`this module <teleop.session.chain>`, one :meth:`step` per control period."""
+    """The chain of :mod:`this module <teleop.studies.chain>`, one :meth:`step` per control period."""
 
     def __init__(self, spec: ChainSpec) -> None:
         from sim_plant.experiments import rig_params_for

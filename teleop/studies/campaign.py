@@ -1,6 +1,6 @@
 """Monte-Carlo campaigns of closed-loop runs for the detector's safety case.
 
-A campaign is a list of :class:`teleop.session.SessionSpec` drawn from one
+A campaign is a list of :class:`teleop.studies.SessionSpec` drawn from one
 ``campaign_seed``: the paper experiment (tissue mass, collision area and
 angle: the 19 rigs of Tables 1-4), the reduction speed, the operator
 profile, the master-slave link latency and the rig seed (tissue spread and
@@ -71,7 +71,7 @@ def run_case(case: tuple[int, str, float, str, float, int, str]) -> dict[str, An
     """One closed-loop run of the campaign (a module-level function: pickled to the workers)."""
     import time
 
-    from teleop.session import SessionSpec, run_session
+    from teleop.studies import SessionSpec, run_session
 
     index, experiment, speed, operator, latency, seed, detector = case
     t0 = time.process_time()

@@ -13,7 +13,7 @@ control period ``T`` (1 kHz):
    rig at the next period.
 
 Faults are injected between these parts (:class:`Injection`, one kind per
-fault of the table: :data:`teleop.session.injections.INJECTIONS`): the link
+fault of the table: :data:`teleop.studies.injections.INJECTIONS`): the link
 drops heartbeats or commands, the sensor sends NaN, a repeated (out-of-order)
 sample, a saturated, invalid or over-limit one, or nothing; the encoder reads
 beyond a soft limit; the plant link goes silent or slow; the drive reports a
@@ -43,7 +43,7 @@ from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceS
 from teleop.core.errors import ConfigError, UserError
 from teleop.core.jsonable import finite_or_none
 from teleop.protocol.messages import CollisionEvent, Feedback, Heartbeat, OperatorCommand, SafetyState, SafetyStatus
-from teleop.session.injections import HIJACK_VEL_MPS, INJECTIONS, RIG_LINK_DELAY_S
+from teleop.studies.injections import HIJACK_VEL_MPS, INJECTIONS, RIG_LINK_DELAY_S
 from teleop.slave.config import SlaveConfig
 from teleop.slave.control_law import operator_damping
 from teleop.slave.core import SlaveCore
