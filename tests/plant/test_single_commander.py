@@ -57,8 +57,10 @@ OFF = AxisCommand(0.0, AxisMode.DISABLED, 0.0, 0.01, 100.0, 0)
 
 
 def _drive(links_and_commands: list[tuple[PlantLink, AxisCommand | None]], wall_s: float,
-           seen: dict[int, list[AxisState]]) -> None:
-    """Send each link's command (None: silent) every 2 ms and collect the axis states each receives."""
+           seen: dict[int, list[AxisState]]) -> int:
+    """Send each link's command (None: silent) every 2 ms and collect the axis states each receives.
+
+    Returns how many rounds were sent (fewer than ``wall_s / 2 ms`` on a loaded host)."""
     end = time.monotonic() + wall_s
     seq = 0
     while time.monotonic() < end:
@@ -68,6 +70,7 @@ def _drive(links_and_commands: list[tuple[PlantLink, AxisCommand | None]], wall_
                 link.send(replace(cmd, seq=seq, t_s=time.monotonic()))
             seen.setdefault(id(link), []).extend(r.value for r in link.poll() if isinstance(r.value, AxisState))
         time.sleep(0.002)
+    return seq
 
 
 def _commander(link: PlantLink) -> str:
@@ -81,14 +84,16 @@ def test_the_rig_refuses_a_second_commander_and_says_so() -> None:
         _drive([(a, PULL), (b, None)], 0.2, seen)  # A enables first
         assert wait_for(lambda: _commander(a) == "self" and _commander(b) == "other")
         accepted_before = server.commands_accepted
-        _drive([(a, PULL), (b, OFF)], 0.5, seen)  # B idles in DISABLED (a second slave at start)
+        sent = _drive([(a, PULL), (b, OFF)], 0.5, seen)  # B idles in DISABLED (a second slave at start)
+        refused_min = min(100, int(0.8 * sent))  # every one of B's commands is refused (some still in flight)
         # B's commands never reached the drive: it stayed enabled, moving away at A's speed
         late = [s for s in seen[id(a)] if s.t_s > seen[id(a)][-1].t_s - 0.3]
         assert late and all(s.mode is AxisMode.VELOCITY for s in late)
-        assert server.commander.refused_busy >= 100
-        assert server.commands_accepted - accepted_before <= 260  # A's stream only (~250 in 0.5 s)
+        assert sent >= 20, f"the host was too loaded to send ({sent} rounds in 0.5 s)"
+        assert server.commander.refused_busy >= refused_min
+        assert server.commands_accepted - accepted_before <= sent + 10  # A's stream only (~250 in 0.5 s)
         assert wait_for(lambda: _commander(b) == "other" and b.rig_status is not None
-                        and b.rig_status.commands_refused_busy >= 100)
+                        and b.rig_status.commands_refused_busy >= refused_min)
         texts = [t.text for t in b.status_texts]
         busy = [t for t in texts if "rig busy" in t]
         assert busy and "commanded by" in busy[0]
