@@ -92,7 +92,8 @@ def test_the_rig_refuses_a_second_commander_and_says_so() -> None:
         assert sent >= 20, f"the host was too loaded to send ({sent} rounds in 0.5 s)"
         assert server.commander.refused_busy >= refused_min
         assert server.commands_accepted - accepted_before <= sent + 10  # A's stream only (~250 in 0.5 s)
-        assert wait_for(lambda: _commander(b) == "other" and b.rig_status is not None
+        # the rig told B (its RIG_STATUS counts them); A has gone quiet, so by now the drive may be free again
+        assert wait_for(lambda: _commander(b) in ("other", "free") and b.rig_status is not None
                         and b.rig_status.commands_refused_busy >= refused_min)
         texts = [t.text for t in b.status_texts]
         busy = [t for t in texts if "rig busy" in t]
