@@ -117,12 +117,19 @@ def test_master_records_its_side_and_prints_status_lines(tmp_path: Path) -> None
     master_mcap = tmp_path / "master.mcap"
     spec = RigSessionSpec(duration_s=4.0, record=rec, master_argv=("--record", str(master_mcap)))
     result = run_rig_session(spec, rec)
-    assert result.master["telemetry"]["dropped"] == 0 and result.master["telemetry"]["written"] > 1000
+    telemetry = result.master["telemetry"]
+    assert telemetry["dropped"] == 0 and telemetry["errors"] == 0
     with master_mcap.open("rb") as f:
         s = make_reader(f).get_summary()
     assert s is not None and s.statistics is not None
     counts = {c.topic: s.statistics.channel_message_counts.get(i, 0) for i, c in s.channels.items()}
-    assert counts["/operator/command"] > 1000 and counts["/slave/feedback"] > 1000
+    assert sum(counts.values()) == telemetry["written"]  # everything the hub wrote is in the file
+    # the feedback the master rendered (the newest of each render period: under load two may arrive in
+    # one) and its commands; how many depends on the host's load (500 Hz for 4 s is 2000, a loaded
+    # 2-core host delivered 800), so the counts are checked against what the master itself reports
+    received = result.master["streams"]["feedback"]["received"]
+    assert 200 < counts["/slave/feedback"] <= received, (counts, received)
+    assert counts["/operator/command"] > 200
     assert counts["/master/cue"] >= 1 and counts["/slave/safety"] > 10
     # with --record the master's log is never empty: its status lines (and INFO records) are in it
     log = (rec / "master.log").read_text()
