@@ -71,6 +71,7 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
         s = _demo(rec)
         assert s.get("enable_time_s") is not None, s
         starved = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS]
+        _check_recording(rec, s, knee=not starved)  # a starved run's recording must be right too
         if not starved:
             break
         print(f"run {attempt} starved of CPU: {starved}; loops {s['loops']}")
@@ -91,21 +92,26 @@ def test_demo_runs_one_reduction_and_reports(tmp_path: Path) -> None:
     # starved host (then HOLD is the right reaction); no other state is ever acceptable
     late = [f for f in s["faults"] if f["fault"] in TIMING_FAULTS and f["t_s"] > s["clamp_time_s"]]
     assert s["final_state"] == "COLLISION_CLAMPED" or (late and s["final_state"] == "HOLD"), (s["faults"], s["loops"])
-    for name in ("session.tlog", "force.csv", "rig_truth.csv", "feedback.csv", "demo.png", "summary.json"):
-        assert (rec / name).stat().st_size > 0, name
-    _check_recording(rec, s)
     # the logs --record promises are there without -v: the master's has its status lines
     for name in ("plant.log", "slave.log", "master.log"):
         assert (rec / name).stat().st_size > 0, name
     assert "master t=" in (rec / "master.log").read_text()
 
 
-def _check_recording(rec: Path, s: dict) -> None:
-    """The recording gives right answers: each sensor sample once, on the rig's clock; the knee is the contact."""
+def _check_recording(rec: Path, s: dict, knee: bool = True) -> None:
+    """The recording gives right answers: each sensor sample once, on the rig's clock; the knee is the contact.
+
+    ``knee``: also check the collision estimated from the force alone against the rig's truth (a run
+    whose watchdogs fired may have held before or at the contact: then the push stopped for another reason).
+    """
     import numpy as np
 
     from detection.io import load_force_curve, stream_warnings
     from detection.paper_metrics import estimate_collision_time
+
+    for name in ("session.mcap", "session.tlog", "force.csv", "rig_truth.csv", "feedback.csv", "demo.png",
+                 "summary.json"):
+        assert (rec / name).stat().st_size > 0, name
 
     feedback = (rec / "feedback.csv").read_text().splitlines()
     assert feedback[0] == "wall_s,t_s,force_n,pos_m,vel_mps,kr_opt,state"
@@ -113,11 +119,19 @@ def _check_recording(rec: Path, s: dict) -> None:
     force = np.genfromtxt(rec / "force.csv", delimiter=",", names=True)
     assert force.dtype.names == ("t_s", "force_n", "seq", "flags", "session_t_s")
     assert np.unique(force["seq"]).size == force.size == s["force_samples"]  # each sample once
-    assert np.all(np.diff(force["t_s"]) > 0.0)
-    assert force.size >= 0.9 * 100.0 * s["duration_s"]  # the 100 Hz sensor, the whole session
+    assert np.all(np.diff(force["t_s"]) > 0.0) and np.all(np.diff(force["seq"]) > 0)
+    # every sample the rig sent (a stalled rig skips ahead in time but numbers its samples on): the
+    # 100 Hz sensor from the slave's start to its end, none lost on loopback
+    assert (np.diff(force["seq"]) > 1).sum() <= 0.01 * force.size and force.size >= 100.0 * 2.0
     curve = load_force_curve(rec / "force.csv")
     assert stream_warnings(curve, ("t_s", "force_n", "seq", "flags", "session_t_s")) == []
     truth = np.genfromtxt(rec / "rig_truth.csv", delimiter=",", names=True)
+    assert np.all(np.diff(truth["t_s"]) >= 0.0) and truth["t_s"][0] < force["t_s"][0]
+    if s["contact_time_s"] is None:
+        assert not np.any(truth["in_contact"] > 0.5)  # the rig's truth and the demo's summary agree
+        return
+    if not knee:
+        return
     contact_t_s = float(truth["t_s"][np.argmax(truth["in_contact"] > 0.5)])
     # the collision estimated from the force alone (detect without --collision-time) is the rig's contact
     assert estimate_collision_time(curve.t_s, curve.force_n) == pytest.approx(contact_t_s, abs=0.012)
