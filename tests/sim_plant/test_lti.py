@@ -33,7 +33,9 @@ def test_tissue_nlsys_matches_tissue_tf():
     spec = make_specimen(TissueParams(n_strips=3, variability_cv=0.1), seed=4)
     sys_nl = control.nlsys(tissue.updfcn, tissue.outfcn, states=spec.n, inputs=1, outputs=1,
                            params=spec.as_params())
-    t = np.linspace(0.0, 4.0, 201)
+    # 5 ms steps: forced_response holds the input linearly between steps and the nlsys integrator
+    # interpolates it; at 20 ms they differed by 2.2e-5 N with scipy 1.17 (2e-5 with older releases)
+    t = np.linspace(0.0, 4.0, 801)
     u = 0.0015 * np.sin(2 * math.pi * 0.7 * t) + 0.0005 * t  # taut throughout
     res_nl = control.input_output_response(sys_nl, t, u, X0=np.array(spec.s0), solve_ivp_kwargs={
         "rtol": 1e-8, "atol": 1e-12})
