@@ -178,6 +178,7 @@ class SlaveCore:
         self.score = 0.0  # the detector's newest score (its unit: the registry spec's score_unit)
         self.v_setpoint = 0.0
         self._setpoint_t = -_INF  # time of the previous setpoint (the stop ramp is in real time)
+        self._clock_stuck = False  # this period's t did not advance (CLOCK_ERROR)
         self.tare_n = math.nan
         self.faults: set[Fault] = set()  # live conditions
         self.latched: set[Fault] = set()  # events, until re-enable/reset
@@ -350,7 +351,9 @@ class SlaveCore:
         """Run one control period at time ``t_s`` (the slave's clock, seconds)."""
         cfg = self.config
         events: list[CollisionEvent] = []
-        if not t_s > self.t_s:
+        # a period whose clock did not advance (repeated or earlier t): the time it stands for is unknown
+        self._clock_stuck = not t_s > self.t_s
+        if self._clock_stuck:
             self.latched.add(Fault.CLOCK_ERROR)
         else:
             self.t_s = t_s
@@ -677,7 +680,11 @@ class SlaveCore:
         if not math.isfinite(pos):
             pos = 0.5 * (lim.pos_min_m + lim.pos_max_m)
         v = shape_velocity(free, self.v_setpoint, pos, upper, lower, lim, self._T, t - self._setpoint_t)
-        self._setpoint_t = t
+        # The rate limit lets every period decelerate by at least one period's worth. A period whose
+        # clock did not advance has spent that period: credit it to the setpoint clock, or the next
+        # period's elapsed time (from the last *advancing* t) would count it again and stop more
+        # abruptly than max_decel (two repeated ticks: 5 periods' worth of deceleration in 3).
+        self._setpoint_t = self._setpoint_t + self._T if self._clock_stuck else t
         adm.commit(v)
         self.v_setpoint = v
         if self.detector is not None:
