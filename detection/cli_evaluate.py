@@ -14,12 +14,16 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 
 from teleop.core.errors import UserError
 
 HELP = "compare the slope-ratio detector with baselines on a simulated scenario suite (table, report, plots)"
 
 from detection.keys import COMPARED, KEYS
+
+#: ``--closed-loop`` choices
+CLOSED_LOOP_MODES = ("with", "only", "skip")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,6 +66,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from teleop.core.parallel import add_parallel_arguments
 
     add_parallel_arguments(parser, "suite's simulations")
+    parser.add_argument(
+        "--closed-loop",
+        choices=CLOSED_LOOP_MODES,
+        default="with",
+        help="with (default): the offline comparison and the closed-loop lockstep runs (slave detectors default and "
+        "none); only: just the closed-loop runs, of the --detectors given (and none, for the approach-time ratio); "
+        "skip: the offline comparison alone",
+    )
     parser.add_argument("--no-hindsight", action="store_true", help="skip the offline hindsight bound (ruptures)")
     parser.add_argument("--no-plots", action="store_true", help="write the report without figures")
 
@@ -98,8 +110,37 @@ def hindsight_available() -> bool:
         return False
 
 
+def run_closed_loop_only(args: argparse.Namespace, keys: list[str] | None, jobs: int,
+                         progress: Callable[[str], None]) -> int:
+    """``--closed-loop only``: the lockstep runs of the slave detectors ``keys``, their table or JSON."""
+    from detection.evaluation.closed_loop import closed_loop_results
+    from detection.evaluation.report import closed_loop_text
+    from sim_plant.rig_kernel import prefer_compiled
+
+    with prefer_compiled():
+        closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler, detectors=keys)
+    if not closed.get("available"):
+        raise UserError(f"--closed-loop only: {closed.get('reason')}")
+    if args.out:
+        from pathlib import Path
+
+        out_dir = Path(args.out)
+        (out_dir / "closed_loop.md").write_text(str(closed["markdown"]) + "\n", encoding="utf-8")
+        (out_dir / "closed_loop.json").write_text(json.dumps({k: v for k, v in closed.items() if k != "markdown"},
+                                                             indent=1, default=str), encoding="utf-8")
+        progress(f"closed-loop report written to {out_dir / 'closed_loop.md'}")
+    if args.json:
+        print(json.dumps({"suite": args.suite, "closed_loop": {k: v for k, v in closed.items() if k != "markdown"}},
+                         indent=1, default=str))
+    else:
+        print("\n".join(closed_loop_text(closed)))
+    progress("done")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     keys = _detector_keys(args.detectors)
+    mode = getattr(args, "closed_loop", "with")
     fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
     max_delay = _positive(args.max_delay_s, "--max-delay-s", "s")
     refractory = _positive(args.refractory_s, "--refractory-s", "s", allow_zero=True)
@@ -133,6 +174,8 @@ def run(args: argparse.Namespace) -> int:
     def progress(msg: str) -> None:
         print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
+    if mode == "only":
+        return run_closed_loop_only(args, keys if args.detectors is not None else None, jobs, progress)
     hindsight = not args.no_hindsight and hindsight_available()
     if not args.no_hindsight and not hindsight:
         progress("the offline hindsight bound needs ruptures (pip install 'fracture-teleop[eval]'): skipped")
@@ -141,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
 
     with prefer_compiled():  # hundreds of cases: the compiled rig kernel's load time is won back
         cases = generate_suite(spec, progress, jobs=jobs, scheduler=args.scheduler)
-        closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)
+        closed = (closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)
+                  if mode == "with" else None)
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
     result = evaluate(
         cases,

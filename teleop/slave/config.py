@@ -122,6 +122,10 @@ class LimitParams:
         return self.max_speed_mps / self.max_decel_mps2
 
 
+#: ``ClampParams.approach_envelope`` choices
+APPROACH_ENVELOPES = ("by-detector", "slope-ratio", "motion-aware")
+
+
 @dataclass(frozen=True, slots=True)
 class ClampParams:
     """The collision clamp (issue 5 item 3)."""
@@ -134,6 +138,13 @@ class ClampParams:
     #: max(onset_speed_mps, approach_speed_ratio × the lowest speed of the detector's span).
     onset_speed_mps: float = 0.001  #: approach onset speed: the paper's slowest, where A is calibrated
     approach_speed_ratio: float = 3.0  #: max speed-up within one detector span (a+b samples)
+    #: Which onset applies: "by-detector" (default) — ``motion_onset_speed_mps`` for a detector that
+    #: reads the drive's motion (``needs_motion``: it relates force to travel, a speed-up is no
+    #: stiffness change), ``onset_speed_mps`` for the force-only ones (the slope ratio);
+    #: "slope-ratio" — ``onset_speed_mps`` whatever the detector; "motion-aware" — always the lifted one.
+    approach_envelope: str = "by-detector"
+    #: approach onset speed for the motion-aware detectors (docs/safety.md: the evidence for 5 mm/s)
+    motion_onset_speed_mps: float = 0.005
 
     def __post_init__(self) -> None:
         check_number(self, "clamp_speed_mps", "m/s", lo=0.0, hi=0.002)
@@ -141,6 +152,16 @@ class ClampParams:
         check_number(self, "unarmed_speed_mps", "m/s", lo=0.0, hi=0.002)
         check_number(self, "onset_speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.005)
         check_number(self, "approach_speed_ratio", "(ratio)", lo=1.0, hi=5.0)
+        check_number(self, "motion_onset_speed_mps", "m/s", lo=0.0, lo_open=True, hi=0.012)
+        if self.approach_envelope not in APPROACH_ENVELOPES:
+            raise ConfigError(f"approach_envelope = {self.approach_envelope!r}: must be one of "
+                              f"{', '.join(repr(e) for e in APPROACH_ENVELOPES)}")
+
+    def onset_for(self, needs_motion: bool) -> float:
+        """The approach onset speed (m/s) for a detector that does (not) read the drive's motion."""
+        if self.approach_envelope == "motion-aware" or (self.approach_envelope == "by-detector" and needs_motion):
+            return self.motion_onset_speed_mps
+        return self.onset_speed_mps
 
 
 @dataclass(frozen=True, slots=True)

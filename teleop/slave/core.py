@@ -164,6 +164,8 @@ class SlaveCore:
         self._status_period_s = 1.0 / config.status_rate_hz
         # the approach envelope's span: the paper detector's two windows, a + b sample periods
         self._span_s = _ENVELOPE_SPAN_SAMPLES * config.sensor_period_s
+        # the approach onset this detector needs (ClampParams.approach_envelope)
+        self._onset_mps = config.clamp.onset_for(bool(getattr(self.detector, "needs_motion", False)))
         # read every period (config is frozen; its properties recompute)
         self._force_stale_s = config.force_stale_s
         self._sensor_latency_s = config.sensor_latency_s
@@ -631,11 +633,15 @@ class SlaveCore:
         starts at ``onset_speed_mps``, where even the stiffest tissue's slope
         is below threshold × A. A collision still multiplies the slope by the
         bone/tissue stiffness ratio (> 10): the detector keeps its meaning.
+        A detector that reads the drive's motion (the production default)
+        relates force to travel, so a speed-up is no stiffness change: its
+        approach starts at ``motion_onset_speed_mps`` (5 mm/s) instead
+        (``ClampParams.approach_envelope``; docs/safety.md has the evidence).
         """
         window = self._vwin
         min_v = window[0][1] if window else 0.0
         cc = self.config.clamp
-        return max(cc.onset_speed_mps, cc.approach_speed_ratio * min_v)
+        return max(self._onset_mps, cc.approach_speed_ratio * min_v)
 
     def _track_speed(self, t: float, v: float) -> None:
         """Sliding minimum of the setpoint over the detector's span (monotonic deque)."""

@@ -67,3 +67,28 @@ def test_unwritable_out_fails_before_the_suite_runs(tmp_path, capsys):
     assert captured.err.strip().splitlines() == [
         f"fracture-teleop evaluate: error: --out {blocker / 'report'}: cannot write there: Not a directory"
     ]  # one line, and no "simulating" progress: nothing was computed and thrown away
+
+
+def test_closed_loop_only_runs_the_lockstep_sessions_and_the_lifted_envelope_keeps_the_approach_time(capsys):
+    """``--closed-loop only``: no offline suite; the production detector's steady 9 mm/s approach from
+    20 mm takes at most 1.15× the time it takes with no detector (the envelope's evidence, docs/safety.md)."""
+    assert main(["evaluate", "--closed-loop", "only", "--detectors", "default", "--jobs", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    closed = data["closed_loop"]
+    assert closed["available"] and "detectors" not in data  # the offline comparison did not run
+    assert set(closed["summary"]) == {"default", "none"}
+    s = closed["summary"]["default"]["all"]
+    assert s["missed"] == 0 and s["false_detections"] == 0 and s["invariant_violations"] == 0
+    ratio = closed["approach_ratio"]["default"]
+    assert ratio["meets_target"] and ratio["max_ratio"] <= 1.15
+
+
+def test_closed_loop_skip_leaves_it_out(monkeypatch, capsys):
+    import detection.evaluation.closed_loop as cl
+
+    def _must_not_run(*a, **k):
+        raise AssertionError("closed loop ran")
+
+    monkeypatch.setattr(cl, "closed_loop_results", _must_not_run)
+    assert main(["evaluate", "--closed-loop", "skip", "--detectors", "force-level", "--no-hindsight", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["closed_loop"] is None

@@ -347,3 +347,43 @@ def test_reset_is_refused_while_a_fault_condition_persists() -> None:
     assert core.state == SafetyState.FAULT and "PLANT_LINK_LOST" in core.cause
     assert core.awaiting.name == "CLEARING" and core.clears.startswith("wait for PLANT_LINK_LOST")
     assert "reset refused" in core.detail
+
+
+class _MotionDetector(ScriptedDetector):
+    """A scripted detector that says it reads the drive's motion (as the production default does)."""
+
+    needs_motion = True
+
+
+@pytest.mark.parametrize("needs_motion,envelope,onset", [
+    (False, "by-detector", 0.001), (True, "by-detector", 0.005), (True, "slope-ratio", 0.001),
+    (False, "motion-aware", 0.005)])
+def test_approach_envelope_onset_follows_the_detector_over_the_whole_approach(needs_motion, envelope, onset) -> None:
+    """From rest the +x setpoint never exceeds max(onset, 3 × its own minimum over the last 45 sensor
+    periods) in any period, and reaches the onset: 5 mm/s for a motion-aware detector, 1 mm/s otherwise."""
+    from teleop.slave.config import ClampParams
+
+    det = _MotionDetector() if needs_motion else ScriptedDetector()
+    b = enabled_bench(detector=det, clamp=ClampParams(approach_envelope=envelope))
+    span_s = 45 * b.core.config.sensor_period_s
+    hist: list[tuple[float, float]] = []
+    for _ in range(1500):
+        out = b.step(f_cmd=25.0)
+        t, v = out.command.t_s, b.core.v_setpoint
+        window = [u for (s, u) in hist if s >= t - span_s]
+        bound = max(onset, 3.0 * min(window + [v]))
+        assert v <= bound + 1e-12, (t, v, bound)
+        hist.append((t, v))
+    first = [v for _, v in hist[:int(span_s / T)]]  # the first span: the onset alone bounds it
+    assert max(first) == pytest.approx(onset, rel=1e-9)
+    assert hist[-1][1] > onset  # then it grows (×3 per span)
+
+
+def test_approach_envelope_choice_is_validated_with_the_field_name() -> None:
+    from teleop.core.errors import ConfigError
+    from teleop.slave.config import ClampParams
+
+    with pytest.raises(ConfigError, match="approach_envelope"):
+        ClampParams(approach_envelope="fast")
+    with pytest.raises(ConfigError, match="motion_onset_speed_mps"):
+        ClampParams(motion_onset_speed_mps=0.02)
