@@ -27,7 +27,9 @@ Detectors
     one-sided CUSUM tests its innovations for a stiffness increase of at least
     ``min_stiffness_change_n_per_m``: each sample adds the log-likelihood
     ratio ``(δ e - δ²/2) / S`` with ``δ = -ΔK_min Δx``, the innovation ``e``
-    and its variance ``S``. Score: the CUSUM (log-LR).
+    and its variance ``S``, at most ``max_step_llr`` — or more when the
+    drive's own velocity dipped with the force (motion-corroborated, see
+    :class:`KalmanParams`). Score: the CUSUM (log-LR).
 :class:`StiffnessLsq` (``stiffness-lsq``)
     Least squares of force against *position* over the previous
     ``ref_window_s`` (recursive least squares with a rectangular window),
@@ -116,6 +118,17 @@ class KalmanParams:
         Evidence one sample may add (log-LR): a single-sample event (spike,
         slip, jerk) cannot reach a threshold above it; a contact, which keeps
         the force falling, adds evidence in every sample.
+    min_dip_mps, max_dip_mps_per_n, corroborated_step_llr : float
+        **Motion-corroborated samples.** A contact slows the drive *through
+        its force* (the velocity loop and the admittance yield to the bone's
+        reaction): in the sample where the force falls, the drive's velocity
+        falls below its recent (10 ms) mean by more than ``min_dip_mps`` (5×
+        the rig's velocity noise of ≈ 0.01 mm/s), and by at most
+        ``max_dip_mps_per_n`` (m/s) per newton of the force's fall (0.1–0.7
+        mm/s per N on the calibration contacts). A sensor spike or a bias step
+        leaves the motion alone; a commanded stop slows the drive with little
+        force change. Such a sample may add up to ``corroborated_step_llr``
+        instead of ``max_step_llr``, so one sample can decide.
     min_speed_mps : float
         Toward the bone faster than this, or the detector is silent (m/s).
     warmup_samples : int
@@ -136,6 +149,9 @@ class KalmanParams:
     max_step_llr: float = 40.0
     min_speed_mps: float = 1.0e-4
     warmup_samples: int = 5
+    min_dip_mps: float = 5.0e-5
+    max_dip_mps_per_n: float = 1.0e-3
+    corroborated_step_llr: float = 100.0
 
     def __post_init__(self) -> None:
         check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
@@ -152,6 +168,9 @@ class KalmanParams:
         check_number(self, "max_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
         check_number(self, "min_speed_mps", "m/s", lo=0.0)
         check_number(self, "warmup_samples", "samples", lo=1, integer=True)
+        check_number(self, "min_dip_mps", "m/s", lo=0.0)
+        check_number(self, "max_dip_mps_per_n", "m/s per N", lo=0.0, allow_inf=True)
+        check_number(self, "corroborated_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
 
 
 #: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3): a plain tuple, cheap per sample
@@ -201,6 +220,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     decay = math.exp(-dt / p.ring_time_s)
     # acceleration from the velocity's departure from its recent (10 ms) mean: the same at any sensor
     # rate, and a speed-up only (it makes the sensed force fall; contact itself slows the axis)
+    v_ref = vbar  # the velocity's recent (10 ms) mean before this sample: the reference of the dip test
     vbar += (v - vbar) * (1.0 - math.exp(-dt / _ACCEL_TIME_S))
     jerk = p.inertia_kg * (v - vbar) / _ACCEL_TIME_S
     jerk2 = jerk * jerk if v > vbar else 0.0
@@ -216,6 +236,10 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     toward = servoed and v > p.min_speed_mps and u > 0.0
     if toward:
         cap = p.max_step_llr
+        # motion-corroborated: the drive slowed in this sample, by as much as the force's fall explains
+        dip = v_ref - v
+        if dip > p.min_dip_mps and dip <= -e * p.max_dip_mps_per_n:
+            cap = p.corroborated_step_llr
         d = -p.min_stiffness_change_n_per_m * u
         inc = (d * e - 0.5 * d * d) / Se
         c1 += inc if inc < cap else cap

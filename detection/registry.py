@@ -180,7 +180,8 @@ _SPECS = [
         score_unit="log-LR",
         factory=motion_aware.make_kalman,
         # above one sample's capped evidence (max_step_llr = 40): a single-sample spike, slip or jerk never
-        # declares; calibrated 40.9 on the evaluation's Nano-17-like rig (docs/evaluation.md)
+        # declares; a sample the drive's own dip corroborates may add 100, so a contact can decide on its
+        # first sample (docs/evaluation.md has the calibrated thresholds)
         default_threshold=_fixed(50.0),
         needs_motion=True,
     ),

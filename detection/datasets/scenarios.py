@@ -187,6 +187,11 @@ class Scenario:
     start_gap_m : float
         The rig starts at rest this far from contact, the tissue at its
         pretension there (0: the paper's start, fragments touching).
+    extra_calibration_seeds : tuple of int
+        More seeds of this scenario in the calibration split only (beyond the
+        suite's): non-collision minutes for a sensor configuration whose
+        threshold would otherwise rest on a few minutes. The test split is
+        unchanged.
     """
 
     name: str
@@ -200,6 +205,7 @@ class Scenario:
     duration_s: float | None = None
     speed_mm_s: float | None = None
     start_gap_m: float = 0.0
+    extra_calibration_seeds: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -216,9 +222,13 @@ class SuiteSpec:
         out = []
         for sc in self.scenarios:
             out += [(sc, CALIBRATION, s) for s in self.calibration_seeds]
+            out += [(sc, CALIBRATION, s) for s in sc.extra_calibration_seeds if s not in self.calibration_seeds]
             out += [(sc, TEST, s) for s in self.test_seeds]
         return out
 
+
+#: calibration-only seeds of the tissue-only sessions at sigma >= 0.05 N
+NOISY_EXTRA_CALIBRATION_SEEDS: tuple[int, ...] = (3, 4, 5, 6, 7, 8, 9, 10)
 
 SPIKES = SensorFaults(spike_rate_hz=0.5, spike_amplitude_n=0.5)
 DROPOUTS = SensorFaults(dropout_rate_hz=1.0, dropout_max_samples=5)
@@ -266,9 +276,11 @@ def _full() -> list[Scenario]:
                             _after_pause(0.2, 0.5), speed_mm_s=float(speed)))
     # non-collision operation for every sensor configuration, so that its threshold is calibrated on
     # minutes of tissue-only motion and not only on the seconds before a few contacts
+    # (the noisiest sensors' thresholds sit on the tail of their noise: 8 more calibration minutes each)
     for sigma in NOISE_LEVELS_N:
         out.append(Scenario(f"tissue-only/1.4/sigma-{sigma:g}N", "tissue only", "1.4", _tissue_session(60.0),
-                            contact=False, duration_s=60.0, noise_sigma_n=sigma))
+                            contact=False, duration_s=60.0, noise_sigma_n=sigma,
+                            extra_calibration_seeds=NOISY_EXTRA_CALIBRATION_SEEDS if sigma >= 0.05 else ()))
     out.append(Scenario("tissue-only/1.4/1kHz", "tissue only", "1.4", _tissue_session(60.0), contact=False,
                         duration_s=60.0, rate_hz=1000.0))
     for kind, faults in FAULT_KINDS.items():

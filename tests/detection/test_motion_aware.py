@@ -126,3 +126,60 @@ def test_out_of_model_tissue_every_contact_detected_and_no_false_alarm(rate):
         else:
             assert fired.size and fired[0] >= case.contact_time_s, case.name
             assert fired[0] - case.contact_time_s <= 0.05, case.name
+
+
+def _contact_at(i0, dip_mps, v_mm_s=1.0, k_bone_n_per_mm=40.0, spike=False):
+    """Tissue at ``v_mm_s``; at sample i0 either bone (force falls with travel) or a one-sample -0.4 N spike,
+    with the drive's measured velocity dipping by ``dip_mps`` in that sample."""
+    t, f, x, v = _linear_tissue([v_mm_s] * 3)
+    v = v.copy()
+    if spike:
+        f[i0] -= 0.4
+    else:
+        f = f - k_bone_n_per_mm * 1e3 * np.clip(x - x[i0 - 1], 0.0, None) * (np.arange(t.size) >= i0)
+    v[i0] -= dip_mps
+    return t, f, x, v
+
+
+def test_a_contact_that_slows_the_drive_is_declared_in_its_first_sample():
+    """Motion-corroborated evidence: the force's fall *and* the drive's dip decide on one sample."""
+    i0 = 150
+    det = make("default", CTX)
+    s = det.score_curve(*_contact_at(i0, dip_mps=1.2e-4))
+    assert s[i0 - 1] < det.threshold <= s[i0]
+    # the same fall without the drive noticing needs a second sample (one sample adds at most max_step_llr)
+    s = det.score_curve(*_contact_at(i0, dip_mps=0.0))
+    assert s[i0] <= KalmanParams(noise_sigma_n=0.005).max_step_llr < det.threshold <= s[i0 + 1]
+
+
+@pytest.mark.parametrize("dip_mps", [0.0, 2e-5, 5e-3])
+def test_a_spike_is_never_declared_whatever_the_drive_does(dip_mps):
+    """A -0.4 N one-sample spike: no dip, a dip inside the velocity noise, or a dip far beyond what
+    0.4 N could cause (a commanded stop): each adds at most max_step_llr, below the threshold."""
+    det = make("default", CTX)
+    s = det.score_curve(*_contact_at(150, dip_mps=dip_mps, spike=True))
+    assert np.nanmax(s) < det.threshold
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.6, 0.6), st.floats(0.0, 2e-4)), min_size=1, max_size=20),
+       st.floats(0.5, 9.0))
+def test_one_sample_adds_more_than_the_cap_only_when_the_drive_dips_with_the_force(events, v_mm_s):
+    """Generated force jumps and velocity dips on a tissue approach: wherever a sample's score grew by more
+    than max_step_llr, the drive's velocity fell below its recent mean by min_dip_mps .. max_dip_mps_per_n x the
+    force's fall in that very sample."""
+    p = KalmanParams(noise_sigma_n=0.005)
+    t, f, x, v = _linear_tissue([v_mm_s] * 2)
+    f, v = f.copy(), v.copy()
+    idx = np.linspace(20, t.size - 5, len(events)).astype(int)
+    for i, (df, dip) in zip(idx, events):
+        f[i] += df
+        v[i] -= dip
+    state, prev = kalman_initial(), 0.0
+    for i in range(t.size):
+        v_ref = state[14] if i else v[0]  # the velocity's recent mean before this sample (KalmanState)
+        state, score = kalman_step(state, float(t[i]), float(f[i]), float(x[i]), float(v[i]), True, p)
+        if math.isfinite(score) and score - prev > p.max_step_llr + 1e-9:
+            dip = v_ref - v[i]
+            assert dip > p.min_dip_mps, (i, dip)
+        prev = score if math.isfinite(score) else 0.0
