@@ -15,12 +15,16 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from teleop.core.errors import UserError
 
 HELP = "compare the slope-ratio detector with baselines on a simulated scenario suite (table, report, plots)"
 
 from detection.keys import COMPARED, KEYS
+
+if TYPE_CHECKING:
+    from detection.evaluation.closed_loop import CaseRunner
 
 #: ``--closed-loop`` choices
 CLOSED_LOOP_MODES = ("with", "only", "skip")
@@ -111,14 +115,15 @@ def hindsight_available() -> bool:
 
 
 def run_closed_loop_only(args: argparse.Namespace, keys: list[str] | None, jobs: int,
-                         progress: Callable[[str], None]) -> int:
+                         progress: Callable[[str], None], runner: CaseRunner) -> int:
     """``--closed-loop only``: the lockstep runs of the slave detectors ``keys``, their table or JSON."""
     from detection.evaluation.closed_loop import closed_loop_results
     from detection.evaluation.report import closed_loop_text
     from sim_plant.rig_kernel import prefer_compiled
 
     with prefer_compiled():
-        closed = closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler, detectors=keys)
+        closed = closed_loop_results(args.suite, runner, progress, jobs=jobs, scheduler=args.scheduler,
+                                     detectors=keys)
     if not closed.get("available"):
         raise UserError(f"--closed-loop only: {closed.get('reason')}")
     if args.out:
@@ -138,9 +143,14 @@ def run_closed_loop_only(args: argparse.Namespace, keys: list[str] | None, jobs:
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, closed_loop_runner: CaseRunner | None = None) -> int:
+    """The command. ``closed_loop_runner`` runs one closed-loop case (the studies layer's
+    :func:`teleop.studies.closed_loop.run_case`, injected by :mod:`teleop.cli_evaluate`); without it
+    the closed-loop part is reported as not available."""
     keys = _detector_keys(args.detectors)
     mode = getattr(args, "closed_loop", "with")
+    if mode == "only" and closed_loop_runner is None:
+        raise UserError("--closed-loop only: no closed-loop runner in this build (run `fracture-teleop evaluate`)")
     fa_target = _positive(args.fa_target_per_h, "--fa-target-per-h", "per hour", allow_zero=True)
     max_delay = _positive(args.max_delay_s, "--max-delay-s", "s")
     refractory = _positive(args.refractory_s, "--refractory-s", "s", allow_zero=True)
@@ -175,7 +185,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     if mode == "only":
-        return run_closed_loop_only(args, keys if args.detectors is not None else None, jobs, progress)
+        assert closed_loop_runner is not None
+        return run_closed_loop_only(args, keys if args.detectors is not None else None, jobs, progress,
+                                    closed_loop_runner)
     hindsight = not args.no_hindsight and hindsight_available()
     if not args.no_hindsight and not hindsight:
         progress("the offline hindsight bound needs ruptures (pip install 'fracture-teleop[eval]'): skipped")
@@ -184,8 +196,13 @@ def run(args: argparse.Namespace) -> int:
 
     with prefer_compiled():  # hundreds of cases: the compiled rig kernel's load time is won back
         cases = generate_suite(spec, progress, jobs=jobs, scheduler=args.scheduler)
-        closed = (closed_loop_results(args.suite, progress, jobs=jobs, scheduler=args.scheduler)
-                  if mode == "with" else None)
+        closed: dict[str, object] | None = None
+        if mode == "with":
+            closed = (closed_loop_results(args.suite, closed_loop_runner, progress, jobs=jobs,
+                                          scheduler=args.scheduler)
+                      if closed_loop_runner is not None else
+                      {"available": False, "reason": "no closed-loop runner given (the studies layer's "
+                                                     "teleop.studies.closed_loop.run_case)"})
     config = EvalConfig(AlarmPolicy(refractory_s=refractory, max_delay_s=max_delay), fa_target_per_h=fa_target)
     result = evaluate(
         cases,

@@ -28,7 +28,7 @@ PROG = "fracture-teleop"
 COMMANDS: dict[str, str] = {
     "detect": "detection.cli_detect",
     "sweep": "detection.cli_sweep",
-    "evaluate": "detection.cli_evaluate",
+    "evaluate": "teleop.cli_evaluate",
     "sim-plant": "sim_plant.cli_sim_plant",
     "experiments": "sim_plant.cli_experiments",
     "master": "teleop.cli_master",

@@ -53,16 +53,13 @@ KERNEL_ALLOWED = {"teleop.core": ("teleop.core",), "teleop.protocol": ("teleop.p
 #: Imports of teleop internals from outside teleop that are known and scheduled to go
 #: (issue 11, phase 2). Each entry is (importer, imported); the test fails if one
 #: disappears without being removed from here, so the list can only shrink.
-KNOWN_OUTSIDE_EXCEPTIONS: frozenset[tuple[str, str]] = frozenset({
-    # the evaluation runs the lockstep session behind `except ImportError`; to be
-    # inverted (the studies layer calls the evaluation with a runner)
-    ("detection.evaluation.closed_loop", "teleop.studies"),
-})
+KNOWN_OUTSIDE_EXCEPTIONS: frozenset[tuple[str, str]] = frozenset()
 
 
 #: the studies layer: may import anything; the real-time runtime never imports it
 STUDIES = ("sim_plant", "teleop.studies", "teleop.training", "teleop.cli_stability", "teleop.cli_simulate",
-           "teleop.cli_campaign", "teleop.cli_train", "teleop.cli_demo", "teleop.rig_processes",
+           "teleop.cli_campaign", "teleop.cli_train", "teleop.cli_evaluate", "teleop.cli_demo",
+           "teleop.rig_processes",
            "detection.evaluation", "detection.datasets", "detection.plotting", "detection.cli_evaluate",
            "detection.cli_sweep")
 #: the modules the running slave and master start from

@@ -1,6 +1,7 @@
 """Closed-loop evaluation: the slave with any detector, judged by what the bone feels.
 
-Runs the slave's lockstep session (:func:`teleop.studies.run_session`: a
+Runs the slave's lockstep session (a runner passed in by the studies layer,
+:func:`teleop.studies.closed_loop.run_case` over :func:`teleop.studies.run_session`: a
 scripted operator of :mod:`haptics.operator_profiles` -> slave core with
 admittance, detector, clamp and supervisor -> simulated rig, the realistic
 rig by default) for groups of cases, once per slave detector, and reports per
@@ -100,17 +101,11 @@ def closed_loop_cases(suite: str, detectors: Sequence[str] = SESSION_DETECTORS) 
     return cases
 
 
-def run_case(case: ClosedLoopCase) -> dict[str, Any]:
-    """One lockstep run, as its JSON dict plus the case's group (picklable in and out: for workers)."""
-    from teleop.studies import SessionSpec, run_session
-
-    r = run_session(SessionSpec(experiment=case.experiment, speed_mm_s=case.speed_mm_s, operator=case.operator,
-                                detector=case.detector, seed=case.seed,
-                                gap_m=None if case.gap_mm is None else case.gap_mm * 1e-3))
-    d = r.to_json_dict()
-    d["group"] = case.group
-    d["reached_bone"] = math.isfinite(r.contact_time_s)
-    return d
+#: runs one case: ``run_case(case) -> dict`` (the lockstep session's JSON dict plus ``group`` and
+#: ``reached_bone``); picklable for worker processes. The studies layer has it
+#: (:func:`teleop.studies.closed_loop.run_case`) and passes it in: the evaluation does not import the
+#: session (issue 11, layering).
+CaseRunner = Callable[[ClosedLoopCase], dict[str, Any]]
 
 
 def _stats(values: Sequence[float | None]) -> dict[str, float | None]:
@@ -168,17 +163,15 @@ def approach_ratios(runs: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]
 
 
 def closed_loop_results(
-    suite: str, progress: Callable[[str], None] | None = None, jobs: int = 1, scheduler: Any = None,
-    detectors: Sequence[str] | None = None,
+    suite: str, run_case: CaseRunner, progress: Callable[[str], None] | None = None, jobs: int = 1,
+    scheduler: Any = None, detectors: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Closed-loop results for ``suite``, or ``{"available": False, "reason": ...}``.
 
-    ``detectors``: slave detector keys (default :data:`SESSION_DETECTORS`).
+    ``run_case``: runs one :class:`ClosedLoopCase` (:data:`CaseRunner`, the studies layer's
+    :func:`teleop.studies.closed_loop.run_case`). ``detectors``: slave detector keys (default
+    :data:`SESSION_DETECTORS`).
     """
-    try:
-        import teleop.studies  # noqa: F401
-    except ImportError as exc:
-        return {"available": False, "reason": f"the closed-loop lockstep session is not in this build ({exc})"}
     keys = tuple(detectors) if detectors else SESSION_DETECTORS
     cases = closed_loop_cases(suite, keys)
     if progress:

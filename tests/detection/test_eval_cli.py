@@ -92,3 +92,15 @@ def test_closed_loop_skip_leaves_it_out(monkeypatch, capsys):
     monkeypatch.setattr(cl, "closed_loop_results", _must_not_run)
     assert main(["evaluate", "--closed-loop", "skip", "--detectors", "force-level", "--no-hindsight", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["closed_loop"] is None
+
+
+def test_the_detection_command_alone_has_no_closed_loop_runner():
+    """Layering (issue 11): detection.cli_evaluate never imports the session; the studies layer injects it."""
+    import argparse
+
+    from teleop.core.errors import UserError
+
+    parser = argparse.ArgumentParser()
+    cli_evaluate.add_arguments(parser)
+    with pytest.raises(UserError, match="no closed-loop runner"):
+        cli_evaluate.run(parser.parse_args(["--closed-loop", "only"]))

@@ -9,9 +9,9 @@ from detection.evaluation.closed_loop import (
     ClosedLoopCase,
     approach_ratios,
     closed_loop_cases,
-    run_case,
     summarise,
 )
+from teleop.studies.closed_loop import run_case
 from haptics.operator_profiles import PROFILES
 
 
