@@ -14,7 +14,8 @@ Every detector here uses ``pos_m`` and ``vel_mps`` of the drive's latest
 state (``plant.interface.AxisState``) and is **silent unless the axis moves
 toward the bone** (``vel_mps > min_speed_mps``, the drive servoing): its
 score is 0 and its evidence is dropped while the axis stands still, moves
-away or is disabled. Without a drive state it is not ready.
+away or is disabled (the Kalman detector keeps it through pauses of up to
+``hold_evidence_s``, a tremor's reversals). Without a drive state it is not ready.
 
 Detectors
 ---------
@@ -131,6 +132,14 @@ class KalmanParams:
         instead of ``max_step_llr``, so one sample can decide.
     min_speed_mps : float
         Toward the bone faster than this, or the detector is silent (m/s).
+    hold_evidence_s : float
+        While the axis does not move toward the bone the score is 0 and no
+        evidence is added; the evidence gathered is kept for this long (s)
+        and then dropped (at once when the drive stops servoing). A 9 Hz
+        tremor on the bone pushes for ≈ 55 ms at a time: its strokes add up
+        (the closed-loop tremor at 1 mm/s on the 30° face was missed with the
+        evidence dropped at every reversal); a stop or a retraction longer
+        than 0.1 s starts afresh.
     warmup_samples : int
         Samples before the detector is ready.
     """
@@ -152,6 +161,7 @@ class KalmanParams:
     min_dip_mps: float = 5.0e-5
     max_dip_mps_per_n: float = 1.0e-3
     corroborated_step_llr: float = 100.0
+    hold_evidence_s: float = 0.1
 
     def __post_init__(self) -> None:
         check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
@@ -171,18 +181,21 @@ class KalmanParams:
         check_number(self, "min_dip_mps", "m/s", lo=0.0)
         check_number(self, "max_dip_mps_per_n", "m/s per N", lo=0.0, allow_inf=True)
         check_number(self, "corroborated_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "hold_evidence_s", "s", lo=0.0, hi=1.0)
 
 
-#: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3): a plain tuple, cheap per sample
+#: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3, t of the last sample toward the
+#: bone): a plain tuple, cheap per sample
 KalmanState = tuple[int, float, float, float, float, float, float, float, float, float, float, float, float,
-                    float, float, float, float, float]
+                    float, float, float, float, float, float]
 #: time base of the acceleration estimate (s)
 _ACCEL_TIME_S = 0.01
 
 
 def kalman_initial() -> KalmanState:
     """The state before the first sample (n = 0)."""
-    return (0, -math.inf, _NAN, _NAN, _NAN, _NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return (0, -math.inf, _NAN, _NAN, _NAN, _NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            -math.inf)
 
 
 def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, servoed: bool,
@@ -191,7 +204,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
 
     ``x``/``v`` NaN (no drive state): the state is unchanged and the score NaN.
     """
-    n, t0, x0, v0, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3 = state
+    n, t0, x0, v0, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3, t_toward = state
     _check_sample(t, y, x, v, t0)
     if x != x:
         return state, _NAN
@@ -200,7 +213,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
         s_k = p.initial_stiffness_sigma_n_per_m
         s_c = p.initial_drag_sigma_n_s_per_m
         return (1, t, x, v, y, p.initial_stiffness_n_per_m, 0.0, sig2, 0.0, 0.0, s_k * s_k, 0.0, s_c * s_c,
-                0.0, v, 0.0, 0.0, 0.0), _NAN
+                0.0, v, 0.0, 0.0, 0.0, -math.inf), _NAN
     u = x - x0
     w = v - v0
     dt = t - t0
@@ -255,8 +268,10 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
             c2 = 0.0
         if c3 < 0.0:
             c3 = 0.0
-    else:
+        t_toward = t
+    elif not servoed or t - t_toward > p.hold_evidence_s:
         c1 = c2 = c3 = 0.0
+    # (else: a short pause or reversal toward/away — a tremor — keeps the evidence, adding none)
     # update
     inv = 1.0 / S
     kF = a00 * inv
@@ -285,7 +300,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
             score = c3
     else:
         score = 0.0
-    return (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3), score
+    return (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3, t_toward), score
 
 
 class StiffnessKalman(StreamingDetector):

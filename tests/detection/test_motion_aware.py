@@ -183,3 +183,39 @@ def test_one_sample_adds_more_than_the_cap_only_when_the_drive_dips_with_the_for
             dip = v_ref - v[i]
             assert dip > p.min_dip_mps, (i, dip)
         prev = score if math.isfinite(score) else 0.0
+
+
+def _tremor_into_bone(pause_s: float, k_bone_n_per_mm: float = 9.0):
+    """Push into a 9 N/mm face at 1 mm/s in one-sample strokes (10 µm, less evidence than one declaration
+    needs), each followed by a pause of ``pause_s`` (the axis standing still): a tremor on the bone."""
+    rate, v = 100.0, 1e-3
+    t, f, x, vel = [], [], [], []
+    tt, xx, ff = 0.0, 0.0, 2.0
+    for _ in range(60):  # tissue first: the filter learns it
+        tt += 0.01; xx += v * 0.01; ff -= 0.8e3 * v * 0.01
+        t.append(tt); f.append(ff); x.append(xx); vel.append(v)
+    for _ in range(12):
+        for _ in range(1):
+            tt += 0.01; xx += v * 0.01; ff -= (0.8e3 + k_bone_n_per_mm * 1e3) * v * 0.01
+            t.append(tt); f.append(ff); x.append(xx); vel.append(v)
+        for _ in range(round(pause_s * rate)):
+            tt += 0.01
+            t.append(tt); f.append(ff); x.append(xx); vel.append(0.0)
+    return (np.array(t), np.array(f) + np.random.default_rng(3).normal(0.0, 0.005, len(t)), np.array(x),
+            np.array(vel))
+
+
+def test_evidence_survives_the_short_pauses_of_a_tremor_and_not_a_long_stop():
+    """Score 0 while the axis stands still (silent), but the evidence is kept for hold_evidence_s (0.1 s):
+    short strokes into the softest face add up to a declaration; strokes 0.3 s apart never do."""
+    p = KalmanParams(noise_sigma_n=0.005)
+    det = make("default", CTX)
+    assert det.params.hold_evidence_s == pytest.approx(0.1)
+    t, f, x, v = _tremor_into_bone(0.05)
+    s = det.score_curve(t, f, x, v)
+    assert np.nanmax(s) >= det.threshold
+    assert np.all(s[v <= 0.0] <= 0.0)  # silent while standing still
+    det.reset()
+    t, f, x, v = _tremor_into_bone(0.3)
+    s = det.score_curve(t, f, x, v)
+    assert np.nanmax(s) < det.threshold and np.nanmax(s) <= p.max_step_llr
