@@ -126,10 +126,15 @@ class KalmanParams:
         falls below its recent (10 ms) mean by more than ``min_dip_mps`` (5×
         the rig's velocity noise of ≈ 0.01 mm/s), and by at most
         ``max_dip_mps_per_n`` (m/s) per newton of the force's fall (0.1–0.7
-        mm/s per N on the calibration contacts). A sensor spike or a bias step
-        leaves the motion alone; a commanded stop slows the drive with little
-        force change. Such a sample may add up to ``corroborated_step_llr``
-        instead of ``max_step_llr``, so one sample can decide.
+        mm/s per N on the calibration contacts with scripted motion, up to 1.3
+        in closed loop, where the admittance yields to the force as well). A
+        sensor spike or a bias step leaves the motion alone; a commanded stop
+        slows the drive with little force change. Such a sample may add up to
+        ``corroborated_step_llr`` instead of ``max_step_llr``, so one sample
+        can decide — at sensor periods of ``corroborate_min_period_s`` (s) or
+        longer only: at 1 kHz one capped sample already reaches the
+        calibrated threshold, and a 1 ms dip is too short to tell a contact
+        from a commanded stop.
     min_speed_mps : float
         Toward the bone faster than this, or the detector is silent (m/s).
     hold_evidence_s : float
@@ -159,8 +164,9 @@ class KalmanParams:
     min_speed_mps: float = 1.0e-4
     warmup_samples: int = 5
     min_dip_mps: float = 5.0e-5
-    max_dip_mps_per_n: float = 1.0e-3
+    max_dip_mps_per_n: float = 2.0e-3
     corroborated_step_llr: float = 100.0
+    corroborate_min_period_s: float = 0.005
     hold_evidence_s: float = 0.1
 
     def __post_init__(self) -> None:
@@ -182,6 +188,7 @@ class KalmanParams:
         check_number(self, "max_dip_mps_per_n", "m/s per N", lo=0.0, allow_inf=True)
         check_number(self, "corroborated_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
         check_number(self, "hold_evidence_s", "s", lo=0.0, hi=1.0)
+        check_number(self, "corroborate_min_period_s", "s", lo=0.0)
 
 
 #: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3, t of the last sample toward the
@@ -251,7 +258,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
         cap = p.max_step_llr
         # motion-corroborated: the drive slowed in this sample, by as much as the force's fall explains
         dip = v_ref - v
-        if dip > p.min_dip_mps and dip <= -e * p.max_dip_mps_per_n:
+        if dip > p.min_dip_mps and dip <= -e * p.max_dip_mps_per_n and dt >= p.corroborate_min_period_s:
             cap = p.corroborated_step_llr
         d = -p.min_stiffness_change_n_per_m * u
         inc = (d * e - 0.5 * d * d) / Se

@@ -219,3 +219,19 @@ def test_evidence_survives_the_short_pauses_of_a_tremor_and_not_a_long_stop():
     t, f, x, v = _tremor_into_bone(0.3)
     s = det.score_curve(t, f, x, v)
     assert np.nanmax(s) < det.threshold and np.nanmax(s) <= p.max_step_llr
+
+
+def test_at_1_khz_no_single_sample_is_corroborated():
+    """A 1 ms dip cannot tell a contact from a commanded stop: at 1 kHz every sample adds at most max_step_llr."""
+    p = KalmanParams(noise_sigma_n=0.005)
+    t, f, x, v = _linear_tissue([1.0] * 2, rate=1000.0)
+    f, v = f.copy(), v.copy()
+    f[1200] -= 0.4
+    v[1200] -= 2e-4
+    state, prev, steps = kalman_initial(), 0.0, []
+    for i in range(t.size):
+        state, score = kalman_step(state, float(t[i]), float(f[i]), float(x[i]), float(v[i]), True, p)
+        if math.isfinite(score):
+            steps.append(score - prev)
+            prev = score
+    assert max(steps) <= p.max_step_llr + 1e-9
