@@ -50,6 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-unsigned", action="store_true",
                         help="listen beyond loopback without a signing key (anyone who can reach the port "
                              "then moves the axis; see docs/security.md)")
+    parser.add_argument("--commander-lease-s", type=float, default=None, metavar="S",
+                        help="a commander whose commands stop keeps the drive this long (the drive holds on its "
+                             "100 ms command timeout meanwhile), then the drive is free for another slave "
+                             "(default 1.5; docs/safety.md, 'Commander lease')")
     parser.add_argument("--record", metavar="FILE.tlog", help="record all traffic to a .tlog")
     parser.add_argument("--truth", metavar="FILE.csv",
                         help="on exit write the rig's ground truth, one row per loop step (wall time, position, "
@@ -107,8 +111,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--duration {args.duration} s: must be > 0 (omit it to run until Ctrl-C)")
     if not 0 <= args.rt_priority <= 99:
         raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
-    config = ServerConfig(speedup=args.speedup)
     params = _rig_params(args)
+    lease = getattr(args, "commander_lease_s", None)
+    if lease is not None and not params.axis.command_timeout_s <= lease <= 60.0:  # also NaN
+        raise UserError(f"--commander-lease-s {lease} s: expected {params.axis.command_timeout_s:g} … 60 s (at least "
+                        "the drive's command timeout)")
+    config = ServerConfig(speedup=args.speedup) if lease is None else ServerConfig(speedup=args.speedup,
+                                                                                   commander_lease_s=lease)
     if args.gap_mm is not None and not 0.0 <= args.gap_mm <= 50.0:  # also NaN
         raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0..50 mm")
     start = None if args.start_pos_mm is None else args.start_pos_mm * 1e-3
@@ -184,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
             **truth.report,
             "commands_accepted": server.commands_accepted, "commands_refused": server.commands_refused,
             "commands_refused_busy": server.commander.refused_busy, "commander_changes": server.commander.changes,
+            "commander_lease_s": server.commander.lease_s, "commander_stalls_kept": server.commander.stalls_kept,
             "command_timeouts": server.command_timeouts, "overruns": server.overruns,
             "final_pos_m": rig.truth.pos_m, "max_loop_gap_ms": server.max_loop_gap_s * 1e3,
             "scheduling": scheduling,

@@ -8,12 +8,14 @@ speaking exactly the dialect of the real rig (docs/protocol.md):
   rate, both on the rig's clock (with ``speedup`` X, X times as many per wall
   second);
 - HEARTBEAT at 1 Hz, RIG_STATUS at 2 Hz (and at once after a refused
-  command), RIG_SENSOR_CONFIG and RIG_AXIS_CONFIG at 1 Hz, on the wall clock;
+  command, a change of commander and when a commander's stall begins or
+  ends), RIG_SENSOR_CONFIG and RIG_AXIS_CONFIG at 1 Hz, on the wall clock;
 - RIG_AXIS_COMMAND passes the single-commander gate (:mod:`plant.commander`:
   the first source that enables the drive commands it until it disables or
-  times out; any other source's commands are refused, counted in
-  RIG_STATUS.commands_refused_busy and named by STATUSTEXT at most once a
-  second per source), then goes to the SimRig, which decides: commands
+  falls silent for its lease, ``ServerConfig.commander_lease_s``, reported in
+  RIG_AXIS_CONFIG.commander_lease_ms; any other source's commands are refused,
+  counted in RIG_STATUS.commands_refused_busy and named by STATUSTEXT at most
+  once a second per source), then goes to the SimRig, which decides: commands
   outside the drive's limits are refused (reported in RIG_STATUS and by
   STATUSTEXT), and without a valid command for the drive's command timeout
   (100 ms) it decelerates within its limit and holds.
@@ -31,7 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from plant.commander import CommanderGate, Source
+from plant.commander import DEFAULT_LEASE_S, CommanderGate, Source
 from plant.dialect import CONFIG_PERIOD_S, HEARTBEAT_PERIOD_S, STATUS_PERIOD_S, load
 from plant.dialect.convert import (
     AxisConfig,
@@ -49,6 +51,7 @@ from plant.endpoint import MavEndpoint
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample
 from sim_plant.axis import check_command
 from sim_plant.rig import SimRig
+from teleop.core.errors import ConfigError
 from teleop.core.validation import check_number
 
 _STATUSTEXT_LEN = 50
@@ -66,6 +69,8 @@ class ServerConfig:
     status_period_s: float = STATUS_PERIOD_S
     config_period_s: float = CONFIG_PERIOD_S
     sensor_model: str = "sim ATI Nano17"
+    #: a silent commander keeps the drive this long (plant.commander; at least the drive's command timeout)
+    commander_lease_s: float = DEFAULT_LEASE_S
 
     def __post_init__(self) -> None:
         for name, lo, hi, unit in (
@@ -75,6 +80,7 @@ class ServerConfig:
             ("heartbeat_period_s", 0.01, 60.0, "s"),
             ("status_period_s", 0.01, 60.0, "s"),
             ("config_period_s", 0.01, 600.0, "s"),
+            ("commander_lease_s", 0.001, 60.0, "s"),
         ):
             check_number(self, name, unit, lo=lo, hi=hi)
 
@@ -124,8 +130,13 @@ class SimPlantServer:
         self._timed_out = bool(rig.state.faults & DriveFault.COMMAND_TIMEOUT)
         self._statustext_id = 0
         self._joined = 0
-        #: one commander at a time (plant.commander); its timeout is the drive's command timeout
-        self.commander = CommanderGate(rig.params.axis.command_timeout_s)
+        #: one commander at a time (plant.commander): a stalled commander keeps the drive for its lease
+        timeout_s = rig.params.axis.command_timeout_s
+        if self.config.commander_lease_s < timeout_s:
+            raise ConfigError(f"ServerConfig.commander_lease_s = {self.config.commander_lease_s:g} s: must be >= the "
+                              f"drive's command timeout ({timeout_s:g} s, AxisParams.command_timeout_s)")
+        self.commander = CommanderGate(timeout_s, self.config.commander_lease_s)
+        self._stalled = False  #: the commander was silent beyond the command timeout (logged once per stall)
         self._busy_notice_s: dict[Source, float] = {}  #: wall time of the last busy STATUSTEXT per source
         self._commander_changes = 0
         self._wall_now = 0.0
@@ -152,6 +163,7 @@ class SimPlantServer:
             commander_system=owner.system if owner is not None else 0,
             commander_component=owner.component if owner is not None else 0,
             commands_lost=self.commands_lost,
+            commander_idle_s=self.commander.idle_s(self.rig.t_s),
         )
 
     def sensor_config(self) -> SensorConfig:
@@ -174,6 +186,7 @@ class SimPlantServer:
             command_timeout_s=ap.command_timeout_s,
             state_rate_hz=ap.state_rate_hz,
             vel_ramp_mps2=ap.accel_limit_mps2,
+            commander_lease_s=self.commander.lease_s,
         )
 
     def _heartbeat(self) -> Any:
@@ -241,6 +254,7 @@ class SimPlantServer:
             self.commands_accepted += 1
             self.commander.executed(source, cmd.mode != AxisMode.DISABLED, t_rig)
         self._commander_changed()
+        self._watch_stall()
 
     def _refused_busy(self, source: Source, seq: int) -> None:
         """A command of a source other than the commander: refused, counted, named at most once a second."""
@@ -263,6 +277,27 @@ class SimPlantServer:
         self._commander_changes = self.commander.changes
         owner = self.commander.commander
         self._log(f"commander: {owner.describe()}" if owner is not None else "commander: none (drive free)")
+        self.endpoint.send(rig_status_msg(self.rig_status()))
+
+    def _watch_stall(self) -> None:
+        """A commander's stall begins or ends (back, or the lease ran out): a log line and RIG_STATUS at once.
+
+        The RIG_STATUS tells a peer waiting for the lease at once that the
+        stalled commander is back (``commander_idle_ms`` small again).
+        """
+        gate, t = self.commander, self.rig.t_s
+        stalled = gate.stalled(t)
+        if stalled == self._stalled:
+            return
+        self._stalled = stalled
+        owner = gate.commander
+        if owner is None:
+            return  # the lease ran out: _commander_changed said so
+        if stalled:
+            self._log(f"commander {owner.describe()} silent for {gate.idle_s(t) * 1e3:.0f} ms: the drive holds on "
+                      f"its command timeout and stays this commander's until its lease ({gate.lease_s:g} s) runs out")
+        else:
+            self._log(f"commander {owner.describe()} back within its lease: it keeps the drive")
         self.endpoint.send(rig_status_msg(self.rig_status()))
 
     def _count_gap(self, system: int, component: int, seq: int) -> None:
@@ -319,8 +354,9 @@ class SimPlantServer:
             self._wall0 = wall_s
             target = self._rig0
         self._send_telemetry(self.rig.advance(target))
-        self.commander.expire(self.rig.t_s)  # a silent commander loses the drive with its command timeout
+        self.commander.expire(self.rig.t_s)  # a silent commander loses the drive when its lease runs out
         self._commander_changed()
+        self._watch_stall()
         if wall_s >= self._next_heartbeat:
             self._next_heartbeat = wall_s + cfg.heartbeat_period_s
             self.endpoint.send(self._heartbeat())

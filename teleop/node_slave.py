@@ -179,6 +179,7 @@ class SlaveNode:
             telemetry.every(1.0, self._link_latency)
         self._seen_status: object = None  # the newest RIG_STATUS already looked at
         self._was_commander = False  # the rig has named this slave its commander
+        self.lease_waited_s = 0.0  # how long the start waited for a stalled commander's lease (0: not at all)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -224,6 +225,8 @@ class SlaveNode:
                 commander = getattr(self.plant, "commander", None)
                 if callable(commander):
                     rep.plant["commander"] = commander()  # "self", "other", "free" (one commander per rig)
+                if self.lease_waited_s:
+                    rep.plant["lease_waited_s"] = round(self.lease_waited_s, 3)
             except Exception:  # health is a report, never a reason to fail the shutdown
                 rep.plant = {}
             source.close()
@@ -295,23 +298,24 @@ class SlaveNode:
             f"({'no force samples' if ForceSample not in kinds else 'no axis state'}): is the rig (or sim-plant) running?"
         )
 
-    def _start_checks(self, timeout_s: float) -> list[Received]:
+    def _start_checks(self, timeout_s: float, got: list[Received]) -> list[Received]:
         """Before the first period: the rig is free (or ours) and can carry out this configuration.
 
-        Waits (collecting telemetry for the first period) until the rig's
-        RIG_STATUS and RIG_AXIS_CONFIG are in — the rig sends both at once
-        when a peer appears — then refuses in one line (UserError, exit 2) a
-        rig that another source commands (docs/protocol.md, "One commander")
-        and a configuration outside the drive's limits. A plant that is not
-        a MAVLink rig (an in-process one) has nothing to check.
+        Waits (collecting telemetry for the first period after ``got``) until
+        the rig's RIG_STATUS and RIG_AXIS_CONFIG are in — the rig sends both
+        at once when a peer appears — then refuses in one line (UserError,
+        exit 2) a rig that another live source commands (docs/protocol.md,
+        "One commander"), waits out the lease of a stalled one
+        (:meth:`_wait_for_lease`), and refuses a configuration outside the
+        drive's limits. A plant that is not a MAVLink rig (an in-process one)
+        has nothing to check. Returns the telemetry for the first period.
         """
         from plant.link import PlantLink
         from teleop.slave.rig_check import check_config_against_rig
 
         link = self.plant
         if not isinstance(link, PlantLink):
-            return []
-        got: list[Received] = []
+            return got
         deadline = time.monotonic() + timeout_s
         while not self.stop_event.is_set() and (link.rig_status is None or link.axis_config is None):
             if time.monotonic() >= deadline:
@@ -324,19 +328,81 @@ class SlaveNode:
             time.sleep(0.002)
         if self.stop_event.is_set():
             return got
+        if self._wait_for_lease(link):
+            if self.stop_event.is_set():
+                return []
+            # what arrived while waiting is up to a lease old: the first period starts on fresh telemetry
+            got = self._await_telemetry(timeout_s)
         self._refuse_if_busy(link)
         assert link.axis_config is not None
         check_config_against_rig(self.config, link.axis_config, link.sensor_config, rig=self.rig)
         return got
 
+    def _wait_for_lease(self, link: Any) -> bool:
+        """A stalled commander holds the rig: wait (one status line) until its lease runs out or it is back.
+
+        The rig keeps the drive for a commander whose commands stopped until
+        its lease runs out (``RIG_AXIS_CONFIG.commander_lease_ms``; docs/safety.md,
+        "Commander lease"); meanwhile ``RIG_STATUS.commander_idle_ms`` says how
+        long it has been silent. A live commander is not waited for (the
+        caller refuses the busy rig at once). Returns True if it waited; the
+        rig is then free or still busy (the commander came back, or the lease
+        did not run out as reported), which the caller refuses.
+        """
+        from plant.commander import lease_wait_s
+        from plant.dialect import STATUS_PERIOD_S
+
+        status, cfg = link.rig_status, link.axis_config
+        if link.commander() != "other" or status is None or cfg is None:
+            return False
+        left = lease_wait_s(status.commander_idle_s, cfg.command_timeout_s, cfg.commander_lease_s)
+        if left is None:
+            return False
+        t0 = time.monotonic()
+        self._say(f"slave: the rig's drive is held by a stalled commander (system {status.commander_system}/"
+                  f"{status.commander_component}, session {status.commander_session:08x}), silent for "
+                  f"{status.commander_idle_s:.2f} s: waiting up to {left:.2f} s for its lease ({cfg.lease_s:g} s) "
+                  "to run out; this slave then starts DISABLED and needs a fresh deadman press")
+        # the rig reports the lease's end at once (RIG_STATUS on every commander change) and a commander
+        # that came back at its next periodic RIG_STATUS; two status periods cover a report's age
+        deadline = t0 + left + 2.0 * STATUS_PERIOD_S + 0.1
+        seen = status
+        while not self.stop_event.is_set() and time.monotonic() < deadline:
+            list(link.poll())  # stale by the time the loop starts: dropped
+            status = link.rig_status
+            if status is not seen:
+                seen = status
+                if link.commander() != "other":
+                    break
+                if lease_wait_s(status.commander_idle_s, cfg.command_timeout_s, cfg.commander_lease_s) is None:
+                    break  # the stalled commander is back: it keeps the drive
+            time.sleep(0.002)
+        waited = time.monotonic() - t0
+        self.lease_waited_s = waited
+        if link.commander() != "other" and not self.stop_event.is_set():
+            self._say(f"slave: the rig's drive is free after {waited:.2f} s (the stalled commander's lease ran out): "
+                      "starting DISABLED; release and press the deadman to enable")
+        return True
+
+    def _say(self, line: str) -> None:
+        """One line for the operator on the status stream (stderr), and the log."""
+        log.info("%s", line)
+        try:
+            print(line, file=self.status_out, flush=True)
+        except (OSError, ValueError):
+            pass
+
     def _refuse_if_busy(self, link: Any) -> None:
         status = link.rig_status
         if link.commander() != "other" or status is None:
             return
+        waited = (f" (it came back within its lease while this slave waited {self.lease_waited_s:.2f} s)"
+                  if self.lease_waited_s else "")
         raise UserError(
             f"the rig ({link.endpoint.transport.description}) is busy: another source commands its drive (system "
-            f"{status.commander_system}/{status.commander_component}, session {status.commander_session:08x}); "
-            "stop that slave first (the rig frees the drive when it disables or its commands time out)")
+            f"{status.commander_system}/{status.commander_component}, session {status.commander_session:08x}){waited}; "
+            "stop that slave first (the rig frees the drive when it disables or its commands stop for the rig's "
+            "commander lease)")
 
     def _watch_commander(self, link: Any) -> None:
         """Each new RIG_STATUS: are we still the rig's commander? (one commander per rig)"""
@@ -375,8 +441,8 @@ class SlaveNode:
         try:
             if tm is not None:
                 tm.start()
-            pending = self._await_telemetry(self.node.telemetry_wait_s)
-            pending += self._start_checks(self.node.telemetry_wait_s)
+            pending = self._start_checks(self.node.telemetry_wait_s,
+                                         self._await_telemetry(self.node.telemetry_wait_s))
             if self.stop_event.is_set():
                 return
             from plant.link import PlantLink

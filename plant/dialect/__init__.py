@@ -41,6 +41,10 @@ MSG_ID_RANGE = range(48000, 48100)
 
 MODULE_NAME = f"pymavlink.dialects.v20.{DIALECT_NAME}"
 
+#: the dialect's ``<version>`` (docs/protocol.md, "Dialect versions"): 2 added the commander lease
+#: (RIG_AXIS_CONFIG.commander_lease_ms, RIG_STATUS.commander_idle_ms), as extension fields
+DIALECT_VERSION = 2
+
 
 def dialect_hash() -> str:
     """Hash of the XML files and the pymavlink version: the cache key (16 hex digits)."""

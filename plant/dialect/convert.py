@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from plant.commander import lease_or_timeout
 from plant.dialect import load
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
 
@@ -57,6 +58,13 @@ class AxisConfig:
     state_rate_hz: float
     axis: int = 0
     vel_ramp_mps2: float = 0.0  #: the drive's velocity ramp (0: not reported)
+    #: the commander lease (dialect version 2; 0: not reported, the lease is the command timeout)
+    commander_lease_s: float = 0.0
+
+    @property
+    def lease_s(self) -> float:
+        """The lease the rig applies: its reported lease, else its command timeout (plant.commander)."""
+        return lease_or_timeout(self.commander_lease_s, self.command_timeout_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,6 +90,8 @@ class RigStatus:
     commander_component: int = 0
     #: commands missing by sequence number (gaps per sender), MAVLink 2 extension field
     commands_lost: int = 0
+    #: time since the commander's last command, rig clock (dialect version 2; 0 when free or not reported)
+    commander_idle_s: float = 0.0
 
     @property
     def commanded(self) -> bool:
@@ -114,6 +124,11 @@ def _f(x: float) -> float:
         if _F32.pack(y) == packed:
             return y
     return x
+
+
+def _ms16(t_s: float) -> int:
+    """Seconds -> a uint16 of milliseconds, saturating (NaN: 0)."""
+    return min(0xFFFF, max(0, round(t_s * 1e3))) if math.isfinite(t_s) else (0xFFFF if t_s > 0 else 0)
 
 
 def _u32(value: int) -> int:
@@ -212,9 +227,10 @@ def axis_config_msg(cfg: AxisConfig) -> Any:
         accel_max_mps2=cfg.accel_max_mps2,
         force_max_n=cfg.force_max_n,
         state_rate_hz=cfg.state_rate_hz,
-        command_timeout_ms=min(0xFFFF, max(0, round(cfg.command_timeout_s * 1e3))),
+        command_timeout_ms=_ms16(cfg.command_timeout_s),
         axis=cfg.axis,
         vel_ramp_mps2=cfg.vel_ramp_mps2,
+        commander_lease_ms=_ms16(cfg.commander_lease_s),
     )
 
 
@@ -237,6 +253,7 @@ def rig_status_msg(status: RigStatus) -> Any:
         commander_system=int(status.commander_system) & 0xFF,
         commander_component=int(status.commander_component) & 0xFF,
         commands_lost=_u32(status.commands_lost),
+        commander_idle_ms=_ms16(status.commander_idle_s),
     )
 
 
@@ -317,6 +334,7 @@ def to_axis_config(msg: Any) -> AxisConfig:
         state_rate_hz=_f(msg.state_rate_hz),
         axis=int(msg.axis),
         vel_ramp_mps2=_f(getattr(msg, "vel_ramp_mps2", 0.0)),
+        commander_lease_s=int(getattr(msg, "commander_lease_ms", 0)) * 1e-3,
     )
 
 
@@ -339,6 +357,7 @@ def to_rig_status(msg: Any) -> RigStatus:
         commander_system=int(getattr(msg, "commander_system", 0)),
         commander_component=int(getattr(msg, "commander_component", 0)),
         commands_lost=int(getattr(msg, "commands_lost", 0)),
+        commander_idle_s=int(getattr(msg, "commander_idle_ms", 0)) * 1e-3,
     )
 
 

@@ -11,12 +11,17 @@
   Sign convention (plant/interface.py): +x toward the proximal fragment;
   fz_n is the paper's Fz (tissue tension +, bone contact -).
 
+  Versions (docs/protocol.md, "Dialect versions"; new fields only as MAVLink 2 extensions, so
+  every version decodes every other's messages, a missing extension reading as 0):
+    1: the messages below without the commander lease;
+    2: RIG_AXIS_CONFIG.commander_lease_ms and RIG_STATUS.commander_idle_ms (the commander lease).
+
   Python code is generated from this file by pymavlink's mavgen at first use
   (plant/dialect/__init__.py); never edit or commit generated code.
 -->
 <mavlink>
   <include>common.xml</include>
-  <version>1</version>
+  <version>2</version>
   <dialect>48</dialect>
   <enums>
     <enum name="RIG_AXIS_MODE">
@@ -79,7 +84,7 @@
   </enums>
   <messages>
     <message id="48000" name="RIG_AXIS_COMMAND">
-      <description>Setpoint for one axis drive (plant.interface.AxisCommand). Must be signed when the rig has a signing key. The drive refuses (does not execute) a command outside its limits and reports it in RIG_STATUS and STATUSTEXT. One commander at a time: the first source (transport address, system/component id and session_id) whose command enables the drive (mode not DISABLED) commands it until it sends DISABLED or its commands stop for the command timeout; commands of any other source, DISABLED included, are refused (RIG_STATUS.commands_refused_busy, STATUSTEXT). Without a new valid command within RIG_AXIS_CONFIG.command_timeout_ms the drive decelerates within its limit and holds.</description>
+      <description>Setpoint for one axis drive (plant.interface.AxisCommand). Must be signed when the rig has a signing key. The drive refuses (does not execute) a command outside its limits and reports it in RIG_STATUS and STATUSTEXT. One commander at a time: the first source (transport address, system/component id and session_id) whose command enables the drive (mode not DISABLED) commands it until it sends DISABLED or its commands stop for the commander lease (RIG_AXIS_CONFIG.commander_lease_ms; the drive's command timeout if that is 0); commands of any other source, DISABLED included, are refused (RIG_STATUS.commands_refused_busy, STATUSTEXT). Without a new valid command within RIG_AXIS_CONFIG.command_timeout_ms the drive decelerates within its limit and holds.</description>
       <field type="uint64_t" name="time_usec" units="us">Sender's clock when the command was issued.</field>
       <field type="uint32_t" name="seq">Per-sender command counter.</field>
       <field type="float" name="setpoint">Velocity in m/s (mode VELOCITY) or position in m (mode POSITION), +x toward the proximal fragment; ignored when DISABLED.</field>
@@ -141,9 +146,10 @@
       <field type="uint8_t" name="axis">Axis index.</field>
       <extensions/>
       <field type="float" name="vel_ramp_mps2" units="m/s/s">Rate limit of the drive's velocity setpoint (its ramp); a slave must not command faster changes; 0 = not reported.</field>
+      <field type="uint16_t" name="commander_lease_ms" units="ms">Commander lease (dialect version 2): the commander keeps the drive while its commands stop for up to this long; after the command timeout the drive decelerates and holds, and the commander's next command is executed again; after the lease the drive is free. At least command_timeout_ms; 0 = not reported (a version 1 rig: the lease is the command timeout).</field>
     </message>
     <message id="48005" name="RIG_STATUS">
-      <description>Rig status, faults and link-security counters; sent at 2 Hz, at once after a refused command and at once when the commander changes.</description>
+      <description>Rig status, faults and link-security counters; sent at 2 Hz, at once after a refused command, at once when the commander changes and (version 2) at once when the commander's stall begins or ends (commander_idle_ms passes command_timeout_ms).</description>
       <field type="uint64_t" name="time_usec" units="us">Rig's clock.</field>
       <field type="uint32_t" name="faults" enum="RIG_DRIVE_FAULT" display="bitmask">Active faults of all axes.</field>
       <field type="uint32_t" name="commands_accepted">Axis commands accepted since start.</field>
@@ -161,6 +167,7 @@
       <field type="uint8_t" name="commander_system">MAVLink system id of the source that commands the drive; 0 = the drive is free.</field>
       <field type="uint8_t" name="commander_component">MAVLink component id of that source.</field>
       <field type="uint32_t" name="commands_lost">Axis commands missing by sequence number since start: gaps in RIG_AXIS_COMMAND.seq of each sender (system, component) among the commands that arrived and passed the signature check, e.g. dropped by a flooded link or socket buffer. A sender whose seq falls back (restarted) starts a new count base.</field>
+      <field type="uint16_t" name="commander_idle_ms" units="ms">Dialect version 2: time on the rig's clock since the commander's last command, saturating at 65535; 0 when the drive is free. Above command_timeout_ms the commander is stalled (the drive holds on its timeout) and keeps the drive until commander_lease_ms.</field>
     </message>
   </messages>
 </mavlink>

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -153,3 +154,34 @@ def test_unknown_mode_is_a_conversion_error_and_negative_time_refused():
         convert.decode(_roundtrip(msg))
     with pytest.raises(convert.ConversionError):
         convert.usec(-1.0)
+
+
+def test_dialect_version_2_carries_the_commander_lease_and_a_version_1_peer_reads_as_before():
+    import re
+
+    assert f"<version>{dialect.DIALECT_VERSION}</version>" in dialect.XML_PATH.read_text()
+    assert re.search(r"<version>(\d+)</version>", dialect.XML_PATH.read_text()).group(1) == "2"
+    ax = convert.AxisConfig(-0.02, 0.02, 0.01, 0.1, 60.0, 0.1, 100.0, commander_lease_s=1.5)
+    back = convert.decode(_roundtrip(convert.encode(ax)))
+    assert back.commander_lease_s == pytest.approx(1.5) and back.lease_s == pytest.approx(1.5)
+    rs = convert.RigStatus(3.0, DriveFault.NONE, 5, 1, 2, 9, 3, 4, 5, 6, False, commander_system=255,
+                           commander_session=7, commander_idle_s=0.42)
+    assert convert.decode(_roundtrip(convert.encode(rs))).commander_idle_s == pytest.approx(0.42)
+    assert convert.decode(_roundtrip(convert.encode(replace(rs, commander_idle_s=1e6)))).commander_idle_s == 65.535
+    # a version 1 rig sends neither extension: the lease is its command timeout, the commander never idle
+    mav = dialect.load()
+    packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    # version 1 payloads: base fields, then the extensions up to vel_ramp_mps2 / commands_lost
+    for msg, base_len in ((convert.encode(ax), 24 + 2 + 1 + 4), (convert.encode(rs), 8 + 36 + 1 + 4 + 4 + 1 + 1 + 4)):
+        frame = bytearray(msg.pack(packer))
+        payload = bytes(frame[10:-2])[:base_len]
+        old = bytearray(frame[:10]) + payload
+        old[1] = len(payload)
+        c = x25crc(bytes(old[1:]))
+        c.accumulate([type(msg).crc_extra])
+        old += bytes([c.crc & 0xFF, c.crc >> 8])
+        value = convert.decode(mav.MAVLink(None).parse_buffer(bytes(old))[0])
+        if isinstance(value, convert.AxisConfig):
+            assert value.commander_lease_s == 0.0 and value.lease_s == pytest.approx(0.1)
+        else:
+            assert isinstance(value, convert.RigStatus) and value.commander_idle_s == 0.0 and value.commander_session == 7

@@ -31,11 +31,12 @@ def _params(sensor_rate_hz=100.0, state_rate_hz=100.0, experiment=None):
 
 
 @contextlib.contextmanager
-def serving(*, speedup=1.0, key=None, outs=(), record=None, **params_kw):
+def serving(*, speedup=1.0, key=None, outs=(), record=None, lease_s=None, **params_kw):
     listener = UdpListener("127.0.0.1", 0, outputs=tuple(outs))
     tlog = TlogWriter(record) if record else None
     ep = MavEndpoint(listener, source_system=RIG_SYSTEM_ID, source_component=RIG_COMPONENT_ID, key=key, tlog=tlog)
-    server = SimPlantServer(SimRig(_params(**params_kw), seed=1), ep, ServerConfig(speedup=speedup))
+    config = ServerConfig(speedup=speedup) if lease_s is None else ServerConfig(speedup=speedup, commander_lease_s=lease_s)
+    server = SimPlantServer(SimRig(_params(**params_kw), seed=1), ep, config)
     stop = threading.Event()
     thread = threading.Thread(target=server.run, args=(stop,), daemon=True)
     thread.start()

@@ -39,8 +39,8 @@ def test_the_first_source_that_enables_commands_until_it_disables() -> None:
     assert gate.commander == B and gate.changes == 3
 
 
-def test_a_silent_commander_loses_the_drive_with_the_command_timeout() -> None:
-    gate = CommanderGate(0.1)
+def test_a_silent_commander_loses_the_drive_with_the_lease() -> None:
+    gate = CommanderGate(0.1)  # no lease given: the command timeout (the rule before the lease)
     gate.executed(A, True, 1.0)
     gate.heard(A, 1.05)  # a refused (out-of-limits) command still comes from the commander
     assert not gate.admits(B, 1.15)
@@ -98,6 +98,8 @@ def test_the_rig_refuses_a_second_commander_and_says_so() -> None:
         assert server.commander.commander is None
         _drive([(a, OFF), (b, PULL)], 0.1, seen)
         assert wait_for(lambda: _commander(b) == "self" and _commander(a) == "other")
-        # B falls silent: after the drive's command timeout (100 ms) the drive is free again
+        # B falls silent: past the drive's command timeout (100 ms) it keeps the drive (its lease, 1.5 s),
+        # then the drive is free again
         _drive([(b, None)], 0.3, seen)
-        assert wait_for(lambda: _commander(b) == "free")
+        assert server.commander.commander is not None and server.commander.stalled(server.rig.t_s)
+        assert wait_for(lambda: _commander(b) == "free", timeout_s=3.0)

@@ -40,6 +40,7 @@ class StatusSample:
     commands_refused_busy: int
     commander_system: int
     commander_session: int
+    commander_idle_ms: int = 0  #: dialect version 2: silence of the commander (0 from an older rig)
 
 
 @dataclass
@@ -94,7 +95,8 @@ class RigMonitor:
                         self.status.append(StatusSample(now, msg.commands_accepted,
                                                         getattr(msg, "commands_refused_busy", 0),
                                                         getattr(msg, "commander_system", 0),
-                                                        getattr(msg, "commander_session", 0)))
+                                                        getattr(msg, "commander_session", 0),
+                                                        getattr(msg, "commander_idle_ms", 0)))
                     elif kind == "STATUSTEXT":
                         text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
                         self.texts.append((now, text))
@@ -104,7 +106,35 @@ class RigMonitor:
         with self._lock:
             return [a for a in self.axis if t0 <= a.rx_s <= t1]
 
+    def status_between(self, t0: float, t1: float) -> list[StatusSample]:
+        with self._lock:
+            return [s for s in self.status if t0 <= s.rx_s <= t1]
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2)
         self._sock.close()
+
+
+def usurp(port: int, *, vel_mps: float, duration_s: float, session_id: int = 0x5EC0_17D5) -> int:
+    """Another commander from outside the project's code: raw RIG_AXIS_COMMAND frames at ~1 kHz.
+
+    VELOCITY commands at ``vel_mps`` (positive: toward the bone) from a socket of its own, packed by
+    pymavlink's generated codec with system 255/190 (the slave's own ids) and its own ``session_id``.
+    Returns the number of commands sent.
+    """
+    from plant.dialect import load
+
+    mav = load()
+    packer = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            sent += 1
+            msg = mav.MAVLink_rig_axis_command_message(
+                time_usec=int(time.monotonic() * 1e6), seq=sent, setpoint=vel_mps, vel_limit_mps=0.01,
+                force_limit_n=100.0, target_system=1, target_component=1, axis=0, mode=1, session_id=session_id)
+            sock.sendto(msg.pack(packer), ("127.0.0.1", port))
+            time.sleep(0.001)
+    return sent
