@@ -155,13 +155,15 @@ def lease_or_timeout(lease_s: float, command_timeout_s: float) -> float:
 def lease_wait_s(idle_s: float, command_timeout_s: float, lease_s: float) -> float | None:
     """A peer's view of a drive another source commands: how long until its lease runs out.
 
-    ``None``: the commander is live (silent no longer than the command
+    ``None``: the commander is live (silent for less than the command
     timeout) and keeps the drive — the rig is busy. Otherwise the commander
     is stalled, and the drive is free once its lease has run out (0 or more
     seconds from now, ignoring the age of the report); the stalled commander
-    may come back before then and keep it.
+    may come back before then and keep it. A silence of exactly the timeout
+    counts as stalled: the rig reports the stall the moment it begins, with
+    ``commander_idle_ms`` rounded to the timeout's milliseconds.
     """
     lease = lease_or_timeout(lease_s, command_timeout_s)
-    if idle_s <= command_timeout_s:
+    if idle_s < command_timeout_s:
         return None
     return max(0.0, lease - idle_s)

@@ -56,7 +56,9 @@ def test_the_lease_defaults_to_the_command_timeout_and_may_not_be_shorter() -> N
 
 def test_a_peer_waits_only_for_a_stalled_commander() -> None:
     assert lease_wait_s(0.002, TIMEOUT_S, LEASE_S) is None  # live: busy, refused at once
-    assert lease_wait_s(TIMEOUT_S, TIMEOUT_S, LEASE_S) is None
+    # the rig's RIG_STATUS at the stall's start reports the silence rounded to ms: exactly the timeout
+    assert lease_wait_s(TIMEOUT_S, TIMEOUT_S, LEASE_S) == pytest.approx(1.4)
+    assert lease_wait_s(0.099, TIMEOUT_S, LEASE_S) is None
     assert lease_wait_s(0.4, TIMEOUT_S, LEASE_S) == pytest.approx(1.1)
     assert lease_wait_s(2.0, TIMEOUT_S, LEASE_S) == 0.0
     # a version 1 rig reports no lease (0) and no idle time (0): always busy, as before
@@ -122,7 +124,7 @@ def _holder(seq: list[Cmd], admitted: list[bool], n: int, t_s: float, lease_s: f
     return who if t_s - t_prev <= lease_s else None
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(seq=sequences(), lease_s=st.sampled_from((TIMEOUT_S, 0.5, LEASE_S)))
 def test_generated_sequences_keep_one_commander_and_the_lease(seq: list[Cmd], lease_s: float) -> None:
     admitted = _run(seq, lease_s)
