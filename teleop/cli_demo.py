@@ -57,6 +57,7 @@ RECORD_FILES = ("session.mcap", "session.tlog", "feedback.csv", "summary.json", 
 
 #: the rig's and the slave's SCHED_FIFO priority in the demo: under load a normal-priority rig stalls
 #: 25-110 ms and trips the slave's stale-force watchdog (issue 14); low, so a real RT task still wins
+#: (teleop.rig_processes.RT_PRIORITY: also the training attempts')
 DEMO_RT_PRIORITY = 10
 
 
@@ -167,17 +168,9 @@ def rt_priority_argv(priority: int, refusal: str | None | bool = True) -> tuple[
 
     ``refusal`` is :func:`teleop.core.realtime.realtime_refusal`'s answer (True: ask it).
     """
-    if priority == 0:
-        return ()
-    if refusal is True:
-        from teleop.core.realtime import realtime_refusal
+    from teleop.rig_processes import rt_priority_argv as argv
 
-        refusal = realtime_refusal(priority)
-    if not refusal:
-        return ("--rt-priority", str(priority))
-    print(f"fracture-teleop demo: warning: rig and slave at normal priority, SCHED_FIFO {priority} not allowed "
-          f"({refusal}); under load the rig may stall and trip the slave's watchdog", file=sys.stderr, flush=True)
-    return ()
+    return argv(priority, refusal, prog="demo")
 
 
 def _run_demo(args: argparse.Namespace, logs: Path, record: Path | None, keys: Path | None) -> dict[str, Any]:

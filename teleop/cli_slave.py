@@ -91,6 +91,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "detector, 'default' = the production detector; none: no detection, contrast only)")
     parser.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
     parser.add_argument("--status-period", type=float, default=1.0, metavar="S", help="status line period")
+    parser.add_argument("--telemetry-wait", type=float, default=5.0, metavar="S",
+                        help="how long to wait for the rig's first telemetry (and its RIG_STATUS / "
+                             "RIG_AXIS_CONFIG) before giving up in one line (default %(default)g s)")
     parser.add_argument("--spin-ms", type=float, default=0.2,
                         help="busy-wait before each deadline (ms; 0 = sleep only, for a host shared with "
                              "master and rig)")
@@ -127,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     if not (args.status_period > 0.0):
         raise UserError(f"--status-period {args.status_period}: must be > 0 s")
+    if not 0.0 < args.telemetry_wait <= 600.0:  # also NaN
+        raise UserError(f"--telemetry-wait {args.telemetry_wait}: must be > 0 and <= 600 s")
     if args.gap_mm is not None and not 0.0 <= args.gap_mm <= 50.0:  # also NaN
         raise UserError(f"--gap-mm {args.gap_mm} mm: expected 0..50 mm")
     if args.operator_seed < 0:
@@ -147,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     require_stable(config, rig, law=law)  # exit 3, one line, before anything is opened or enabled
     node_cfg = SlaveNodeConfig(duration_s=args.duration, node_id=args.node_id, record_csv=args.record_csv,
                                spin_s=args.spin_ms * 1e-3, status_period_s=args.status_period,
-                               check_invariants=args.check_invariants)
+                               check_invariants=args.check_invariants, telemetry_wait_s=args.telemetry_wait)
     if args.operator is not None:
         given = [f for f, v in (("--connect", args.connect), ("--listen", args.listen), ("--mode", args.mode),
                                 ("--zenoh-config", args.zenoh_config)) if v]

@@ -54,6 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="OUT.png", help="with --report: save the progress plot")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("-v", "--verbose", action="store_true", help="children log their state changes")
+    parser.add_argument("--rt-priority", type=int, default=10, metavar="N",  # teleop.rig_processes.RT_PRIORITY
+                        help="run the simulated rig and the slave under SCHED_FIFO at priority N when this user "
+                             "may, as the demo (default %(default)s; 0 = normal priority; otherwise one warning "
+                             "line): on a loaded host a normal-priority rig stalls and a watchdog stops the attempt")
     from teleop.rig_processes import add_security_arguments
 
     add_security_arguments(parser)  # as the demo: secured by default (fresh credentials per attempt)
@@ -65,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
     if args.trainee is None:
         raise UserError("--trainee NAME is required (or --list-scenarios)")
     trainee = _check_trainee(args.trainee)
+    if not 0 <= args.rt_priority <= 99:
+        raise UserError(f"--rt-priority {args.rt_priority}: must be 0 … 99")
     db = Path(args.db) if args.db else _default_db()
     if args.report:
         return _report(args, trainee, db)
@@ -136,12 +142,13 @@ def _attempt(args: argparse.Namespace, trainee: str, db_path: Path) -> int:
           f"recording in {folder}", file=sys.stderr, flush=True)
     import tempfile
 
-    from teleop.rig_processes import session_keys
+    from teleop.rig_processes import rt_priority_argv, session_keys
 
     with tempfile.TemporaryDirectory(prefix="fracture-train-") as scratch:
         keys = session_keys(args, Path(scratch))  # secrets: never into the attempt's recording
         run = run_attempt(case, folder, device=args.device, operator=args.operator, seed=seed, duration_s=duration,
-                          device_wait_s=args.device_wait, verbose=args.verbose, keys=keys)
+                          device_wait_s=args.device_wait, verbose=args.verbose, keys=keys,
+                          rt_argv=rt_priority_argv(args.rt_priority, prog="train"))
     if run.interrupted:
         print(f"fracture-teleop train: interrupted; not scored; the recording is kept in {folder}", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -150,6 +150,31 @@ def session_keys(args: argparse.Namespace, scratch: Path) -> Path | None:
 # ---------------------------------------------------------------------------
 # process plumbing
 # ---------------------------------------------------------------------------
+#: the rig's and the slave's SCHED_FIFO priority in the demo and in training attempts: under load a
+#: normal-priority rig stalls 25-110 ms and trips the slave's stale-force watchdog (issue 14); low, so a
+#: real RT task still wins
+RT_PRIORITY = 10
+
+
+def rt_priority_argv(priority: int, refusal: str | None | bool = True, *, prog: str = "demo") -> tuple[str, ...]:
+    """``--rt-priority N`` for the rig and the slave when this user may; else () and one warning line.
+
+    ``refusal`` is :func:`teleop.core.realtime.realtime_refusal`'s answer (True: ask it); ``prog`` names
+    the command in the warning.
+    """
+    if priority == 0:
+        return ()
+    if refusal is True:
+        from teleop.core.realtime import realtime_refusal
+
+        refusal = realtime_refusal(priority)
+    if not refusal:
+        return ("--rt-priority", str(priority))
+    print(f"fracture-teleop {prog}: warning: rig and slave at normal priority, SCHED_FIFO {priority} not allowed "
+          f"({refusal}); under load the rig may stall and trip the slave's watchdog", file=sys.stderr, flush=True)
+    return ()
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -49,10 +49,12 @@ class AttemptRun:
 
 def run_attempt(case: TrainingCase, folder: Path, *, device: str, operator: str, seed: int,
                 duration_s: float, device_wait_s: float = 30.0, verbose: bool = False,
-                keys: Path | None = None) -> AttemptRun:
+                keys: Path | None = None, rt_argv: tuple[str, ...] = ()) -> AttemptRun:
     """Run one attempt of ``case`` into ``folder`` (created; must not exist).
 
     ``keys``: the credentials folder (mutual TLS, signed rig link), as the demo; None: insecure.
+    ``rt_argv``: ``("--rt-priority", "N")`` for the rig and the slave, as the demo runs them
+    (:func:`teleop.rig_processes.rt_priority_argv`); () for normal priority.
     """
     from teleop.rig_processes import RigSessionSpec, run_rig_session
 
@@ -63,7 +65,7 @@ def run_attempt(case: TrainingCase, folder: Path, *, device: str, operator: str,
     spec = RigSessionSpec(
         duration_s=duration_s, rig_argv=("--scenario", case.name), gap_mm=case.gap_for(seed), seed=seed,
         device=device, operator=operator, device_wait_s=device_wait_s, record=folder,
-        plant_argv=("--truth", str(folder / TRUTH_FILE)),
+        plant_argv=("--truth", str(folder / TRUTH_FILE), *rt_argv), slave_argv=rt_argv,
         master_argv=("--record-commands", str(folder / COMMANDS_FILE)),
         label="train", verbose=verbose, keys=keys,
     )

@@ -1,4 +1,7 @@
-"""examples/test_my_controller.py (the template users copy) passes on the built-in-equivalent law (two experiments)."""
+"""examples/test_my_controller.py (the template users copy) passes on the built-in-equivalent law (one experiment).
+
+The same law on all 19 experiments is tests/teleop/test_workbench_cli.py's; here the template itself is judged
+as a user runs it (its own pytest process), on experiment 4.5 (the paper's fastest approach)."""
 
 from __future__ import annotations
 
@@ -12,12 +15,12 @@ TEMPLATE = Path(__file__).resolve().parents[2] / "examples" / "test_my_controlle
 
 def test_template_passes_on_the_built_in_equivalent_law(tmp_path) -> None:
     env = dict(os.environ, FRACTURE_TELEOP_CONTROLLER="controllers.py:builtin_equivalent",
-               FRACTURE_TELEOP_EXPERIMENTS="1.1,4.5")
+               FRACTURE_TELEOP_EXPERIMENTS="4.5")
     r = subprocess.run([sys.executable, "-m", "pytest", str(TEMPLATE), "-q", "-p", "no:cacheprovider",
                         "--rootdir", str(tmp_path)], capture_output=True, text=True, timeout=300, env=env,
                        cwd=tmp_path)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
-    assert "5 passed" in r.stdout, r.stdout[-2000:]
+    assert "4 passed" in r.stdout, r.stdout[-2000:]
 
 
 def test_template_catches_an_underdamped_law() -> None:

@@ -30,6 +30,9 @@ from teleop.link import free_tcp_endpoint
 from teleop.rig_processes import free_udp_port
 from tests.security import attacker as atk
 from tests.security.conftest import until
+from tests.support import rt_argv
+
+pytestmark = pytest.mark.multiprocess
 
 STOP_WITHIN_S = 0.150
 STILL_M = 0.05e-3
@@ -165,12 +168,14 @@ def test_signed_commands_replayed_after_a_rig_restart_move_nothing(tmp_path: Pat
     os.chmod(key, 0o600)
     rig_url = f"udp:127.0.0.1:{free_udp_port()}"
     monitor = atk.RigMonitor()
+    # rig and slave under SCHED_FIFO where allowed, as deployed: at normal priority at load 10 the 2.5 s
+    # session never moved the axis (or sent fewer than 1000 commands) and the replay had nothing to replay
     plant_argv = ["sim-plant", "--listen", rig_url, "--out", monitor.out_url, "--signing-key", str(key),
-                  "--gap-mm", "10", "--duration", "30"]
+                  "--gap-mm", "10", "--duration", "30", *rt_argv()]
     try:
         plant = _start(plant_argv, tmp_path / "plant1.log")
         slave = _start(["slave", "--plant", rig_url, "--signing-key", str(key), "--operator", "steady",
-                        "--tlog", str(tmp_path / "slave.tlog"), "--spin-ms", "0", "--duration", "2.5"],
+                        "--tlog", str(tmp_path / "slave.tlog"), "--spin-ms", "0", "--duration", "2.5", *rt_argv()],
                        tmp_path / "slave.log")
         assert slave.wait(30.0) == 0, _tail(tmp_path / "slave.log")
         start = monitor.axis[0].pos_m if monitor.axis else 0.0

@@ -31,6 +31,8 @@ def test_demo_live_view_and_mcap_recording(tmp_path: Path) -> None:
     rec = tmp_path / "rec"
     port = _free_port()
     demo = subprocess.Popen(
+        # the default 12 s: the master waits for its slave at most its own duration, and a slave that proves
+        # its stability on a cold cache takes ~10 s to come up (a 7 s demo failed so: "no slave within 7 s")
         [sys.executable, "-m", "teleop", "demo", "--json", "--record", str(rec), "--foxglove", f"127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -45,9 +47,11 @@ def test_demo_live_view_and_mcap_recording(tmp_path: Path) -> None:
         assert chans[topic]["schemaName"] == WANTED[topic]
         assert chans[topic]["schemaEncoding"] == "jsonschema" and json.loads(chans[topic]["schema"])["properties"]
     assert "/slave/collision" in chans  # advertised up front, even before the first collision
-    print(f"plain client: {len(cap.messages)} messages in 6 s after subscribing ({cap.subprotocol})")
-    assert len(cap.messages) >= 100
-    assert cap.count("/rig/force") >= 100
+    counts_live = {t: cap.count(t) for t in sorted(chans)}
+    print(f"plain client: {len(cap.messages)} messages in 6 s after subscribing ({cap.subprotocol}): {counts_live}")
+    # per topic in the message: a run once had 12,610 live messages but none on /rig/force
+    assert len(cap.messages) >= 100, counts_live
+    assert cap.count("/rig/force") >= 100, (counts_live, summary.get("faults"), summary.get("states"))
 
     with (rec / "session.mcap").open("rb") as f:
         reader = make_reader(f)

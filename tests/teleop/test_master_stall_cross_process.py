@@ -70,7 +70,7 @@ def stalled_master_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
     needs never came ("the axis never approached the bone", 2 of 3 runs on main at db5bb37).
     """
     tmp = tmp_path_factory.mktemp("stall")
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp / "cache"))
+    env = dict(os.environ)  # the session's shared cache (tests/conftest.py)
     port, endpoint, rig_id = free_udp_port(), free_tcp_endpoint(), f"stall{os.getpid()}"
     zenoh_cfg = tmp / "zenoh.json5"
     zenoh_cfg.write_text("{ mode: 'peer', scouting: { multicast: { enabled: false } } }\n")

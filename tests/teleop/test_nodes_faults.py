@@ -25,6 +25,7 @@ import zenoh
 from teleop.link import free_tcp_endpoint, open_session
 from teleop.protocol.messages import Feedback, Heartbeat, SafetyState, SafetyStatus, WireError, decode
 from teleop.transport_options import TransportOptions
+from tests.support import rt_argv
 
 pytestmark = pytest.mark.multiprocess
 
@@ -134,9 +135,11 @@ class Rig:
 def rig(tmp_path) -> Iterator[Rig]:  # noqa: ANN001
     rig_id, endpoint, udp = f"f{os.getpid()}", free_tcp_endpoint(), f"udp:127.0.0.1:{_udp_port()}"
     plant = _spawn(["-m", "teleop", "sim-plant", "--listen", udp, "--experiment", "4.5", "--json",
-                    "--gap-mm", "6", "--duration", "60"], str(tmp_path / "plant.log"))
+                    "--gap-mm", "6", "--duration", "60", *rt_argv()], str(tmp_path / "plant.log"))
+    # the rig and the slave under SCHED_FIFO where allowed, as deployed: at normal priority a loaded host
+    # (load 10) starved them into HOLD/FAULT before the operator's motion began (setup error, 15 s)
     slave = _spawn(["-m", "teleop", "slave", "--plant", udp, "--listen", endpoint, "--rig-id", rig_id, "--spin-ms", "0",
-                    "--duration", "60"], str(tmp_path / "slave.log"))
+                    "--duration", "60", *rt_argv()], str(tmp_path / "slave.log"))
     observer = Observer(rig_id, endpoint)
     master = _spawn(["-m", "teleop", "master", "--connect", endpoint, "--rig-id", rig_id, "--operator", "steady",
                      "--duration", "60", "--json"], str(tmp_path / "master.log"))

@@ -27,7 +27,7 @@ CONTACT_POS_M = 0.0  # sim_plant.params.ContactParams.contact_pos_m: the rig sta
 
 
 def test_a_real_time_20_mm_hurried_approach_is_detected_below_10_n(tmp_path) -> None:
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
+    env = dict(os.environ)  # the session's shared cache (tests/conftest.py)
     port = free_udp_port()
     monitor = RigMonitor()
     rig = subprocess.Popen(

@@ -32,8 +32,8 @@ STATUS = re.compile(r"^slave t=\s*([0-9.]+)s (\w+)\b.*? faults=\[([^\]]*)\]")  #
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    return dict(os.environ, XDG_CACHE_HOME=str(tmp_path_factory.mktemp("cache")))
+def env() -> dict[str, str]:
+    return dict(os.environ)  # the session's shared cache (tests/conftest.py)
 
 
 def _run(env: dict[str, str], *, impair_at_s: float | None, seed: int) -> dict[str, object]:

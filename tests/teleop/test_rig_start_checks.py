@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.support import free_udp_port
+from tests.support import free_udp_port, rt_argv
 from tests.support.rig_monitor import RigMonitor
 
 pytestmark = pytest.mark.multiprocess
@@ -22,21 +22,25 @@ pytestmark = pytest.mark.multiprocess
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    return dict(os.environ, XDG_CACHE_HOME=str(tmp_path_factory.mktemp("cache")))
+def env() -> dict[str, str]:
+    return dict(os.environ)  # the session's shared cache (tests/conftest.py)
 
 
 def _sim_plant(port: int, env: dict[str, str], *extra: str) -> subprocess.Popen[str]:
     rig = subprocess.Popen(
         [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--experiment", "4.5",
-         "--duration", "60", "--json", *extra],
+         "--duration", "60", "--json", *extra, *rt_argv()],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    assert rig.stderr is not None and "listening" in rig.stderr.readline()
+    assert rig.stderr is not None
+    assert any("listening" in line for line in iter(rig.stderr.readline, "")), "the rig did not start"
     return rig
 
 
-def _slave(port: int, env: dict[str, str], *extra: str) -> list[str]:
-    return [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--spin-ms", "0", *extra]
+def _slave(port: int, env: dict[str, str], *extra: str, rt: bool = False) -> list[str]:
+    """``rt``: under SCHED_FIFO where allowed, as deployed (at normal priority on a loaded host a slave that
+    should drive the axis was starved into a HOLD before it did); it then prints one line more."""
+    return [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--spin-ms", "0", *extra,
+            *(rt_argv() if rt else [])]
 
 
 def _stop(rig: subprocess.Popen[str]) -> dict[str, object]:
@@ -51,7 +55,7 @@ def test_a_second_slave_on_a_busy_rig_exits_2_naming_the_rig_busy(env: dict[str,
     # runs until stopped below: with a fixed duration a loaded host's slow start of the second slave let the
     # first one end first, and the second then found the rig free (rc 0)
     first = subprocess.Popen(_slave(port, env, "--operator", "hurried", "--speed-mm-s", "9", "--duration", "60",
-                                    "--json", "--status-period", "0.1"),
+                                    "--json", "--status-period", "0.1", rt=True),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         assert first.stderr is not None

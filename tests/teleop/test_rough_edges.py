@@ -82,7 +82,7 @@ def test_a_slave_without_the_rigs_signing_key_is_told_so(tmp_path: Path) -> None
     try:
         assert rig.stderr is not None and "listening" in rig.stderr.readline()
         slave = subprocess.run([sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}",
-                                "--operator", "hurried", "--duration", "2"],
+                                "--operator", "hurried", "--duration", "2", "--telemetry-wait", "1.5"],
                                capture_output=True, text=True, timeout=60)
     finally:
         rig.terminate()

@@ -9,12 +9,7 @@ import pytest
 from teleop.cli import main
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
-    yield
-    mp.undo()
+# the stability proof is cached in the session's shared cache (tests/conftest.py)
 
 
 def test_json_contract_plot_and_out(tmp_path, capsys) -> None:

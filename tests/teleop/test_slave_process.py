@@ -14,6 +14,7 @@ import time
 import pytest
 
 from teleop.link import free_tcp_endpoint
+from tests.support import rt_argv
 
 pytestmark = pytest.mark.multiprocess
 
@@ -25,24 +26,21 @@ def _free_udp_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory) -> dict[str, str]:
-    # one stability-proof cache for the module: the proof runs once, not per process
-    return dict(os.environ, XDG_CACHE_HOME=str(tmp_path_factory.mktemp("cache")))
+def env() -> dict[str, str]:
+    # the session's shared cache (tests/conftest.py): the stability proof runs once, not per process
+    return dict(os.environ)
 
 
 def test_slave_process_runs_the_core_against_the_simulated_rig(env) -> None:
     port = _free_udp_port()
-    rig = subprocess.Popen(
-        [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--experiment", "4.5",
-         "--duration", "40"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
-    )
+    rig = _sim_plant(port, env, 40)
     try:
-        line = rig.stderr.readline()  # "sim-plant: … listening …" once the socket is bound
-        assert "listening" in line, line
+        # rig and slave under SCHED_FIFO where allowed, as deployed: at normal priority on a loaded host the
+        # loop's period p50 (asserted below) and the approach itself are the host's, not the slave's
         slave = subprocess.run(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator", "hurried",
-             "--speed-mm-s", "9", "--duration", "6", "--json", "--status-period", "0.5", "--check-invariants"],
+             "--speed-mm-s", "9", "--duration", "6", "--json", "--status-period", "0.5", "--check-invariants",
+             *rt_argv()],
             capture_output=True, text=True, timeout=60, env=env,
         )
         assert slave.returncode == 0, slave.stderr
@@ -65,15 +63,20 @@ def test_slave_process_runs_the_core_against_the_simulated_rig(env) -> None:
         rig.stderr.close()
 
 
-def _sim_plant(port: int, env: dict[str, str]) -> subprocess.Popen[str]:
+def _sim_plant(port: int, env: dict[str, str], duration_s: float = 60) -> subprocess.Popen[str]:
     rig = subprocess.Popen(
         [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--experiment", "4.5",
-         "--duration", "60"],
+         "--duration", str(duration_s), *rt_argv()],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
     )
-    line = rig.stderr.readline()  # "sim-plant: … listening …" once the socket is bound
-    assert "listening" in line, line
-    return rig
+    assert rig.stderr is not None
+    # "sim-plant: … listening …" once the socket is bound (after the SCHED_FIFO line, if any)
+    lines = []
+    for line in iter(rig.stderr.readline, ""):
+        lines.append(line)
+        if "listening" in line:
+            return rig
+    raise AssertionError(f"sim-plant did not start: {lines}")
 
 
 def test_slave_process_follows_a_real_master_over_zenoh(env, tmp_path) -> None:
@@ -87,7 +90,8 @@ def test_slave_process_follows_a_real_master_over_zenoh(env, tmp_path) -> None:
         slave = subprocess.Popen(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--zenoh-config",
              str(zenoh_cfg), "--listen", endpoint, "--rig-id", rig_id, "--spin-ms", "0", "--duration", "40",
-             "--status-period", "0.5", "--json", "--record-csv", str(tmp_path / "fb.csv"), "--check-invariants"],
+             "--status-period", "0.5", "--json", "--record-csv", str(tmp_path / "fb.csv"), "--check-invariants",
+             *rt_argv()],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         )
         procs.append(slave)
@@ -138,8 +142,8 @@ def test_operator_and_zenoh_options_together_are_refused(env) -> None:
 def test_slave_process_without_rig_fails_in_one_line(env) -> None:
     port = _free_udp_port()
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--duration", "1"],
-                       capture_output=True, text=True, timeout=60, env=env)
+    r = subprocess.run([sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--duration", "1",
+                        "--telemetry-wait", "0.5"], capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "no telemetry" in r.stderr
+    assert r.stderr.count("\n") == 1 and "no telemetry" in r.stderr and "within 0.5 s" in r.stderr, r.stderr
     assert time.monotonic() - t0 < 50

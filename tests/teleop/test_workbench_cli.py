@@ -119,7 +119,7 @@ def test_slave_process_runs_a_user_law_against_the_simulated_rig(tmp_path) -> No
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
+    env = dict(os.environ)  # the session's shared cache (tests/conftest.py)
     rig = subprocess.Popen(
         [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--experiment", "4.5",
          "--duration", "40"],
