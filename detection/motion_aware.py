@@ -14,7 +14,8 @@ Every detector here uses ``pos_m`` and ``vel_mps`` of the drive's latest
 state (``plant.interface.AxisState``) and is **silent unless the axis moves
 toward the bone** (``vel_mps > min_speed_mps``, the drive servoing): its
 score is 0 and its evidence is dropped while the axis stands still, moves
-away or is disabled. Without a drive state it is not ready.
+away or is disabled (the Kalman detector keeps it through pauses of up to
+``hold_evidence_s``, a tremor's reversals). Without a drive state it is not ready.
 
 Detectors
 ---------
@@ -27,7 +28,9 @@ Detectors
     one-sided CUSUM tests its innovations for a stiffness increase of at least
     ``min_stiffness_change_n_per_m``: each sample adds the log-likelihood
     ratio ``(δ e - δ²/2) / S`` with ``δ = -ΔK_min Δx``, the innovation ``e``
-    and its variance ``S``. Score: the CUSUM (log-LR).
+    and its variance ``S``, at most ``max_step_llr`` — or more when the
+    drive's own velocity dipped with the force (motion-corroborated, see
+    :class:`KalmanParams`). Score: the CUSUM (log-LR).
 :class:`StiffnessLsq` (``stiffness-lsq``)
     Least squares of force against *position* over the previous
     ``ref_window_s`` (recursive least squares with a rectangular window),
@@ -116,8 +119,32 @@ class KalmanParams:
         Evidence one sample may add (log-LR): a single-sample event (spike,
         slip, jerk) cannot reach a threshold above it; a contact, which keeps
         the force falling, adds evidence in every sample.
+    min_dip_mps, max_dip_mps_per_n, corroborated_step_llr : float
+        **Motion-corroborated samples.** A contact slows the drive *through
+        its force* (the velocity loop and the admittance yield to the bone's
+        reaction): in the sample where the force falls, the drive's velocity
+        falls below its recent (10 ms) mean by more than ``min_dip_mps`` (5×
+        the rig's velocity noise of ≈ 0.01 mm/s), and by at most
+        ``max_dip_mps_per_n`` (m/s) per newton of the force's fall (0.1–0.7
+        mm/s per N on the calibration contacts with scripted motion, up to 1.3
+        in closed loop, where the admittance yields to the force as well). A
+        sensor spike or a bias step leaves the motion alone; a commanded stop
+        slows the drive with little force change. Such a sample may add up to
+        ``corroborated_step_llr`` instead of ``max_step_llr``, so one sample
+        can decide — at sensor periods of ``corroborate_min_period_s`` (s) or
+        longer only: at 1 kHz one capped sample already reaches the
+        calibrated threshold, and a 1 ms dip is too short to tell a contact
+        from a commanded stop.
     min_speed_mps : float
         Toward the bone faster than this, or the detector is silent (m/s).
+    hold_evidence_s : float
+        While the axis does not move toward the bone the score is 0 and no
+        evidence is added; the evidence gathered is kept for this long (s)
+        and then dropped (at once when the drive stops servoing). A 9 Hz
+        tremor on the bone pushes for ≈ 55 ms at a time: its strokes add up
+        (the closed-loop tremor at 1 mm/s on the 30° face was missed with the
+        evidence dropped at every reversal); a stop or a retraction longer
+        than 0.1 s starts afresh.
     warmup_samples : int
         Samples before the detector is ready.
     """
@@ -136,6 +163,11 @@ class KalmanParams:
     max_step_llr: float = 40.0
     min_speed_mps: float = 1.0e-4
     warmup_samples: int = 5
+    min_dip_mps: float = 5.0e-5
+    max_dip_mps_per_n: float = 2.0e-3
+    corroborated_step_llr: float = 100.0
+    corroborate_min_period_s: float = 0.005
+    hold_evidence_s: float = 0.1
 
     def __post_init__(self) -> None:
         check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
@@ -152,18 +184,25 @@ class KalmanParams:
         check_number(self, "max_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
         check_number(self, "min_speed_mps", "m/s", lo=0.0)
         check_number(self, "warmup_samples", "samples", lo=1, integer=True)
+        check_number(self, "min_dip_mps", "m/s", lo=0.0)
+        check_number(self, "max_dip_mps_per_n", "m/s per N", lo=0.0, allow_inf=True)
+        check_number(self, "corroborated_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
+        check_number(self, "hold_evidence_s", "s", lo=0.0, hi=1.0)
+        check_number(self, "corroborate_min_period_s", "s", lo=0.0)
 
 
-#: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3): a plain tuple, cheap per sample
+#: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3, t of the last sample toward the
+#: bone): a plain tuple, cheap per sample
 KalmanState = tuple[int, float, float, float, float, float, float, float, float, float, float, float, float,
-                    float, float, float, float, float]
+                    float, float, float, float, float, float]
 #: time base of the acceleration estimate (s)
 _ACCEL_TIME_S = 0.01
 
 
 def kalman_initial() -> KalmanState:
     """The state before the first sample (n = 0)."""
-    return (0, -math.inf, _NAN, _NAN, _NAN, _NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return (0, -math.inf, _NAN, _NAN, _NAN, _NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            -math.inf)
 
 
 def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, servoed: bool,
@@ -172,7 +211,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
 
     ``x``/``v`` NaN (no drive state): the state is unchanged and the score NaN.
     """
-    n, t0, x0, v0, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3 = state
+    n, t0, x0, v0, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3, t_toward = state
     _check_sample(t, y, x, v, t0)
     if x != x:
         return state, _NAN
@@ -181,7 +220,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
         s_k = p.initial_stiffness_sigma_n_per_m
         s_c = p.initial_drag_sigma_n_s_per_m
         return (1, t, x, v, y, p.initial_stiffness_n_per_m, 0.0, sig2, 0.0, 0.0, s_k * s_k, 0.0, s_c * s_c,
-                0.0, v, 0.0, 0.0, 0.0), _NAN
+                0.0, v, 0.0, 0.0, 0.0, -math.inf), _NAN
     u = x - x0
     w = v - v0
     dt = t - t0
@@ -201,6 +240,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     decay = math.exp(-dt / p.ring_time_s)
     # acceleration from the velocity's departure from its recent (10 ms) mean: the same at any sensor
     # rate, and a speed-up only (it makes the sensed force fall; contact itself slows the axis)
+    v_ref = vbar  # the velocity's recent (10 ms) mean before this sample: the reference of the dip test
     vbar += (v - vbar) * (1.0 - math.exp(-dt / _ACCEL_TIME_S))
     jerk = p.inertia_kg * (v - vbar) / _ACCEL_TIME_S
     jerk2 = jerk * jerk if v > vbar else 0.0
@@ -216,6 +256,10 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     toward = servoed and v > p.min_speed_mps and u > 0.0
     if toward:
         cap = p.max_step_llr
+        # motion-corroborated: the drive slowed in this sample, by as much as the force's fall explains
+        dip = v_ref - v
+        if dip > p.min_dip_mps and dip <= -e * p.max_dip_mps_per_n and dt >= p.corroborate_min_period_s:
+            cap = p.corroborated_step_llr
         d = -p.min_stiffness_change_n_per_m * u
         inc = (d * e - 0.5 * d * d) / Se
         c1 += inc if inc < cap else cap
@@ -231,8 +275,10 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
             c2 = 0.0
         if c3 < 0.0:
             c3 = 0.0
-    else:
+        t_toward = t
+    elif not servoed or t - t_toward > p.hold_evidence_s:
         c1 = c2 = c3 = 0.0
+    # (else: a short pause or reversal toward/away — a tremor — keeps the evidence, adding none)
     # update
     inv = 1.0 / S
     kF = a00 * inv
@@ -261,7 +307,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
             score = c3
     else:
         score = 0.0
-    return (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3), score
+    return (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3, t_toward), score
 
 
 class StiffnessKalman(StreamingDetector):

@@ -164,6 +164,8 @@ class SlaveCore:
         self._status_period_s = 1.0 / config.status_rate_hz
         # the approach envelope's span: the paper detector's two windows, a + b sample periods
         self._span_s = _ENVELOPE_SPAN_SAMPLES * config.sensor_period_s
+        # the approach onset this detector needs (ClampParams.approach_envelope)
+        self._onset_mps = config.clamp.onset_for(bool(getattr(self.detector, "needs_motion", False)))
         # read every period (config is frozen; its properties recompute)
         self._force_stale_s = config.force_stale_s
         self._sensor_latency_s = config.sensor_latency_s
@@ -178,6 +180,7 @@ class SlaveCore:
         self.score = 0.0  # the detector's newest score (its unit: the registry spec's score_unit)
         self.v_setpoint = 0.0
         self._setpoint_t = -_INF  # time of the previous setpoint (the stop ramp is in real time)
+        self._clock_stuck = False  # this period's t did not advance (CLOCK_ERROR)
         self.tare_n = math.nan
         self.faults: set[Fault] = set()  # live conditions
         self.latched: set[Fault] = set()  # events, until re-enable/reset
@@ -350,7 +353,9 @@ class SlaveCore:
         """Run one control period at time ``t_s`` (the slave's clock, seconds)."""
         cfg = self.config
         events: list[CollisionEvent] = []
-        if not t_s > self.t_s:
+        # a period whose clock did not advance (repeated or earlier t): the time it stands for is unknown
+        self._clock_stuck = not t_s > self.t_s
+        if self._clock_stuck:
             self.latched.add(Fault.CLOCK_ERROR)
         else:
             self.t_s = t_s
@@ -628,11 +633,15 @@ class SlaveCore:
         starts at ``onset_speed_mps``, where even the stiffest tissue's slope
         is below threshold × A. A collision still multiplies the slope by the
         bone/tissue stiffness ratio (> 10): the detector keeps its meaning.
+        A detector that reads the drive's motion (the production default)
+        relates force to travel, so a speed-up is no stiffness change: its
+        approach starts at ``motion_onset_speed_mps`` (5 mm/s) instead
+        (``ClampParams.approach_envelope``; docs/safety.md has the evidence).
         """
         window = self._vwin
         min_v = window[0][1] if window else 0.0
         cc = self.config.clamp
-        return max(cc.onset_speed_mps, cc.approach_speed_ratio * min_v)
+        return max(self._onset_mps, cc.approach_speed_ratio * min_v)
 
     def _track_speed(self, t: float, v: float) -> None:
         """Sliding minimum of the setpoint over the detector's span (monotonic deque)."""
@@ -677,7 +686,11 @@ class SlaveCore:
         if not math.isfinite(pos):
             pos = 0.5 * (lim.pos_min_m + lim.pos_max_m)
         v = shape_velocity(free, self.v_setpoint, pos, upper, lower, lim, self._T, t - self._setpoint_t)
-        self._setpoint_t = t
+        # The rate limit lets every period decelerate by at least one period's worth. A period whose
+        # clock did not advance has spent that period: credit it to the setpoint clock, or the next
+        # period's elapsed time (from the last *advancing* t) would count it again and stop more
+        # abruptly than max_decel (two repeated ticks: 5 periods' worth of deceleration in 3).
+        self._setpoint_t = self._setpoint_t + self._T if self._clock_stuck else t
         adm.commit(v)
         self.v_setpoint = v
         if self.detector is not None:
