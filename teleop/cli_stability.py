@@ -151,7 +151,8 @@ def _plot(path: Path, config: Any, law: Any, report: Any, grid: int, rig: RigDes
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from teleop.slave.stability import design_chart, environments, frequency_response, lifted_loop
+    from teleop.slave.stability import environments, frequency_response, lifted_loop
+    from teleop.studies.stability import design_chart
 
     worst = report.worst_case
     env = next(e for e in environments(report.k_max_n_per_m, report.stiffness_margin, bound=rig.environment)

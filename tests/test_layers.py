@@ -315,15 +315,13 @@ def test_the_running_node_loads_no_study_module(running_nodes: NodeImports, node
 
 
 @pytest.mark.parametrize("node", ["slave", "master"])
-def test_no_project_module_of_the_running_node_loads_matplotlib(running_nodes: NodeImports, node: str) -> None:
-    """matplotlib is loaded by nothing of the project; the slave's stability proof runs on python-control,
-    whose package imports matplotlib when it is imported (control 0.10): that one importer is allowed here,
-    and the master loads no matplotlib at all."""
+def test_the_running_node_loads_neither_matplotlib_nor_python_control(running_nodes: NodeImports, node: str) -> None:
+    """Neither node loads matplotlib, nor python-control (whose package imports matplotlib when it is
+    imported, control 0.10): the slave proves stability on numpy and scipy (teleop.slave.stability)."""
     err = getattr(running_nodes, node + "_stderr")
-    tops = importers(err, "matplotlib")
-    assert tops <= {"control"}, f"the running {node} loaded matplotlib under {sorted(tops)}"
-    if node == "master":
-        assert not tops
+    for library in ("matplotlib", "control"):
+        tops = importers(err, library)
+        assert not tops, f"the running {node} loaded {library} under {sorted(tops)}"
 
 
 def main(argv: list[str]) -> int:

@@ -1,4 +1,14 @@
-"""Stability proof of the slave's interaction loop, with python-control.
+"""Stability proof of the slave's interaction loop, on numpy and scipy alone.
+
+The running slave refuses a configuration outside the proven region
+(:func:`require_stable`), so this module is part of the real-time runtime: it
+imports numpy and scipy only — no python-control, which imports matplotlib —
+and computes exactly (the plant and the lifted loop as matrices, margins on
+the exact frequency response). The same proof built with python-control
+(``control.interconnect``, ``control.sample_system``,
+``control.stability_margins``) lives in the studies layer,
+:mod:`teleop.studies.stability`, with the design chart; the test suite holds
+the two equal.
 
 The loop (docs/stability.md)::
 
@@ -10,14 +20,15 @@ The loop (docs/stability.md)::
 
 is multirate: sensor samples every ``T_s``, controller every ``T = T_s/N``.
 It is made exactly LTI by *lifting* it over one sensor period: the plant is
-discretised at ``T`` with a zero-order hold (``control.sample_system``), and
+discretised at ``T`` with a zero-order hold (``scipy.signal.cont2discrete``), and
 the ``N`` control periods between two samples — prediction with the
 extrapolation horizon of each period, the measurement update in the period
 the (delayed) sample arrives, the admittance recursion exactly as
 :class:`teleop.slave.admittance.Admittance` runs it — are composed into one
 map ``X[n+1] = Φ X[n] + Γ y[n]`` where ``y[n]`` is the force sample. Breaking
 the loop at that sample gives the open loop ``L(z)`` at the sensor rate, whose
-gain and phase margins ``control.stability_margins`` computes. Closed-loop
+gain and phase margins are found at every crossover of its exact frequency response
+(bracketed on a grid, refined with ``scipy.optimize.brentq``). Closed-loop
 stability is checked directly as well (spectral radius of ``Φ + Γ C``).
 
 Environments swept: free motion (no contact, tissue only or nothing), the
@@ -50,8 +61,6 @@ from teleop.slave.admittance import discrete_coefficients
 from teleop.slave.config import SlaveConfig
 
 if TYPE_CHECKING:
-    import control
-
     from teleop.slave.control_law import LinearLaw
 
 __all__ = [
@@ -60,7 +69,13 @@ __all__ = [
     "Strips",
     "StabilityCase",
     "StabilityReport",
+    "StateSpaceModel",
     "check_stability",
+    "closed_loop_spectral_radius",
+    "frequency_response",
+    "margins",
+    "sample_zoh",
+    "sampled_plant",
     "describe_case",
     "law_problems",
     "environments",
@@ -117,54 +132,104 @@ class Environment:
             k += self.contact.k_elastic_n_per_m
         return k
 
-    def fz_tf(self) -> control.TransferFunction | None:
-        """ΔFz/Δx (N/m, negative DC gain), or None in free motion."""
-        import control
+    @property
+    def is_free(self) -> bool:
+        """Free motion: nothing to push against, nothing measured."""
+        return self.tissue is None and self.contact is None
 
-        parts = []
+    def fz_coefficients(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(num, den) of ΔFz/Δx (N/m, negative DC gain; highest power first), or None in free motion."""
+        parts: list[tuple[np.ndarray, np.ndarray]] = []
         if self.tissue is not None:
             t = self.tissue
-            parts.append(control.tf(*three_element_coefficients(t.k_series_n_per_m, t.k_kelvin_n_per_m,
-                                                                t.eta_n_s_per_m)) * (t.n * self.tissue_scale))
+            num, den = three_element_coefficients(t.k_series_n_per_m, t.k_kelvin_n_per_m, t.eta_n_s_per_m)
+            parts.append((np.asarray(num) * (t.n * self.tissue_scale), np.asarray(den, dtype=float)))
         if self.contact is not None:
             c = self.contact
-            parts.append(control.tf(*three_element_coefficients(c.k_elastic_n_per_m, c.k_kelvin_n_per_m,
-                                                                c.eta_n_s_per_m)))
+            num, den = three_element_coefficients(c.k_elastic_n_per_m, c.k_kelvin_n_per_m, c.eta_n_s_per_m)
+            parts.append((np.asarray(num, dtype=float), np.asarray(den, dtype=float)))
         if not parts:
             return None
-        total = parts[0]
-        for g in parts[1:]:
-            total = total + g
-        return total
+        num_t, den_t = parts[0]
+        for n2, d2 in parts[1:]:  # sum of transfer functions, as control.TransferFunction.__add__ forms it
+            num_t, den_t = np.polyadd(np.polymul(num_t, d2), np.polymul(n2, den_t)), np.polymul(den_t, d2)
+        return num_t, den_t
 
 
-def plant_model(drive: DriveModel, env: Environment) -> control.StateSpace:
+@dataclass(frozen=True, slots=True, eq=False)
+class StateSpaceModel:
+    """A SISO linear model ``x' = A x + B u, y = C x + D u``: continuous (``dt = 0``) or sampled every ``dt`` s.
+
+    The plain matrices python-control's ``StateSpace`` holds (``control.ss(m.A, m.B, m.C, m.D, m.dt or 0)``
+    converts one), without importing python-control.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float = 0.0
+
+    @property
+    def nstates(self) -> int:
+        return int(self.A.shape[0])
+
+
+def _series(first: StateSpaceModel, then: StateSpaceModel) -> StateSpaceModel:
+    """``then ∘ first`` (the input enters ``first``), continuous SISO; states ``[x_then, x_first]``."""
+    n1, n2 = then.nstates, first.nstates
+    A = np.block([[then.A, then.B @ first.C], [np.zeros((n2, n1)), first.A]])
+    B = np.vstack([then.B @ first.D, first.B])
+    C = np.hstack([then.C, then.D @ first.C])
+    return StateSpaceModel(A, B, C, then.D @ first.D)
+
+
+def _tf_to_ss(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.ndarray) -> StateSpaceModel:
+    from scipy.signal import tf2ss
+
+    A, B, C, D = tf2ss(num, den)
+    return StateSpaceModel(np.atleast_2d(A), np.atleast_2d(B).reshape(-1, 1), np.atleast_2d(C).reshape(1, -1),
+                           np.atleast_2d(D).reshape(1, 1))
+
+
+def pade_delay(delay_s: float) -> tuple[list[float], list[float]]:
+    """(num, den) of the second-order Padé approximant of ``exp(−s·delay_s)`` (as ``control.pade(T, 2)``)."""
+    t = delay_s
+    return [t * t / 12.0, -t / 2.0, 1.0], [t * t / 12.0, t / 2.0, 1.0]
+
+
+def plant_model(drive: DriveModel, env: Environment) -> StateSpaceModel:
     """Continuous plant: velocity setpoint (m/s) → force the environment opposes, −ΔFz (N).
 
     The drive is :meth:`plant.description.DriveModel.velocity_servo` (PID with
     velocity feed-forward on ``x_ref = ∫v_ref``, velocity filter, carriage);
     the environment's force acts back on the carriage (``f_ext = ΔFz``) and
-    is what the sensor measures.
+    is what the sensor measures. The drive samples at its servo rate: about
+    half a servo tick of extra input delay (a second-order Padé approximant).
     """
-    import control
-
-    servo = control.ss(*drive.velocity_servo(), inputs=["v_ref", "f_ext"], outputs=["pos", "vel", "motor_force"],
-                       states=["x", "v", "integ", "v_f", "x_ref"], name="axis_servo_velocity")
-    fz = env.fz_tf()
-    if fz is None:
-        pos = control.ss(servo[0, 0])  # v_ref → pos; nothing to measure but zero
-        plant = control.ss(pos.A, pos.B, np.zeros_like(pos.C), np.zeros((1, 1)))
+    a, bm, c, _d = drive.velocity_servo()
+    b_v, b_f = bm[:, 0:1], bm[:, 1:2]
+    c_pos = c[0:1, :]  # pos has no feed-through from either input
+    coeffs = env.fz_coefficients()
+    if coeffs is None:
+        plant = StateSpaceModel(a, b_v, np.zeros_like(c_pos), np.zeros((1, 1)))  # nothing to measure but zero
     else:
-        e = control.ss(fz)
-        env_sys = control.ss(e.A, e.B, e.C, e.D, inputs=["pos"], outputs=["f_ext"], name="environment")
-        closed = control.interconnect(
-            [servo, env_sys], inplist=["v_ref"], outlist=["f_ext"], name="axis_with_environment",
-            check_unused=False,  # the servo model also outputs velocity and motor force
-        )
-        plant = control.ss(closed.A, closed.B, -closed.C, -closed.D)  # measured load = −ΔFz
-    # the drive samples at its servo rate: about half a servo tick of extra input delay
-    num, den = control.pade(0.5 / drive.servo_rate_hz, 2)
-    return control.series(control.ss(control.tf(num, den)), plant)
+        e = _tf_to_ss(*coeffs)
+        ne = e.nstates
+        # f_ext = C_e x_e + D_e pos fed back into the carriage; pos = c_pos x_s drives the environment
+        A = np.block([[a + b_f @ e.D @ c_pos, b_f @ e.C], [e.B @ c_pos, e.A]])
+        B = np.vstack([b_v, np.zeros((ne, 1))])
+        C = np.hstack([e.D @ c_pos, e.C])
+        plant = StateSpaceModel(A, B, -C, np.zeros((1, 1)))  # measured load = −ΔFz
+    return _series(_tf_to_ss(*pade_delay(0.5 / drive.servo_rate_hz)), plant)
+
+
+def sample_zoh(model: StateSpaceModel, period_s: float) -> StateSpaceModel:
+    """``model`` sampled with a zero-order hold every ``period_s`` (``scipy.signal.cont2discrete``)."""
+    from scipy.signal import cont2discrete
+
+    Ad, Bd, Cd, Dd, _ = cont2discrete((model.A, model.B, model.C, model.D), period_s, method="zoh")
+    return StateSpaceModel(np.asarray(Ad), np.asarray(Bd), np.asarray(Cd), np.asarray(Dd), period_s)
 
 
 def _law_matrices(config: SlaveConfig, law: LinearLaw | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -176,7 +241,7 @@ def _law_matrices(config: SlaveConfig, law: LinearLaw | None) -> tuple[np.ndarra
     return law.matrices()
 
 
-def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int, law: LinearLaw | None = None
+def _lift(config: SlaveConfig, plant_d: StateSpaceModel, delay_steps: int, law: LinearLaw | None = None
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Compose the N control periods of one sensor period into (Φ, Γ, C).
 
@@ -246,14 +311,12 @@ def _lift(config: SlaveConfig, plant_d: control.StateSpace, delay_steps: int, la
 
 
 def lifted_loop(config: SlaveConfig, drive: DriveModel, env: Environment, latency_s: float, law: LinearLaw | None = None
-                ) -> control.StateSpace:
+                ) -> StateSpaceModel:
     """Open loop ``L(z)`` at the sensor period, broken at the force sample (negative-feedback convention).
 
     ``law``: a user's :class:`~teleop.slave.control_law.LinearLaw` in place of
     the built-in admittance of ``config``.
     """
-    import control
-
     T = config.control_period_s
     d = int(math.ceil(latency_s / T - 1e-9))
     if d >= config.substeps:
@@ -261,20 +324,18 @@ def lifted_loop(config: SlaveConfig, drive: DriveModel, env: Environment, latenc
             f"sensor_latency_max_s = {latency_s} s: the proof covers latencies below one sensor period "
             f"({config.sensor_period_s} s)"
         )
-    plant_d = _sampled_plant(drive, env, T)
+    plant_d = sampled_plant(drive, env, T)
     Phi, Gam, Cl = _lift(config, plant_d, d, law)
     # closed loop is y[n] = C X[n] fed back with a + sign inside Φ (the admittance's −F_load):
     # that is negative feedback of L = −C (zI − Φ)⁻¹ Γ.
-    return control.ss(Phi, -Gam, Cl, np.zeros((1, 1)), config.sensor_period_s)
+    return StateSpaceModel(Phi, -Gam, Cl, np.zeros((1, 1)), config.sensor_period_s)
 
 
-_PLANTS: dict[tuple[Any, ...], Any] = {}
+_PLANTS: dict[tuple[Any, ...], StateSpaceModel] = {}
 
 
-def _sampled_plant(drive: DriveModel, env: Environment, period_s: float) -> control.StateSpace:
+def sampled_plant(drive: DriveModel, env: Environment, period_s: float) -> StateSpaceModel:
     """``plant_model`` sampled with a ZOH at ``period_s``, memoised (the design chart reuses it)."""
-    import control
-
     try:
         key: tuple[Any, ...] | None = (drive, env, period_s)
         hash(key)
@@ -282,7 +343,7 @@ def _sampled_plant(drive: DriveModel, env: Environment, period_s: float) -> cont
         key = None
     if key is not None and key in _PLANTS:
         return _PLANTS[key]
-    plant_d = control.sample_system(plant_model(drive, env), period_s, method="zoh")
+    plant_d = sample_zoh(plant_model(drive, env), period_s)
     if key is not None:
         if len(_PLANTS) > 256:
             _PLANTS.clear()
@@ -402,12 +463,11 @@ def passivity(config: SlaveConfig, n_freq: int = 400, law: LinearLaw | None = No
     With a user ``law``: min Re Y(e^{jωT}) of its frequency response over
     ``(0, π/T]``, and NaN for the continuous value (there is none).
     """
-    from teleop.slave.admittance import admittance_tf
-
     T = config.control_period_s
     if law is not None:
         theta_l = np.linspace(1e-4, math.pi, n_freq)
-        y_l = frequency_response(law.statespace(), theta_l / T) if law.n_states else np.full(n_freq, law.d)
+        y_l = (frequency_response(StateSpaceModel(*law.matrices(), dt=law.period_s), theta_l / T)
+               if law.n_states else np.full(n_freq, law.d))
         return float(np.min(y_l.real)), math.nan
     alpha, beta = discrete_coefficients(config.admittance, T)
     k = config.admittance.stiffness_n_per_m
@@ -415,12 +475,13 @@ def passivity(config: SlaveConfig, n_freq: int = 400, law: LinearLaw | None = No
     zinv = np.exp(-1j * theta)
     # v = α z⁻¹ v + β(u − k x_a z⁻¹), x_a = z⁻¹ x_a + T v  →  x_a = T v / (1 − z⁻¹)
     y_d = beta / (1.0 - alpha * zinv + beta * k * T * zinv / (1.0 - zinv))
-    w = theta / T
-    y_c = admittance_tf(config.admittance)(1j * w)
+    jw = 1j * theta / T
+    adm = config.admittance
+    y_c = jw / (adm.mass_kg * jw * jw + adm.damping_n_s_per_m * jw + adm.stiffness_n_per_m)  # Y(s), admittance_tf
     return float(np.min(y_d.real)), float(np.min(np.real(y_c)))
 
 
-def closed_loop_spectral_radius(L: control.StateSpace, free: bool = False) -> float:
+def closed_loop_spectral_radius(L: StateSpaceModel, free: bool = False) -> float:
     """Spectral radius of the closed loop (negative feedback of ``L``).
 
     In free motion nothing feeds the position back: the axis position is a
@@ -448,42 +509,64 @@ def closed_loop_spectral_radius(L: control.StateSpace, free: bool = False) -> fl
     return float(mags[-1]) if mags.size else 0.0
 
 
-def frequency_response(L: control.StateSpace, omega: np.ndarray) -> np.ndarray:
-    """L(e^{jωT}) of a SISO discrete state-space model, by one eigendecomposition (fast, exact)."""
+def _response(L: StateSpaceModel) -> Any:
+    """``ω ↦ L(e^{jωT})`` of a SISO discrete model, from one eigendecomposition (fast, exact)."""
     A, B, C, D = (np.asarray(m) for m in (L.A, L.B, L.C, L.D))
     lam, V = np.linalg.eig(A)
     cb = (C @ V).ravel() * np.linalg.solve(V, B).ravel()
-    z = np.exp(1j * omega * L.dt)
-    return (cb[None, :] / (z[:, None] - lam[None, :])).sum(axis=1) + D[0, 0]
+    d = complex(D[0, 0])
+
+    def response(omega: np.ndarray) -> np.ndarray:
+        z = np.exp(1j * np.asarray(omega, dtype=float) * L.dt)
+        return np.asarray((cb[None, :] / (z[:, None] - lam[None, :])).sum(axis=1) + d)
+
+    return response
 
 
-def _margins(L: control.StateSpace, n_freq: int = 300) -> tuple[float, float]:
+def frequency_response(L: StateSpaceModel, omega: np.ndarray) -> np.ndarray:
+    """L(e^{jωT}) of a SISO discrete state-space model, by one eigendecomposition (fast, exact)."""
+    return np.asarray(_response(L)(np.atleast_1d(omega)))
+
+
+def margins(L: StateSpaceModel, n_freq: int = 300) -> tuple[float, float]:
     """(gain margin dB, phase margin °) over *all* crossovers of ``L`` up to the Nyquist frequency.
 
-    Computed by python-control on the frequency response (``control.frd`` on a
-    dense logarithmic grid, ``stability_margins(..., returnall=True)``): its
-    polynomial method reports spurious crossovers near ω = 0 for this
-    high-order loop with an integrator (the test suite cross-checks the
-    margins against the closed-loop eigenvalues of the scaled loop). A phase
-    crossover with |L| > 1 would be a gain-*reduction* margin; the reported
-    margin is the smaller of the increase and the reduction that destabilise.
+    Every crossover is bracketed on a dense logarithmic grid and then found
+    on the exact frequency response (``scipy.optimize.brentq``): a phase
+    crossover where ``L`` meets the negative real axis, a gain crossover
+    where ``|L| = 1``. That is the rule of ``control.stability_margins(...,
+    returnall=True)`` on frequency data, whose polynomial method reports
+    spurious crossovers near ω = 0 for this high-order loop with an
+    integrator; :mod:`teleop.studies.stability` computes the margins that way
+    and the test suite holds the two equal. A phase crossover with |L| > 1
+    is a gain-*reduction* margin; the reported margin is the smaller of the
+    increase and the reduction that destabilise.
     """
-    import control
+    from scipy.optimize import brentq
+
+    response = _response(L)
+
+    def at(w: float) -> complex:
+        return complex(response(np.array([w]))[0])
 
     w_nyq = math.pi / L.dt
     omega = np.geomspace(w_nyq * 1e-6, w_nyq * (1.0 - 1e-6), n_freq)
-    resp = frequency_response(L, omega)
-    gms, pms, _sms, _wpcs, _wgcs, _wms = control.stability_margins(
-        control.frd(resp, omega, dt=L.dt), returnall=True
-    )
+    resp = response(omega)
     gm_db = math.inf
-    for gm in np.atleast_1d(gms):
-        if np.isfinite(gm) and gm > 0.0:
-            gm_db = min(gm_db, abs(20.0 * math.log10(gm)))
+    arg = np.angle(-resp)
+    for i in np.where(np.diff(np.sign(arg)))[0]:
+        if resp[i].real > 0.0:
+            continue  # the positive real axis: the angle of −L jumps by 2π there, no crossover
+        w180 = brentq(lambda w: float(np.angle(-at(w))), omega[i], omega[i + 1])
+        mag = abs(at(w180))
+        if mag > 0.0 and math.isfinite(mag):
+            gm_db = min(gm_db, abs(20.0 * math.log10(1.0 / mag)))
     pm_deg = math.inf
-    for pm in np.atleast_1d(pms):
-        if np.isfinite(pm):
-            pm_deg = min(pm_deg, float(pm))
+    mod = np.abs(resp) - 1.0
+    for i in np.where(np.diff(np.sign(mod)))[0]:
+        wc = brentq(lambda w: abs(at(w)) - 1.0, omega[i], omega[i + 1])
+        pm = float(np.remainder(np.angle(at(wc), deg=True), 360.0) - 180.0)
+        pm_deg = min(pm_deg, pm)
     return gm_db, pm_deg
 
 
@@ -505,8 +588,6 @@ def check_stability(
     part of the proof). ``latencies_s``: prove at these sensor latencies
     instead (each below one sensor period).
     """
-    import warnings
-
     if k_max_n_per_m is None:
         k_max_n_per_m = rig.environment.contact_stiffness_max_n_per_m
     if envs is None:
@@ -520,10 +601,8 @@ def check_stability(
     for env in envs:
         for lat in latencies:
             L = lifted_loop(config, rig.drive, env, lat, law)
-            rho = closed_loop_spectral_radius(L, free=env.fz_tf() is None)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # python-control warns when there is no crossover
-                gm_db, pm_deg = _margins(L)
+            rho = closed_loop_spectral_radius(L, free=env.is_free)
+            gm_db, pm_deg = margins(L)
             ok = rho < 1.0 and gm_db >= MIN_GAIN_MARGIN_DB and pm_deg >= MIN_PHASE_MARGIN_DEG
             cases.append(StabilityCase(env.name, env.stiffness_n_per_m, lat, gm_db, pm_deg, rho, ok))
     failing = [c for c in cases if not c.ok]
@@ -577,7 +656,7 @@ def _cache_key(config: SlaveConfig, rig: RigDescription, k_max: float | None, la
 
     if k_max is None:
         k_max = rig.environment.contact_stiffness_max_n_per_m
-    blob = json.dumps({"v": 3, "config": config.to_json_dict(), "rig": rig.to_json_dict(), "k_max": k_max,
+    blob = json.dumps({"v": 4, "config": config.to_json_dict(), "rig": rig.to_json_dict(), "k_max": k_max,
                        "law": law.to_json_dict() if law is not None else None,
                        "latencies_s": sorted(float(x) for x in latencies_s) if latencies_s is not None else None},
                       sort_keys=True, default=str)
@@ -662,49 +741,3 @@ def case_score(c: StabilityCase) -> float:
     if not c.spectral_radius < 1.0:
         return 0.0
     return max(0.0, min(c.gain_margin_db / MIN_GAIN_MARGIN_DB, c.phase_margin_deg / MIN_PHASE_MARGIN_DEG))
-
-
-def design_chart(
-    config: SlaveConfig,
-    masses_kg: Sequence[float] | np.ndarray,
-    dampings_n_s_per_m: Sequence[float] | np.ndarray,
-    rig: RigDescription = REFERENCE_RIG,
-    k_max_n_per_m: float | None = None,
-    n_contact: int = 4,
-) -> np.ndarray:
-    """Proof score (:func:`case_score`, worst case) of the built-in admittance over a (M_d, D_d) grid.
-
-    Returns an array ``[len(dampings), len(masses)]``; ≥ 1 where the
-    configuration is proven. To stay cheap (a few seconds for 9 × 9) it
-    evaluates the cases that bind for this loop: the softest and the stiffest
-    tissue and the ``n_contact`` stiffest contacts of the full sweep, at
-    latency 0 and the maximum latency — the full proof
-    (:func:`check_stability`) decides for any one point.
-    """
-    import warnings
-    from dataclasses import replace
-
-    if k_max_n_per_m is None:
-        k_max_n_per_m = rig.environment.contact_stiffness_max_n_per_m
-    full = environments(k_max_n_per_m, bound=rig.environment)
-    tissue = [e for e in full if e.contact is None and e.tissue is not None]
-    contact = [e for e in full if e.contact is not None]
-    envs = [tissue[0], tissue[-1], *contact[-n_contact:]]
-    latencies = sorted({0.0, config.sensor_latency_max_s})
-    out = np.zeros((len(dampings_n_s_per_m), len(masses_kg)))
-    for i, damping in enumerate(dampings_n_s_per_m):
-        for j, mass in enumerate(masses_kg):
-            cfg = replace(config, admittance=replace(config.admittance, mass_kg=float(mass),
-                                                     damping_n_s_per_m=float(damping)))
-            score = math.inf
-            for env in envs:
-                for lat in latencies:
-                    L = lifted_loop(cfg, rig.drive, env, lat)
-                    rho = closed_loop_spectral_radius(L)
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        gm_db, pm_deg = _margins(L)
-                    score = min(score, case_score(StabilityCase(env.name, env.stiffness_n_per_m, lat, gm_db,
-                                                                pm_deg, rho, True)))
-            out[i, j] = score
-    return out

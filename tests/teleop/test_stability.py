@@ -59,9 +59,7 @@ def test_gain_margin_agrees_with_closed_loop_eigenvalues() -> None:
     cfg = SlaveConfig()
     env, axis = _stiffest(cfg)
     L = st.lifted_loop(cfg, axis, env, cfg.sensor_latency_max_s)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gm_db, pm_deg = st._margins(L)
+    gm_db, pm_deg = st.margins(L)
     g = 10 ** (gm_db / 20.0)
     A, B, C = (np.asarray(m) for m in (L.A, L.B, L.C))
 
@@ -74,13 +72,11 @@ def test_gain_margin_agrees_with_closed_loop_eigenvalues() -> None:
 
 def test_lifted_model_is_the_code_the_slave_runs() -> None:
     """Time-domain simulation of the real estimator + admittance on the linear rig = lifted prediction."""
-    import control
-
     cfg = SlaveConfig()
     env, axis = _stiffest(cfg)
     T, N = cfg.control_period_s, cfg.substeps
     d = round(cfg.sensor_latency_s / T)
-    plant = control.sample_system(st.plant_model(axis, env), T, method="zoh")
+    plant = st.sampled_plant(axis, env, T)
     Ap, Bp, Cp = (np.asarray(m) for m in (plant.A, plant.B, plant.C))
     est = ForceEstimator(cfg.estimator)
     adm = Admittance(cfg.admittance, T)
@@ -134,3 +130,31 @@ def test_configuration_outside_the_proven_region_is_refused(monkeypatch, tmp_pat
     monkeypatch.setattr(st, "check_stability", lambda *a, **k: bad)
     with pytest.raises(ConfigError, match="outside the proven stable region: contact"):
         st.require_stable(weak)
+
+
+def test_the_runtime_proof_equals_python_controls() -> None:
+    """The slave proves on numpy/scipy alone (it loads no python-control, no matplotlib); the same loop
+    built with control.interconnect / pade / sample_system and margins by control.stability_margins
+    (teleop.studies.stability) gives the same answer in every case of the proof."""
+    import control
+
+    from teleop.studies import stability as studies
+
+    cfg = SlaveConfig()
+    env, axis = _stiffest(cfg)
+    plant, plant_c = st.plant_model(axis, env), studies.plant_model_control(axis, env)
+    w = np.geomspace(1.0, 2e4, 60)
+    mine = np.array([(plant.C @ np.linalg.solve(1j * x * np.eye(plant.nstates) - plant.A, plant.B))[0, 0]
+                     for x in w]) + plant.D[0, 0]
+    np.testing.assert_allclose(mine, np.asarray(plant_c(1j * w)).ravel(), rtol=1e-9)
+    sampled, sampled_c = st.sampled_plant(axis, env, cfg.control_period_s), control.sample_system(
+        plant_c, cfg.control_period_s, method="zoh")
+    z = np.exp(1j * w * cfg.control_period_s)
+    got = np.array([(sampled.C @ np.linalg.solve(zz * np.eye(sampled.nstates) - sampled.A, sampled.B))[0, 0]
+                    for zz in z])
+    np.testing.assert_allclose(got, np.asarray(sampled_c(z)).ravel(), rtol=1e-8)
+    cases = studies.cross_check(cfg)
+    assert len(cases) == 45
+    for c in cases:
+        assert c.max_margin_difference < 1e-3, c  # dB and degrees
+        assert c.spectral_radius_difference < 1e-9, c
