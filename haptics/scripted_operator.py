@@ -34,7 +34,7 @@ from haptics.operator_profiles import (
     make_profile,
 )
 from teleop.core.errors import ConfigError, UserError
-from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.protocol.messages import Awaiting, CollisionEvent, Feedback, SafetyState, SafetyStatus
 
 __all__ = ["OperatorAction", "ScriptedOperator", "ScriptedParams", "make_operator"]
 
@@ -62,6 +62,11 @@ class ScriptedParams:
     max_force_n: float = 25.0  #: full stick: the master maps it to 25 N (D_d·12 mm/s + tissue)
     kp_ratio: float = 0.3  #: PI gains relative to D_d: Kp = kp_ratio·D_d
     ki_per_s: float = 2.0  #: Ki = ki_per_s·D_d
+    #: enable the way a person at the console does: press the deadman one reaction time after the slave
+    #: shows it is ready (DISABLED, awaiting PRESS); on REPRESS (pressed too early) let go and press again;
+    #: once the slave has followed, never re-press by itself. False: press at ``enable_at_s`` whatever the
+    #: slave shows (the lockstep session, whose rig is ready at once).
+    enable_when_ready: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed_mps) and 0.0 < self.speed_mps <= 0.05):
@@ -103,6 +108,8 @@ class ScriptedOperator:
         self._seen: Feedback | None = None
         self._pstate = ProfileState()
         self.state = SafetyState.DISABLED
+        self.press_at_s = math.nan  #: enable_when_ready: the deadman is held from this time (NaN: not yet)
+        self.followed = False  #: enable_when_ready: the slave has been seen FOLLOWING
         self.cue_t_s = math.nan  #: the first collision cue arrived
         self.cues_s: list[float] = []  #: every collision cue's arrival
 
@@ -115,10 +122,33 @@ class ScriptedOperator:
             self._seen = self._fb.popleft()
         if status is not None:
             self.state = status.state
+            if self.p.enable_when_ready:
+                self._watch_console(t_s, status)
         if events:
             self.cues_s.append(t_s)
             if math.isnan(self.cue_t_s):
                 self.cue_t_s = t_s
+
+    def _watch_console(self, t_s: float, status: SafetyStatus) -> None:
+        if self.followed:
+            return
+        if status.state is SafetyState.FOLLOWING:
+            self.followed = True
+            return
+        if status.state is not SafetyState.DISABLED:
+            return
+        if status.awaiting is Awaiting.PRESS and math.isnan(self.press_at_s):
+            self.press_at_s = t_s + self.p.reaction_s
+        holding = not math.isnan(self.press_at_s) and t_s >= self.press_at_s
+        if status.awaiting is Awaiting.REPRESS and (math.isnan(self.press_at_s) or holding):
+            self.press_at_s = t_s + self.p.reaction_s  # pressed before the slave was ready: let go, press again
+
+    def _deadman_held(self, t_s: float) -> bool:
+        if not self.p.enable_when_ready:
+            return t_s >= self.p.enable_at_s
+        if self.followed:
+            return True
+        return not math.isnan(self.press_at_s) and t_s >= self.press_at_s
 
     # what the person does --------------------------------------------------
     def _goto(self, phase: str, t_s: float) -> None:
@@ -143,7 +173,9 @@ class ScriptedOperator:
 
     def act(self, t_s: float, dt: float) -> OperatorAction:
         p = self.p
-        if t_s < p.enable_at_s:
+        if not self._deadman_held(t_s):
+            if self.phase == "wait":
+                self.phase = "idle"  # let go before moving: the wait starts again with the next press
             return OperatorAction(0.0, False)
         if self.phase == "idle":
             self._goto("wait", t_s)

@@ -155,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--operator {args.operator} replaces the zenoh master: {', '.join(given)} not used")
         source: OperatorSource = LocalOperator(make_operator(args.operator, ScriptedParams(
             speed_mps=args.speed_mm_s * 1e-3, damping_n_s_per_m=operator_damping(config, law),
-            gap_m=None if args.gap_mm is None else args.gap_mm * 1e-3, seed=args.operator_seed)),
+            gap_m=None if args.gap_mm is None else args.gap_mm * 1e-3, seed=args.operator_seed,
+            enable_when_ready=True)),
             config.control_period_s)
     else:
         source = ZenohMaster(TransportOptions.from_args(args), args.node_id)

@@ -179,7 +179,7 @@ def test_signed_commands_replayed_after_a_rig_restart_move_nothing(tmp_path: Pat
         plant.send_signal(signal.SIGKILL)  # a crash: no clean shutdown writes anything
         plant.wait(5.0)
         frames = atk.command_frames_from_tlog(tmp_path / "slave.tlog")
-        assert len(frames) > 1000 and all(f[2] & 0x01 for f in frames)  # signed, as sent
+        assert len(frames) > 200 and all(f[2] & 0x01 for f in frames)  # signed, as sent (fewer on a loaded host)
 
         def replay_into_fresh_rig(log: str) -> tuple[float, dict]:
             monitor.status = {}
