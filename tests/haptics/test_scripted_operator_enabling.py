@@ -41,10 +41,12 @@ def _run(op: ScriptedOperator, timeline: list[tuple[float, SafetyStatus | None]]
     out, pending = [], sorted(timeline, key=lambda x: x[0])
     for k in range(round(until_s / DT)):
         t = k * DT
-        status = None
-        while pending and pending[0][0] <= t:
-            status = pending.pop(0)[1]
-        op.observe(t, None, status, ())
+        shown = False
+        while pending and pending[0][0] <= t:  # every status is seen, in order
+            op.observe(t, None, pending.pop(0)[1], ())
+            shown = True
+        if not shown:
+            op.observe(t, None, None, ())
         out.append(op.act(t, DT).deadman)
     return out
 
@@ -83,7 +85,7 @@ def test_the_lockstep_default_presses_at_its_fixed_time() -> None:
 _STATES = [NOT_READY, READY, REPRESS, FOLLOWING, HOLD_REPRESS, _status(SafetyState.FAULT, Awaiting.RESET)]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(hst.lists(hst.tuples(hst.floats(0.0, 1.0), hst.sampled_from(_STATES)), max_size=12))
 def test_no_press_before_the_slave_was_ready_and_no_release_after_following(
         timeline: list[tuple[float, SafetyStatus]]) -> None:
