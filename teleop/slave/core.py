@@ -200,6 +200,10 @@ class SlaveCore:
         # A deadman release seen after every cause of the current stop had cleared: the
         # first half of the "release and press" that alone leaves HOLD/DISABLED toward motion.
         self._release_seen = False
+        # A latched event (a bad sample, a bad command, a drive fault ...) happened since the last
+        # period's check: a momentary cause, so a release or press in the same period does not count
+        # as made after it.
+        self._latched_now = False
         self._cause: tuple[str, ...] = ()  # why the core is in its current (non-FOLLOWING) state
         self._cause_set: frozenset[Fault] = frozenset()
         self._force_rx = -_INF
@@ -252,8 +256,14 @@ class SlaveCore:
     def latch_fault(self, fault: Fault, detail: str) -> None:
         """Latch a fault found outside the core (the node: the rig reports another commander)."""
         if fault not in self.latched:
-            self.latched.add(fault)
             self.detail = detail
+        self._latch(fault)
+
+    def _latch(self, fault: Fault) -> None:
+        """Latch an event: it stays until the operator re-enables, and the release of that
+        "release and press" must come after it (this period's does not)."""
+        self.latched.add(fault)
+        self._latched_now = True
 
     @property
     def active_faults(self) -> tuple[str, ...]:
@@ -351,7 +361,7 @@ class SlaveCore:
         cfg = self.config
         events: list[CollisionEvent] = []
         if not t_s > self.t_s:
-            self.latched.add(Fault.CLOCK_ERROR)
+            self._latch(Fault.CLOCK_ERROR)
         else:
             self.t_s = t_s
         t = self.t_s
@@ -379,7 +389,7 @@ class SlaveCore:
                 self._cmd_rx = t
                 cmd_arrived = True
             else:
-                self.latched.add(Fault.COMMAND_INVALID)
+                self._latch(Fault.COMMAND_INVALID)
         cmd = self._cmd
         # A timeout bounds the reaction: the fault is raised in the last control
         # period that still meets it, not in the first one after it has passed.
@@ -420,7 +430,7 @@ class SlaveCore:
         if self._axis is not None:
             bits = int(self._axis.faults)  # plain int arithmetic: IntFlag's & builds an enum member per call
             if bits & _PLANT_FAULT_INT:
-                self.latched.add(Fault.PLANT_FAULT)
+                self._latch(Fault.PLANT_FAULT)
             drive_limit = bits & (_DRIVE_LIMIT_INT if self.state != SafetyState.DISABLED else _DRIVE_LIMIT_DISABLED_INT)
             self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
         delayed = self.drive_watch.link_delayed(t)
@@ -435,7 +445,9 @@ class SlaveCore:
             self.reset(t)
         # the release half of "release and press": a command that *arrives* once every cause has
         # cleared (one sent before, still fresh, does not show the operator saw it clear)
-        blocked = self._is_blocked()
+        # an event latched since the last period's check (in this period, or between periods by the node)
+        blocked = self._is_blocked() or self._latched_now
+        self._latched_now = False
         if self.state in _STOPPED:
             if blocked:
                 self._release_seen = False
@@ -500,10 +512,10 @@ class SlaveCore:
         f = s.force_n
         flags = int(s.flags)
         if not math.isfinite(f) or flags & _BAD_SAMPLE_INT or not math.isfinite(s.t_s):
-            self.latched.add(Fault.FORCE_INVALID)
+            self._latch(Fault.FORCE_INVALID)
             return
         if s.t_s <= self._force_t or s.seq <= self._force_seq:
-            self.latched.add(Fault.FORCE_OUT_OF_ORDER)
+            self._latch(Fault.FORCE_OUT_OF_ORDER)
             return
         self._force_t = s.t_s
         self._force_seq = s.seq
@@ -526,7 +538,7 @@ class SlaveCore:
             # the drive's latest state: the motion-aware detectors relate force to travel
             r = self.detector.step(s, self._axis)
         except Exception as exc:  # noqa: BLE001 - any detector failure leaves the axis unguarded
-            self.latched.add(Fault.DETECTOR_ERROR)
+            self._latch(Fault.DETECTOR_ERROR)
             self.detail = f"detector error: {type(exc).__name__}: {exc}"
             self._reset_detector()
             return
@@ -550,7 +562,7 @@ class SlaveCore:
 
     def _on_axis(self, rx_s: float, a: AxisState) -> None:
         if not (math.isfinite(a.pos_m) and math.isfinite(a.vel_mps) and math.isfinite(a.t_s)):
-            self.latched.add(Fault.AXIS_STATE_INVALID)
+            self._latch(Fault.AXIS_STATE_INVALID)
             return
         if self._axis is not None and a.t_s <= self._axis.t_s:
             return  # an older or repeated state: the newer one already counts

@@ -276,3 +276,18 @@ SlaveWorld.TestCase.settings = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
 TestSlaveWorld = SlaveWorld.TestCase
+
+
+def test_a_bad_sample_in_the_period_of_the_press_blocks_the_resume() -> None:
+    """Found by the state machine above: a NaN sample arriving in the very period the deadman press
+    arrived let the core leave HOLD for FOLLOWING (resume_intent: 'HOLD -> FOLLOWING while a cause is
+    present'). The bad sample is a momentary cause; the release and press must both come after it."""
+    w = SlaveWorld()
+    w.setup(force_limit=30.0, tension=0.0)
+    steps = [("axis_gap", {"n": 5}), *[("advance", {"n": 1})] * 4, ("acknowledge", {"n": 2}), ("advance", {"n": 1}),
+             ("press_deadman", {"n": 12}), ("acknowledge", {"n": 2}), ("release_deadman", {"n": 5}),
+             ("bad_sample", {"kind": "nan", "n": 10}), ("press_deadman", {"n": 2}), ("press_deadman", {"n": 20})]
+    for name, kwargs in steps:
+        getattr(SlaveWorld, name)(w, **kwargs)  # a rule raises on any invariant violation of any period
+        w.monitor_clean()
+    w.teardown()
