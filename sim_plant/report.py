@@ -18,6 +18,7 @@ import numpy as np
 from sim_plant.experiments import (FIT_POINTS, PAPER_EXPERIMENTS, PAPER_TABLE5, ExperimentPreset, ProtocolRecord,
                                    fit_contact_slopes, rig_params_for, run_protocol)
 from teleop.core.jsonable import finite_or_none
+from teleop.core.parallel import Scheduler
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,7 +167,7 @@ def run_experiments(presets: Iterable[ExperimentPreset], seeds: int = 1,
                     progress: Callable[[str], None] | None = None, keep: bool = False,
                     on_record: Callable[[ExperimentPreset, int, Any], None] | None = None,
                     rig: str = "realistic", params_for: Callable[[ExperimentPreset], Any] | None = None,
-                    jobs: int = 1, scheduler: Any = None) -> list[ExperimentResult]:
+                    jobs: int = 1, scheduler: Scheduler | None = None) -> list[ExperimentResult]:
     """Simulate and evaluate every preset for seeds 0 … seeds−1.
 
     ``on_record(preset, seed, record)`` is called as each run finishes (the CLI

@@ -26,6 +26,9 @@ from teleop.core.errors import EXIT_UNSTABLE, UserError
 
 if TYPE_CHECKING:
     from plant.description import RigDescription
+    from teleop.slave.config import SlaveConfig
+    from teleop.slave.control_law import LinearLaw
+    from teleop.slave.stability import StabilityReport
 
 HELP = ("prove the slave's interaction loop stable: gain/phase margins, spectral radius and passivity per "
         "environment (tissue, bone contact, latency), for the configuration or your own --controller")
@@ -107,7 +110,7 @@ def _fmt(x: float, spec: str) -> str:
     return format("∞", ">" + spec.split(".")[0]) if math.isinf(x) else format(x, spec)
 
 
-def _print(config: Any, law: Any, report: Any) -> None:
+def _print(config: SlaveConfig, law: LinearLaw | None, report: StabilityReport) -> None:
     from teleop.slave.stability import MIN_GAIN_MARGIN_DB, MIN_PHASE_MARGIN_DEG
 
     adm = config.admittance
@@ -142,7 +145,8 @@ def _print(config: Any, law: Any, report: Any) -> None:
           "motion's position; with K_d > 0 the spring's reference), passive")
 
 
-def _plot(path: Path, config: Any, law: Any, report: Any, grid: int, rig: RigDescription) -> None:
+def _plot(path: Path, config: SlaveConfig, law: LinearLaw | None, report: StabilityReport, grid: int,
+          rig: RigDescription) -> None:
     import warnings
 
     import matplotlib

@@ -28,6 +28,7 @@ from detection.datasets.scenarios import POST_CONTACT_S, Scenario, SuiteSpec
 
 if TYPE_CHECKING:  # imported lazily at run time: sim_plant is heavy
     from plant.interface import AxisCommand
+    from teleop.core.parallel import Scheduler
 
 #: force limit the scripted operator's slave requests from the drive (N), as the paper's protocol
 FORCE_LIMIT_N = 120.0
@@ -198,7 +199,7 @@ def process_pool(jobs: int) -> Any:
 
 
 def generate_suite(spec: SuiteSpec, progress: Progress | None = None, jobs: int = 1,
-                   scheduler: Any = None) -> list[Case]:
+                   scheduler: Scheduler | None = None) -> list[Case]:
     """Every case of a suite, in a stable order (independent of ``jobs`` and ``scheduler``).
 
     Parameters

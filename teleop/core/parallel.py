@@ -20,11 +20,20 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, Union
 
 from teleop.core.errors import UserError
 
 __all__ = ["available_cores", "add_parallel_arguments", "check_jobs", "map_cases", "process_pool"]
+
+if TYPE_CHECKING:
+    import argparse
+    from multiprocessing.pool import Pool
+
+    from distributed import Client
+
+#: where cases run: a Dask scheduler's address (``tcp://HOST:PORT``) or a connected ``distributed.Client``
+Scheduler = Union[str, "Client"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -38,7 +47,7 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def add_parallel_arguments(parser: Any, what: str = "cases") -> None:
+def add_parallel_arguments(parser: argparse.ArgumentParser, what: str = "cases") -> None:
     """``--jobs N`` (default: the cores available) and ``--scheduler tcp://HOST:PORT``."""
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help=f"local worker processes for the {what} (default: the cores available, "
@@ -64,7 +73,7 @@ def _worker_ignores_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def process_pool(jobs: int) -> Any:
+def process_pool(jobs: int) -> Pool:
     """A ``multiprocessing.Pool`` whose ``with`` ends by terminating its workers.
 
     Not ``concurrent.futures.ProcessPoolExecutor``: its ``with`` waits for every
@@ -78,7 +87,7 @@ def process_pool(jobs: int) -> Any:
     return multiprocessing.Pool(jobs, initializer=_worker_ignores_sigint)
 
 
-def _dask_client(scheduler: Any) -> tuple[Any, bool]:
+def _dask_client(scheduler: Scheduler) -> tuple[Client, bool]:
     """(client, we_own_it) for an address or an existing ``distributed.Client``."""
     if not isinstance(scheduler, str):
         return scheduler, False
@@ -96,7 +105,7 @@ def _dask_client(scheduler: Any) -> tuple[Any, bool]:
 
 
 def iter_cases(fn: Callable[[T], R], items: Sequence[T], jobs: int = 1,
-               scheduler: Any = None) -> Iterator[tuple[int, R]]:
+               scheduler: Scheduler | None = None) -> Iterator[tuple[int, R]]:
     """``(index, fn(item))`` for every item, as they finish (any order).
 
     ``fn`` must be a module-level function (it is pickled to the workers).
@@ -129,7 +138,7 @@ def _call_indexed(job: tuple[Callable[[Any], Any], int, Any]) -> tuple[int, Any]
     return i, fn(item)
 
 
-def map_cases(fn: Callable[[T], R], items: Sequence[T], jobs: int = 1, scheduler: Any = None,
+def map_cases(fn: Callable[[T], R], items: Sequence[T], jobs: int = 1, scheduler: Scheduler | None = None,
               progress: Callable[[int, int, int, R], None] | None = None) -> list[R]:
     """``[fn(item) for item in items]``, run on ``jobs`` processes or a Dask ``scheduler``.
 

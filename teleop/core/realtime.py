@@ -40,7 +40,12 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import argparse
+
+    import numpy as np
 
 __all__ = ["DeadlineLoop", "LoopStats", "LoopSummary", "quiet_gc", "realtime_refusal", "set_realtime_priority",
            "add_rt_priority_argument", "apply_rt_priority"]
@@ -128,7 +133,7 @@ def realtime_refusal(priority: int) -> str | None:
     return f"needs CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority} (ulimit -r is {soft})"
 
 
-def add_rt_priority_argument(parser: Any) -> None:
+def add_rt_priority_argument(parser: argparse.ArgumentParser) -> None:
     """``--rt-priority N`` as the slave and the simulated rig declare it."""
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run under SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE); 0 = normal")
@@ -191,7 +196,7 @@ class LoopSummary:
                 f"overruns {self.overruns}; step p99 {self.step_p99_s * 1e3:.3f} ms")
 
 
-def _percentile(ascending: Any, q: float) -> float:
+def _percentile(ascending: np.ndarray, q: float) -> float:
     """``numpy.percentile(x, q)`` (linear method) of an already sorted array, without its ~0.1 ms overhead."""
     pos = q / 100.0 * (ascending.size - 1)
     lo = int(pos)
@@ -321,7 +326,7 @@ class LoopStats:
         )
 
     @staticmethod
-    def _recent(ring: Any, n: int, last: int | None) -> Any:
+    def _recent(ring: np.ndarray, n: int, last: int | None) -> np.ndarray:
         import numpy as np
 
         kept = min(n, ring.size)

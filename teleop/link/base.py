@@ -9,7 +9,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -19,6 +19,9 @@ from teleop.protocol.keys import NAME_PATTERN, RigKeys
 from teleop.protocol.stats import StreamStats, StreamSummary
 from teleop.protocol.messages import Heartbeat, M, Message, WireError, decode, encode
 from teleop.transport_options import TransportOptions
+
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger("teleop.link")
 
@@ -65,8 +68,8 @@ class LinkBase:
         self._closed = False
         self.session = open_session(options, self.role)
         self._publishers: dict[type, zenoh.Publisher] = {}
-        self._declared: list[Any] = []
-        self._token: Any = None
+        self._declared: list[zenoh.Subscriber[None] | zenoh.Queryable[None]] = []  # undeclared on close
+        self._token: zenoh.LivelinessToken | None = None
 
     def _announce(self) -> None:
         """Declare this node's liveliness token.
@@ -190,7 +193,7 @@ class LinkBase:
         with self._lock:
             return {name: s.summary() for name, s in self._stats.items()}
 
-    def latencies_s(self, name: str) -> Any:
+    def latencies_s(self, name: str) -> np.ndarray:
         """Recent one-way latencies (s) of one received stream, as a numpy array."""
         with self._lock:
             return self._stream(name).latencies_s()
