@@ -151,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         hindsight=hindsight,
         progress=progress,
         closed_loop=closed,
+        jobs=jobs,
     )
     if out_dir is not None:
         path = write_markdown(result, out_dir, plots=not args.no_plots)

@@ -239,6 +239,67 @@ def evaluate_detector(
     )
 
 
+#: what the scoring workers share: (calibration cases, test cases, config), set before the pool starts
+_SHARED: tuple[Sequence[Case], Sequence[Case], EvalConfig] | None = None
+
+
+def _share(shared: tuple[Sequence[Case], Sequence[Case], EvalConfig]) -> None:
+    """Pool initializer: the cases once per worker (inherited under fork, not pickled per task)."""
+    global _SHARED
+    from teleop.core.parallel import _worker_ignores_sigint
+
+    _worker_ignores_sigint()
+    _SHARED = shared
+
+
+def _evaluate_shared(key: str) -> DetectorResult:
+    assert _SHARED is not None
+    cal, test, config = _SHARED
+    return evaluate_detector(DETECTORS[key], cal, test, config)
+
+
+def _probe_s(key: str, case: Case) -> float:
+    """Seconds to score one case with ``key``: the ordering hint that starts the costliest detectors first."""
+    t0 = time.perf_counter()
+    try:
+        score_all(DETECTORS[key], [case])
+    except Exception:  # noqa: BLE001 - only an ordering hint; the real run reports the error
+        return 0.0
+    return time.perf_counter() - t0
+
+
+def _evaluate_detectors(keys: Sequence[str], cal: Sequence[Case], test: Sequence[Case], config: EvalConfig,
+                        jobs: int, progress: Progress | None) -> list[DetectorResult]:
+    """:func:`evaluate_detector` for every key, in ``keys`` order, on ``jobs`` processes."""
+    n_keys = len(keys)
+    if jobs <= 1 or n_keys <= 1:
+        results = []
+        for n, key in enumerate(keys, 1):
+            if progress:
+                progress(f"[{n}/{n_keys}] scoring {key} on {len(cal)} calibration + {len(test)} test cases")
+            results.append(evaluate_detector(DETECTORS[key], cal, test, config))
+        return results
+    import multiprocessing
+
+    probe = max(cal, key=lambda c: c.t_s.size)
+    cost = [_probe_s(k, probe) for k in keys]
+    order = sorted(range(n_keys), key=lambda i: -cost[i])
+    if progress:
+        progress(f"scoring {n_keys} detectors on {len(cal)} calibration + {len(test)} test cases "
+                 f"in {min(jobs, n_keys)} processes")
+    out: list[DetectorResult | None] = [None] * n_keys
+    with multiprocessing.Pool(min(jobs, n_keys), initializer=_share, initargs=((cal, test, config),)) as pool:
+        for done, (i, r) in enumerate(pool.imap_unordered(_indexed, [(i, keys[i]) for i in order]), 1):
+            out[i] = r
+            if progress:
+                progress(f"[{done}/{n_keys}] scored {keys[i]} ({r.compute_s:.1f} s)")
+    return [r for r in out if r is not None]
+
+
+def _indexed(job: tuple[int, str]) -> tuple[int, DetectorResult]:
+    return job[0], _evaluate_shared(job[1])
+
+
 def evaluate_hindsight(test: Sequence[Case], bound: HindsightBound = HindsightBound()) -> HindsightResult:
     """Localisation error of the offline bound on every test case with a contact."""
     errors = []
@@ -267,6 +328,7 @@ def evaluate(
     hindsight: bool = True,
     progress: Progress | None = None,
     closed_loop: dict[str, object] | None = None,
+    jobs: int = 1,
 ) -> EvaluationResult:
     """Compare detectors on ``cases`` (already generated).
 
@@ -284,6 +346,11 @@ def evaluate(
         Receives one line per step (the CLI prints it on stderr).
     closed_loop : dict, optional
         Closed-loop results to carry into the report.
+    jobs : int
+        Local processes scoring the detectors (one detector per task, the
+        costliest first; 1: in this process). The results do not depend on it
+        (each detector's result is a pure function of the cases); only the
+        measured ``compute_s`` does.
     """
     t0 = time.perf_counter()
     keys = list(detector_keys) if detector_keys else list(compared_keys())
@@ -294,11 +361,7 @@ def evaluate(
     test = [c for c in cases if c.split == TEST]
     if not cal or not test:
         raise ConfigError(f"need cases in both splits, got {len(cal)} calibration and {len(test)} test")
-    results = []
-    for n, key in enumerate(keys, 1):
-        if progress:
-            progress(f"[{n}/{len(keys)}] scoring {key} on {len(cal)} calibration + {len(test)} test cases")
-        results.append(evaluate_detector(DETECTORS[key], cal, test, config))
+    results = _evaluate_detectors(keys, cal, test, config, jobs, progress)
     hind = None
     if hindsight:
         if progress:

@@ -96,3 +96,17 @@ def test_needs_both_splits_and_known_detectors():
         evaluate([c for c in cases() if c.split == TEST], ["glr"])
     with pytest.raises(ConfigError, match="unknown detector"):
         evaluate(cases(), ["nope"])
+
+
+def test_scoring_in_two_processes_equals_one():
+    """Detectors scored in a pool (issue 14): the same results as in this process, in the same order."""
+    from dataclasses import replace
+
+    keys = ["window-slope", "force-level", "cusum"]
+    one = evaluate(cases(), keys, hindsight=False, jobs=1)
+    two = evaluate(cases(), keys, hindsight=False, jobs=2)
+    assert [d.key for d in two.detectors] == keys
+    # compute_s is the measured time of each detector's scoring: the one field that may differ;
+    # repr compares every float exactly, NaN included (NaN != NaN would fail ==)
+    assert [repr(replace(d, compute_s=0.0)) for d in one.detectors] == \
+        [repr(replace(d, compute_s=0.0)) for d in two.detectors]
