@@ -31,6 +31,10 @@ from numpy.typing import NDArray
 from plant.interface import AxisCommand, AxisMode
 from sim_plant.params import AxisParams
 
+# module constants: on Python 3.11 each enum member read (``AxisMode.VELOCITY``) goes through
+# EnumType's __getattr__ hook, and every command of every period is checked (issue 14)
+_DISABLED, _POSITION, _VELOCITY = AxisMode.DISABLED, AxisMode.POSITION, AxisMode.VELOCITY
+
 
 def check_command(cmd: AxisCommand, ap: AxisParams) -> str | None:
     """Why the drive refuses ``cmd``, or None when it accepts it."""
@@ -40,7 +44,7 @@ def check_command(cmd: AxisCommand, ap: AxisParams) -> str | None:
             mode = AxisMode(mode)
         except ValueError:
             return f"mode {cmd.mode!r} unknown"
-    if mode == AxisMode.DISABLED:
+    if mode == _DISABLED:
         return None
     sp, vl, fl = cmd.setpoint, cmd.vel_limit_mps, cmd.force_limit_n
     if not (isinstance(sp, (int, float)) and math.isfinite(sp) and isinstance(vl, (int, float)) and math.isfinite(vl)
@@ -50,9 +54,9 @@ def check_command(cmd: AxisCommand, ap: AxisParams) -> str | None:
         return f"vel_limit_mps {cmd.vel_limit_mps:g} m/s outside (0, {ap.max_vel_mps:g}]"
     if not 0.0 < cmd.force_limit_n <= ap.motor_force_limit_n:
         return f"force_limit_n {cmd.force_limit_n:g} N outside (0, {ap.motor_force_limit_n:g}]"
-    if mode == AxisMode.VELOCITY and abs(cmd.setpoint) > ap.max_vel_mps:
+    if mode == _VELOCITY and abs(cmd.setpoint) > ap.max_vel_mps:
         return f"velocity setpoint {cmd.setpoint:g} m/s beyond ±{ap.max_vel_mps:g}"
-    if mode == AxisMode.POSITION and not ap.travel_min_m <= cmd.setpoint <= ap.travel_max_m:
+    if mode == _POSITION and not ap.travel_min_m <= cmd.setpoint <= ap.travel_max_m:
         return f"position setpoint {cmd.setpoint:g} m outside travel [{ap.travel_min_m:g}, {ap.travel_max_m:g}]"
     return None
 

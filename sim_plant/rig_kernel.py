@@ -45,6 +45,7 @@ from typing import Any, Callable
 import numpy as np
 
 from plant.interface import AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
+from sim_plant.axis import check_command as _check_command
 
 # --- state: floats
 (F_X, F_V, F_ACC, F_DC, F_FT, F_FC, F_TCONTACT, F_TONSET, F_SETPOINT, F_VLIM, F_FLIM, F_LASTCMD, F_XREF, F_VREF,
@@ -76,6 +77,9 @@ _DISABLED, _VELOCITY = int(AxisMode.DISABLED), int(AxisMode.VELOCITY)
 _F_TIMEOUT, _F_FORCE, _F_LIMIT, _F_FOLLOW = (int(DriveFault.COMMAND_TIMEOUT), int(DriveFault.FORCE_LIMIT),
                                              int(DriveFault.POSITION_LIMIT), int(DriveFault.FOLLOWING_ERROR))
 _SATURATED, _GAP_BEFORE = int(SensorFlag.SATURATED), int(SensorFlag.GAP_BEFORE)
+_F_REFUSED = int(DriveFault.COMMAND_REFUSED)
+_F_NOT_REFUSED_TIMEOUT = ~(_F_REFUSED | _F_TIMEOUT)
+_MODE_DISABLED = AxisMode.DISABLED  # a module constant: enum member reads cost on Python 3.11 (issue 14)
 
 _C1 = np.uint64(0x9E3779B97F4A7C15)
 _C2 = np.uint64(0xBF58476D1CE4E5B9)
@@ -876,22 +880,20 @@ class RigEngine:
 
     def accept(self, cmd: Any) -> None:
         """:func:`sim_plant.rig._accept` on the engine's state."""
-        from sim_plant import axis as ax
-
         F, I_ = self.F, self.I
         faults = int(I_[I_FAULTS])
-        if ax.check_command(cmd, self.params.axis) is not None:
-            I_[I_FAULTS] = faults | int(DriveFault.COMMAND_REFUSED)
+        if _check_command(cmd, self.params.axis) is not None:
+            I_[I_FAULTS] = faults | _F_REFUSED
             return
-        faults &= ~(int(DriveFault.COMMAND_REFUSED) | int(DriveFault.COMMAND_TIMEOUT))
+        faults &= _F_NOT_REFUSED_TIMEOUT
         mode = cmd.mode if type(cmd.mode) is AxisMode else AxisMode(cmd.mode)
         if faults & _F_FOLLOW:
-            if mode == AxisMode.DISABLED:
+            if mode == _MODE_DISABLED:
                 faults &= ~_F_FOLLOW
             else:
-                I_[I_FAULTS] = faults | int(DriveFault.COMMAND_REFUSED)
+                I_[I_FAULTS] = faults | _F_REFUSED
                 return
-        if self.mode == AxisMode.DISABLED and mode != AxisMode.DISABLED:
+        if self.mode == _MODE_DISABLED and mode != _MODE_DISABLED:
             F[F_XREF], F[F_VREF], F[F_INTEG] = F[F_XMEAS], 0.0, 0.0
         self.mode = mode
         I_[I_MODE] = int(mode)

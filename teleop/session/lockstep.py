@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Set as AbstractSet
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -55,6 +55,12 @@ if TYPE_CHECKING:
 
 __all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig",
            "run_session"]
+
+# module constants: on Python 3.11 each enum member read (``AxisMode.POSITION``) goes through
+# EnumType's __getattr__ hook, and the loop below runs every period (issue 14)
+_MODE_POSITION = AxisMode.POSITION
+_STATE_DISABLED = SafetyState.DISABLED
+_NONE_ACTIVE: frozenset[str] = frozenset()
 
 #: the push goes on this far past the bone the operator knows of (paper Sec. 3.3: 4 mm pulled, 5 mm
 #: pushed back)
@@ -345,7 +351,7 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
                 encoder_shift_m = lim.pos_max_m + lim.pos_limit_tolerance_m + 0.001 - rig.truth.pos_m
         else:
             encoder_shift_m = math.nan
-        if axis_cmd is not None and axis_cmd.mode == AxisMode.POSITION and math.isfinite(encoder_shift_m):
+        if axis_cmd is not None and axis_cmd.mode == _MODE_POSITION and math.isfinite(encoder_shift_m):
             # the drive's position loop works in its encoder's (shifted) frame too
             axis_cmd = replace(axis_cmd, setpoint=axis_cmd.setpoint - encoder_shift_m)
         if rig_link is None:
@@ -415,7 +421,7 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
                          commander_other=commander_lost if rig_link is not None else None)
         if out.feedback is not None or out.status is not None or out.events:
             to_master.append((t + lat, out.feedback, out.status, out.events))
-        if out.status is not None and (enabled or out.status.state != SafetyState.DISABLED):
+        if out.status is not None and (enabled or out.status.state != _STATE_DISABLED):
             # faults raised once the operator has enabled (before that, silence is normal)
             enabled = True
             for name in out.status.faults:
@@ -469,7 +475,9 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
     )
 
 
-def _active(injections: tuple[Injection, ...], t: float, push_t: float) -> set[str]:
+def _active(injections: tuple[Injection, ...], t: float, push_t: float) -> AbstractSet[str]:
+    if not injections:
+        return _NONE_ACTIVE
     active = set()
     for inj in injections:
         ref = 0.0 if inj.ref == "start" else push_t
@@ -503,7 +511,7 @@ class _RigLink:
         self.hold_pos_m = math.nan
         self.delayed_since = math.nan
 
-    def exchange(self, t: float, command: AxisCommand | None, active: set[str], pos_m: float,
+    def exchange(self, t: float, command: AxisCommand | None, active: AbstractSet[str], pos_m: float,
                  advance: Callable[[AxisCommand | None], list[ForceSample | AxisState]]
                  ) -> list[ForceSample | AxisState]:
         if "rig_link_delay" in active:
@@ -533,7 +541,7 @@ class _RigLink:
             out.append(self.to_slave.popleft()[1])
         return out
 
-    def _foreign(self, t: float, active: set[str], pos_m: float) -> AxisCommand | None:
+    def _foreign(self, t: float, active: AbstractSet[str], pos_m: float) -> AxisCommand | None:
         lim = self.config.limits
         if "drive_hijack" in active:
             self.foreign_seq += 1
@@ -549,8 +557,11 @@ class _RigLink:
         return None
 
 
-def _inject_telemetry(values: list[ForceSample | AxisState], active: set[str], last_force: ForceSample | None,
-                      t: float, config: SlaveConfig, encoder_shift_m: float = math.nan) -> list[Received]:
+def _inject_telemetry(values: list[ForceSample | AxisState], active: AbstractSet[str],
+                      last_force: ForceSample | None, t: float, config: SlaveConfig,
+                      encoder_shift_m: float = math.nan) -> list[Received]:
+    if not active and math.isnan(encoder_shift_m):
+        return [Received(t, v) for v in values]  # nothing injected (most periods of most runs)
     lim = config.limits
     out: list[Received] = []
     for v in values:

@@ -55,6 +55,41 @@ if TYPE_CHECKING:
 __all__ = ["SlaveCore", "SlaveOutput", "VelocityLaw", "detector_for"]
 
 _INF = math.inf
+# Enum members read once, as module constants: on Python 3.11 every read of ``SafetyState.HOLD``
+# goes through EnumType's __getattr__ hook (0.3-1 µs), and one control period read dozens (issue 14).
+_AWAIT_CLAMP_RELEASE = Awaiting.CLAMP_RELEASE
+_AWAIT_CLEARING = Awaiting.CLEARING
+_AWAIT_NOTHING = Awaiting.NOTHING
+_AWAIT_PRESS = Awaiting.PRESS
+_AWAIT_REPRESS = Awaiting.REPRESS
+_AWAIT_RESET = Awaiting.RESET
+_FAULT_AXIS_STATE_INVALID = Fault.AXIS_STATE_INVALID
+_FAULT_CLOCK_ERROR = Fault.CLOCK_ERROR
+_FAULT_COMMAND_INVALID = Fault.COMMAND_INVALID
+_FAULT_COMMAND_LOST = Fault.COMMAND_LOST
+_FAULT_DEADMAN_RELEASED = Fault.DEADMAN_RELEASED
+_FAULT_DETECTOR_ERROR = Fault.DETECTOR_ERROR
+_FAULT_DRIVE_LIMIT = Fault.DRIVE_LIMIT
+_FAULT_DRIVE_MISMATCH = Fault.DRIVE_MISMATCH
+_FAULT_FORCE_INVALID = Fault.FORCE_INVALID
+_FAULT_FORCE_LIMIT = Fault.FORCE_LIMIT
+_FAULT_FORCE_OUT_OF_ORDER = Fault.FORCE_OUT_OF_ORDER
+_FAULT_FORCE_SATURATED = Fault.FORCE_SATURATED
+_FAULT_FORCE_STALE = Fault.FORCE_STALE
+_FAULT_HEARTBEAT_LOST = Fault.HEARTBEAT_LOST
+_FAULT_PLANT_FAULT = Fault.PLANT_FAULT
+_FAULT_PLANT_LINK_LOST = Fault.PLANT_LINK_LOST
+_FAULT_POSITION_LIMIT = Fault.POSITION_LIMIT
+_FAULT_RIG_LINK_DELAYED = Fault.RIG_LINK_DELAYED
+_MODE_DISABLED = AxisMode.DISABLED
+_MODE_POSITION = AxisMode.POSITION
+_MODE_VELOCITY = AxisMode.VELOCITY
+_REACT_FAULT = Reaction.FAULT
+_STATE_COLLISION_CLAMPED = SafetyState.COLLISION_CLAMPED
+_STATE_DISABLED = SafetyState.DISABLED
+_STATE_FAULT = SafetyState.FAULT
+_STATE_FOLLOWING = SafetyState.FOLLOWING
+_STATE_HOLD = SafetyState.HOLD
 _PLANT_FAULT_BITS = DriveFault.ESTOP | DriveFault.FOLLOWING_ERROR | DriveFault.COMMAND_REFUSED | DriveFault.INTERNAL
 _DRIVE_LIMIT_BITS = DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT | DriveFault.COMMAND_TIMEOUT
 _PLANT_FAULT_INT = int(_PLANT_FAULT_BITS)
@@ -62,7 +97,7 @@ _DRIVE_LIMIT_INT = int(_DRIVE_LIMIT_BITS)
 _DRIVE_LIMIT_DISABLED_INT = int(DriveFault.FORCE_LIMIT | DriveFault.POSITION_LIMIT)
 _BAD_SAMPLE_INT = int(SensorFlag.INVALID)
 _SATURATED_INT = int(SensorFlag.SATURATED)
-_STOPPED = frozenset((SafetyState.HOLD, SafetyState.FAULT, SafetyState.DISABLED))
+_STOPPED = frozenset((_STATE_HOLD, _STATE_FAULT, _STATE_DISABLED))
 
 
 #: ``SlaveCore(detector=...)``: the detector named by ``config.detector``
@@ -166,8 +201,15 @@ class SlaveCore:
         self._span_s = _ENVELOPE_SPAN_SAMPLES * config.sensor_period_s
         # read every period (config is frozen; its properties recompute)
         self._force_stale_s = config.force_stale_s
+        wd, lim = config.watchdog, config.limits
+        # a timeout bounds the reaction: the fault is raised in the last period that still meets it
+        self._hb_timeout_s = wd.heartbeat_timeout_s - self._T
+        self._cmd_timeout_s = wd.command_timeout_s - self._T
+        self._axis_timeout_s = wd.axis_state_timeout_s
+        self._pos_hi_m = lim.pos_max_m + lim.pos_limit_tolerance_m
+        self._pos_lo_m = lim.pos_min_m - lim.pos_limit_tolerance_m
         self._sensor_latency_s = config.sensor_latency_s
-        self.state = SafetyState.DISABLED
+        self.state = _STATE_DISABLED
         self._init_runtime()
 
     # ------------------------------------------------------------------ state
@@ -229,7 +271,7 @@ class SlaveCore:
         again with a deadman release and press. Returns True if the core is
         DISABLED afterwards.
         """
-        live_fault = {f for f in self.faults if FAULTS[f].reaction is Reaction.FAULT}
+        live_fault = {f for f in self.faults if FAULTS[f].reaction is _REACT_FAULT}
         if live_fault:
             self.detail = f"reset refused: {', '.join(sorted(f.value for f in live_fault))} still active"
             return False
@@ -238,10 +280,10 @@ class SlaveCore:
                 f"reset refused in {self.state.name}"
             return False
         self.latched.clear()
-        if self.state != SafetyState.DISABLED:
+        if self.state != _STATE_DISABLED:
             self._release_seen = False
         self._cause, self._cause_set = (), frozenset()
-        self.state = SafetyState.DISABLED
+        self.state = _STATE_DISABLED
         self.v_setpoint = 0.0
         self._hold_pos = None
         if self.detector is not None:
@@ -267,65 +309,65 @@ class SlaveCore:
         fault, ``""`` only in FOLLOWING. Kept until the state is left.
         """
         st = self.state
-        if st == SafetyState.FOLLOWING:
+        if st == _STATE_FOLLOWING:
             return ""
-        if st == SafetyState.COLLISION_CLAMPED:
+        if st == _STATE_COLLISION_CLAMPED:
             return "COLLISION"
         if self._cause:
             return ", ".join(self._cause)
-        return "NOT_ENABLED" if st == SafetyState.DISABLED else st.name
+        return "NOT_ENABLED" if st == _STATE_DISABLED else st.name
 
     def _blocking(self) -> list[str]:
         """Live conditions that keep the current stop from being left (the deadman aside)."""
-        names = sorted(f.value for f in self.faults if f is not Fault.DEADMAN_RELEASED)
-        if self.state == SafetyState.DISABLED and not self._telemetry_ready():
+        names = sorted(f.value for f in self.faults if f is not _FAULT_DEADMAN_RELEASED)
+        if self.state == _STATE_DISABLED and not self._telemetry_ready():
             names.append("no rig telemetry yet")
         return names
 
     def _is_blocked(self) -> bool:
         """``bool(self._blocking())``, cheaply (every period)."""
         faults = self.faults
-        if faults and (len(faults) > 1 or Fault.DEADMAN_RELEASED not in faults):
+        if faults and (len(faults) > 1 or _FAULT_DEADMAN_RELEASED not in faults):
             return True
-        return self.state == SafetyState.DISABLED and not self._telemetry_ready()
+        return self.state == _STATE_DISABLED and not self._telemetry_ready()
 
     @property
     def awaiting(self) -> Awaiting:
         """What the core waits for before it moves again (see :class:`teleop.protocol.messages.Awaiting`)."""
         st = self.state
-        if st == SafetyState.FOLLOWING:
-            return Awaiting.NOTHING
-        if st == SafetyState.COLLISION_CLAMPED:
-            return Awaiting.CLAMP_RELEASE
-        if st == SafetyState.FAULT:
-            live = [f for f in self.faults if FAULTS[f].reaction is Reaction.FAULT]
-            return Awaiting.CLEARING if live else Awaiting.RESET
+        if st == _STATE_FOLLOWING:
+            return _AWAIT_NOTHING
+        if st == _STATE_COLLISION_CLAMPED:
+            return _AWAIT_CLAMP_RELEASE
+        if st == _STATE_FAULT:
+            live = [f for f in self.faults if FAULTS[f].reaction is _REACT_FAULT]
+            return _AWAIT_CLEARING if live else _AWAIT_RESET
         if self._is_blocked():
-            return Awaiting.CLEARING
-        if st == SafetyState.DISABLED and self.latched:
-            return Awaiting.RESET
-        return Awaiting.PRESS if self._release_seen else Awaiting.REPRESS
+            return _AWAIT_CLEARING
+        if st == _STATE_DISABLED and self.latched:
+            return _AWAIT_RESET
+        return _AWAIT_PRESS if self._release_seen else _AWAIT_REPRESS
 
     @property
     def clears(self) -> str:
         """What clears the current state, for a person (docs/safety.md, fault table)."""
         st = self.state
         what = self.awaiting
-        verb = "enable" if st == SafetyState.DISABLED else "resume"
-        if what == Awaiting.NOTHING:
+        verb = "enable" if st == _STATE_DISABLED else "resume"
+        if what == _AWAIT_NOTHING:
             return ""
-        if what == Awaiting.CLAMP_RELEASE:
+        if what == _AWAIT_CLAMP_RELEASE:
             return (f"retract {self.config.clamp.release_retract_m * 1e3:g} mm or acknowledge "
                     "(stick neutral) to release the clamp")
-        if st == SafetyState.FAULT:
-            live = sorted(f.value for f in self.faults if FAULTS[f].reaction is Reaction.FAULT)
+        if st == _STATE_FAULT:
+            live = sorted(f.value for f in self.faults if FAULTS[f].reaction is _REACT_FAULT)
             then = "operator reset (master reset button, deadman released) or restart the slave"
             return f"wait for {', '.join(live)} to clear, then {then}" if live else then
-        if what == Awaiting.CLEARING:
+        if what == _AWAIT_CLEARING:
             return f"wait for {', '.join(self._blocking())} to clear, then release and press the deadman to {verb}"
-        if what == Awaiting.RESET:
+        if what == _AWAIT_RESET:
             return f"operator reset (master reset button) to clear {', '.join(self.active_faults)}"
-        if what == Awaiting.PRESS:
+        if what == _AWAIT_PRESS:
             return f"press the deadman to {verb}"
         return f"release and press the deadman to {verb}"
 
@@ -351,7 +393,7 @@ class SlaveCore:
         cfg = self.config
         events: list[CollisionEvent] = []
         if not t_s > self.t_s:
-            self.latched.add(Fault.CLOCK_ERROR)
+            self.latched.add(_FAULT_CLOCK_ERROR)
         else:
             self.t_s = t_s
         t = self.t_s
@@ -379,11 +421,11 @@ class SlaveCore:
                 self._cmd_rx = t
                 cmd_arrived = True
             else:
-                self.latched.add(Fault.COMMAND_INVALID)
+                self.latched.add(_FAULT_COMMAND_INVALID)
         cmd = self._cmd
         # A timeout bounds the reaction: the fault is raised in the last control
         # period that still meets it, not in the first one after it has passed.
-        cmd_fresh = cmd is not None and t - self._cmd_rx <= cfg.watchdog.command_timeout_s - self._T
+        cmd_fresh = cmd is not None and t - self._cmd_rx <= self._cmd_timeout_s
         deadman = cmd_fresh and cmd is not None and cmd.deadman
         ack = cmd_fresh and cmd is not None and cmd.acknowledge
         ack_edge = reset_edge = False
@@ -403,34 +445,32 @@ class SlaveCore:
             elif isinstance(value, AxisState):
                 self._on_axis(rec.rx_s, value)
 
-        # 3. watchdogs and limits
+        # 3. watchdogs and limits (set.add/discard bound once: eight conditions every period)
         faults = self.faults
-        self._set(Fault.HEARTBEAT_LOST, t - self._hb_rx > cfg.watchdog.heartbeat_timeout_s - self._T)
-        self._set(Fault.COMMAND_LOST, not cmd_fresh)
-        self._set(Fault.DEADMAN_RELEASED, cmd_fresh and not deadman)
-        self._set(Fault.FORCE_STALE, t - self._force_rx > cfg.force_stale_s)
-        self._set(Fault.PLANT_LINK_LOST, t - self._axis_rx > cfg.watchdog.axis_state_timeout_s)
-        pos = self.pos_m
-        lim = cfg.limits
+        add, discard = faults.add, faults.discard
+        (add if t - self._hb_rx > self._hb_timeout_s else discard)(_FAULT_HEARTBEAT_LOST)
+        (discard if cmd_fresh else add)(_FAULT_COMMAND_LOST)
+        (add if cmd_fresh and not deadman else discard)(_FAULT_DEADMAN_RELEASED)
+        (add if t - self._force_rx > self._force_stale_s else discard)(_FAULT_FORCE_STALE)
+        (add if t - self._axis_rx > self._axis_timeout_s else discard)(_FAULT_PLANT_LINK_LOST)
+        axis = self._axis
+        pos = axis.pos_m if axis is not None else math.nan
         if math.isfinite(pos):
-            self._set(
-                Fault.POSITION_LIMIT,
-                pos > lim.pos_max_m + lim.pos_limit_tolerance_m or pos < lim.pos_min_m - lim.pos_limit_tolerance_m,
-            )
-        if self._axis is not None:
-            bits = int(self._axis.faults)  # plain int arithmetic: IntFlag's & builds an enum member per call
+            (add if pos > self._pos_hi_m or pos < self._pos_lo_m else discard)(_FAULT_POSITION_LIMIT)
+        if axis is not None:
+            bits = int(axis.faults)  # plain int arithmetic: IntFlag's & builds an enum member per call
             if bits & _PLANT_FAULT_INT:
-                self.latched.add(Fault.PLANT_FAULT)
-            drive_limit = bits & (_DRIVE_LIMIT_INT if self.state != SafetyState.DISABLED else _DRIVE_LIMIT_DISABLED_INT)
-            self._set(Fault.DRIVE_LIMIT, bool(drive_limit))
+                self.latched.add(_FAULT_PLANT_FAULT)
+            drive_limit = bits & (_DRIVE_LIMIT_INT if self.state != _STATE_DISABLED else _DRIVE_LIMIT_DISABLED_INT)
+            (add if drive_limit else discard)(_FAULT_DRIVE_LIMIT)
         delayed = self.drive_watch.link_delayed(t)
-        if delayed and Fault.RIG_LINK_DELAYED not in faults:
+        if delayed and _FAULT_RIG_LINK_DELAYED not in faults:
             self.detail = self.drive_watch.detail
-        self._set(Fault.RIG_LINK_DELAYED, delayed)
+        (add if delayed else discard)(_FAULT_RIG_LINK_DELAYED)
         if self.drive_watch.mismatch(t):
-            self.latch_fault(Fault.DRIVE_MISMATCH, self.drive_watch.detail)
+            self.latch_fault(_FAULT_DRIVE_MISMATCH, self.drive_watch.detail)
 
-        if reset_edge and self.state in (SafetyState.FAULT, SafetyState.DISABLED) and not deadman:
+        if reset_edge and self.state in (_STATE_FAULT, _STATE_DISABLED) and not deadman:
             # the operator's reset request from the master (docs/safety.md, "Leaving FAULT")
             self.reset(t)
         # the release half of "release and press": a command that *arrives* once every cause has
@@ -447,7 +487,7 @@ class SlaveCore:
         pushing = cmd_fresh and deadman and cmd is not None and cmd.force_cmd_n > cfg.neutral_band_n
 
         # clamp release: a deliberate operator action, then re-arm the detector
-        if self.clamp.engaged and self.state != SafetyState.DISABLED:
+        if self.clamp.engaged and self.state != _STATE_DISABLED:
             reason = self.clamp.should_release(pos, ack_edge, pushing)
             if reason:
                 self.clamp.release(reason)
@@ -489,21 +529,15 @@ class SlaveCore:
 
     # ------------------------------------------------------------- telemetry
 
-    def _set(self, fault: Fault, on: bool) -> None:
-        if on:
-            self.faults.add(fault)
-        else:
-            self.faults.discard(fault)
-
     def _on_force(self, rx_s: float, s: ForceSample, events: list[CollisionEvent]) -> None:
         cfg = self.config
         f = s.force_n
         flags = int(s.flags)
         if not math.isfinite(f) or flags & _BAD_SAMPLE_INT or not math.isfinite(s.t_s):
-            self.latched.add(Fault.FORCE_INVALID)
+            self.latched.add(_FAULT_FORCE_INVALID)
             return
         if s.t_s <= self._force_t or s.seq <= self._force_seq:
-            self.latched.add(Fault.FORCE_OUT_OF_ORDER)
+            self.latched.add(_FAULT_FORCE_OUT_OF_ORDER)
             return
         self._force_t = s.t_s
         self._force_seq = s.seq
@@ -511,14 +545,14 @@ class SlaveCore:
         self.force_n = f
         lim = cfg.limits
         if abs(f) > lim.force_limit_n:
-            self.faults.add(Fault.FORCE_LIMIT)
+            self.faults.add(_FAULT_FORCE_LIMIT)
         elif abs(f) < lim.force_limit_n - lim.force_limit_hysteresis_n:
-            self.faults.discard(Fault.FORCE_LIMIT)
+            self.faults.discard(_FAULT_FORCE_LIMIT)
         if flags & _SATURATED_INT:
             # a clipped value would bend both slopes: keep it out of the estimator and detector
-            self.faults.add(Fault.FORCE_SATURATED)
+            self.faults.add(_FAULT_FORCE_SATURATED)
             return
-        self.faults.discard(Fault.FORCE_SATURATED)
+        self.faults.discard(_FAULT_FORCE_SATURATED)
         self._est.update(s.t_s, f)
         if self.detector is None:
             return
@@ -526,7 +560,7 @@ class SlaveCore:
             # the drive's latest state: the motion-aware detectors relate force to travel
             r = self.detector.step(s, self._axis)
         except Exception as exc:  # noqa: BLE001 - any detector failure leaves the axis unguarded
-            self.latched.add(Fault.DETECTOR_ERROR)
+            self.latched.add(_FAULT_DETECTOR_ERROR)
             self.detail = f"detector error: {type(exc).__name__}: {exc}"
             self._reset_detector()
             return
@@ -550,7 +584,7 @@ class SlaveCore:
 
     def _on_axis(self, rx_s: float, a: AxisState) -> None:
         if not (math.isfinite(a.pos_m) and math.isfinite(a.vel_mps) and math.isfinite(a.t_s)):
-            self.latched.add(Fault.AXIS_STATE_INVALID)
+            self.latched.add(_FAULT_AXIS_STATE_INVALID)
             return
         if self._axis is not None and a.t_s <= self._axis.t_s:
             return  # an older or repeated state: the newer one already counts
@@ -584,10 +618,10 @@ class SlaveCore:
             self.detail = event
         if new != old and new in _STOPPED:
             self._release_seen = False  # the release must come after the stop began
-        if new in (SafetyState.FOLLOWING, SafetyState.COLLISION_CLAMPED):
+        if new in (_STATE_FOLLOWING, _STATE_COLLISION_CLAMPED):
             self._release_seen = False
             self._cause, self._cause_set = (), frozenset()
-        elif new == SafetyState.DISABLED:
+        elif new == _STATE_DISABLED:
             if new != old or active != self._cause_set:  # what refuses the enable now
                 self._cause_set = frozenset(active)
                 self._cause = tuple(sorted(f.value for f in active))
@@ -603,12 +637,11 @@ class SlaveCore:
 
     def _bounds(self, active: set[Fault]) -> tuple[float, float]:
         """(lower, upper) velocity bounds from the state (before speed and soft limits)."""
-        S = SafetyState
         st = self.state
-        if st in (S.DISABLED, S.FAULT):
+        if st in (_STATE_DISABLED, _STATE_FAULT):
             return 0.0, 0.0
         lower, upper = -_INF, _INF
-        if st == S.HOLD:
+        if st == _STATE_HOLD:
             lower, upper = hold_bounds(active, self.force_n, self.pos_m, self.config.limits)
         if self.clamp.engaged:
             upper = min(upper, self.clamp.upper_bound_mps())
@@ -647,14 +680,13 @@ class SlaveCore:
 
     def _setpoint(self, t: float, cmd: OperatorCommand | None, active: set[Fault], prev_state: SafetyState) -> AxisCommand:
         cfg = self.config
-        S = SafetyState
         lim = cfg.limits
         pos = self.pos_m
         self._seq_cmd += 1
-        if self.state == S.DISABLED:
+        if self.state == _STATE_DISABLED:
             self.v_setpoint = 0.0
             self._hold_pos = None
-            return AxisCommand(t, AxisMode.DISABLED, 0.0, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
+            return AxisCommand(t, _MODE_DISABLED, 0.0, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
 
         lower, upper = self._bounds(active)
         adm = self._adm
@@ -696,16 +728,16 @@ class SlaveCore:
         elif stopped and axis is not None and self._hold_pos is None:
             self._hold_pos = axis.pos_m
             self._standstill_since = t
-        if self.state == S.FAULT and self._hold_pos is not None and math.isnan(self._standstill_since):
+        if self.state == _STATE_FAULT and self._hold_pos is not None and math.isnan(self._standstill_since):
             self._standstill_since = t  # already standing still when the fault came
-        if self.state == S.FAULT and self._hold_pos is not None and (
+        if self.state == _STATE_FAULT and self._hold_pos is not None and (
             t - self._standstill_since >= cfg.watchdog.fault_disable_after_s
         ):
-            return AxisCommand(t, AxisMode.DISABLED, 0.0, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
+            return AxisCommand(t, _MODE_DISABLED, 0.0, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
         if self._hold_pos is not None and cfg.hold_mode == "position":
-            return AxisCommand(t, AxisMode.POSITION, self._hold_pos, lim.max_speed_mps, lim.drive_force_limit_n,
+            return AxisCommand(t, _MODE_POSITION, self._hold_pos, lim.max_speed_mps, lim.drive_force_limit_n,
                                self._seq_cmd)
-        return AxisCommand(t, AxisMode.VELOCITY, v, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
+        return AxisCommand(t, _MODE_VELOCITY, v, lim.max_speed_mps, lim.drive_force_limit_n, self._seq_cmd)
 
     def _detail(self) -> str:
         parts = []

@@ -47,6 +47,7 @@ from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault
 __all__ = ["DriveWatch", "DriveWatchParams"]
 
 _U32 = 0xFFFFFFFF
+_VELOCITY = AxisMode.VELOCITY  # a module constant: each enum member read costs on Python 3.11 (issue 14)
 _DRIVE_OWN = DriveFault.COMMAND_TIMEOUT | DriveFault.FOLLOWING_ERROR | DriveFault.ESTOP | DriveFault.INTERNAL
 
 
@@ -88,7 +89,7 @@ class DriveWatch:
         self._sent[seq] = t_s
         if math.isnan(self._first_sent):
             self._first_sent = t_s
-        v = cmd.setpoint if cmd.mode == AxisMode.VELOCITY else 0.0
+        v = cmd.setpoint if cmd.mode == _VELOCITY else 0.0
         self._history.append((t_s, cmd.mode, v))
         horizon = t_s - self.p.window_s
         # keep one command older than the window: the drive may still be executing it

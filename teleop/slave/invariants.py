@@ -79,10 +79,14 @@ __all__ = [
 #: the invariant names a :class:`Violation` carries
 INVARIANTS = ("stop_bound", "hold_travel", "resume_intent", "force_limit", "named_cause")
 
-_S = SafetyState
-_STOPPED = frozenset((_S.HOLD, _S.FAULT, _S.DISABLED))
-_MOVING = frozenset((_S.FOLLOWING, _S.COLLISION_CLAMPED))
-_RESTRICTED = _STOPPED | {_S.COLLISION_CLAMPED}
+# Enum members as module constants: on Python 3.11 each ``SafetyState.HOLD`` read goes through
+# EnumType's __getattr__ hook, and the monitor runs every control period (issue 14)
+_HOLD, _FAULT, _DISABLED = SafetyState.HOLD, SafetyState.FAULT, SafetyState.DISABLED
+_FOLLOWING, _CLAMPED = SafetyState.FOLLOWING, SafetyState.COLLISION_CLAMPED
+_VELOCITY = AxisMode.VELOCITY
+_STOPPED = frozenset((_HOLD, _FAULT, _DISABLED))
+_MOVING = frozenset((_FOLLOWING, _CLAMPED))
+_RESTRICTED = _STOPPED | {_CLAMPED}
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,7 +195,7 @@ class MonitorLimits:
 
 def commanded_velocity(command: AxisCommand | None) -> float:
     """The velocity an axis command asks for along +x: its setpoint in VELOCITY mode, else 0."""
-    if command is None or command.mode != AxisMode.VELOCITY:
+    if command is None or command.mode != _VELOCITY:
         return 0.0
     return float(command.setpoint)
 
@@ -259,14 +263,14 @@ class InvariantMonitor:
         # -- velocity bound ------------------------------------------------
         if rec.state in _RESTRICTED:
             seen_f = rec.measured_force_n if math.isfinite(rec.measured_force_n) else rec.force_n
-            relief = rec.state == _S.HOLD and (
+            relief = rec.state == _HOLD and (
                 (math.isfinite(seen_f) and seen_f >= lim.relief_force_n)
                 or (math.isfinite(rec.pos_m) and rec.pos_m < lim.pos_min_m))
             if relief:
                 # +x is allowed now; when the relief ends the stop ramps down from this period's velocity
                 self._relief_seen = True
                 self._ramp_t, self._ramp_v = rec.t_s, max(rec.v_cmd_mps, 0.0)
-            bound = lim.clamp_speed_mps if rec.state == _S.COLLISION_CLAMPED else 0.0
+            bound = lim.clamp_speed_mps if rec.state == _CLAMPED else 0.0
             ramp_left = self._ramp_v - lim.max_decel_mps2 * max(0.0, rec.t_s - self._ramp_t - lim.ramp_delay_s)
             allowed = math.inf if relief else max(bound, ramp_left)
             if rec.v_cmd_mps > allowed + lim.speed_tolerance_mps or math.isnan(rec.v_cmd_mps):
@@ -293,7 +297,7 @@ class InvariantMonitor:
             ))
 
         # -- cause ---------------------------------------------------------
-        if rec.state != _S.FOLLOWING and rec.cause is not None and not rec.cause.strip():
+        if rec.state != _FOLLOWING and rec.cause is not None and not rec.cause.strip():
             new.append(Violation(rec.t_s, "named_cause", f"{rec.state.name} without a named cause"))
 
         self._prev = rec
@@ -305,7 +309,7 @@ class InvariantMonitor:
     def _check_resume(self, prev: PeriodRecord, rec: PeriodRecord) -> list[Violation]:
         if rec.state not in _MOVING:
             return []
-        if prev.state == _S.FAULT:
+        if prev.state == _FAULT:
             return [Violation(rec.t_s, "resume_intent", f"FAULT left for {rec.state.name} without a reset")]
         if not self.limits.check_resume:
             return []
@@ -513,7 +517,7 @@ class InputWatch:
         self._sent[seq] = t_s
         if math.isnan(self._first_sent):
             self._first_sent = t_s
-        v = command.setpoint if command.mode == AxisMode.VELOCITY else 0.0
+        v = command.setpoint if command.mode == _VELOCITY else 0.0
         self._commanded.append((t_s, command.mode, v))
         while len(self._commanded) > 1 and self._commanded[1][0] < t_s - self.mismatch_window_s:
             self._commanded.popleft()

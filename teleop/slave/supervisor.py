@@ -18,6 +18,12 @@ from teleop.slave.faults import FAULTS, Fault, Reaction
 __all__ = ["hold_bounds", "next_state"]
 
 _INF = math.inf
+# Enum members as module constants: on Python 3.11 each ``SafetyState.HOLD`` read goes through
+# EnumType's __getattr__ hook, and this runs every control period (issue 14)
+_STATE_DISABLED, _STATE_FOLLOWING, _STATE_COLLISION_CLAMPED, _STATE_HOLD, _STATE_FAULT = (
+    SafetyState.DISABLED, SafetyState.FOLLOWING, SafetyState.COLLISION_CLAMPED, SafetyState.HOLD, SafetyState.FAULT)
+_REACT_FAULT = Reaction.FAULT
+_DEADMAN_ONLY = frozenset({Fault.DEADMAN_RELEASED})
 
 
 def next_state(
@@ -44,24 +50,23 @@ def next_state(
     - HOLD → FOLLOWING / COLLISION_CLAMPED on a fresh deadman press once every
       condition is gone ("resumed": the caller clears the latched events).
     """
-    S = SafetyState
-    live = latched if state == S.DISABLED else (conditions | latched)
-    if any(FAULTS[f].reaction is Reaction.FAULT for f in live):
-        return S.FAULT, ("fault" if state != S.FAULT else "")
-    if state == S.FAULT:
-        return S.FAULT, ""
-    moving = S.COLLISION_CLAMPED if clamp_engaged else S.FOLLOWING
-    if state == S.DISABLED:
+    live = latched if state == _STATE_DISABLED else (conditions | latched)
+    if live and any(FAULTS[f].reaction is _REACT_FAULT for f in live):
+        return _STATE_FAULT, ("fault" if state != _STATE_FAULT else "")
+    if state == _STATE_FAULT:
+        return _STATE_FAULT, ""
+    moving = _STATE_COLLISION_CLAMPED if clamp_engaged else _STATE_FOLLOWING
+    if state == _STATE_DISABLED:
         if fresh_press and not conditions and not latched and telemetry_ready:
             return moving, "enabled"
-        return S.DISABLED, ""
-    if state in (S.FOLLOWING, S.COLLISION_CLAMPED):
+        return _STATE_DISABLED, ""
+    if state in (_STATE_FOLLOWING, _STATE_COLLISION_CLAMPED):
         if conditions or latched:
-            return S.HOLD, "hold"
+            return _STATE_HOLD, "hold"
         return moving, ""
-    if fresh_press and not (conditions - {Fault.DEADMAN_RELEASED}):
+    if fresh_press and not (conditions - _DEADMAN_ONLY):
         return moving, "resumed"
-    return S.HOLD, ""
+    return _STATE_HOLD, ""
 
 
 def hold_bounds(active: set[Fault], force_n: float, pos_m: float, limits: LimitParams) -> tuple[float, float]:
