@@ -299,7 +299,8 @@ def command(profile: OperatorProfile, state: ProfileState, t_s: float,
             vel += _tremor(p, tau)
 
     dt = max(0.0, t_s - s.t_s)
-    s = replace(s, t_s=t_s, phase=phase, planned_m=s.planned_m + vel * dt)
+    # the constructor, not dataclasses.replace: this runs every control period of a session (issue 14)
+    s = ProfileState(t_s, s.t0_s, s.planned_m + vel * dt, phase, s.phase_t_s, s.anchor_m, s.cues)
     return s, Intent(vel, spec.insists, phase)
 
 

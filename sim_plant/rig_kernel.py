@@ -930,7 +930,10 @@ class RigEngine:
                 n_ax, n_smp = self._kernel(n, self.F, I_, self.P, self.Q, self.G, self.FL, self.W, self.B,
                                            self.SG, OF, OI)
                 n_ticks -= n
-                if n_ax and axis_states:
+                if n_ax == 1 and axis_states:  # one 1 kHz report: a session's call of one period
+                    t, xm, ve, fm = OF[0].tolist()
+                    axis_items.append((t, AxisState(t, xm, ve, fm, mode, fault(int(OI[0, 0])))))
+                elif n_ax and axis_states:
                     axis_items.extend((t, AxisState(t, xm, ve, fm, mode, fault(bits)))
                                       for (t, xm, ve, fm), bits in zip(OF[:n_ax].tolist(), OI[:n_ax, 0].tolist()))
                 if n_smp:

@@ -227,6 +227,13 @@ class InvariantMonitor:
         """Check one period; returns the violations it produced."""
         lim = self.limits
         prev = self._prev
+        if (prev is not None and rec.state is _FOLLOWING and prev.state is _FOLLOWING and rec.t_s > prev.t_s
+                and not abs(rec.force_n) > lim.force_limit_n + lim.force_margin_n):
+            # FOLLOWING on, time moving, force within the limit (most periods): every check below holds
+            # trivially (no episode, no bound, no travel limit, no cause needed), so skip them (issue 14)
+            self.periods += 1
+            self._prev = rec
+            return []
         new: list[Violation] = []
         self.periods += 1
         if prev is not None and not rec.t_s > prev.t_s:
