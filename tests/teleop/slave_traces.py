@@ -223,7 +223,7 @@ SESSIONS: tuple[tuple[str, dict[str, Any]], ...] = (
 
 def digest_session(kwargs: dict[str, Any]) -> str:
     """sha256 over a recorded lockstep session: its result, per-period traces and monitor records."""
-    from teleop.session.lockstep import Injection, SessionSpec, run_session
+    from teleop.studies.lockstep import Injection, SessionSpec, run_session
 
     kw = dict(kwargs)
     kw["injections"] = tuple(Injection(*i) for i in kw.get("injections", ()))
