@@ -706,8 +706,9 @@ class RigEngine:
 
     def __init__(self, state: Any, params: Any) -> None:
         from sim_plant import disturbances as dm
-        from sim_plant.rig_model import step_plan
+        from sim_plant.rig_model import RigTruth, step_plan
 
+        self._truth_type = RigTruth  # imported once: a function-level import costs ~1.5 µs per call
         k = kernel()
         if k is None:
             raise RuntimeError("the compiled rig kernel is not available")
@@ -972,13 +973,11 @@ class RigEngine:
 
     def truth(self) -> Any:
         """:func:`sim_plant.rig.rig_truth` of the current state."""
-        from sim_plant.rig_model import RigTruth
-
         F = self.F.tolist()  # one conversion: numpy scalar reads cost more than the list
         x, c_pos, f_c, f_ta = F[F_X], F[F_CPOS], F[F_FC], F[F_FTA]
         pos = c_pos if c_pos == c_pos else x
         tension = f_ta if f_ta == f_ta else F[F_FT]
-        return RigTruth(
+        return self._truth_type(
             int(self.I[I_TICK]) / self._ticks_per_s, pos, F[F_V], self._contact_pos_m - pos, f_c, tension,
             tension - f_c - self._payload_kg * F[F_ACC], f_c > 0.0, F[F_TCONTACT],
         )
