@@ -212,6 +212,7 @@ def run(args: argparse.Namespace, closed_loop_runner: CaseRunner | None = None) 
         hindsight=hindsight,
         progress=progress,
         closed_loop=closed,
+        jobs=jobs,
     )
     if out_dir is not None:
         path = write_markdown(result, out_dir, plots=not args.no_plots)
