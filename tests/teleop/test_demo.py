@@ -126,7 +126,9 @@ def _check_recording(rec: Path, s: dict, knee: bool = True) -> None:
     curve = load_force_curve(rec / "force.csv")
     assert stream_warnings(curve, ("t_s", "force_n", "seq", "flags", "session_t_s")) == []
     truth = np.genfromtxt(rec / "rig_truth.csv", delimiter=",", names=True)
-    assert np.all(np.diff(truth["t_s"]) >= 0.0) and truth["t_s"][0] < force["t_s"][0]
+    # the truth covers every sample: its first row is no later than the first sample (both may be the
+    # rig's first tick, t = 0)
+    assert np.all(np.diff(truth["t_s"]) >= 0.0) and truth["t_s"][0] <= force["t_s"][0]
     if s["contact_time_s"] is None:
         assert not np.any(truth["in_contact"] > 0.5)  # the rig's truth and the demo's summary agree
         return
