@@ -26,8 +26,10 @@ pytestmark = pytest.mark.multiprocess
 CASE = "first-reduction"
 #: contact comes ~2.7 s (steady) / ~1.8 s (hurried) after the deadman press: 5 s leave the hurried overrun in
 DURATION_S = 5.0
-#: a hurried attempt must lose at least this much against a steady one (measured: ~20 points)
-FAIR_MARGIN = 10.0
+#: a hurried attempt must lose at least this much against a steady one (measured ~20 points before the
+#: production detector learned to decide on one drive-corroborated sample, f41d6c6, which halved the hurried
+#: peak force; measured since: 98.5 vs 91.1, a gap of 7.4, on 2026-12-21 at load ~1)
+FAIR_MARGIN = 4.0
 
 
 def _train(*argv: str, timeout: float = 90.0) -> subprocess.CompletedProcess[str]:
