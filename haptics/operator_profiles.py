@@ -48,12 +48,14 @@ from typing import TYPE_CHECKING
 
 from teleop.core.errors import ConfigError
 from teleop.core.validation import check_number
+from teleop.protocol.messages import Awaiting, SafetyState
 
 if TYPE_CHECKING:  # numpy only where a plan is drawn: the CLI builds its parsers from this registry
     import numpy as np
 
 __all__ = [
     "PROFILES",
+    "enable_when_ready",
     "Intent",
     "OperatorProfile",
     "Perceived",
@@ -340,3 +342,28 @@ def time_to_travel(profile: OperatorProfile, distance_m: float, max_s: float = 1
         if state.planned_m >= distance_m:
             return t
     return math.inf
+
+
+def enable_when_ready(press_at_s: float, followed: bool, state: SafetyState, awaiting: Awaiting, t_s: float,
+                      reaction_s: float) -> tuple[float, bool]:
+    """How a person at the console enables: ``(press_at_s, followed)`` after seeing the slave's status.
+
+    The deadman is held from ``press_at_s`` (NaN: not yet). The person presses
+    ``reaction_s`` after the slave shows it is ready (DISABLED, awaiting
+    PRESS); on REPRESS (pressed before the slave was ready) lets go and
+    presses again one reaction later; once the slave has been seen FOLLOWING
+    (``followed``) never re-presses by itself. Shared by the virtual operator
+    and the scripted operator of ``slave --operator``.
+    """
+    if followed:
+        return press_at_s, True
+    if state is SafetyState.FOLLOWING:
+        return press_at_s, True
+    if state is not SafetyState.DISABLED:
+        return press_at_s, False
+    if awaiting is Awaiting.PRESS and math.isnan(press_at_s):
+        return t_s + reaction_s, False
+    holding = not math.isnan(press_at_s) and t_s >= press_at_s
+    if awaiting is Awaiting.REPRESS and (math.isnan(press_at_s) or holding):
+        return t_s + reaction_s, False
+    return press_at_s, False

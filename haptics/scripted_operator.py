@@ -27,6 +27,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from haptics.operator_profiles import (
+    enable_when_ready,
     Perceived,
     ProfileParams,
     ProfileState,
@@ -34,7 +35,7 @@ from haptics.operator_profiles import (
     make_profile,
 )
 from teleop.core.errors import ConfigError, UserError
-from teleop.protocol.messages import Awaiting, CollisionEvent, Feedback, SafetyState, SafetyStatus
+from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 
 __all__ = ["OperatorAction", "ScriptedOperator", "ScriptedParams", "make_operator"]
 
@@ -130,18 +131,8 @@ class ScriptedOperator:
                 self.cue_t_s = t_s
 
     def _watch_console(self, t_s: float, status: SafetyStatus) -> None:
-        if self.followed:
-            return
-        if status.state is SafetyState.FOLLOWING:
-            self.followed = True
-            return
-        if status.state is not SafetyState.DISABLED:
-            return
-        if status.awaiting is Awaiting.PRESS and math.isnan(self.press_at_s):
-            self.press_at_s = t_s + self.p.reaction_s
-        holding = not math.isnan(self.press_at_s) and t_s >= self.press_at_s
-        if status.awaiting is Awaiting.REPRESS and (math.isnan(self.press_at_s) or holding):
-            self.press_at_s = t_s + self.p.reaction_s  # pressed before the slave was ready: let go, press again
+        self.press_at_s, self.followed = enable_when_ready(self.press_at_s, self.followed, status.state,
+                                                           status.awaiting, t_s, self.p.reaction_s)
 
     def _deadman_held(self, t_s: float) -> bool:
         if not self.p.enable_when_ready:

@@ -51,6 +51,7 @@ import numpy as np
 
 from haptics.device import DeviceCapabilities, DeviceInput, PeriodicEffect, clip_force
 from haptics.operator_profiles import (
+    enable_when_ready,
     PROFILES as PROFILE_REGISTRY,
 )
 from haptics.operator_profiles import (
@@ -276,18 +277,13 @@ def _watch_console(
     """Start-up enabling by what the console shows (:attr:`VirtualOperatorConfig.enable_when_ready`)."""
     if s.slave_followed or inputs.slave_state is None:
         return s
-    if inputs.slave_state == SafetyState.FOLLOWING:
+    awaiting = inputs.slave_awaiting if inputs.slave_awaiting is not None else Awaiting.NOTHING
+    press_at_s, followed = enable_when_ready(s.press_at_s, False, inputs.slave_state, awaiting, t_s,
+                                             plan.reaction_times_s[0])
+    if followed:
         return replace(s, slave_followed=True)
-    if inputs.slave_state != SafetyState.DISABLED:
-        return s
-    reaction = plan.reaction_times_s[0]
-    if inputs.slave_awaiting == Awaiting.PRESS and math.isnan(s.press_at_s):
-        return replace(s, press_at_s=t_s + reaction)
-    holding = not math.isnan(s.press_at_s) and t_s >= s.press_at_s
-    if inputs.slave_awaiting == Awaiting.REPRESS and (math.isnan(s.press_at_s) or holding):
-        # pressed before the slave was ready (or never seen released): let go, press again
-        return replace(s, press_at_s=t_s + reaction)
-    return s
+    unchanged = press_at_s == s.press_at_s or (math.isnan(press_at_s) and math.isnan(s.press_at_s))
+    return s if unchanged else replace(s, press_at_s=press_at_s)
 
 
 def step(
