@@ -318,17 +318,22 @@ def lifted_loop(config: SlaveConfig, drive: DriveModel, env: Environment, latenc
     the built-in admittance of ``config``.
     """
     T = config.control_period_s
-    d = int(math.ceil(latency_s / T - 1e-9))
+    plant_d = sampled_plant(drive, env, T)
+    Phi, Gam, Cl = _lift(config, plant_d, delay_steps(config, latency_s), law)
+    # closed loop is y[n] = C X[n] fed back with a + sign inside Φ (the admittance's −F_load):
+    # that is negative feedback of L = −C (zI − Φ)⁻¹ Γ.
+    return StateSpaceModel(Phi, -Gam, Cl, np.zeros((1, 1)), config.sensor_period_s)
+
+
+def delay_steps(config: SlaveConfig, latency_s: float) -> int:
+    """Control periods the sample's latency spans (ConfigError at one sensor period or more)."""
+    d = int(math.ceil(latency_s / config.control_period_s - 1e-9))
     if d >= config.substeps:
         raise ConfigError(
             f"sensor_latency_max_s = {latency_s} s: the proof covers latencies below one sensor period "
             f"({config.sensor_period_s} s)"
         )
-    plant_d = sampled_plant(drive, env, T)
-    Phi, Gam, Cl = _lift(config, plant_d, d, law)
-    # closed loop is y[n] = C X[n] fed back with a + sign inside Φ (the admittance's −F_load):
-    # that is negative feedback of L = −C (zI − Φ)⁻¹ Γ.
-    return StateSpaceModel(Phi, -Gam, Cl, np.zeros((1, 1)), config.sensor_period_s)
+    return d
 
 
 _PLANTS: dict[tuple[Any, ...], StateSpaceModel] = {}

@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from plant.description import REFERENCE_RIG, DriveModel, RigDescription, three_element_coefficients
-from teleop.core.errors import ConfigError
 from teleop.slave import stability as runtime
 from teleop.slave.config import SlaveConfig
 
@@ -102,10 +101,7 @@ def lifted_loop_control(config: SlaveConfig, drive: DriveModel, env: runtime.Env
     import control
 
     T = config.control_period_s
-    d = int(math.ceil(latency_s / T - 1e-9))
-    if d >= config.substeps:
-        raise ConfigError(f"sensor_latency_max_s = {latency_s} s: the proof covers latencies below one sensor "
-                          f"period ({config.sensor_period_s} s)")
+    d = runtime.delay_steps(config, latency_s)
     plant_d = control.sample_system(plant_model_control(drive, env), T, method="zoh")
     Phi, Gam, Cl = runtime._lift(config, _matrices(plant_d, T), d, law)
     return control.ss(Phi, -Gam, Cl, np.zeros((1, 1)), config.sensor_period_s)
