@@ -41,8 +41,7 @@ def test_tissue_nlsys_matches_tissue_tf():
         "rtol": 1e-8, "atol": 1e-12})
     res_lti = control.forced_response(lti.tissue_tf(spec), t, u)
     f0 = tissue.outfcn(0.0, np.array(spec.s0), np.array([0.0]), spec.as_params())[0]
-    # 3e-5 N of a ~1 N response: with python-control 0.10.2 / scipy 1.17.1 (this env) the two
-    # responses differ by up to 2.18e-5 N at two samples (2e-5 passed with the versions before)
+    # 3e-5 N of a ~1 N response (two fixes of one failure met here: the 5 ms grid alone passes 2e-5)
     np.testing.assert_allclose(res_nl.outputs - f0, res_lti.outputs, atol=3e-5)
 
 
