@@ -31,7 +31,7 @@ from sim_plant.contact import BoneGeometry, contact_from_geometry
 from sim_plant.disturbances import Disturbances
 from sim_plant.params import STRIP_MASS_KG, AxisParams, Calibration, RigParams, SensorParams, TissueParams
 from sim_plant.rig import SimRig
-from sim_plant.rig_model import RigState
+from sim_plant.rig_model import RigReadout, RigState
 from teleop.core.errors import ConfigError, UserError
 
 FloatArray = NDArray[np.float64]
@@ -266,12 +266,15 @@ class ProtocolRecord:
                 fh.write(f"{t:.6f},{f:.6f}\n")
 
 
-Commander = Callable[[float, RigState], AxisCommand | None]
+#: what a commander and a stop condition are shown each period: the state, or (compiled path) its
+#: readout (sim_plant.rig_model.RigReadout: the same fields, the whole state built only when asked)
+RigView = RigState | RigReadout
+Commander = Callable[[float, RigView], AxisCommand | None]
 
 
 def simulate(params: RigParams, commander: Commander, duration_s: float, seed: int = 0,
              command_period_s: float = COMMAND_PERIOD_S, start_pos_m: float | None = None,
-             stop: Callable[[float, RigState], bool] | None = None, fast: bool | None = None
+             stop: Callable[[float, RigView], bool] | None = None, fast: bool | None = None
              ) -> tuple[RigState, list[ForceSample], list[tuple[float, float]], list[float]]:
     """Lockstep loop: every ``command_period_s`` ask ``commander`` and advance the rig.
 
@@ -279,9 +282,10 @@ def simulate(params: RigParams, commander: Commander, duration_s: float, seed: i
     position) pairs at the command rate and the times at which the contact
     gap closed (every onset, in order). ``fast=False`` steps the reference
     :func:`sim_plant.rig.rig_step` even when the compiled kernel is available.
+    ``commander`` and ``stop`` see the rig's current state (:meth:`SimRig.readout`).
     """
     rig = SimRig(params, seed, start_pos_m, fast=fast)  # the compiled kernel when numba is there, else rig_step
-    state = rig.state
+    state: RigView = rig.state
     samples: list[ForceSample] = []
     positions: list[tuple[float, float]] = []
     onsets: list[float] = []
@@ -290,7 +294,7 @@ def simulate(params: RigParams, commander: Commander, duration_s: float, seed: i
         t = k * command_period_s
         cmd = commander(t, state)
         out = rig.advance(t + command_period_s, cmd, axis_states=False)  # only the force samples are kept
-        state = rig.state
+        state = rig.readout()  # not rig.state: building the whole state every period cost a third of the loop
         for o in out:
             if isinstance(o, ForceSample):
                 samples.append(o)
@@ -300,7 +304,7 @@ def simulate(params: RigParams, commander: Commander, duration_s: float, seed: i
             onsets.append(onset)
         if stop is not None and stop(state.t_s, state):
             break
-    return state, samples, positions, onsets
+    return rig.state, samples, positions, onsets
 
 
 def _first_after(times: list[float], t0: float) -> float:
@@ -322,7 +326,7 @@ class _PaperProtocol:
         self.push_end = math.nan
         self.pull_end = math.nan
 
-    def __call__(self, t: float, state: RigState) -> AxisCommand:
+    def __call__(self, t: float, state: RigView) -> AxisCommand:
         if self.phase == 0 and t >= START_HOLD_S:
             self.phase, self.t_phase = 1, t
         elif self.phase == 1 and state.x_ref == self.start - PULL_M and state.v_ref == 0.0:
@@ -336,7 +340,7 @@ class _PaperProtocol:
         self.seq += 1
         return AxisCommand(t, AxisMode.POSITION, target, self.v, self.flim, self.seq)
 
-    def done(self, t: float, state: RigState) -> bool:
+    def done(self, t: float, state: RigView) -> bool:
         return self.phase == 4 and t >= self.t_phase + END_HOLD_S
 
 
@@ -443,7 +447,7 @@ def irregular_motion_record(seed: int = 0, sensor_rate_hz: float = 100.0,
     t_pull = START_HOLD_S + PULL_M / p.speed_mps + 0.2
     seq = [0]
 
-    def commander(t: float, state: RigState) -> AxisCommand:
+    def commander(t: float, state: RigView) -> AxisCommand:
         seq[0] += 1
         if t < START_HOLD_S:
             return AxisCommand(t, AxisMode.POSITION, 0.0, p.speed_mps, PROTOCOL_FORCE_LIMIT_N, seq[0])

@@ -50,7 +50,7 @@ from sim_plant import axis as ax
 from sim_plant import disturbances as dm
 from sim_plant import sensor as sn
 from sim_plant.params import AxisParams, ContactParams, RigParams, SensorParams, TissueParams
-from sim_plant.rig_model import RigState, RigTruth, step_plan
+from sim_plant.rig_model import RigReadout, RigState, RigTruth, step_plan
 from sim_plant.tissue import make_specimen, step_coefficients
 
 __all__ = [
@@ -567,6 +567,7 @@ class SimRig:
         self._fast = fast
         self._engine: Any = None
         self._state: RigState | None = None
+        self._drive_report = (math.nan, math.nan)
         self.state = rig_initial_state(self.params, self.seed, self.start_pos_m)
 
     def __repr__(self) -> str:
@@ -590,11 +591,13 @@ class SimRig:
         from sim_plant import rig_kernel
 
         use = (self._fast is True and rig_kernel.available()) or (self._fast is None and rig_kernel.auto_compiled())
+        self._drive_report = self.drive_report  # not part of the state: it stays with the rig
         if use and 0 <= value.seed < 1 << 63:  # the kernel's counters are 64-bit
             if self._engine is not None and self._engine.specimen is value.specimen and self._engine.seed == value.seed:
                 self._engine.load(value)
             else:
                 self._engine = rig_kernel.RigEngine(value, self.params)
+            self._engine.drive_report = self._drive_report
         else:
             self._engine = None
 
@@ -616,6 +619,10 @@ class SimRig:
             return self._engine.advance(command, t_s, axis_states)
         before = self.state.tick
         self._state, out = rig_step(self.state, command, t_s, self.params)
+        for o in reversed(out):
+            if isinstance(o, AxisState):
+                self._drive_report = (o.pos_m, o.vel_mps)
+                break
         if self._fast is None:
             from sim_plant import rig_kernel
 
@@ -623,6 +630,44 @@ class SimRig:
             if rig_kernel.auto_compiled():  # this process has simulated enough to win the kernel's load back
                 self.state = self._state
         return out if axis_states else [o for o in out if isinstance(o, ForceSample)]
+
+    def advance_samples(self, t_s: float, command: AxisCommand | None = None
+                        ) -> list[tuple[ForceSample, float, float]]:
+        """:meth:`advance` keeping the force samples, each with the drive's latest report before it.
+
+        Each item is ``(sample, pos_m, vel_mps)``: the sample and the position and velocity of the
+        last AxisState delivered before it (in this call or an earlier one; NaN before the first),
+        what a slave steps its detector with. The compiled path builds no AxisState for this;
+        equal to filtering :meth:`advance`'s list (tests/sim_plant/test_rig_kernel.py).
+        """
+        if self._engine is not None:
+            self._state = None
+            return self._engine.advance_samples(command, t_s)
+        pos, vel = self._drive_report
+        out = []
+        for o in self.advance(t_s, command):
+            if isinstance(o, AxisState):
+                pos, vel = o.pos_m, o.vel_mps
+            else:
+                out.append((o, pos, vel))
+        return out
+
+    def readout(self) -> RigState | RigReadout:
+        """The fields a commander reads each period (:class:`RigReadout`), or the state itself.
+
+        The compiled path builds no :class:`RigState` for it (``experiments.simulate`` asks every
+        command period); the reference path has the state at hand.
+        """
+        if self._engine is not None:
+            return self._engine.readout(self)
+        return self.state
+
+    @property
+    def drive_report(self) -> tuple[float, float]:
+        """(pos_m, vel_mps) of the drive's latest AxisState so far (NaN, NaN before the first)."""
+        if self._engine is not None:
+            return self._engine.drive_report
+        return self._drive_report
 
     @property
     def contact_onset_s(self) -> float:

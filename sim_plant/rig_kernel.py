@@ -201,10 +201,40 @@ def _position_profile(P: Any, x_ref: float, v_ref: float, target_x: float, vel_l
     return x_new, v_new
 
 
-def _run_ticks(n_ticks: int, F: Any, I: Any, P: Any, Q: Any, G: Any, FL: Any, W: Any, B: Any, SG: Any,
-               OF: Any, OI: Any) -> tuple[int, int]:
-    """Advance ``n_ticks`` servo ticks; the arithmetic of :func:`sim_plant.rig._run`, in its order."""
+def _run_ticks(n_ticks: int, cmd_kind: int, cmd_mode: int, cmd_setpoint: float, cmd_vel_limit: float,
+               cmd_force_limit: float, F: Any, I: Any, P: Any, Q: Any, G: Any, FL: Any, W: Any, B: Any, SG: Any,
+               OF: Any, OI: Any) -> tuple[int, int, bool]:
+    """Take a received command, then advance ``n_ticks`` servo ticks; the arithmetic of :func:`sim_plant.rig._run`.
+
+    ``cmd_kind``: 0 no command, 1 a command :func:`sim_plant.axis.check_command` refused, 2 a
+    valid one (``cmd_*``: its mode as an int, setpoint and limits). The drive's reaction to it is
+    :func:`sim_plant.rig._accept`, done here so a period's call crosses into compiled code once and
+    writes no array element from Python. Returns (drive reports, sensor samples, command accepted).
+    """
     period = P[P_PERIOD]
+    accepted = False
+    if cmd_kind == 1:
+        I[I_FAULTS] = I[I_FAULTS] | _F_REFUSED
+    elif cmd_kind == 2:
+        faults = I[I_FAULTS] & _F_NOT_REFUSED_TIMEOUT
+        accepted = True
+        if faults & _F_FOLLOW:
+            if cmd_mode == _DISABLED:  # disabling resets a latched following error (fault reset)
+                faults &= ~_F_FOLLOW
+            else:
+                I[I_FAULTS] = faults | _F_REFUSED
+                accepted = False
+        if accepted:
+            if I[I_MODE] == _DISABLED and cmd_mode != _DISABLED:
+                # bumpless enable: start the reference where the axis is
+                F[F_XREF], F[F_VREF], F[F_INTEG] = F[F_XMEAS], 0.0, 0.0
+            I[I_MODE] = cmd_mode
+            F[F_SETPOINT], F[F_VLIM], F[F_FLIM] = cmd_setpoint, cmd_vel_limit, cmd_force_limit
+            F[F_LASTCMD] = I[I_TICK] * period
+            I[I_FAULTS] = faults
+            I[I_HOLDING] = 0
+    if n_ticks <= 0:
+        return 0, 0, accepted
     h_sub = P[P_HSUB]
     kp, kd, ki = P[P_KP], P[P_KD], P[P_KI]
     alpha = P[P_ALPHA]
@@ -589,10 +619,10 @@ def _run_ticks(n_ticks: int, F: Any, I: Any, P: Any, Q: Any, G: Any, FL: Any, W:
     I[I_KSAMPLE], I[I_SEQ], I[I_GAP], I[I_KREPORT], I[I_STICKEV] = k_sample, seq, 1 if gap else 0, k_report, \
         stick_event
     I[I_SLOWRAW] = 1 if slow_on else 0
-    return n_ax, n_smp
+    return n_ax, n_smp, accepted
 
 
-_KERNEL: Callable[..., tuple[int, int]] | None = None
+_KERNEL: Callable[..., tuple[int, int, bool]] | None = None
 _TRIED = False
 
 #: ``SimRig(fast=None)`` in ``auto`` mode switches to the kernel once this process has stepped this many
@@ -650,7 +680,8 @@ def warm() -> None:
     P[P_PERIOD] = P[P_SRATE] = P[P_STRATE] = P[P_ACCLIM] = P[P_DECLIM] = 1.0
     Q = np.zeros(N_Q, dtype=np.int64)
     Q[Q_NGROUPS] = 1
-    k(0, np.zeros(N_F), np.zeros(N_I, dtype=np.int64), P, Q, np.zeros((N_G, 1)), np.zeros((3, 1)), np.ones(1),
+    k(0, 0, 0, 0.0, 0.0, 0.0, np.zeros(N_F), np.zeros(N_I, dtype=np.int64), P, Q, np.zeros((N_G, 1)),
+      np.zeros((3, 1)), np.ones(1),
       np.zeros(N_B, dtype=np.uint64), np.zeros((2, 1)), np.zeros((4, 4)), np.zeros((4, 2), dtype=np.int64))
 
 
@@ -670,7 +701,7 @@ def auto_compiled() -> bool:
     return False
 
 
-def kernel() -> Callable[..., tuple[int, int]] | None:
+def kernel() -> Callable[..., tuple[int, int, bool]] | None:
     """The compiled tick loop, or None when numba is missing or switched off (first call compiles or loads)."""
     global _KERNEL, _TRIED
     if _TRIED:
@@ -706,9 +737,10 @@ class RigEngine:
 
     def __init__(self, state: Any, params: Any) -> None:
         from sim_plant import disturbances as dm
-        from sim_plant.rig_model import RigTruth, step_plan
+        from sim_plant.rig_model import RigReadout, RigTruth, step_plan
 
         self._truth_type = RigTruth  # imported once: a function-level import costs ~1.5 µs per call
+        self._readout_type = RigReadout
         k = kernel()
         if k is None:
             raise RuntimeError("the compiled rig kernel is not available")
@@ -761,6 +793,9 @@ class RigEngine:
         self._payload_kg = ap.payload_mass_kg
         # output capacity per kernel call: chunks of at most _CHUNK ticks
         self._chunk = 4096
+        self._latency_s = sp.latency_s
+        #: (pos_m, vel_mps) of the drive's latest report (NaN before the first): SimRig.drive_report
+        self.drive_report: tuple[float, float] = (math.nan, math.nan)
         n_ax_cap = int(self._chunk * period * ap.state_rate_hz) + 4
         n_smp_cap = int(self._chunk * period * sp.rate_hz) + 4
         Q = np.zeros(N_Q, dtype=np.int64)
@@ -772,6 +807,7 @@ class RigEngine:
         Q[Q_NPOLES] = len(sno.flicker_tau_s) if sno.enabled else 0
         Q[Q_NSTRIPS] = spec.n
         Q[Q_NAXISCAP], Q[Q_NSAMPLECAP] = n_ax_cap, n_smp_cap
+        self._sample_row = n_ax_cap  # the kernel writes the sensor samples from this row of OF / OI on
         self.Q = Q
         G = np.zeros((N_G, n_groups))
         G[G_KS], G[G_OFF] = plan.g_ks, plan.g_off
@@ -838,6 +874,7 @@ class RigEngine:
         self.mode = state.mode
         self.last_command_seq = state.last_command_seq
         self.pending: deque[tuple[float, ForceSample]] = deque(state.pending)
+        self._tick = int(state.tick)  # I[I_TICK] mirrored: a numpy scalar read costs more than an attribute
 
     def to_state(self) -> Any:
         """The current state as a :class:`sim_plant.rig_model.RigState` (equal to the reference path's)."""
@@ -863,6 +900,13 @@ class RigEngine:
             F[F_FRY], F[F_FRV], F[F_CABLE0], F[F_TZERO], slow,
         )
 
+    def readout(self, rig: Any) -> Any:
+        """A :class:`sim_plant.rig_model.RigReadout` of the current state (``rig``: the SimRig it reads)."""
+        F = self.F.tolist()  # Python floats, as to_state's
+        tick = self._tick
+        return self._readout_type(rig, tick, tick * self._plan.period, F[F_XMEAS], F[F_XREF], F[F_VREF],
+                                  F[F_TONSET])
+
     def _fault(self, bits: int) -> DriveFault:
         fe = self._faults.get(bits)
         if fe is None:
@@ -873,36 +917,71 @@ class RigEngine:
 
     @property
     def tick(self) -> int:
-        return int(self.I[I_TICK])
+        return self._tick
 
     @property
     def t_s(self) -> float:
-        return int(self.I[I_TICK]) * self._plan.period
+        return self._tick * self._plan.period
+
+    def _command_args(self, cmd: Any) -> tuple[int, int, float, float, float]:
+        """The kernel's command arguments: (kind, mode, setpoint, vel limit, force limit); see :func:`_run_ticks`."""
+        if cmd is None:
+            return 0, 0, 0.0, 0.0, 0.0
+        if _check_command(cmd, self.params.axis) is not None:
+            return 1, 0, 0.0, 0.0, 0.0
+        return 2, int(cmd.mode), float(cmd.setpoint), float(cmd.vel_limit_mps), float(cmd.force_limit_n)
+
+    def _accepted(self, cmd: Any) -> None:
+        # what the kernel took over, on the Python side: the mode as the enum (for the reports) and the seq
+        self.mode = cmd.mode if type(cmd.mode) is AxisMode else AxisMode(cmd.mode)
+        self.last_command_seq = cmd.seq
 
     def accept(self, cmd: Any) -> None:
-        """:func:`sim_plant.rig._accept` on the engine's state."""
-        F, I_ = self.F, self.I
-        faults = int(I_[I_FAULTS])
-        if _check_command(cmd, self.params.axis) is not None:
-            I_[I_FAULTS] = faults | _F_REFUSED
-            return
-        faults &= _F_NOT_REFUSED_TIMEOUT
-        mode = cmd.mode if type(cmd.mode) is AxisMode else AxisMode(cmd.mode)
-        if faults & _F_FOLLOW:
-            if mode == _MODE_DISABLED:
-                faults &= ~_F_FOLLOW
-            else:
-                I_[I_FAULTS] = faults | _F_REFUSED
-                return
-        if self.mode == _MODE_DISABLED and mode != _MODE_DISABLED:
-            F[F_XREF], F[F_VREF], F[F_INTEG] = F[F_XMEAS], 0.0, 0.0
-        self.mode = mode
-        I_[I_MODE] = int(mode)
-        F[F_SETPOINT], F[F_VLIM], F[F_FLIM] = float(cmd.setpoint), float(cmd.vel_limit_mps), float(cmd.force_limit_n)
-        F[F_LASTCMD] = int(I_[I_TICK]) * self._plan.period
-        self.last_command_seq = cmd.seq
-        I_[I_FAULTS] = faults
-        I_[I_HOLDING] = 0
+        """:func:`sim_plant.rig._accept` on the engine's state (no time passes)."""
+        if self._kernel(0, *self._command_args(cmd), self.F, self.I, self.P, self.Q, self.G, self.FL, self.W,
+                        self.B, self.SG, self.OF, self.OI)[2]:
+            self._accepted(cmd)
+
+    def _step(self, command: Any, t_s: float) -> tuple[list[list[float]], list[int]]:
+        """Apply ``command``, run the kernel to ``t_s``; the drive reports (t, x, v, f) and their fault bits.
+
+        The samples go to ``self.pending`` (with their delivery time).
+        """
+        period = self._plan.period
+        tick = self._tick
+        n_ticks = int(math.floor((t_s - tick * period) / period + 1e-7))
+        kind, mode, setpoint, vel_limit, force_limit = self._command_args(command)
+        F, I_, P, Q, G, FL, W, B, SG, OF, OI = (self.F, self.I, self.P, self.Q, self.G, self.FL, self.W, self.B,
+                                                self.SG, self.OF, self.OI)
+        n = min(n_ticks, self._chunk) if n_ticks > 0 else 0
+        n_ax, n_smp, accepted = self._kernel(n, kind, mode, setpoint, vel_limit, force_limit, F, I_, P, Q, G, FL,
+                                             W, B, SG, OF, OI)
+        if accepted:
+            self._accepted(command)
+        rows: list[list[float]] = []
+        bits: list[int] = []
+        while True:
+            tick += n
+            n_ticks -= n
+            if n_ax:
+                rows.extend(OF[:n_ax].tolist())
+                bits.extend(OI[:n_ax, 0].tolist())
+            if n_smp:
+                self._take_samples(n_smp)
+            if n_ticks <= 0:
+                break
+            n = min(n_ticks, self._chunk)
+            n_ax, n_smp, _ = self._kernel(n, 0, 0, 0.0, 0.0, 0.0, F, I_, P, Q, G, FL, W, B, SG, OF, OI)
+        self._tick = tick
+        return rows, bits
+
+    def _take_samples(self, n_smp: int) -> None:
+        cap = self._sample_row
+        latency = self._latency_s
+        flag = self._flag
+        append = self.pending.append
+        for (ts, val, _, _), (seq, bits) in zip(self.OF[cap:cap + n_smp].tolist(), self.OI[cap:cap + n_smp].tolist()):
+            append((ts + latency, ForceSample(ts, val, seq, flag(bits))))
 
     def advance(self, command: Any, t_s: float, axis_states: bool = True) -> list[ForceSample | AxisState]:
         """:func:`sim_plant.rig.rig_step` on the engine's state: apply ``command``, run to ``t_s``.
@@ -911,54 +990,101 @@ class RigEngine:
         same list, filtered: for callers that keep only the force samples).
         """
         period = self._plan.period
-        if command is not None:
-            self.accept(command)
-        I_ = self.I
-        tick = int(I_[I_TICK])
+        tick = self._tick
         n_ticks = int(math.floor((t_s - tick * period) / period + 1e-7))
         out: list[ForceSample | AxisState] = []
         pending = self.pending
-        if n_ticks > 0:
-            latency = self.params.sensor.latency_s
-            cap = int(self.Q[Q_NAXISCAP])
+        if n_ticks == 2:
+            # one 1 ms period at the 2 kHz servo rate: a closed-loop session's call, one report and at most
+            # one sample (the general path below does the same, with lists)
+            kind, mode, setpoint, vel_limit, force_limit = self._command_args(command)
             OF, OI = self.OF, self.OI
-            mode = self.mode
-            fault = self._fault
-            flag = self._flag
-            axis_items: list[tuple[float, AxisState]] = []
-            while n_ticks > 0:
-                n = min(n_ticks, self._chunk)
-                n_ax, n_smp = self._kernel(n, self.F, I_, self.P, self.Q, self.G, self.FL, self.W, self.B,
-                                           self.SG, OF, OI)
-                n_ticks -= n
-                if n_ax == 1 and axis_states:  # one 1 kHz report: a session's call of one period
-                    t, xm, ve, fm = OF[0].tolist()
-                    axis_items.append((t, AxisState(t, xm, ve, fm, mode, fault(int(OI[0, 0])))))
-                elif n_ax and axis_states:
-                    axis_items.extend((t, AxisState(t, xm, ve, fm, mode, fault(bits)))
-                                      for (t, xm, ve, fm), bits in zip(OF[:n_ax].tolist(), OI[:n_ax, 0].tolist()))
-                if n_smp:
-                    for (ts, val, _, _), (seq, bits) in zip(OF[cap:cap + n_smp].tolist(),
-                                                          OI[cap:cap + n_smp].tolist()):
-                        pending.append((ts + latency, ForceSample(ts, val, seq, flag(bits))))
+            n_ax, n_smp, accepted = self._kernel(2, kind, mode, setpoint, vel_limit, force_limit, self.F, self.I,
+                                                 self.P, self.Q, self.G, self.FL, self.W, self.B, self.SG, OF, OI)
+            if accepted:
+                self._accepted(command)
+            self._tick = tick + 2
+            if n_smp:
+                self._take_samples(n_smp)
+            if n_ax == 1:
+                t, xm, ve, fm = OF[0].tolist()
+                self.drive_report = (xm, ve)
+                limit = (tick + 1) * period + period + _EPS_T
+                if not axis_states:
+                    while pending and pending[0][0] <= limit:
+                        out.append(pending.popleft()[1])
+                else:
+                    report: AxisState | None = AxisState(t, xm, ve, fm, self.mode, self._fault(int(OI[0, 0])))
+                    while pending and pending[0][0] <= limit:
+                        emit_s, sample = pending.popleft()
+                        if report is not None and t <= emit_s:
+                            out.append(report)
+                            report = None
+                        out.append(sample)
+                    if report is not None:
+                        out.append(report)
+                while pending and pending[0][0] <= t_s + _EPS_T:
+                    out.append(pending.popleft()[1])
+                return out
+            rows, bits = [OF[i].tolist() for i in range(n_ax)], OI[:n_ax, 0].tolist()
+        elif n_ticks > 0 or command is not None:
+            rows, bits = self._step(command, t_s)
+        else:
+            rows, bits = [], []
+        if n_ticks > 0:
+            if rows:
+                self.drive_report = (rows[-1][1], rows[-1][2])
             # deliver in time order: what the reference's per-tick delivery and its sort produce
             # (its last tick ends at t0 + period, computed as here)
-            limit = (int(I_[I_TICK]) - 1) * period + period + _EPS_T
-            if not axis_items:
+            limit = (self._tick - 1) * period + period + _EPS_T
+            if not rows or not axis_states:
                 while pending and pending[0][0] <= limit:
                     out.append(pending.popleft()[1])
             else:
+                mode = self.mode
+                fault = self._fault
                 k = 0
-                n_items = len(axis_items)
+                n_items = len(rows)
                 while pending and pending[0][0] <= limit:
                     emit_s, sample = pending.popleft()
-                    while k < n_items and axis_items[k][0] <= emit_s:
-                        out.append(axis_items[k][1])
+                    while k < n_items and rows[k][0] <= emit_s:
+                        t, xm, ve, fm = rows[k]
+                        out.append(AxisState(t, xm, ve, fm, mode, fault(bits[k])))
                         k += 1
                     out.append(sample)
-                out.extend(item[1] for item in axis_items[k:])
+                out.extend(AxisState(t, xm, ve, fm, mode, fault(b)) for (t, xm, ve, fm), b in zip(rows[k:], bits[k:]))
         while pending and pending[0][0] <= t_s + _EPS_T:
             out.append(pending.popleft()[1])
+        return out
+
+    def advance_samples(self, command: Any, t_s: float) -> list[tuple[ForceSample, float, float]]:
+        """:meth:`advance` keeping only the force samples, each with the drive's latest report before it.
+
+        Each item is (sample, pos_m, vel_mps): the position and velocity of the last AxisState
+        :meth:`advance` would have delivered before the sample (NaN before the first report), what a
+        slave steps its detector with. No AxisState is built.
+        """
+        period = self._plan.period
+        n_ticks = int(math.floor((t_s - self._tick * period) / period + 1e-7))
+        rows, _ = self._step(command, t_s) if n_ticks > 0 or command is not None else ([], [])
+        out: list[tuple[ForceSample, float, float]] = []
+        pending = self.pending
+        pos, vel = self.drive_report
+        if n_ticks > 0:
+            limit = (self._tick - 1) * period + period + _EPS_T
+            k = 0
+            n_items = len(rows)
+            while pending and pending[0][0] <= limit:
+                emit_s, sample = pending.popleft()
+                while k < n_items and rows[k][0] <= emit_s:
+                    pos, vel = rows[k][1], rows[k][2]
+                    k += 1
+                out.append((sample, pos, vel))
+            if rows:
+                pos, vel = rows[-1][1], rows[-1][2]
+                self.drive_report = (pos, vel)
+        while pending and pending[0][0] <= t_s + _EPS_T:
+            out.append((pending.popleft()[1], pos, vel))
         return out
 
     def _flag(self, bits: int) -> SensorFlag:
@@ -978,6 +1104,6 @@ class RigEngine:
         pos = c_pos if c_pos == c_pos else x
         tension = f_ta if f_ta == f_ta else F[F_FT]
         return self._truth_type(
-            int(self.I[I_TICK]) / self._ticks_per_s, pos, F[F_V], self._contact_pos_m - pos, f_c, tension,
+            self._tick / self._ticks_per_s, pos, F[F_V], self._contact_pos_m - pos, f_c, tension,
             tension - f_c - self._payload_kg * F[F_ACC], f_c > 0.0, F[F_TCONTACT],
         )

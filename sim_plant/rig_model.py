@@ -74,6 +74,30 @@ class RigState:
     slow_force_n: tuple[float, ...] = ()  #: tension of each strip's long-term relaxation arm (empty: none)
 
 
+class RigReadout:
+    """What a commander reads of the rig each period, without building the whole :class:`RigState`.
+
+    ``t_s``, ``x_meas``, ``x_ref``, ``v_ref`` and ``contact_onset_s`` are the state's own
+    values; any other field is read from the full state (built then), which is only possible
+    while the rig has not moved on (else RuntimeError: a commander keeps no old readout).
+    """
+
+    __slots__ = ("t_s", "x_meas", "x_ref", "v_ref", "contact_onset_s", "_rig", "_tick")
+
+    def __init__(self, rig: Any, tick: int, t_s: float, x_meas: float, x_ref: float, v_ref: float,
+                 contact_onset_s: float) -> None:
+        self._rig, self._tick = rig, tick
+        self.t_s, self.x_meas, self.x_ref, self.v_ref, self.contact_onset_s = t_s, x_meas, x_ref, v_ref, contact_onset_s
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        state = self._rig.state
+        if state.tick != self._tick:
+            raise RuntimeError(f"RigReadout.{name}: the rig has moved on since this readout (tick {self._tick})")
+        return getattr(state, name)
+
+
 @dataclass(frozen=True, slots=True)
 class RigTruth:
     """Ground truth for tests and metrics (not available on a real rig)."""

@@ -13,6 +13,7 @@ injected afterwards, before the contact only.
 
 from __future__ import annotations
 
+import bisect
 import math
 import zlib
 from collections.abc import Callable
@@ -58,6 +59,7 @@ class _Operator:
     def __init__(self, motion: MotionProfile, start_m: float, armed_after_s: float) -> None:
         self.motion = motion
         self.ends = motion.segment_ends_s()
+        self._ends = self.ends.tolist()  # bisect on a list: numpy's searchsorted costs ~1.5 µs a call
         self.targets = start_m + motion.segment_end_positions_m()
         self.speeds = [abs(s.vel_mps) for s in motion.segments]
         self.armed_after = armed_after_s
@@ -78,7 +80,7 @@ class _Operator:
         if m.has_tremor and t >= m.tremor_from_s:
             v = float(m.velocity(t))
             return AxisCommand(t, AxisMode.VELOCITY, v, 0.04, FORCE_LIMIT_N, self.seq)
-        k = int(np.searchsorted(self.ends, t, side="right"))
+        k = bisect.bisect_right(self._ends, t)  # = np.searchsorted(self.ends, t, side="right")
         last = len(self.ends) - 1
         if k >= last:
             k = last
@@ -92,7 +94,7 @@ class _Operator:
 
 def generate(scenario: Scenario, split: str, seed: int) -> Case:
     """Simulate one case of ``scenario`` (deterministic for ``seed``)."""
-    from plant.interface import AxisState, ForceSample
+    from plant.interface import ForceSample
     from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(scenario.experiment)
@@ -119,16 +121,13 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     forces: list[ForceSample] = []
     # the drive's latest state when each force sample arrives (what a slave steps its detector with)
     drive: list[tuple[float, float]] = []
-    axis = (math.nan, math.nan)
     for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1):
         t_cmd = k * COMMAND_PERIOD_S
         cmd = op(t_cmd, rig.contact_onset_s)  # not rig.state: building the whole state costs more
-        for o in rig.advance(t_cmd + COMMAND_PERIOD_S, cmd):
-            if isinstance(o, AxisState):
-                axis = (o.pos_m, o.vel_mps)
-            elif isinstance(o, ForceSample):
-                forces.append(o)
-                drive.append(axis)
+        # the samples with the drive's latest report before each (no AxisState objects built)
+        for sample, pos_m, vel_mps in rig.advance_samples(t_cmd + COMMAND_PERIOD_S, cmd):
+            forces.append(sample)
+            drive.append((pos_m, vel_mps))
         op.watch(rig.contact_onset_s)
         if scenario.contact and op.contact_s == op.contact_s and rig.t_s >= op.contact_s + POST_CONTACT_S:
             break

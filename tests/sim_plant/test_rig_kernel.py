@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from plant.interface import AxisCommand, AxisMode, DriveFault
+from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault
 from sim_plant import rig_kernel
 from sim_plant.disturbances import Disturbances
 from sim_plant.experiments import PAPER_EXPERIMENTS, _PaperProtocol, rig_params_for, simulate
@@ -158,6 +158,45 @@ def test_generated_command_sequences_equal(kind: str, seed: int, steps: list[tup
         _outputs_close(ref_rig.advance(t, cmd), fast_rig.advance(t, cmd), where)
         _close(ref_rig.truth, fast_rig.truth, where + " truth")
     _close(ref_rig.state, fast_rig.state, "final state")
+
+
+@pytest.mark.parametrize(("rate_hz", "period"), [(1000.0, 0.01), (100.0, 0.0013)])
+def test_advance_samples_is_advance_filtered(rate_hz: float, period: float) -> None:
+    """advance_samples (the evaluation's case generation) = advance's samples, each with the report before it."""
+    params = _rig("realistic", "2.3")
+    params = replace(params, sensor=replace(params.sensor, rate_hz=rate_hz))
+    full = SimRig(params, seed=4, fast=True)
+    ref_rig, fast_rig = SimRig(params, seed=4, fast=False), SimRig(params, seed=4, fast=True)
+    assert math.isnan(fast_rig.drive_report[0]) and math.isnan(ref_rig.drive_report[0])
+    pos = vel = math.nan
+    for k in range(150):
+        t = k * period
+        cmd = AxisCommand(t, AxisMode.VELOCITY, 0.003 if k < 100 else -0.002, 0.02, 40.0, k) if k % 3 else None
+        expected = []
+        for o in full.advance(t + period, cmd):
+            if isinstance(o, AxisState):
+                pos, vel = o.pos_m, o.vel_mps
+            else:
+                expected.append((o, pos, vel))
+        got_ref, got_fast = ref_rig.advance_samples(t + period, cmd), fast_rig.advance_samples(t + period, cmd)
+        _close(tuple(expected), tuple(got_fast), f"t={t:.4f} fast")
+        _close(tuple(expected), tuple(got_ref), f"t={t:.4f} reference")
+        _close(full.drive_report, fast_rig.drive_report, f"t={t:.4f} drive report")
+        _close(full.drive_report, ref_rig.drive_report, f"t={t:.4f} reference drive report")
+    _close(ref_rig.state, fast_rig.state, "final state")
+
+
+def test_readout_is_the_state_while_current() -> None:
+    """SimRig.readout (experiments.simulate's per-period view): the state's fields, never a stale one."""
+    rig = SimRig(_rig("realistic", "1.1"), seed=3, fast=True)
+    rig.advance(0.25, AxisCommand(0.0, AxisMode.VELOCITY, 0.004, 0.02, 40.0, 1))
+    view, state = rig.readout(), rig.state
+    for name in ("t_s", "x_meas", "x_ref", "v_ref", "contact_onset_s", "faults", "pending"):
+        _close(getattr(state, name), getattr(view, name), name)
+    rig.advance(0.26)
+    assert view.t_s == state.t_s  # the readout's own fields stay as read
+    with pytest.raises(RuntimeError, match="moved on"):
+        _ = view.integ
 
 
 def test_a_following_error_is_latched_alike() -> None:
