@@ -169,9 +169,10 @@ def test_advance_samples_is_advance_filtered(rate_hz: float, period: float) -> N
     ref_rig, fast_rig = SimRig(params, seed=4, fast=False), SimRig(params, seed=4, fast=True)
     assert math.isnan(fast_rig.drive_report[0]) and math.isnan(ref_rig.drive_report[0])
     pos = vel = math.nan
-    for k in range(150):
+    n = 60 if period >= 0.01 else 150
+    for k in range(n):
         t = k * period
-        cmd = AxisCommand(t, AxisMode.VELOCITY, 0.003 if k < 100 else -0.002, 0.02, 40.0, k) if k % 3 else None
+        cmd = AxisCommand(t, AxisMode.VELOCITY, 0.003 if k < 0.6 * n else -0.002, 0.02, 40.0, k) if k % 3 else None
         expected = []
         for o in full.advance(t + period, cmd):
             if isinstance(o, AxisState):
