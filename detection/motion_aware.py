@@ -49,9 +49,10 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from detection.contract import SensorContext, StreamingDetector
+from detection.contract import Detection, SensorContext, StreamingDetector
+from plant.interface import AxisMode, AxisState, ForceSample
 from teleop.core.errors import ConfigError
 from teleop.core.validation import check_number
 
@@ -65,6 +66,7 @@ __all__ = [
 ]
 
 _NAN = math.nan
+_DISABLED = AxisMode.DISABLED
 
 
 def _check_sample(t: float, f: float, x: float, v: float, t_last: float) -> None:
@@ -168,6 +170,9 @@ class KalmanParams:
     corroborated_step_llr: float = 100.0
     corroborate_min_period_s: float = 0.005
     hold_evidence_s: float = 0.1
+    #: the parameters :func:`kalman_step` reads per sample, as one tuple of plain numbers (derived, not a field
+    #: to set): one unpack per sample instead of sixteen attribute lookups
+    constants: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_number(self, "noise_sigma_n", "N", lo=0.0, lo_open=True)
@@ -189,6 +194,12 @@ class KalmanParams:
         check_number(self, "corroborated_step_llr", "(log-LR)", lo=0.0, lo_open=True, allow_inf=True)
         check_number(self, "hold_evidence_s", "s", lo=0.0, hi=1.0)
         check_number(self, "corroborate_min_period_s", "s", lo=0.0)
+        object.__setattr__(self, "constants", (
+            self.noise_sigma_n * self.noise_sigma_n, self.level_walk_n2_per_s, self.stiffness_walk_n2_per_m3,
+            self.drag_walk, self.ring_time_s, self.inertia_kg, self.min_speed_mps, self.max_step_llr,
+            self.min_dip_mps, self.max_dip_mps_per_n, self.corroborated_step_llr, self.corroborate_min_period_s,
+            self.min_stiffness_change_n_per_m, self.max_tissue_stiffness_n_per_m, self.warmup_samples,
+            self.hold_evidence_s))
 
 
 #: (n, t, x, v, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, V_dist, v_mean, cusum x3, t of the last sample toward the
@@ -212,10 +223,18 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     ``x``/``v`` NaN (no drive state): the state is unchanged and the score NaN.
     """
     n, t0, x0, v0, F, k, c, pFF, pFk, pFc, pkk, pkc, pcc, vd, vbar, c1, c2, c3, t_toward = state
-    _check_sample(t, y, x, v, t0)
+    # the checks of _check_sample, inline (this runs once per force sample in the slave)
+    if not (y - y == 0.0 and t - t == 0.0):
+        raise ValueError(f"sample must be finite, got t_s={t!r}, force_n={y!r}")
+    if not t > t0:
+        raise ValueError(f"t_s must increase: {t!r} after {t0!r}")
     if x != x:
         return state, _NAN
-    sig2 = p.noise_sigma_n * p.noise_sigma_n
+    if not (x - x == 0.0 and v - v == 0.0):
+        raise ValueError(f"drive state must be finite, got pos_m={x!r}, vel_mps={v!r}")
+    # the parameters as one tuple of plain floats (KalmanParams.constants): one unpack, no attribute lookups
+    (sig2, level_walk, stiffness_walk, drag_walk, ring_time, inertia, min_speed, cap0, min_dip, max_dip_per_n,
+     cap_corroborated, corroborate_period, dk1, kmax, warmup, hold) = p.constants
     if n == 0:
         s_k = p.initial_stiffness_sigma_n_per_m
         s_c = p.initial_drag_sigma_n_s_per_m
@@ -229,38 +248,39 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     a00 = pFF - 2.0 * u * pFk - 2.0 * w * pFc + u * u * pkk + 2.0 * u * w * pkc + w * w * pcc
     a0k = pFk - u * pkk - w * pkc
     a0c = pFc - u * pkc - w * pcc
-    a00 += p.level_walk_n2_per_s * dt
-    bkk = pkk + p.stiffness_walk_n2_per_m3 * abs(u)
-    bcc = pcc + p.drag_walk * abs(w)
+    a00 += level_walk * dt
+    bkk = pkk + stiffness_walk * abs(u)
+    bcc = pcc + drag_walk * abs(w)
     e = y - Fp
     S = a00 + sig2
     # disturbance variance (ringing down): the inertia of this sample's acceleration, and the excess of
     # earlier *rising* innovations over their model variance (vibration rises as often as it falls;
     # bone contact never makes the force rise, so its own innovations do not mask it)
-    decay = math.exp(-dt / p.ring_time_s)
+    decay = math.exp(-dt / ring_time)
     # acceleration from the velocity's departure from its recent (10 ms) mean: the same at any sensor
     # rate, and a speed-up only (it makes the sensed force fall; contact itself slows the axis)
     v_ref = vbar  # the velocity's recent (10 ms) mean before this sample: the reference of the dip test
     vbar += (v - vbar) * (1.0 - math.exp(-dt / _ACCEL_TIME_S))
-    jerk = p.inertia_kg * (v - vbar) / _ACCEL_TIME_S
-    jerk2 = jerk * jerk if v > vbar else 0.0
     vd *= decay
-    if jerk2 > vd:
-        vd = jerk2
+    if v > vbar:
+        jerk = inertia * (v - vbar) / _ACCEL_TIME_S
+        jerk2 = jerk * jerk
+        if jerk2 > vd:
+            vd = jerk2
     Se = S + vd
     if e > 0.0:
         excess = e * e - Se
         if excess > 0.0:
             vd += excess * (1.0 - decay)
     # sequential test: a stiffness increase of dK adds -dK * u to the innovation
-    toward = servoed and v > p.min_speed_mps and u > 0.0
+    toward = servoed and v > min_speed and u > 0.0
     if toward:
-        cap = p.max_step_llr
+        cap = cap0
         # motion-corroborated: the drive slowed in this sample, by as much as the force's fall explains
         dip = v_ref - v
-        if dip > p.min_dip_mps and dip <= -e * p.max_dip_mps_per_n and dt >= p.corroborate_min_period_s:
-            cap = p.corroborated_step_llr
-        d = -p.min_stiffness_change_n_per_m * u
+        if dip > min_dip and dip <= -e * max_dip_per_n and dt >= corroborate_period:
+            cap = cap_corroborated
+        d = -dk1 * u
         inc = (d * e - 0.5 * d * d) / Se
         c1 += inc if inc < cap else cap
         d *= 3.0
@@ -276,7 +296,7 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
         if c3 < 0.0:
             c3 = 0.0
         t_toward = t
-    elif not servoed or t - t_toward > p.hold_evidence_s:
+    elif not servoed or t - t_toward > hold:
         c1 = c2 = c3 = 0.0
     # (else: a short pause or reversal toward/away — a tremor — keeps the evidence, adding none)
     # update
@@ -293,13 +313,12 @@ def kalman_step(state: KalmanState, t: float, y: float, x: float, v: float, serv
     pkk = bkk - a0k * kk
     pkc = pkc - a0k * kc
     pcc = bcc - a0c * kc
-    kmax = p.max_tissue_stiffness_n_per_m
     if k < 0.0:
         k = 0.0
     elif k > kmax:
         k = kmax
     n += 1
-    if n <= p.warmup_samples:
+    if n <= warmup:
         score = _NAN
     elif toward:
         score = c1 if c1 > c2 else c2
@@ -335,6 +354,16 @@ class StiffnessKalman(StreamingDetector):
         self.state, score = kalman_step(self.state, float(t_s), float(force_n), float(pos_m), float(vel_mps),
                                         servoed, self.params)
         return score
+
+    def step(self, sample: ForceSample, axis: AxisState | None) -> Detection:
+        # the contract's step with update() inlined: this is the slave's per-sample path
+        if axis is None:
+            score = self.update(sample.t_s, sample.force_n)
+        else:
+            self.state, score = kalman_step(self.state, float(sample.t_s), float(sample.force_n), float(axis.pos_m),
+                                            float(axis.vel_mps), axis.mode is not _DISABLED, self.params)
+        ready = score == score
+        return Detection(sample.t_s, score, ready, ready and score >= self._threshold)
 
 
 def make_kalman(ctx: SensorContext, threshold: float = math.inf) -> StiffnessKalman:
