@@ -15,6 +15,7 @@ import time
 
 from plant.interface import AxisCommand, AxisMode
 from sim_plant.experiments import PAPER_EXPERIMENTS, rig_params_for, run_protocol
+from sim_plant.params import RigParams
 from sim_plant.rig import SimRig
 
 

@@ -1,6 +1,7 @@
 """Simulation speed of the commands users wait for: simulated seconds per wall second.
 
-Run: ``python benchmarks/sim_speed.py [--full] [--jobs N] [--reference] [--only simulate,experiments,evaluate,jit]``
+Run: ``python benchmarks/sim_speed.py [--full] [--jobs N] [--reference]
+[--only simulate,experiments,evaluate,period,casegen,jit]``
 
 Each command runs as the user runs it (``python -m teleop ...`` in a
 subprocess, so start-up and imports count) and prints:
@@ -12,7 +13,13 @@ subprocess, so start-up and imports count) and prints:
   time of each force curve it writes;
 - ``evaluate --suite quick`` (and ``--suite full`` with ``--full``): wall time;
 - ``jit``: the cost of the compiled rig kernel (sim_plant.rig_kernel): importing
-  numba, compiling the kernel into an empty cache, loading it from the cache.
+  numba, compiling the kernel into an empty cache, loading it from the cache;
+- ``period``: one closed-loop lockstep session in a process (experiment 4.5,
+  best of 5 after a warm-up run): CPU µs per 1 ms control period, which bounds
+  ``simulate`` and ``campaign`` per core;
+- ``casegen``: the evaluation's case generation (every 26th case of
+  ``--suite full``, 20 cases) in a process: CPU s per case and simulated
+  seconds per CPU second.
 
 ``--reference`` runs the commands with ``FRACTURE_TELEOP_JIT=0`` (the pure-Python
 ``rig_step``), for the before/after comparison.
@@ -116,7 +123,7 @@ def evaluate(suite: str, jobs: int | None) -> None:
 def _python(code: str, env: dict[str, str]) -> float:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     if proc.returncode != 0:
-        raise SystemExit(f"jit probe failed: {proc.stderr.strip()[-400:]}")
+        raise SystemExit(f"probe failed: {proc.stderr.strip()[-400:]}")
     return float(proc.stdout.strip().splitlines()[-1])
 
 
@@ -143,11 +150,61 @@ def jit_cost() -> None:
           f"empty cache {cold:.2f} s, from the cache {warm:.2f} s, reference path {ref:.2f} s [{load}]")
 
 
+_PERIOD = """
+import time
+from sim_plant import rig_kernel
+rig_kernel.warm()
+from teleop.studies.lockstep import SessionSpec, run_session
+run_session(SessionSpec(experiment="4.5"))
+best = 1e9
+for _ in range(5):
+    c0 = time.process_time()
+    r = run_session(SessionSpec(experiment="4.5"))
+    best = min(best, (time.process_time() - c0) / r.duration_s * 1e3)
+print(best)
+"""
+
+_CASEGEN = """
+import time
+from sim_plant import rig_kernel
+rig_kernel.warm()
+from detection.datasets.generate import generate
+from detection.datasets.scenarios import suite
+items = suite("full").items()[::26][:20]
+generate(*items[0])
+c0 = time.process_time()
+sim_s = 0.0
+for item in items:
+    case = generate(*item)
+    sim_s += float(case.t_s[-1]) if len(case.t_s) else 0.0
+cpu = time.process_time() - c0
+print(len(items), cpu, sim_s)
+"""
+
+
+def period_cost() -> None:
+    load = _load()
+    us = _python(_PERIOD, _ENV)
+    print(f"period: one lockstep session (4.5) in-process: {us:.1f} CPU µs per 1 ms control period "
+          f"-> {1e3 / us:.1f}x per CPU second [{load}]")
+
+
+def casegen_cost() -> None:
+    load = _load()
+    proc = subprocess.run([sys.executable, "-c", _CASEGEN], capture_output=True, text=True, env=_ENV)
+    if proc.returncode != 0:
+        raise SystemExit(f"casegen probe failed: {proc.stderr.strip()[-400:]}")
+    n, cpu, sim_s = (float(v) for v in proc.stdout.split())
+    print(f"casegen: {int(n)} cases of --suite full in-process: {cpu / n:.3f} CPU s per case, "
+          f"{sim_s / cpu:.0f}x per CPU second [{load}]")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="also evaluate --suite full (minutes)")
     ap.add_argument("--jobs", type=int, help="pass --jobs N to each command (default: the command's default)")
-    ap.add_argument("--only", default="simulate,experiments,evaluate,jit", help="comma-separated subset")
+    ap.add_argument("--only", default="simulate,experiments,evaluate,period,casegen,jit",
+                    help="comma-separated subset")
     ap.add_argument("--reference", action="store_true",
                     help="run with FRACTURE_TELEOP_JIT=0: the pure-Python rig_step (before/after comparison)")
     args = ap.parse_args()
@@ -164,6 +221,10 @@ def main() -> None:
         evaluate("quick", args.jobs)
         if args.full:
             evaluate("full", args.jobs)
+    if "period" in only:
+        period_cost()
+    if "casegen" in only:
+        casegen_cost()
     if "jit" in only and not args.reference:
         jit_cost()
 

@@ -47,6 +47,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from teleop.core.errors import ConfigError
+from teleop.core.frozen import fast_init
 from teleop.core.validation import check_number
 from teleop.protocol.messages import Awaiting, SafetyState
 
@@ -161,6 +162,7 @@ class OperatorProfile:
         return self.spec.name
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Perceived:
     """What the operator knows at this moment."""
@@ -172,6 +174,7 @@ class Perceived:
     cue_reacted_s: float = math.nan
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ProfileState:
     t_s: float = math.nan  #: time of the last command (NaN: the push has not begun)
@@ -183,6 +186,7 @@ class ProfileState:
     cues: int = 0  #: collision cues reacted to
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Intent:
     vel_mps: float  #: intended velocity, + toward the bone

@@ -35,11 +35,13 @@ from haptics.operator_profiles import (
     make_profile,
 )
 from teleop.core.errors import ConfigError, UserError
+from teleop.core.frozen import fast_init
 from teleop.protocol.messages import CollisionEvent, Feedback, SafetyState, SafetyStatus
 
 __all__ = ["OperatorAction", "ScriptedOperator", "ScriptedParams", "make_operator"]
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class OperatorAction:
     force_cmd_n: float

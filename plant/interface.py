@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 from typing import Protocol, runtime_checkable
 
+from teleop.core.frozen import fast_init
+
 
 class AxisMode(IntEnum):
     """Drive mode. DISABLED: power stage off (brake); the others are servoed."""
@@ -62,6 +64,7 @@ class SensorFlag(IntFlag):
 _UNUSABLE_FLAGS = int(SensorFlag.SATURATED | SensorFlag.INVALID)  # a plain int: IntFlag ops build members per call
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ForceSample:
     """One force-sensor sample, stamped by the sensor's clock."""
@@ -81,6 +84,7 @@ class ForceSample:
         return math.isfinite(self.force_n) and not int(self.flags) & _UNUSABLE_FLAGS
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class AxisState:
     """Drive telemetry, stamped by the drive's clock.
@@ -101,6 +105,7 @@ class AxisState:
     command_seq: int | None = field(default=None, compare=False)
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class AxisCommand:
     """A setpoint for the drive.
@@ -130,6 +135,7 @@ class LinkHealth:
     errors: int  #: undecodable / rejected frames
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Received:
     """A telemetry value with the receiver's clock at arrival."""

@@ -26,11 +26,16 @@ Layout: the state is ``F`` (floats) and ``I`` (integers) indexed by the
 ``F_*`` / ``I_*`` constants; the run's constants are ``P`` (floats) and ``Q``
 (integers); ``G`` holds per-strip-group arrays, ``FL`` the flicker poles,
 ``W`` the gauge weights, ``B`` the counter-based random streams' keys. The
-kernel writes the drive reports and the sensor samples of a call into
+kernel takes the call's command as scalars (the drive's acceptance runs
+compiled too: a call crosses into machine code once and Python writes no array
+element), writes the drive reports and the sensor samples of a call into
 ``OF`` / ``OI`` and returns their counts; the wrapper turns them into
 :class:`plant.interface.AxisState` / :class:`plant.interface.ForceSample`
 and delivers them after the sensor latency, in time order, as the reference
-does.
+does. :meth:`RigEngine.advance_samples` delivers only the samples, each with
+the drive's latest report before it, without building the reports (the
+evaluation's case generation); :meth:`RigEngine.readout` reads the fields a
+commander needs without building the whole state (``experiments.simulate``).
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ from plant.interface import AxisMode, DriveFault, ForceSample
 from sim_plant import disturbances as dm
 from sim_plant.params import RigParams
 from sim_plant.tissue import TissueSpecimen, step_coefficients
+from teleop.core.frozen import fast_init
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +99,7 @@ class RigReadout:
         return getattr(state, name)
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class RigTruth:
     """Ground truth for tests and metrics (not available on a real rig)."""

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import TypeVar, overload
 
+from teleop.core.frozen import fast_init
+
 #: Bumped on any incompatible change of a message layout.
 #: 2: SafetyStatus carries ``awaiting``, ``cause`` and ``clears``; OperatorCommand a ``reset`` flag.
 SCHEMA_VERSION = 2
@@ -44,6 +46,7 @@ class Awaiting(IntEnum):
     CLAMP_RELEASE = 5  #: COLLISION_CLAMPED: retract or acknowledge
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class OperatorCommand:
     """The master's command to the slave, sent at the master's loop rate.
@@ -68,6 +71,7 @@ class OperatorCommand:
     reset: bool = False
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Heartbeat:
     """Liveness of a node; the slave's watchdog acts on the master's."""
@@ -77,6 +81,7 @@ class Heartbeat:
     node_id: str
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Feedback:
     """The slave's state for force rendering, sent at the slave's feedback rate."""
@@ -90,6 +95,7 @@ class Feedback:
     state: SafetyState
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class CollisionEvent:
     """Published once when the detector fires (drives the master's collision cue)."""
@@ -101,6 +107,7 @@ class CollisionEvent:
     pos_m: float
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class SafetyStatus:
     """Published on every supervisor state change and periodically.

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, Received, SensorFlag
+from teleop.core.frozen import fast_init
 from teleop.protocol.messages import (
     Awaiting,
     CollisionEvent,
@@ -141,6 +142,7 @@ class VelocityLaw(Protocol):
     def commit(self, v: float) -> None: ...
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class SlaveOutput:
     """What one control period produced."""

@@ -60,6 +60,7 @@ from dataclasses import dataclass
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
 from teleop.core.errors import ConfigError
+from teleop.core.frozen import fast_init
 from teleop.protocol.messages import OperatorCommand, SafetyState
 
 __all__ = [
@@ -89,6 +90,7 @@ _MOVING = frozenset((_FOLLOWING, _CLAMPED))
 _RESTRICTED = _STOPPED | {_CLAMPED}
 
 
+@fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class PeriodRecord:
     """What one control period did, as seen from outside the core.

@@ -343,7 +343,7 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
     while t < end_t:
         k += 1
         t = k * T
-        active = _active(injections, t, push_t)
+        active = _active(injections, t, push_t) if injections else _NONE_ACTIVE
         link_lost = "plant_link_loss" in active
         if "position_limit" in active:
             if math.isnan(encoder_shift_m):
@@ -363,7 +363,10 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
                 # the rig's RIG_STATUS names another commander: the slave node latches this fault
                 core.latch_fault(Fault.COMMANDER_LOST, "the rig reports another commander (injected)")
             commander_lost = "commander_taken" in active
-        received = [] if link_lost else _inject_telemetry(telemetry, active, last_force, t, cfg, encoder_shift_m)
+        if active or encoder_shift_m == encoder_shift_m:  # something injected (NaN: no encoder shift)
+            received = [] if link_lost else _inject_telemetry(telemetry, active, last_force, t, cfg, encoder_shift_m)
+        else:  # most periods of most runs: the telemetry as the rig sent it
+            received = [Received(t, v) for v in telemetry]
         for r in received:
             if isinstance(r.value, ForceSample) and r.value.usable:
                 last_force = r.value
