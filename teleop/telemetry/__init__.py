@@ -78,7 +78,7 @@ def open_telemetry(
     if foxglove is not None:
         host, port = parse_host_port(foxglove)
         try:
-            sinks.append(FoxgloveServerSink(host, port, server_name))
+            sinks.append(FoxgloveServerSink(host, port, server_name, channels))
         except BaseException:
             for s in sinks:
                 s.close()

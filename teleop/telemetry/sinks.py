@@ -88,6 +88,9 @@ class FoxgloveServerSink(_FoxgloveChannels):
         Where to listen (port 0: a free port; read :attr:`port`).
     name
         The server name the Foxglove app shows.
+    channels
+        The node's channels, opened before the server listens. Pass them all here: a channel
+        advertised later (:meth:`advertise`) may be lost to a client that connects meanwhile.
     """
 
     _live_only = True
@@ -102,21 +105,28 @@ class FoxgloveServerSink(_FoxgloveChannels):
             self._last_live_ns[key] = log_time_ns
         super().write(channel, payload, log_time_ns)
 
-    def __init__(self, host: str, port: int, name: str = "fracture-teleop") -> None:
+    def __init__(self, host: str, port: int, name: str = "fracture-teleop",
+                 channels: Sequence[ChannelSpec] = ()) -> None:
         fox = _foxglove()
         self._fox = fox
         self.name = f"foxglove ws://{host}:{port}"
         self._context = fox.Context()
+        self._channels: dict[int, Any] = {}
+        self._last_live_ns: dict[int, int] = {}  #: per thinned channel: the log time last served
+        # Every channel exists before the server listens. foxglove-sdk 0.30 races a channel created
+        # while a client is connecting: the client is advertised it, but its subscribe is refused
+        # ("Unknown channel ID"), so it never gets a message of it. The first channel created
+        # (the slave's /rig/force) was hit in 25 of 100 trials of a client connecting just then.
+        self.advertise(channels)
         try:
             self.server = fox.start_server(name=name, host=host, port=port, context=self._context)
         except Exception as exc:  # the SDK raises its own error type for a taken port or bad address
+            for ch in self._channels.values():
+                ch.close()
             raise UserError(f"--foxglove {host}:{port}: cannot serve the live view: {exc}") from None
         self.host = host
         self.port = int(self.server.port)
         self.name = f"foxglove ws://{host}:{self.port}"
-        self._channels: dict[int, Any] = {}
-        self._last_live_ns: dict[int, int] = {}  #: per thinned channel: the log time last served
-
 
     def flush(self) -> None:
         pass

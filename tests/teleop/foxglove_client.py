@@ -32,6 +32,7 @@ class Capture:
     subscribed_at: float = float("nan")
     #: when the first message of ``start_topic`` arrived (monotonic; NaN: none, or no start topic)
     first_data_at: float = float("nan")
+    statuses: list[dict[str, Any]] = field(default_factory=list)  #: the server's ``status`` messages (e.g. refusals)
 
     def by_topic(self) -> dict[str, dict[str, Any]]:
         return {c["topic"]: c for c in self.channels.values()}
@@ -73,6 +74,8 @@ async def _capture(url: str, listen_s: float, want_topics: set[str], connect_tim
                 msg = json.loads(frame)
                 if msg["op"] == "serverInfo":
                     cap.server_info = msg
+                elif msg["op"] == "status":
+                    cap.statuses.append(msg)
                 elif msg["op"] == "advertise":
                     new = []
                     for ch in msg["channels"]:

@@ -49,6 +49,7 @@ def test_demo_live_view_and_mcap_recording(tmp_path: Path) -> None:
         assert chans[topic]["schemaName"] == WANTED[topic]
         assert chans[topic]["schemaEncoding"] == "jsonschema" and json.loads(chans[topic]["schema"])["properties"]
     assert "/slave/collision" in chans  # advertised up front, even before the first collision
+    assert not cap.statuses, cap.statuses  # a refused subscription ("Unknown channel ID") lost a channel once
     wait = cap.first_data_at - cap.subscribed_at
     counts_live = {t: cap.count(t) for t in sorted(chans)}
     print(f"plain client: {len(cap.messages)} messages from subscribing to 6 s after the first force sample, which "

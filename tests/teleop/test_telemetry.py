@@ -234,6 +234,7 @@ def test_a_plain_websocket_client_sees_every_live_channel_with_its_schema() -> N
         t.join()
         hub.close()
     chans = cap.by_topic()
+    assert not cap.statuses, cap.statuses  # e.g. a subscription refused
     assert set(chans) == {c.topic for c in tc.SLAVE_CHANNELS if c.live}  # raw MAVLink: recorded only
     for spec in tc.SLAVE_CHANNELS:
         if spec.live:
@@ -245,6 +246,36 @@ def test_a_plain_websocket_client_sees_every_live_channel_with_its_schema() -> N
     seqs = [r["seq"] for r in forces]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     assert cap.count("/slave/safety") >= 5
+
+
+def test_the_live_server_opens_every_channel_before_it_listens(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A live demo once served no /rig/force: foxglove-sdk 0.30 advertises a channel created while a client
+    is connecting, then refuses that client's subscription to it ("Unknown channel ID"), and /rig/force is
+    the node's first channel (the SDK alone: the first channel lost in 25 of 100 trials of a client
+    connecting 0-3 ms before it is created). So no channel may be created once the server listens."""
+    import foxglove
+
+    from teleop.telemetry import close_telemetry, open_telemetry
+
+    calls: list[str] = []
+    real_channel, real_start = foxglove.Channel, foxglove.start_server
+
+    def channel(topic: str, *args: Any, **kwargs: Any) -> Any:
+        calls.append(topic)
+        return real_channel(topic, *args, **kwargs)
+
+    def start_server(*args: Any, **kwargs: Any) -> Any:
+        calls.append("<listening>")
+        return real_start(*args, **kwargs)
+
+    monkeypatch.setattr(foxglove, "Channel", channel)
+    monkeypatch.setattr(foxglove, "start_server", start_server)
+    hub = open_telemetry(tc.SLAVE_CHANNELS, foxglove="127.0.0.1:0")
+    try:
+        assert calls[-1] == "<listening>", calls
+        assert set(calls[:-1]) == {c.topic for c in tc.SLAVE_CHANNELS if c.live}
+    finally:
+        close_telemetry(hub)
 
 
 def test_the_shipped_layout_is_the_generated_one_and_names_real_fields() -> None:
