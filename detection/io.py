@@ -187,7 +187,7 @@ def read_mcap_force(p: Path, name: str) -> tuple[FloatArray, FloatArray]:
                 if seq in seen:
                     continue
                 seen.add(seq)
-                if rec["t_s"] is None or rec["force_n"] is None:
+                if rec.get("t_s") is None or rec.get("force_n") is None:
                     continue  # a non-finite sample (the slave faulted on it): not part of the curve
                 t.append(float(rec["t_s"]))
                 f.append(float(rec["force_n"]))

@@ -8,12 +8,17 @@ that dataclass (:func:`json_schema`, :func:`record_of`), so the rig's values
 appear under exactly their own field names and units (``force_n``, ``pos_m``,
 ``vel_mps``, ``t_s``); a field added there appears here without an edit.
 
-Derivation rules: ``float`` -> ``number`` (NaN/inf written as ``null``: JSON
-has no such numbers), ``int`` -> ``integer``, ``bool`` -> ``boolean``, ``str``
+Derivation rules: ``float`` -> ``number`` (a NaN/inf is left out of the
+record: JSON has no such numbers), ``int`` -> ``integer``, ``bool`` -> ``boolean``, ``str``
 -> ``string``, ``tuple[str, ...]`` -> array of strings; an ``IntEnum`` field
 is written twice — its code (``state``, plottable) and its name
 (``state_name``); an ``IntFlag`` field as its bits and ``<field>_names``
-(``"A|B"``). Every record also carries ``session_t_s``: seconds since the
+(``"A|B"``); an ``Optional`` field that is None is left out. Each property has
+one ``type``, never a list such as ``["number", "null"]``: the JSON-schema
+reader of Foxglove-lineage viewers (Lichtblick's ``parseJsonSchema``) refuses a
+list ("Unsupported type") and then decodes no message of the channel, so an
+absent property, not ``null``, says "no value" (no property is ``required``).
+Every record also carries ``session_t_s``: seconds since the
 recording node's session started (its monotonic clock), the time base of the
 CSV and the plots.
 
@@ -130,9 +135,11 @@ def _field_codec(name: str, tp: Any) -> tuple[dict[str, Any], Callable[[Any, dic
                  name + "_name": {"type": "string", "enum": [m.name for m in tp]}}, put_enum)
     if tp is float:
         def put_float(v: Any, out: dict[str, Any]) -> None:
-            out[name] = finite_or_none(v)
+            f = finite_or_none(v)
+            if f is not None:  # NaN/inf: no value (see the module's derivation rules)
+                out[name] = f
 
-        return {name: {"type": ["number", "null"]}}, put_float
+        return {name: {"type": "number"}}, put_float
     if tp is bool:
         def put_bool(v: Any, out: dict[str, Any]) -> None:
             out[name] = bool(v)
@@ -168,23 +175,14 @@ def _field_codec(name: str, tp: Any) -> tuple[dict[str, Any], Callable[[Any, dic
         return props, put_nested
     if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(args) == 1:  # Optional[X]: X, or null
+        if len(args) == 1:  # Optional[X]: X's properties, left out when None
             props, put = _field_codec(name, args[0])
 
-            def put_optional(v: Any, out: dict[str, Any], put: Any = put, props: Any = props) -> None:
-                if v is None:
-                    for key in props:
-                        out[key] = None
-                else:
+            def put_optional(v: Any, out: dict[str, Any], put: Any = put) -> None:
+                if v is not None:
                     put(v, out)
 
-            nullable = {}
-            for key, p in props.items():
-                t = p.get("type")
-                types_ = t if isinstance(t, list) else [t]
-                nullable[key] = {**p, "type": [*types_, "null"] if "null" not in types_ else types_}
-                nullable[key].pop("enum", None)
-            return nullable, put_optional
+            return props, put_optional
     raise TypeError(f"telemetry: no JSON mapping for field {name!r} of type {tp!r}")
 
 
@@ -244,8 +242,9 @@ class ChannelSpec:
             props, writers = _codecs(self.cls, self.exclude)
             props = {"session_t_s": {"type": "number", "description": "s since the node's session started"},
                      **props}
+            # nothing "required": a float without a finite value and a None are left out of a record
             schema = {"title": self.schema_name, "description": self.description, "type": "object",
-                      "properties": props, "required": list(props)}
+                      "properties": props}
             object.__setattr__(self, "schema", schema)
             object.__setattr__(self, "_writers", tuple(writers))
         elif self.schema is None or self.encode is None:
@@ -259,7 +258,8 @@ class ChannelSpec:
         """The JSON record of one value (a ``cls`` instance)."""
         if self.encode is not None:
             return self.encode(value)
-        out: dict[str, Any] = {"session_t_s": finite_or_none(session_t_s)}
+        t = finite_or_none(session_t_s)
+        out: dict[str, Any] = {} if t is None else {"session_t_s": t}
         for attr, write in self._writers:  # type: ignore[attr-defined]  # set in __post_init__
             write(getattr(value, attr), out)
         return out

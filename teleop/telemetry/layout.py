@@ -4,7 +4,8 @@ Built with foxglove-sdk's layout types (``foxglove.layouts``: panel configs
 under the app's own key names), then written in the format the Foxglove app
 exports and imports (*Layouts -> Import from file*): ``configById`` (each
 panel's config under an id ``"<PanelType>!<id>"``, its title under
-``foxglovePanelTitle``), ``layout`` (the react-mosaic tree: ``first``,
+``foxglovePanelTitle``, and for Lichtblick, the open-source fork of Foxglove
+Studio, also under ``lichtblickPanelTitle``), ``layout`` (the react-mosaic tree: ``first``,
 ``second``, ``direction``, ``splitPercentage``), ``globalVariables``,
 ``userNodes``, ``playbackConfig`` — what the app's *Export layout* writes::
 
@@ -52,7 +53,9 @@ def build_layout() -> Any:
     import foxglove.layouts as fl
 
     def plot(title: str, series: list[Any], **kw: Any) -> Any:
-        return fl.PlotPanel(title=title, config=fl.PlotConfig(paths=series, show_legend=True, is_synced=True, **kw))
+        # the legend beside the plot: floating (the default) it covers the start of the curves
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(paths=series, show_legend=True, legend_display="left",
+                                                              is_synced=True, sidebar_dimension=200, **kw))
 
     def s(value: str, label: str, **kw: Any) -> Any:
         return fl.PlotSeries(value=value, label=label, enabled=True, timestamp_method="receiveTime", **kw)
@@ -106,6 +109,8 @@ def build_layout() -> Any:
 _APP_PANEL_TYPE = {"Log": "RosOut"}
 #: the key of a panel's user-chosen title inside its config (the app's PANEL_TITLE_CONFIG_KEY)
 PANEL_TITLE_KEY = "foxglovePanelTitle"
+#: the same key in Lichtblick, the open-source fork of Foxglove Studio (it reads only its own)
+LICHTBLICK_PANEL_TITLE_KEY = "lichtblickPanelTitle"
 
 
 def app_layout(sdk_layout: dict[str, Any]) -> dict[str, Any]:
@@ -123,7 +128,7 @@ def app_layout(sdk_layout: dict[str, Any]) -> dict[str, Any]:
         pid = f"{kind}!{where}"
         config = dict(node.get("config") or {})
         if node.get("title"):
-            config[PANEL_TITLE_KEY] = node["title"]
+            config[PANEL_TITLE_KEY] = config[LICHTBLICK_PANEL_TITLE_KEY] = node["title"]
         config_by_id[pid] = config
         return pid
 

@@ -60,6 +60,27 @@ def test_every_channel_has_a_valid_json_schema_and_unique_topic() -> None:
         assert spec.topic in VALUES, spec.topic  # every channel is exercised below
 
 
+def test_every_schema_property_has_one_type_as_foxglove_viewers_read_it() -> None:
+    """Lichtblick (the Foxglove Studio fork) decoded no message of any channel while a property's type was
+    ``["number", "null"]``: its parseJsonSchema wants one type per property ("Unsupported type
+    ["number","null"] for t_s"), an object at the top, ``contentEncoding`` only base64, ``oneOf`` only of
+    numeric consts, and arrays of one item type."""
+    def check(schema: dict[str, Any], where: str) -> None:
+        assert schema["type"] == "object", where
+        for name, prop in schema.get("properties", {}).items():
+            assert isinstance(prop.get("type"), str), (where, name, prop)
+            assert prop["type"] in {"boolean", "string", "number", "integer", "object", "array"}, (where, name)
+            assert prop.get("contentEncoding") in (None, "base64"), (where, name)
+            assert "oneOf" not in prop, (where, name)
+            if prop["type"] == "object":
+                check(prop, f"{where}.{name}")
+            if prop["type"] == "array":
+                assert isinstance(prop["items"].get("type"), str), (where, name)
+
+    for spec in {*tc.SLAVE_CHANNELS, *tc.MASTER_CHANNELS, *tc.OBSERVER_CHANNELS}:
+        check(spec.schema, spec.topic)  # type: ignore[arg-type]
+
+
 def test_schemas_are_derived_from_the_message_types() -> None:
     """One schema: each field of the dataclass appears under its own name (units in names)."""
     props = tc.RIG_FORCE.schema["properties"]  # type: ignore[index]
@@ -80,15 +101,15 @@ def test_every_record_is_strict_json_and_matches_its_schema(data: st.DataObject)
     for spec in {*tc.SLAVE_CHANNELS, *tc.MASTER_CHANNELS}:
         value = data.draw(VALUES[spec.topic])
         payload = spec.payload(value, data.draw(st.floats(-1e6, 1e6)))
-        record = json.loads(payload)  # strict: NaN/inf were written as null
+        record = json.loads(payload)  # strict: NaN/inf were left out
         jsonschema.validate(record, spec.schema)
+        assert None not in record.values()
         if spec.cls is not None:
-            for name in spec.schema["properties"]:  # type: ignore[index]
-                assert name in record
+            assert set(record) <= set(spec.schema["properties"])  # type: ignore[index]
             for attr in ("force_n", "pos_m", "kr_opt"):
                 if hasattr(value, attr):
                     v = getattr(value, attr)
-                    assert record[attr] == (v if math.isfinite(v) else None)
+                    assert record.get(attr) == (v if math.isfinite(v) else None)
 
 
 def test_mavlink_frames_round_trip_byte_exact() -> None:
@@ -343,7 +364,7 @@ def test_the_shipped_layout_is_in_the_apps_export_format() -> None:
     """What the Foxglove app's *Export layout* writes and *Import from file* reads: configById + a mosaic tree."""
     import re
 
-    from teleop.telemetry.layout import PANEL_TITLE_KEY
+    from teleop.telemetry.layout import LICHTBLICK_PANEL_TITLE_KEY, PANEL_TITLE_KEY
 
     layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text(encoding="utf-8"))
     assert set(layout) == {"configById", "globalVariables", "userNodes", "playbackConfig", "layout"}
@@ -362,6 +383,7 @@ def test_the_shipped_layout_is_in_the_apps_export_format() -> None:
         kind = re.fullmatch(r"([A-Za-z0-9 ]+)![A-Za-z0-9]+", pid)
         assert kind is not None and kind[1] in {"Plot", "StateTransitions", "RawMessages", "RosOut"}, pid
         assert by_id[pid][PANEL_TITLE_KEY]  # every panel says what it shows
+        assert by_id[pid][LICHTBLICK_PANEL_TITLE_KEY] == by_id[pid][PANEL_TITLE_KEY]  # in Lichtblick too
     kinds = sorted(pid.split("!")[0] for pid in ids)
     assert kinds.count("Plot") >= 2 and "StateTransitions" in kinds  # force, score, state on one screen
 
