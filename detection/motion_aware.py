@@ -63,6 +63,7 @@ __all__ = [
     "StiffnessLsq",
     "StiffnessWindow",
     "kalman_step",
+    "stiffness_walk_for",
 ]
 
 _NAN = math.nan
@@ -366,8 +367,35 @@ class StiffnessKalman(StreamingDetector):
         return Detection(sample.t_s, score, ready, ready and score >= self._threshold)
 
 
+#: the stiffness walk of :class:`KalmanParams` ((N/m)²/m) at sensors up to NOISY_SENSOR_SIGMA_N
+STIFFNESS_WALK_N2_PER_M3 = 2.0e8
+#: sensor noise σ (N) above which the stiffness walk grows in proportion to σ, up to MAX_WALK_GAIN times
+NOISY_SENSOR_SIGMA_N = 0.01
+MAX_WALK_GAIN = 5.0
+
+
+def stiffness_walk_for(noise_sigma_n: float) -> float:
+    """The stiffness random walk ((N/m)²/m) for a sensor of this noise σ (N).
+
+    Why it grows with a noisy sensor: each sample tells the filter less about the
+    tissue's stiffness, so after a motion onset (the tissue is stiffer right after
+    a hold or a reversal than the filter learned before it) the filter learns the
+    new stiffness slowly, and for tens of samples its innovations fall faster than
+    the noise — the weakest CUSUMs of the bank drift up on them. That was the
+    mechanism of the false alarms at σ = 0.05 and 0.1 N (docs/evaluation.md). A
+    faster walk shortens the lag. At σ ≤ 0.01 N the filter learns the stiffness
+    within a few samples anyway, and a faster walk only lets it absorb part of a
+    contact (up to the clip, ``max_tissue_stiffness_n_per_m``), so it is kept.
+    The proportional rule and its cap (5×, reached at σ = 0.05 N) were chosen by
+    cross-validation on the calibration split (docs/evaluation.md).
+    """
+    gain = min(max(noise_sigma_n / NOISY_SENSOR_SIGMA_N, 1.0), MAX_WALK_GAIN)
+    return STIFFNESS_WALK_N2_PER_M3 * gain
+
+
 def make_kalman(ctx: SensorContext, threshold: float = math.inf) -> StiffnessKalman:
-    return StiffnessKalman(KalmanParams(noise_sigma_n=ctx.noise_sigma_n), threshold)
+    return StiffnessKalman(KalmanParams(noise_sigma_n=ctx.noise_sigma_n,
+                                        stiffness_walk_n2_per_m3=stiffness_walk_for(ctx.noise_sigma_n)), threshold)
 
 
 # --------------------------------------------------------------------------- windowed LS in x

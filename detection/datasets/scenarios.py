@@ -240,7 +240,8 @@ def _full() -> list[Scenario]:
     out = [Scenario(f"paper/{e}", "paper 100 Hz", e, _protocol) for e in PAPER_IDS]
     for sigma in NOISE_LEVELS_N:
         out += [
-            Scenario(f"noise/{e}/sigma-{sigma:g}N", f"noise {sigma:g} N", e, _protocol, noise_sigma_n=sigma)
+            Scenario(f"noise/{e}/sigma-{sigma:g}N", f"noise {sigma:g} N", e, _protocol, noise_sigma_n=sigma,
+                     extra_calibration_seeds=NOISY_EXTRA_CALIBRATION_SEEDS if sigma >= 0.05 else ())
             for e in HARDEST_IDS
         ]
     out += [Scenario(f"rate-1kHz/{e}", "1 kHz", e, _protocol, rate_hz=1000.0) for e in ("1.1", "1.6", "2.4", "3.1", "4.1", "4.5")]

@@ -3,9 +3,14 @@
 The rule, applied identically to every detector: among candidate thresholds,
 keep those whose false-alarm rate on the calibration split is at most the
 target (false alarms per hour of non-collision operation); of those, take the
-one with the highest detection rate, then the shortest median delay, then
-the lowest threshold. If none meets the target, take the one with the fewest
-false alarms. The scored (test) split is never looked at.
+one with the highest detection rate, then the shortest median delay, then the
+lowest threshold — and, when higher thresholds are as good on the detection
+rate, the median and the 95th-percentile delay, the middle of that run
+(geometric for positive scores). The lowest one sits just above the highest
+non-contact score of the calibration recordings, an edge that new recordings
+of the same length cross about as often as not. If none meets the target,
+take the one with the fewest false alarms. The scored (test) split is never
+looked at.
 """
 
 from __future__ import annotations
@@ -79,10 +84,71 @@ def choose_threshold(
         # lexicographic: max detection, min delay, min threshold
         order = np.lexsort((cand[idx], delay[idx], -det[idx]))
         best = int(idx[order[0]])
+        margin = _with_margin(recs, policy, float(det[best]), float(delay[best]),
+                              float(np.nan_to_num(sweep.p95_delay_ms, nan=math.inf)[best]), float(cand[best]),
+                              fa_target_per_h)
+        if margin is not None:
+            return ThresholdChoice(margin[0], margin[1], True, int(cand.size))
     else:
         order = np.lexsort((-cand, sweep.false_alarms))
         best = int(order[0])
     return ThresholdChoice(float(cand[best]), sweep.summaries[best], bool(ok.any()), int(cand.size))
+
+
+def _delay_steps(recs: Sequence[Recording], max_delay_s: float, above: float) -> NDArray[np.float64]:
+    """Every threshold above ``above`` at which a contact's detection delay changes (sorted).
+
+    A contact is first crossed at the first sample of its detection window
+    whose score reaches the threshold, so its delay changes exactly at the
+    running maxima of the window's scores.
+    """
+    steps = []
+    for t, s, tc in recs:
+        if tc is None:
+            continue
+        win = s[(t >= tc) & (t <= tc + max_delay_s)]
+        win = np.where(np.isfinite(win), win, -np.inf)
+        if win.size:
+            run = np.maximum.accumulate(win)
+            steps.append(run[run > above])
+    return np.unique(np.concatenate(steps)) if steps else np.array([], dtype=float)
+
+
+def _with_margin(recs: Sequence[Recording], policy: AlarmPolicy, det: float, delay: float, p95: float, lo: float,
+                 fa_target_per_h: float) -> tuple[float, Summary] | None:
+    """The middle of the range of thresholds as good as ``lo`` (same detection, same median and p95 delay).
+
+    ``lo`` sits just above the highest score the calibration recordings reached
+    without contact: on new recordings of the same length that maximum is
+    exceeded about as often as not. Every threshold of the range is as good on
+    the calibration split, so the middle (geometric for positive scores) keeps
+    the most margin to both ends. Above ``lo`` there is no false alarm and the
+    delays only grow with the threshold, so the range ends at the last delay
+    step that keeps both (binary search). None when no step above ``lo`` keeps them.
+    """
+
+    def same(th: float) -> tuple[bool, Summary]:
+        sweep = threshold_sweep(recs, np.array([th]), policy)
+        fa = float(np.nan_to_num(sweep.false_alarms_per_h, nan=0.0)[0])
+        d = float(np.nan_to_num(sweep.detection_rate, nan=0.0)[0])
+        m = float(np.nan_to_num(sweep.median_delay_ms, nan=math.inf)[0])
+        q = float(np.nan_to_num(sweep.p95_delay_ms, nan=math.inf)[0])
+        return fa <= fa_target_per_h + 1e-12 and d == det and m == delay and q == p95, sweep.summaries[0]
+
+    steps = _delay_steps(recs, policy.max_delay_s, lo)
+    a, b = 0, steps.size  # steps[:a] keep the tie (none known yet), steps[b:] break it
+    while a < b:
+        mid = (a + b) // 2
+        if same(float(steps[mid]))[0]:
+            a = mid + 1
+        else:
+            b = mid
+    if a == 0:
+        return None
+    hi = float(steps[a - 1])
+    th = math.sqrt(lo * hi) if lo > 0.0 else 0.5 * (lo + hi)
+    ok, summary = same(th)
+    return (th, summary) if ok else None
 
 
 def sweep_grid(recs: Sequence[Recording], policy: AlarmPolicy, log_scale: bool, n: int = 40) -> NDArray[np.float64]:

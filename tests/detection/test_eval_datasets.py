@@ -102,10 +102,11 @@ def test_suites_cover_the_required_conditions():
                    "fault: spikes", "fault: dropouts", "fault: bias-step"):
         assert needed in groups
     assert set(full.calibration_seeds).isdisjoint(full.test_seeds)
-    # the extra calibration minutes of the noisy sensors are calibration only, never a test seed
+    # the extra calibration recordings of the noisy sensors (tissue-only minutes and protocol runs) are
+    # calibration only, never a test seed
     extra = [(sc, split, seed) for sc, split, seed in full.items() if seed not in full.calibration_seeds + full.test_seeds]
-    assert extra and all(split == "calibration" and (sc.noise_sigma_n or 0.0) >= 0.05 and not sc.contact
-                         for sc, split, seed in extra)
+    assert extra and all(split == "calibration" and (sc.noise_sigma_n or 0.0) >= 0.05 for sc, split, seed in extra)
+    assert {sc.contact for sc, _, _ in extra} == {True, False}
     assert [(sc.name, seed) for sc, split, seed in full.items() if split == "test"] == [
         (sc.name, seed) for sc in full.scenarios for seed in full.test_seeds]
     quick = suite("quick")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -110,3 +111,18 @@ def test_scoring_in_two_processes_equals_one():
     # repr compares every float exactly, NaN included (NaN != NaN would fail ==)
     assert [repr(replace(d, compute_s=0.0)) for d in one.detectors] == \
         [repr(replace(d, compute_s=0.0)) for d in two.detectors]
+
+
+def test_calibration_keeps_a_margin_within_equally_good_thresholds():
+    # non-contact scores reach 5 at most; every contact jumps to 20 in its first sample, so every threshold
+    # in (5, 20] detects all at the same delay: the rule takes the middle of that range, not the edge at 5
+    t = np.arange(0.0, 3600.0, 0.5)
+    quiet = np.zeros(t.size)
+    quiet[100] = 5.0
+    hit_t = np.arange(0.0, 10.0, 0.01)
+    hit = np.where(hit_t >= 5.0, 20.0 + (hit_t - 5.0) * 10.0, 0.0)
+    recs = [(t, quiet, None), (hit_t, hit, 5.0), (hit_t, hit * 1.5, 5.0)]
+    ch = choose_threshold(recs, AlarmPolicy(), fa_target_per_h=0.0)
+    assert ch.threshold == pytest.approx(math.sqrt(5.0 * 20.0), rel=1e-6)
+    assert ch.calibration.false_alarms == 0 and ch.calibration.n_detected == 2
+    assert ch.calibration.delay.median_samples == 0

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from detection import keys
 from detection.contract import SensorContext
 from detection.datasets.other_tissue import cases as other_tissue_cases
-from detection.motion_aware import KalmanParams, StiffnessKalman, kalman_initial, kalman_step
+from detection.motion_aware import KalmanParams, StiffnessKalman, kalman_initial, kalman_step, stiffness_walk_for
 from detection.registry import get, make
 from plant.interface import AxisMode, AxisState, ForceSample
 
@@ -235,3 +235,13 @@ def test_at_1_khz_no_single_sample_is_corroborated():
             steps.append(score - prev)
             prev = score
     assert max(steps) <= p.max_step_llr + 1e-9
+
+
+def test_the_stiffness_walk_grows_only_for_noisy_sensors():
+    # the rig's sensor (and every sensor up to 0.01 N) keeps the walk the detector was tuned with; a noisy one
+    # learns the tissue's stiffness faster after an onset, up to 5x (reached at 0.05 N)
+    base = KalmanParams(noise_sigma_n=0.005).stiffness_walk_n2_per_m3
+    assert [stiffness_walk_for(s) for s in (0.0035, 0.005, 0.01)] == [base] * 3
+    assert stiffness_walk_for(0.02) == pytest.approx(2 * base)
+    assert stiffness_walk_for(0.05) == stiffness_walk_for(0.1) == pytest.approx(5 * base)
+    assert make("default", SensorContext(100.0, 0.1)).params.stiffness_walk_n2_per_m3 == pytest.approx(5 * base)
