@@ -106,6 +106,27 @@ class RigMonitor:
         with self._lock:
             return [a for a in self.axis if t0 <= a.rx_s <= t1]
 
+    def rig_clock_offset(self, t0: float, t1: float) -> float:
+        """``rx_s - t_s`` of the least delayed axis state that arrived in [t0, t1]: the rig clock's offset.
+
+        Arrival times carry this process's own scheduling delay: on a loaded host its receiving thread can
+        fall hundreds of ms behind the rig (the datagrams wait in the socket buffer), and every state then
+        "arrives" late. The rig stamps each state with its own clock when it is produced; the smallest
+        ``rx_s - t_s`` in a window is the offset between the two clocks plus the least delay seen (about
+        0.1 ms on loopback), so ``t_s + offset`` says when the rig produced a state on this process's clock.
+        """
+        with self._lock:
+            lags = [a.rx_s - a.t_s for a in self.axis if t0 <= a.rx_s <= t1]
+        if not lags:
+            raise ValueError(f"no axis state arrived in [{t0:.3f}, {t1:.3f}] s")
+        return min(lags)
+
+    def axis_produced_between(self, t0: float, t1: float, offset_s: float) -> list[AxisSample]:
+        """Axis states the rig produced in [t0, t1] (this process's clock, via ``offset_s`` from
+        :meth:`rig_clock_offset`), whenever they arrived."""
+        with self._lock:
+            return [a for a in self.axis if t0 <= a.t_s + offset_s <= t1]
+
     def status_between(self, t0: float, t1: float) -> list[StatusSample]:
         with self._lock:
             return [s for s in self.status if t0 <= s.rx_s <= t1]

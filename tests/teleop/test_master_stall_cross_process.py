@@ -122,7 +122,7 @@ def stalled_master_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
                         f"{master.poll()}; stderr tails: {tail}")
         run["approach_v_mps"] = monitor.axis[-1].vel_mps
         os.kill(master.pid, signal.SIGSTOP)
-        run["t_stop"] = time.monotonic()
+        run["t_stop"], run["t_stop_wall"] = time.monotonic(), time.time()
         time.sleep(2.0)
         os.kill(master.pid, signal.SIGCONT)
         run["t_cont"] = time.monotonic()
@@ -182,12 +182,28 @@ def _commanders(mon: RigMonitor, t0: float, t1: float) -> list[tuple[float, int,
     return out
 
 
+def _slave_states(run: dict[str, Any], ref_wall: float, before_s: float, after_s: float) -> list[tuple[float, str]]:
+    """(time after ref_wall, state) at each change of the slave's recorded state from ``before_s`` before
+    ``ref_wall`` to ``after_s`` after it (the slave's feedback send stamps, host wall clock)."""
+    out: list[tuple[float, str]] = []
+    for row in csv.DictReader(Path(run["csv"]).read_text(encoding="utf-8").splitlines()):
+        dt = float(row["wall_s"]) - ref_wall
+        if -before_s <= dt <= after_s and (not out or out[-1][1] != row["state"]):
+            out.append((round(dt, 3), row["state"]))
+    return out
+
+
 def test_a_frozen_master_stops_the_axis_within_150ms_and_it_stays_stopped(stalled_master_run: dict[str, Any]) -> None:
     run = stalled_master_run
     mon: RigMonitor = run["monitor"]
     t_stop, t_cont = run["t_stop"], run["t_cont"]
-    frozen = mon.axis_between(t_stop, t_cont)
+    # judged on the rig's own clock: when the rig produced each state, not when this (normal-priority,
+    # loaded) process got round to reading it — a receiving thread 0.33 s behind the rig read as "still
+    # moving 380 ms after SIGSTOP" in one clean-clone CI run although the axis was long still
+    offset_s = mon.rig_clock_offset(t_stop - 3.0, t_cont + 1.0)
+    frozen = mon.axis_produced_between(t_stop, t_cont, offset_s)
     assert len(frozen) > 1000, "the rig's telemetry did not reach the monitor"
+    arrival_lag_ms = max(a.rx_s - a.t_s - offset_s for a in frozen) * 1e3
     # stopped: from that sample on the position stays within STILL_M of it while the master is frozen (the
     # drive's velocity estimate flickers by a few tenths of a mm/s on one-count encoder steps: not motion)
     stop_latency_s = math.inf
@@ -196,13 +212,16 @@ def test_a_frozen_master_stops_the_axis_within_150ms_and_it_stays_stopped(stalle
         hi, lo = max(hi, a.pos_m), min(lo, a.pos_m)
         if hi - lo > STILL_M:
             break
-        stop_latency_s = a.rx_s - t_stop
+        stop_latency_s = a.t_s + offset_s - t_stop
     run["stop_latency_s"] = stop_latency_s
-    print(f"approach {run['approach_v_mps'] * 1e3:.2f} mm/s; stopped {stop_latency_s * 1e3:.1f} ms after SIGSTOP")
+    print(f"approach {run['approach_v_mps'] * 1e3:.2f} mm/s; stopped {stop_latency_s * 1e3:.1f} ms after SIGSTOP "
+          f"(rig clock; the monitor read states up to {arrival_lag_ms:.1f} ms after the rig produced them)")
     assert stop_latency_s <= 0.150, f"still moving {stop_latency_s * 1e3:.0f} ms after SIGSTOP (approach at " \
-                                    f"{run['approach_v_mps'] * 1e3:.1f} mm/s)"
+                                    f"{run['approach_v_mps'] * 1e3:.1f} mm/s; monitor lag up to {arrival_lag_ms:.0f} ms; " \
+                                    f"the slave's states after SIGSTOP: " \
+                                    f"{_slave_states(run, run['t_stop_wall'], 0.1, 1.0)})"
     # ... and stays stopped while the master is frozen
-    late = [a for a in frozen if a.rx_s > t_stop + 0.2]
+    late = [a for a in frozen if a.t_s + offset_s > t_stop + 0.2]
     assert (max(a.pos_m for a in late) - min(a.pos_m for a in late)) * 1e3 <= 0.05
 
 
