@@ -18,11 +18,19 @@ os.environ.setdefault("MAVLINK20", "1")
 # once per session instead of once per module: a slave on a cold cache took 10.5 s (4.9 s CPU) to
 # start, on a warm one 1.5 s, and seven process-test modules each started from a cold cache of their
 # own. FRACTURE_TELEOP_TEST_CACHE=DIR keeps the cache in DIR across runs.
+# Under pytest-xdist the controller imports this file first and its workers inherit the variable, so
+# the controller and both workers share one cache, which the controller removes at its exit.
 _kept = os.environ.get("FRACTURE_TELEOP_TEST_CACHE")
 SESSION_CACHE = _kept or tempfile.mkdtemp(prefix="fracture-teleop-test-cache-")
 os.environ["XDG_CACHE_HOME"] = SESSION_CACHE
 if not _kept:
+    os.environ["FRACTURE_TELEOP_TEST_CACHE"] = SESSION_CACHE
     atexit.register(shutil.rmtree, SESSION_CACHE, ignore_errors=True)
+
+#: the one xdist group of every test that starts the project's processes (``--dist loadgroup``)
+PROCESS_GROUP = "processes"
+#: niceness of a worker while it runs a test that starts no real-time processes
+PURE_TEST_NICENESS = 10
 
 
 def _warm_session_cache() -> None:
@@ -40,8 +48,13 @@ def _warm_session_cache() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a port nothing answers on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    subprocess.run([sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator",
-                    "steady", "--duration", "0.1", "--telemetry-wait", "0.1"], capture_output=True, timeout=300)
+    import fcntl
+
+    # xdist workers share the cache: the first one warms it, the other waits and then finds it warm
+    with open(os.path.join(SESSION_CACHE, ".warm.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        subprocess.run([sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator",
+                        "steady", "--duration", "0.1", "--telemetry-wait", "0.1"], capture_output=True, timeout=300)
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -49,3 +62,40 @@ def _session_cache_warm(request: pytest.FixtureRequest) -> None:
     """Warm the shared cache once, if this session starts processes of the project at all."""
     if any(item.get_closest_marker("multiprocess") for item in request.session.items):
         _warm_session_cache()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Group the tests for ``pytest -n 2 --dist loadgroup`` (pyproject's addopts).
+
+    Every test that starts processes of the project is in one group, run by one worker one after the
+    other: two such tests at once on the 2-core CI machine are the load at which the rig and the slave
+    miss their periods and the tests fail for reasons outside them. Every other test is grouped with its
+    module, so a module's fixtures are built once. The other worker runs those pure tests meanwhile.
+    """
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            name = PROCESS_GROUP if item.get_closest_marker("multiprocess") else item.nodeid.split("::", 1)[0]
+            item.add_marker(pytest.mark.xdist_group(name))
+
+
+def _can_renice() -> bool:
+    """Whether this process may lower its niceness again after raising it (CAP_SYS_NICE, as for SCHED_FIFO)."""
+    from teleop.core.realtime import realtime_refusal
+
+    return realtime_refusal(10) is None
+
+
+_RENICE = _can_renice()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """A pure test runs at niceness 10, a process test at 0 (where the host lets the worker go back).
+
+    The processes a test starts inherit its worker's niceness: the master and the observers of a process
+    test (normal priority; the rig and the slave run SCHED_FIFO) then win the CPU over the pure tests the
+    other worker runs meanwhile, as on a deployed host where nothing else competes with the session.
+    """
+    if _RENICE:
+        want = 0 if item.get_closest_marker("multiprocess") else PURE_TEST_NICENESS
+        os.setpriority(os.PRIO_PROCESS, 0, want)

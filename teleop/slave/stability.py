@@ -701,6 +701,7 @@ def prove(config: SlaveConfig, rig: RigDescription = REFERENCE_RIG, k_max_n_per_
     (configuration, law, rig description, maximum stiffness, latencies; ``FRACTURE_TELEOP_NO_CACHE=1`` turns the
     file cache off)."""
     import json
+    import os
 
     key = _cache_key(config, rig, k_max_n_per_m, law, latencies_s)
     report = _CACHE.get(key)
@@ -716,7 +717,10 @@ def prove(config: SlaveConfig, rig: RigDescription = REFERENCE_RIG, k_max_n_per_
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(json.dumps(report.to_json_dict()), encoding="utf-8")
+                # written beside and renamed into place: processes sharing the cache never read half a file
+                part = path.with_name(f".{path.name}.{os.getpid()}")
+                part.write_text(json.dumps(report.to_json_dict()), encoding="utf-8")
+                os.replace(part, path)
             except OSError:
                 pass  # a cache only
     _CACHE[key] = report
