@@ -27,6 +27,18 @@ HELP = "run the master: force-feedback device (or virtual operator) joined to th
 DEVICES = tuple(BACKENDS)  #: haptics.backends: every registered device backend
 #: --device-wait default when nobody is at a terminal to plug a joystick in (a service, a script), s
 DEVICE_WAIT_UNATTENDED_S = 30.0
+DEFAULT_SLAVE_WAIT_S = 10.0
+
+
+def _slave_wait_s(requested: float | None, duration_s: float) -> float:
+    """How long to wait for a slave: as asked; by default 10 s, but no longer than a timed session.
+
+    A ``--duration 3`` session must not sit 10 s waiting for its slave; a wait the caller asked for is
+    kept (the demo starts its master beside a slave that may still be proving its stability).
+    """
+    if requested is not None:
+        return requested
+    return min(DEFAULT_SLAVE_WAIT_S, duration_s) if duration_s > 0 else DEFAULT_SLAVE_WAIT_S
 
 
 def _wait_seconds(text: str) -> float:
@@ -68,7 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="wait this long for the joystick to be plugged in (sdl; 0: fail at once, inf: until it appears; "
         f"default: until it appears when run from a terminal, else {DEVICE_WAIT_UNATTENDED_S:g} s)",
     )
-    parser.add_argument("--slave-wait", type=float, default=10.0, metavar="S", help="wait this long for a slave")
+    parser.add_argument("--slave-wait", type=float, default=None, metavar="S",
+                        help=f"wait this long for a slave (default {DEFAULT_SLAVE_WAIT_S:g} s, at most --duration)")
     parser.add_argument("--node-id", default=None, help="this master's id (default: master-<host>-<pid>)")
     parser.add_argument("--json", action="store_true", help="print the session report as one JSON object")
     parser.add_argument("--status-period", type=float, default=None, metavar="S",
@@ -193,8 +206,7 @@ def run(args: argparse.Namespace) -> int:
     config = MasterNodeConfig(
         render_rate_hz=args.render_rate_hz,
         command_rate_hz=args.command_rate_hz,
-        # a 3 s session must not sit 10 s waiting for its slave
-        slave_wait_s=min(args.slave_wait, args.duration) if args.duration > 0 else args.slave_wait,
+        slave_wait_s=_slave_wait_s(args.slave_wait, args.duration),
         duration_s=args.duration,
         node_id=args.node_id,
         record_csv=Path(args.record_commands) if args.record_commands else None,

@@ -34,6 +34,17 @@ def test_a_bad_connect_endpoint_fails_at_once_naming_the_flag(endpoint: str, cap
     _one_line(capsys.readouterr().err, "connect endpoint", endpoint)
 
 
+def test_master_waits_for_a_slave_as_asked_or_no_longer_than_its_session(capsys: pytest.CaptureFixture[str]) -> None:
+    """``master --duration 0.5`` gives up on a slave after 0.5 s, not the default 10 s; an explicit
+    ``--slave-wait`` is kept (the demo starts its master beside a slave still proving its stability)."""
+    from teleop.cli_master import _slave_wait_s
+    from teleop.link import free_tcp_endpoint
+
+    assert (_slave_wait_s(None, 0.0), _slave_wait_s(None, 3.0), _slave_wait_s(15.0, 7.0)) == (10.0, 3.0, 15.0)
+    assert main(["master", "--connect", free_tcp_endpoint(), "--duration", "0.5"]) == 2
+    _one_line(capsys.readouterr().err, "no slave on rig", "within 0.5 s")
+
+
 @pytest.mark.parametrize("node", ["master", "observe"])
 def test_a_missing_zenoh_config_names_the_flag(node: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([node, "--zenoh-config", str(tmp_path / "nope.json5")]) == 2
