@@ -156,7 +156,8 @@ PUSH = AxisCommand(0.0, AxisMode.VELOCITY, 0.004, 0.01, 100.0, 0)  # toward the 
 
 
 def _send_for(link: PlantLink, cmd: AxisCommand | None, wall_s: float, states: list[AxisState],
-              others: tuple[PlantLink, ...] = ()) -> None:
+              others: tuple[PlantLink, ...] = ()) -> int:
+    """Send ``cmd`` every 2 ms for ``wall_s`` (polling ``others`` too); the number of commands sent."""
     import time
 
     end, seq = time.monotonic() + wall_s, 0
@@ -167,6 +168,7 @@ def _send_for(link: PlantLink, cmd: AxisCommand | None, wall_s: float, states: l
         for lk in (link, *others):
             states.extend(r.value for r in lk.poll() if isinstance(r.value, AxisState) and lk is link)
         time.sleep(0.002)
+    return seq if cmd is not None else 0
 
 
 def test_the_rig_holds_the_drive_for_a_stalled_commander_and_refuses_a_usurper() -> None:
@@ -178,9 +180,11 @@ def test_the_rig_holds_the_drive_for_a_stalled_commander_and_refuses_a_usurper()
         assert a.axis_config is not None and a.axis_config.commander_lease_s == pytest.approx(1.5)
         pos_at_stall = server.rig.truth.pos_m
         usurped: list[AxisState] = []
-        _send_for(b, PUSH, 0.4, usurped, others=(a,))  # A silent, B pushes at 500 Hz
+        pushed = _send_for(b, PUSH, 0.4, usurped, others=(a,))  # A silent, B pushes at up to 500 Hz
         assert server.commander.commander is not None and server.commander.commander.session == a.session_id
-        assert server.commander.refused_busy >= 100
+        # every one of B's commands refused as busy (counted by the rig: a loaded host sends fewer than 200)
+        assert pushed >= 20 and wait_for(lambda: server.commander.refused_busy >= pushed), \
+            (pushed, server.commander.refused_busy)
         # the drive decelerated on its own timeout and held; nothing of B moved it toward the bone
         assert server.rig.truth.pos_m <= pos_at_stall + 1e-5
         assert wait_for(lambda: (list(b.poll()) or True) and b.rig_status is not None
