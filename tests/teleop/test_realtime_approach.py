@@ -17,7 +17,7 @@ import sys
 
 import pytest
 
-from tests.support import free_udp_port
+from tests.support import free_udp_port, rt_argv
 from tests.support.rig_monitor import RigMonitor
 
 pytestmark = [pytest.mark.multiprocess]
@@ -32,13 +32,14 @@ def test_a_real_time_20_mm_hurried_approach_is_detected_below_10_n(tmp_path) -> 
     monitor = RigMonitor()
     rig = subprocess.Popen(
         [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--out", monitor.url,
-         "--experiment", "4.5", "--gap-mm", str(GAP_MM), "--duration", "30", "--json"],
+         "--experiment", "4.5", "--gap-mm", str(GAP_MM), "--duration", "30", "--json", *rt_argv()],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        assert "listening" in (rig.stderr.readline() if rig.stderr else "")
+        assert rig.stderr is not None  # its first lines: the scheduling it got, then where it listens
+        assert any("listening" in line for line in iter(rig.stderr.readline, ""))
         slave = subprocess.run(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator", "hurried",
-             "--gap-mm", str(GAP_MM), "--duration", "5.5", "--spin-ms", "0", "--json"],
+             "--gap-mm", str(GAP_MM), "--duration", "5.5", "--spin-ms", "0", "--json", *rt_argv()],
             capture_output=True, text=True, timeout=60, env=env)
         assert slave.returncode == 0, slave.stderr[-2000:]
         report = json.loads(slave.stdout)

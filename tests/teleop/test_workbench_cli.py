@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from teleop.cli import main
+from tests.support import rt_argv
 
 CONTROLLERS = Path(__file__).resolve().parents[2] / "examples" / "controllers.py"
 
@@ -122,15 +123,17 @@ def test_slave_process_runs_a_user_law_against_the_simulated_rig(tmp_path) -> No
     env = dict(os.environ)  # the session's shared cache (tests/conftest.py)
     rig = subprocess.Popen(
         [sys.executable, "-m", "teleop", "sim-plant", "--listen", f"udp:127.0.0.1:{port}", "--experiment", "4.5",
-         "--duration", "40"],
+         "--duration", "40", *rt_argv()],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
     )
     try:
-        line = rig.stderr.readline() if rig.stderr is not None else ""
+        assert rig.stderr is not None  # its first lines: the scheduling it got, then where it listens
+        line = next((ln for ln in iter(rig.stderr.readline, "") if "listening" in ln), "")
         assert "listening" in line, line
         slave = subprocess.run(
             [sys.executable, "-m", "teleop", "slave", "--plant", f"udp:127.0.0.1:{port}", "--operator", "hurried",
-             "--speed-mm-s", "9", "--duration", "3.5", "--json", "--controller", f"{CONTROLLERS}:dual_damping"],
+             "--speed-mm-s", "9", "--duration", "3.5", "--json", "--controller", f"{CONTROLLERS}:dual_damping",
+             "--spin-ms", "0", *rt_argv()],  # as deployed: at normal priority a loaded host held it on FORCE_STALE
             capture_output=True, text=True, timeout=60, env=env,
         )
         assert slave.returncode == 0, slave.stderr
