@@ -65,7 +65,7 @@ def _session_cache_warm(request: pytest.FixtureRequest) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Group the tests for ``pytest -n 2 --dist loadgroup`` (pyproject's addopts).
+    """Group the tests for ``pytest -n 2 --dist loadgroup`` (see pyproject's addopts).
 
     Every test that starts processes of the project is in one group, run by one worker one after the
     other: two such tests at once on the 2-core CI machine are the load at which the rig and the slave
@@ -85,7 +85,7 @@ def _can_renice() -> bool:
     return realtime_refusal(10) is None
 
 
-_RENICE = _can_renice()
+_RENICE = bool(os.environ.get("PYTEST_XDIST_WORKER")) and _can_renice()  # only beside another worker
 
 
 @pytest.hookimpl(tryfirst=True)
