@@ -72,6 +72,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     miss their periods and the tests fail for reasons outside them. Every other test is grouped with its
     module, so a module's fixtures are built once. The other worker runs those pure tests meanwhile.
     """
+    if not config.pluginmanager.hasplugin("xdist"):
+        return  # without pytest-xdist (not the test extra) the marker is unknown to --strict-markers
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             name = PROCESS_GROUP if item.get_closest_marker("multiprocess") else item.nodeid.split("::", 1)[0]
