@@ -112,8 +112,8 @@ class RigMonitor:
         Arrival times carry this process's own scheduling delay: on a loaded host its receiving thread can
         fall hundreds of ms behind the rig (the datagrams wait in the socket buffer), and every state then
         "arrives" late. The rig stamps each state with its own clock when it is produced; the smallest
-        ``rx_s - t_s`` in a window is the offset between the two clocks plus the least delay seen (about
-        0.1 ms on loopback), so ``t_s + offset`` says when the rig produced a state on this process's clock.
+        ``rx_s - t_s`` in a window is the offset between the two clocks plus the least delay seen in it,
+        so ``t_s + offset`` says when the rig produced a state on this process's clock.
         """
         with self._lock:
             lags = [a.rx_s - a.t_s for a in self.axis if t0 <= a.rx_s <= t1]
