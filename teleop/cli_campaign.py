@@ -12,7 +12,8 @@ from typing import Any
 
 from teleop.core.errors import UserError
 
-HELP = ("Monte-Carlo campaign of closed-loop reductions (experiment/tissue, speed, operator, link latency, seed) "
+HELP = ("Monte-Carlo campaign of closed-loop reductions (experiment/tissue, speed, operator, link latency, start "
+        "gap, sensor noise, seed) "
         "on local processes or a Dask cluster; --sample K measures the per-case cost and estimates the whole")
 
 
@@ -23,6 +24,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--campaign-seed", type=int, default=0, help="seed of the draw (same seed, same campaign)")
     parser.add_argument("--speed-mm-s", default="1,12", metavar="MIN,MAX",
                         help="reduction speed range, mm/s (default 1,12)")
+    parser.add_argument("--gap-mm", default="1,20", metavar="MIN,MAX",
+                        help="start gap range of the approaches, mm (default 1,20)")
+    parser.add_argument("--paper-start-share", type=float, default=0.25, metavar="P",
+                        help="share of runs starting as the paper protocol (at contact, pull, push back) instead "
+                             "of an approach from a gap (default 0.25)")
+    parser.add_argument("--added-noise-n", type=float, default=0.02, metavar="MAX",
+                        help="white noise added to the sensor, uniform 0 … MAX N, the slave configured for it "
+                             "(default 0.02)")
     from detection.keys import KEYS
 
     parser.add_argument("--detector", default="default", choices=KEYS, metavar="KEY",
@@ -35,17 +44,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_parallel_arguments(parser, "runs")
 
 
+def _range(text: str, flag: str, unit: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"{flag} {text}: expected MIN,MAX in {unit}") from None
+    return lo, hi
+
+
 def run(args: argparse.Namespace) -> int:
     from teleop.core.parallel import available_cores, check_jobs, map_cases
     from teleop.studies.campaign import CampaignSpec, draw, run_case, summarise
 
     jobs = check_jobs(args.jobs)
-    try:
-        lo, hi = (float(x) for x in args.speed_mm_s.split(","))
-    except ValueError:
-        raise UserError(f"--speed-mm-s {args.speed_mm_s}: expected MIN,MAX in mm/s") from None
+    lo, hi = _range(args.speed_mm_s, "--speed-mm-s", "mm/s")
+    gap_lo, gap_hi = _range(args.gap_mm, "--gap-mm", "mm")
     spec = CampaignSpec(runs=args.runs, campaign_seed=args.campaign_seed, speed_mm_s_min=lo, speed_mm_s_max=hi,
-                        detector=args.detector)
+                        detector=args.detector, paper_start_share=args.paper_start_share, gap_mm_min=gap_lo,
+                        gap_mm_max=gap_hi, added_noise_n_max=args.added_noise_n)
     cases = draw(spec)
     if args.sample is not None:
         if not 1 <= args.sample <= len(cases):
@@ -82,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     report: dict[str, Any] = {
         "campaign": {"runs": spec.runs, "campaign_seed": spec.campaign_seed, "speed_mm_s": [lo, hi],
                      "operators": list(spec.operators), "link_latency_s_max": spec.link_latency_s_max,
-                     "detector": spec.detector},
+                     "detector": spec.detector, "paper_start_share": spec.paper_start_share,
+                     "gap_mm": [spec.gap_mm_min, spec.gap_mm_max], "added_noise_n_max": spec.added_noise_n_max},
         "ran": len(results), "where": where, "wall_s": wall, "summary": summary,
         "cpu_s_per_case": cpu_per_case, "simulated_s_per_case": summary["simulated_s"] / len(results),
         "wall_s_per_case": wall / len(results),
@@ -102,7 +119,10 @@ def run(args: argparse.Namespace) -> int:
         s = summary
         print(f"{len(results)} runs on {where} in {wall:.1f} s: {s['detected']}/{s['runs_with_contact']} contacts "
               f"detected, {s['false_detections']} false detections, max peak contact force "
-              f"{s['max_peak_contact_force_n']} N, max travel after contact {s['max_travel_after_contact_mm']} mm")
+              f"{s['max_peak_contact_force_n']} N (p95 {s['p95_peak_contact_force_n']} N, {s['over_10n']} runs over "
+              f"10 N), max travel after contact {s['max_travel_after_contact_mm']} mm (p95 "
+              f"{s['p95_travel_after_contact_mm']} mm, {s['over_0_5mm']} runs over 0.5 mm), "
+              f"{s['invariant_violations']} invariant violations")
         print(f"per case: {cpu_per_case:.3f} CPU s, {report['simulated_s_per_case']:.2f} simulated s, "
               f"{report['wall_s_per_case']:.3f} wall s at this parallelism")
         if "estimate" in report:

@@ -53,7 +53,7 @@ from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, 
 if TYPE_CHECKING:
     from sim_plant.params import RigParams
 
-__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig",
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "with_added_noise",
            "run_session"]
 
 # module constants: on Python 3.11 each enum member read (``AxisMode.POSITION``) goes through
@@ -117,8 +117,14 @@ class SessionSpec:
     #: the caller proves it first (require_stable(config, law=…))
     controller: Any = None
     rig: str = "realistic"  #: simulated rig: "realistic" (disturbances on) or "ideal" (docs/sim_plant.md)
+    #: white noise σ the force sensor adds on top of the rig's own (N; 0: the rig's Nano-17 as it is). The
+    #: slave is configured for the sum (``sensor_noise_n`` = hypot(config's, this)), as an installer sets
+    #: it for the sensor actually fitted; the evaluation's noise scenarios add their σ the same way
+    added_noise_n: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.added_noise_n) and 0.0 <= self.added_noise_n <= 0.5):
+            raise UserError(f"added_noise_n = {self.added_noise_n} N: must be 0 … 0.5")
         if self.rig not in ("realistic", "ideal"):
             raise UserError(f"rig {self.rig!r}: expected 'realistic' or 'ideal'")
         if self.operator not in PROFILES:
@@ -172,6 +178,7 @@ class RunResult:
     push_start_s: float
     speed_at_contact_mm_s: float
     gap_mm: float | None = None  #: the run started this far from contact (None: the paper protocol)
+    added_noise_n: float = 0.0  #: white noise σ added to the rig's sensor (SessionSpec.added_noise_n)
     trace: dict[str, list[float]] | None = None
     #: every safety-invariant violation of the run (teleop.slave.invariants; empty: all held)
     violations: list[Violation] = field(default_factory=list)
@@ -203,9 +210,21 @@ class RunResult:
             "duration_s": finite_or_none(self.duration_s, 3),
             "speed_at_contact_mm_s": finite_or_none(self.speed_at_contact_mm_s, 3),
             "gap_mm": self.gap_mm,
+            "added_noise_n": self.added_noise_n,
             "approach_time_s": finite_or_none(self.approach_time_s, 4),
             "invariant_violations": len(self.violations),
         }
+
+
+def with_added_noise(config: SlaveConfig, rig_params: RigParams, sigma_n: float) -> tuple[SlaveConfig, RigParams]:
+    """The rig's sensor with white noise σ = ``sigma_n`` (N) more, and the slave configured for the sum.
+
+    Independent noises add in quadrature: the sensor's own white σ and the
+    slave's ``sensor_noise_n`` each become hypot(theirs, ``sigma_n``).
+    """
+    sensor = rig_params.sensor
+    noisier = replace(rig_params, sensor=replace(sensor, noise_std_n=math.hypot(sensor.noise_std_n, sigma_n)))
+    return replace(config, sensor_noise_n=math.hypot(config.sensor_noise_n, sigma_n)), noisier
 
 
 def check_config_for_rig(config: SlaveConfig, rig_params: RigParams) -> None:
@@ -285,6 +304,8 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
         rig_params, speed_mm_s = _rig_for(spec)
     else:
         speed_mm_s = float(spec.speed_mm_s if spec.speed_mm_s is not None else 1.0)
+    if spec.added_noise_n > 0.0:
+        cfg, rig_params = with_added_noise(cfg, rig_params, spec.added_noise_n)
     check_config_for_rig(cfg, rig_params)
     speed = speed_mm_s * 1e-3
     contact_pos = rig_params.contact.contact_pos_m
@@ -472,6 +493,7 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
         push_start_s=push_t,
         speed_at_contact_mm_s=contact_speed * 1e3,
         gap_mm=None if spec.gap_m is None else round(spec.gap_m * 1e3, 6),
+        added_noise_n=spec.added_noise_n,
         trace=trace,
         violations=observer.violations,
         records=observer.records,

@@ -118,3 +118,54 @@ def test_experiment_seeds_in_two_processes_equal_one() -> None:
     assert sorted(written) == [("1.1", 0), ("1.1", 1), ("4.5", 0), ("4.5", 1)]
     assert all(s.record is None for r in serial for s in r.seeds)  # not kept unless asked
     assert all(s.record is not None for r in parallel for s in r.seeds)
+
+
+def test_a_campaign_draws_the_start_and_the_noise_level_and_runs_them() -> None:
+    import math
+
+    from teleop.studies.campaign import CampaignSpec, draw, run_case, summarise
+
+    spec = CampaignSpec(runs=400, campaign_seed=5, gap_mm_min=2.0, gap_mm_max=15.0, added_noise_n_max=0.03)
+    cases = draw(spec)
+    gaps = [c[7] for c in cases]
+    paper = sum(1 for g in gaps if g is None)
+    assert 60 <= paper <= 140  # 25 % of 400 paper-protocol starts, the rest approaches from a gap
+    assert all(2.0 <= g <= 15.0 for g in gaps if g is not None)
+    noise = [c[8] for c in cases]
+    assert all(0.0 <= n <= 0.03 for n in noise) and max(noise) > 0.02
+    # the fields drawn before the start and the noise were added are unchanged by them
+    old = draw(CampaignSpec(runs=400, campaign_seed=5))
+    assert [c[:7] for c in cases] == [c[:7] for c in old]
+    # an approach from a gap, with noise: what the session ran is what was drawn
+    case = next(c for c in cases if c[7] is not None and c[7] < 6.0 and c[8] > 0.01)
+    r = run_case(case)
+    assert r["gap_mm"] == case[7] and r["added_noise_n"] == case[8]
+    assert r["contact_time_s"] is not None and r["detected"] and r["invariant_violations"] == 0
+    s = summarise([r])
+    assert s["over_10n"] == 0 and s["p95_peak_contact_force_n"] == r["peak_contact_force_n"]
+    assert math.isfinite(s["p95_travel_after_contact_mm"])
+
+
+def test_added_noise_reaches_the_rig_and_the_slave_in_quadrature() -> None:
+    import math
+
+    from sim_plant.experiments import PAPER_EXPERIMENTS, rig_params_for
+    from teleop.slave.config import SlaveConfig
+    from teleop.studies.lockstep import with_added_noise
+
+    params = rig_params_for(PAPER_EXPERIMENTS["4.5"], rig="ideal")
+    cfg, noisy = with_added_noise(SlaveConfig(), params, 0.02)
+    assert noisy.sensor.noise_std_n == math.hypot(params.sensor.noise_std_n, 0.02)
+    assert cfg.sensor_noise_n == math.hypot(SlaveConfig().sensor_noise_n, 0.02)
+    assert noisy.contact == params.contact and noisy.tissue == params.tissue
+
+
+def test_a_campaign_with_a_bad_gap_range_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from teleop.cli import main
+
+    assert main(["campaign", "--gap-mm", "9", "--sample", "1"]) == 2
+    assert "--gap-mm 9: expected MIN,MAX in mm" in capsys.readouterr().err
+    assert main(["campaign", "--gap-mm", "0,5", "--sample", "1"]) == 2
+    assert "gap_mm_min/max" in capsys.readouterr().err
+    assert main(["campaign", "--added-noise-n", "-1", "--sample", "1"]) == 2
+    assert "added_noise_n_max" in capsys.readouterr().err
