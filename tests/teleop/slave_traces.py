@@ -229,7 +229,9 @@ def digest_session(kwargs: dict[str, Any]) -> str:
     kw["injections"] = tuple(Injection(*i) for i in kw.get("injections", ()))
     r = run_session(SessionSpec(record=True, **kw))
     h = hashlib.sha256()
-    h.update(repr(r).encode())
+    # a result field added after the digests were recorded, at its default, changes the repr but not
+    # what ran: drop it so the recorded digests keep proving the behaviour unchanged
+    h.update(repr(r).replace(", added_noise_n=0.0,", ",").encode())
     return h.hexdigest()
 
 
