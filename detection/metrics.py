@@ -29,6 +29,7 @@ Conventions (the yardstick every detector is measured with)
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -42,6 +43,7 @@ __all__ = [
     "CaseOutcome",
     "DelayStats",
     "Summary",
+    "SweepRecordings",
     "SweepResult",
     "alarm_indices",
     "score_case",
@@ -292,8 +294,136 @@ class SweepResult:
     summaries: tuple[Summary, ...]
 
 
+class SweepRecordings:
+    """Recordings prepared once for many thresholds (:func:`threshold_sweep`).
+
+    Scoring a recording at one threshold from scratch costs a handful of numpy
+    calls (``alarm_indices`` then ``score_case``); a sweep or a calibration
+    asks that for every threshold of a grid, so most of the time went into
+    call overhead. Prepared, a recording keeps its rising-edge *candidates*:
+    sample ``i`` alarms at threshold ``th`` exactly when
+    ``score[i-1] < th <= score[i]`` (NaN as -inf; the first sample after
+    -inf), so the edges at ``th`` are the candidates with
+    ``lo < th <= hi``. Sorted by ``hi``, the candidates that can fire at a
+    high threshold are a short prefix, scored in plain Python; a long prefix
+    (a low threshold in noise) takes one vectorised mask. The outcomes are
+    those of ``score_case(t, alarm_indices(t, s, th, refractory), tc,
+    policy)`` exactly (the same comparisons and float operations;
+    ``tests/detection/test_sweep_fast.py`` compares them field by field over
+    generated recordings).
+
+    Parameters
+    ----------
+    recordings : sequence of (t_s, score, contact_time_s)
+        As for :func:`threshold_sweep`.
+    """
+
+    __slots__ = ("_recs", "_prepared")
+
+    #: up to this many candidates at or above a threshold are filtered in Python; more take numpy
+    _PYTHON_PREFIX = 48
+
+    def __init__(self, recordings: Sequence[tuple[ArrayLike, ArrayLike, float | None]]) -> None:
+        self._recs = [(np.asarray(t, float), np.asarray(s, float), tc) for t, s, tc in recordings]
+        self._prepared = [_prepare(t, s, tc) for t, s, tc in self._recs]
+
+    def __len__(self) -> int:
+        return len(self._recs)
+
+    def outcomes(self, threshold: float, policy: AlarmPolicy) -> list[CaseOutcome]:
+        """Every recording's outcome at ``threshold`` (in input order)."""
+        th = float(threshold)
+        out = []
+        for (t, s, tc), prep in zip(self._recs, self._prepared):
+            if prep is None or th == -math.inf:
+                # what the fast form cannot express (bad shapes, an empty recording, th = -inf,
+                # where NaN and -inf differ): the reference functions, errors included
+                out.append(score_case(t, alarm_indices(t, s, th, policy.refractory_s), tc, policy))
+            else:
+                out.append(prep.outcome(th, policy))
+        return out
+
+
+class _Prepared:
+    """One recording's rising-edge candidates, sorted by the score they reach (see SweepRecordings)."""
+
+    __slots__ = ("t", "tc", "non_collision_s", "i_contact", "hi_asc", "lo_desc", "idx_desc",
+                 "lo", "hi", "idx")
+
+    def __init__(self, t: NDArray[np.float64], s: NDArray[np.float64], tc: float | None) -> None:
+        c = np.where(np.isnan(s), -np.inf, s)
+        prev = np.concatenate(([-np.inf], c[:-1]))
+        cand = np.flatnonzero(c > prev)
+        self.idx = cand
+        self.lo = prev[cand]
+        self.hi = c[cand]
+        order = np.argsort(-self.hi, kind="stable")
+        self.hi_asc: list[float] = self.hi[order[::-1]].tolist()  # ascending (bisect)
+        self.lo_desc: list[float] = self.lo[order].tolist()
+        self.idx_desc: list[int] = cand[order].tolist()
+        self.t: list[float] = t.tolist()
+        if tc is None:
+            self.tc = None
+            self.non_collision_s = float(t[-1] - t[0])
+            self.i_contact = 0
+        else:
+            self.tc = float(tc)
+            self.non_collision_s = float(np.clip(self.tc, t[0], t[-1]) - t[0])
+            self.i_contact = int(np.searchsorted(t, self.tc, side="left"))
+
+    def edges(self, th: float) -> list[int]:
+        if th != th:  # NaN: no score reaches it
+            return []
+        # candidates whose score reaches th: the first k of the descending order
+        k = len(self.idx_desc) - bisect_left(self.hi_asc, th)
+        if k == 0:
+            return []
+        if k <= SweepRecordings._PYTHON_PREFIX:
+            lo = self.lo_desc
+            idx = self.idx_desc
+            return sorted(idx[j] for j in range(k) if lo[j] < th)
+        sel = self.idx[(self.lo < th) & (self.hi >= th)]
+        return sel.tolist()
+
+    def outcome(self, th: float, policy: AlarmPolicy) -> CaseOutcome:
+        t = self.t
+        alarms = self.edges(th)
+        refractory = policy.refractory_s
+        if refractory > 0.0 and len(alarms) > 1:
+            kept = [alarms[0]]
+            last_t = t[alarms[0]]
+            for i in alarms[1:]:
+                if t[i] - last_t >= refractory:
+                    kept.append(i)
+                    last_t = t[i]
+            alarms = kept
+        first_alarm = t[alarms[0]] if alarms else None
+        tc = self.tc
+        if tc is None:
+            return CaseOutcome(False, False, None, None, len(alarms), self.non_collision_s, first_alarm)
+        false_alarms = 0
+        i_alarm = -1
+        end = tc + policy.max_delay_s
+        for i in alarms:
+            ti = t[i]
+            if ti < tc:
+                false_alarms += 1
+            elif i_alarm < 0 and ti <= end:
+                i_alarm = i
+        if i_alarm < 0:
+            return CaseOutcome(True, False, None, None, false_alarms, self.non_collision_s, first_alarm)
+        return CaseOutcome(True, True, i_alarm - self.i_contact, t[i_alarm] - tc, false_alarms,
+                           self.non_collision_s, first_alarm)
+
+
+def _prepare(t: NDArray[np.float64], s: NDArray[np.float64], tc: float | None) -> _Prepared | None:
+    if t.ndim != 1 or t.shape != s.shape or t.size == 0:
+        return None
+    return _Prepared(t, s, tc)
+
+
 def threshold_sweep(
-    recordings: Sequence[tuple[ArrayLike, ArrayLike, float | None]],
+    recordings: Sequence[tuple[ArrayLike, ArrayLike, float | None]] | SweepRecordings,
     thresholds: ArrayLike,
     policy: AlarmPolicy = AlarmPolicy(),
 ) -> SweepResult:
@@ -301,23 +431,18 @@ def threshold_sweep(
 
     Parameters
     ----------
-    recordings : sequence of (t_s, score, contact_time_s)
+    recordings : sequence of (t_s, score, contact_time_s), or SweepRecordings
         One score trace per recording; the scores do not depend on the
         threshold, so one detector run per recording serves the whole sweep.
+        Pass :class:`SweepRecordings` to prepare them once for several sweeps.
     thresholds : array_like
         Thresholds to evaluate.
     policy : AlarmPolicy
         Refractory time and maximum delay.
     """
     thr = np.asarray(thresholds, dtype=float).ravel()
-    recs = [(np.asarray(t, float), np.asarray(s, float), tc) for t, s, tc in recordings]
-    summaries = []
-    for th in thr:
-        outs = [
-            score_case(t, alarm_indices(t, s, float(th), policy.refractory_s), tc, policy)
-            for t, s, tc in recs
-        ]
-        summaries.append(summarize(outs))
+    recs = recordings if isinstance(recordings, SweepRecordings) else SweepRecordings(recordings)
+    summaries = [summarize(recs.outcomes(float(th), policy)) for th in thr]
     return SweepResult(
         thresholds=thr,
         detection_rate=np.array([s.detection_rate for s in summaries]),

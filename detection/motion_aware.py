@@ -51,7 +51,10 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from detection.contract import Detection, SensorContext, StreamingDetector
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from detection.contract import Detection, SensorContext, StreamingDetector, as_float_arrays, as_motion
 from plant.interface import AxisMode, AxisState, ForceSample
 from teleop.core.errors import ConfigError
 from teleop.core.validation import check_number
@@ -489,6 +492,80 @@ class StiffnessLsq(_TravelWindow):
             return self._cus
         self._cus = 0.0
         return 0.0
+
+    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike, pos_m: ArrayLike | None = None,
+                    vel_mps: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Scores of a whole recording, equal to :meth:`update` sample by sample (bit for bit).
+
+        The offline form vectorises the windows' sums (the O(window) part of
+        every sample) and runs only the CUSUM's recursion per sample; see
+        :func:`_lsq_curve`. Without motion it is the streaming loop.
+        """
+        t, f = as_float_arrays(t_s, force_n)
+        motion = as_motion(t.size, pos_m, vel_mps)
+        if motion is None or t.size < self._n:
+            return super().score_curve(t_s, force_n, pos_m, vel_mps)
+        return _lsq_curve(f, motion.pos_m, motion.vel_mps, self._n, self._sigma2, self._dk, self._min_speed)
+
+
+#: rows (windows) per block of the vectorised fit: bounds the temporaries to a few MB
+_LSQ_BLOCK_ELEMENTS = 1 << 19
+
+
+def _lsq_curve(f: NDArray[np.float64], x: NDArray[np.float64], v: NDArray[np.float64], n: int, sigma2: float,
+               dk: float, min_speed: float) -> NDArray[np.float64]:
+    """:meth:`StiffnessLsq.update` over a whole recording with motion (every position finite).
+
+    Equal bit for bit because every float operation is the streaming one in
+    the same order: the window sums are running sums (``np.cumsum`` adds
+    left to right as the loop's ``+=`` does, and ``+ 0.0`` gives the loop's
+    ``0.0 +`` start for a sum of signed zeros); the elementwise arithmetic is
+    the same IEEE operations; the CUSUM recursion runs in Python. Sample
+    ``i >= n - 1`` fits the ``n - 1`` samples before it (the streaming
+    window's ``xs[:-1]``); earlier samples are NaN (not ready).
+    """
+    size = x.size
+    m = n - 1
+    out = np.full(size, np.nan)
+    rows = size - n + 1  # samples n-1 .. size-1
+    xw = np.lib.stride_tricks.sliding_window_view(x[:-1], m)
+    fw = np.lib.stride_tricks.sliding_window_view(f[:-1], m)
+    inc = np.empty(rows)
+    toward = np.empty(rows, dtype=bool)
+    block = max(1, _LSQ_BLOCK_ELEMENTS // m)
+    var0 = 1.0 + 1.0 / (n - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for r0 in range(0, rows, block):
+            r1 = min(rows, r0 + block)
+            X = xw[r0:r1]
+            F = fw[r0:r1]
+            xm = (np.cumsum(X, axis=1)[:, -1] + 0.0) / m
+            fm = (np.cumsum(F, axis=1)[:, -1] + 0.0) / m
+            DX = X - xm[:, None]
+            DF = F - fm[:, None]
+            sxx = np.cumsum(DX * DX, axis=1)[:, -1] + 0.0
+            sxf = np.cumsum(DX * DF, axis=1)[:, -1] + 0.0
+            fitted = sxx > 0.0
+            slope = np.where(fitted, np.minimum(np.maximum(sxf / sxx, -3000.0), 0.0), 0.0)
+            xi = x[r0 + m:r1 + m]  # the sample each window predicts
+            dx = xi - xm
+            u = xi - x[r0 + m - 1:r1 + m - 1]  # travel since the previous sample
+            e = f[r0 + m:r1 + m] - (fm + slope * dx)
+            var = sigma2 * (var0 + np.where(fitted, dx * dx / sxx, 0.0))
+            d = -dk * u
+            inc[r0:r1] = (d * e - 0.5 * d * d) / var
+            toward[r0:r1] = (v[r0 + m:r1 + m] > min_speed) & (u > 0.0)
+    scores = []
+    cus = 0.0
+    for step, go in zip(inc.tolist(), toward.tolist()):
+        if go:
+            cus = max(0.0, cus + step)
+            scores.append(cus)
+        else:
+            cus = 0.0
+            scores.append(0.0)
+    out[m:] = scores
+    return out
 
 
 class StiffnessWindow(_TravelWindow):

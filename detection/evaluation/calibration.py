@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from detection.metrics import AlarmPolicy, Summary, threshold_sweep
+from detection.metrics import AlarmPolicy, Summary, SweepRecordings, threshold_sweep
 
 Recording = tuple[NDArray[np.float64], NDArray[np.float64], float | None]
 
@@ -74,7 +74,8 @@ def choose_threshold(
 ) -> ThresholdChoice:
     """Apply the calibration rule (module docstring) to calibration recordings."""
     cand = candidate_thresholds(recs, policy)
-    sweep = threshold_sweep(recs, cand, policy)
+    prepared = SweepRecordings(recs)  # once for the sweep and the margin's binary search
+    sweep = threshold_sweep(prepared, cand, policy)
     fa = np.nan_to_num(sweep.false_alarms_per_h, nan=0.0)
     det = np.nan_to_num(sweep.detection_rate, nan=0.0)
     delay = np.nan_to_num(sweep.median_delay_ms, nan=math.inf)
@@ -84,7 +85,7 @@ def choose_threshold(
         # lexicographic: max detection, min delay, min threshold
         order = np.lexsort((cand[idx], delay[idx], -det[idx]))
         best = int(idx[order[0]])
-        margin = _with_margin(recs, policy, float(det[best]), float(delay[best]),
+        margin = _with_margin(recs, prepared, policy, float(det[best]), float(delay[best]),
                               float(np.nan_to_num(sweep.p95_delay_ms, nan=math.inf)[best]), float(cand[best]),
                               fa_target_per_h)
         if margin is not None:
@@ -114,7 +115,7 @@ def _delay_steps(recs: Sequence[Recording], max_delay_s: float, above: float) ->
     return np.unique(np.concatenate(steps)) if steps else np.array([], dtype=float)
 
 
-def _with_margin(recs: Sequence[Recording], policy: AlarmPolicy, det: float, delay: float, p95: float, lo: float,
+def _with_margin(recs: Sequence[Recording], prepared: SweepRecordings, policy: AlarmPolicy, det: float, delay: float, p95: float, lo: float,
                  fa_target_per_h: float) -> tuple[float, Summary] | None:
     """The middle of the range of thresholds as good as ``lo`` (same detection, same median and p95 delay).
 
@@ -128,7 +129,7 @@ def _with_margin(recs: Sequence[Recording], policy: AlarmPolicy, det: float, del
     """
 
     def same(th: float) -> tuple[bool, Summary]:
-        sweep = threshold_sweep(recs, np.array([th]), policy)
+        sweep = threshold_sweep(prepared, np.array([th]), policy)
         fa = float(np.nan_to_num(sweep.false_alarms_per_h, nan=0.0)[0])
         d = float(np.nan_to_num(sweep.detection_rate, nan=0.0)[0])
         m = float(np.nan_to_num(sweep.median_delay_ms, nan=math.inf)[0])

@@ -245,3 +245,56 @@ def test_the_stiffness_walk_grows_only_for_noisy_sensors():
     assert stiffness_walk_for(0.02) == pytest.approx(2 * base)
     assert stiffness_walk_for(0.05) == stiffness_walk_for(0.1) == pytest.approx(5 * base)
     assert make("default", SensorContext(100.0, 0.1)).params.stiffness_walk_n2_per_m3 == pytest.approx(5 * base)
+
+
+# ----------------------------------------------------------------- the offline stiffness-lsq
+
+
+def _streamed(det, t, f, x, v):
+    """The streaming loop of the contract (StreamingDetector.score_curve): the reference."""
+    from detection.contract import StreamingDetector
+
+    return StreamingDetector.score_curve(det, t, f, x, v)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), n_ref=st.sampled_from([4, 5, 30, 61]),
+       quantised=st.booleans())
+def test_offline_stiffness_lsq_equals_its_update_bit_for_bit(seed, n, n_ref, quantised):
+    """The vectorised score_curve gives update's floats exactly: pushes, stops, reversals, standstill, steps."""
+    from detection.motion_aware import StiffnessLsq
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    v = rng.choice([0.0, 5e-5, 2e-3, -2e-3, 9e-3], size=n)
+    v = np.repeat(v[: max(1, n // 20 + 1)], 20)[:n]
+    x = np.cumsum(v) * 0.01 + rng.normal(0.0, 1e-7, n) * rng.integers(0, 2, n)
+    f = -np.cumsum(v) * 300.0 - 40_000.0 * np.maximum(0.0, x - x[n // 2]) + rng.normal(0.0, 0.01, n)
+    if quantised:  # whole units of the Nano-17 and a 1 µm encoder: ties, zeros, flat windows
+        f = np.round(f * 160.0) / 160.0
+        x = np.round(x * 1e6) / 1e6
+    det = StiffnessLsq(n_ref, 0.01)
+    assert np.array_equal(det.score_curve(t, f, x, v), _streamed(det, t, f, x, v), equal_nan=True)
+
+
+def test_offline_stiffness_lsq_on_every_cut_of_a_1_khz_push():
+    """Blocks of the vectorised fit: a window of 300 samples over 12,000, against update."""
+    from detection import motion_aware
+    from detection.motion_aware import StiffnessLsq
+
+    rng = np.random.default_rng(5)
+    n = 12_000
+    t = np.arange(n) * 0.001
+    v = np.where(t < 6.0, 4e-3, np.where(t < 8.0, 0.0, 4e-3))
+    x = np.cumsum(v) * 0.001
+    f = -x * 500.0 - 50_000.0 * np.maximum(0.0, x - 0.03) + rng.normal(0.0, 0.003, n)
+    det = StiffnessLsq(300, 0.003)
+    expected = _streamed(det, t, f, x, v)
+    assert np.array_equal(det.score_curve(t, f, x, v), expected, equal_nan=True)
+    old = motion_aware._LSQ_BLOCK_ELEMENTS
+    try:
+        motion_aware._LSQ_BLOCK_ELEMENTS = 299 * 7  # 7 rows a block: many block boundaries
+        assert np.array_equal(det.score_curve(t, f, x, v), expected, equal_nan=True)
+    finally:
+        motion_aware._LSQ_BLOCK_ELEMENTS = old
+    assert np.nanmax(expected) > 10.0  # the contact is in the recording
