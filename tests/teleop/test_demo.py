@@ -138,8 +138,7 @@ def _check_recording(rec: Path, s: dict, knee: bool = True) -> None:
     # the collision estimated from the force alone (detect without --collision-time) is the rig's
     # contact, within the estimator's documented accuracy of a sample or two (the 100 Hz sensor: 20 ms).
     # Measured over 12 demo runs on a free machine (2026-12-24): -0.9 … -13.3 ms, so the earlier
-    # 12 ms bound failed about one run in twelve; a clock error (the recording off the rig's clock)
-    # is seconds, not samples
+    # 12 ms bound failed about one run in twelve
     assert estimate_collision_time(curve.t_s, curve.force_n) == pytest.approx(contact_t_s, abs=0.02)
     # ... and on the summary's clock the sensor saw it near the rig's reported contact
     i = int(np.searchsorted(force["t_s"], contact_t_s))
