@@ -508,8 +508,27 @@ class StiffnessLsq(_TravelWindow):
         return _lsq_curve(f, motion.pos_m, motion.vel_mps, self._n, self._sigma2, self._dk, self._min_speed)
 
 
-#: rows (windows) per block of the vectorised fit: bounds the temporaries to a few MB
-_LSQ_BLOCK_ELEMENTS = 1 << 19
+#: elements per block of the vectorised fits (rows = this // window): 128 KB temporaries stay in the
+#: core's cache; measured on the full suite's 28 cases at 1 kHz (2026-12-24): 1 << 14 2.7 s,
+#: 1 << 12 3.7 s, 1 << 16 6.3 s, 1 << 19 6.6 s for stiffness-lsq
+_LSQ_BLOCK_ELEMENTS = 1 << 14
+
+
+def _window_fits(X: NDArray[np.float64], F: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """:func:`_fit`'s (x_mean, f_mean, sxx, sxf) of every row of windows ``X``, ``F``, bit for bit.
+
+    Running sums (``np.cumsum`` adds left to right, as ``sum`` and the loop's
+    ``+=`` do on Python 3.11; ``+ 0.0`` gives their ``0 +`` start for a sum of
+    signed zeros), then the same elementwise operations.
+    """
+    m = X.shape[1]
+    xm = (np.cumsum(X, axis=1)[:, -1] + 0.0) / m
+    fm = (np.cumsum(F, axis=1)[:, -1] + 0.0) / m
+    DX = X - xm[:, None]
+    DF = F - fm[:, None]
+    sxx = np.cumsum(DX * DX, axis=1)[:, -1] + 0.0
+    sxf = np.cumsum(DX * DF, axis=1)[:, -1] + 0.0
+    return xm, fm, sxx, sxf
 
 
 def _lsq_curve(f: NDArray[np.float64], x: NDArray[np.float64], v: NDArray[np.float64], n: int, sigma2: float,
@@ -537,14 +556,7 @@ def _lsq_curve(f: NDArray[np.float64], x: NDArray[np.float64], v: NDArray[np.flo
     with np.errstate(divide="ignore", invalid="ignore"):
         for r0 in range(0, rows, block):
             r1 = min(rows, r0 + block)
-            X = xw[r0:r1]
-            F = fw[r0:r1]
-            xm = (np.cumsum(X, axis=1)[:, -1] + 0.0) / m
-            fm = (np.cumsum(F, axis=1)[:, -1] + 0.0) / m
-            DX = X - xm[:, None]
-            DF = F - fm[:, None]
-            sxx = np.cumsum(DX * DX, axis=1)[:, -1] + 0.0
-            sxf = np.cumsum(DX * DF, axis=1)[:, -1] + 0.0
+            xm, fm, sxx, sxf = _window_fits(xw[r0:r1], fw[r0:r1])
             fitted = sxx > 0.0
             slope = np.where(fitted, np.minimum(np.maximum(sxf / sxx, -3000.0), 0.0), 0.0)
             xi = x[r0 + m:r1 + m]  # the sample each window predicts
@@ -587,6 +599,33 @@ class StiffnessWindow(_TravelWindow):
             return 0.0
         slope, _, _, _, _ = _fit(list(self._x), list(self._f))
         return -slope * 1e-3  # N/m -> N/mm
+
+    def score_curve(self, t_s: ArrayLike, force_n: ArrayLike, pos_m: ArrayLike | None = None,
+                    vel_mps: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Scores of a whole recording, equal to :meth:`update` sample by sample (bit for bit).
+
+        Vectorised over the windows (:func:`_window_fits`); without motion it is the streaming loop.
+        """
+        t, f = as_float_arrays(t_s, force_n)
+        motion = as_motion(t.size, pos_m, vel_mps)
+        n = self._n
+        if motion is None or t.size < n:
+            return super().score_curve(t_s, force_n, pos_m, vel_mps)
+        x, v = motion.pos_m, motion.vel_mps
+        out = np.full(t.size, np.nan)
+        xw = np.lib.stride_tricks.sliding_window_view(x, n)
+        fw = np.lib.stride_tricks.sliding_window_view(f, n)
+        rows = xw.shape[0]  # the window ending at sample n-1+r
+        block = max(1, _LSQ_BLOCK_ELEMENTS // n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for r0 in range(0, rows, block):
+                r1 = min(rows, r0 + block)
+                _, _, sxx, sxf = _window_fits(xw[r0:r1], fw[r0:r1])
+                slope = np.where(sxx > 0.0, sxf / sxx, 0.0)
+                xi = x[r0 + n - 1:r1 + n - 1]
+                moving = (v[r0 + n - 1:r1 + n - 1] > self._min_speed) & ~(xi - x[r0:r1] < self._min_travel)
+                out[r0 + n - 1:r1 + n - 1] = np.where(moving, -slope * 1e-3, 0.0)
+        return out
 
 
 def make_lsq(ctx: SensorContext, threshold: float = math.inf, ref_window_s: float = 0.3) -> StiffnessLsq:

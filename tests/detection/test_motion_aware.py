@@ -260,9 +260,9 @@ def _streamed(det, t, f, x, v):
 @settings(max_examples=80, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), n_ref=st.sampled_from([4, 5, 30, 61]),
        quantised=st.booleans())
-def test_offline_stiffness_lsq_equals_its_update_bit_for_bit(seed, n, n_ref, quantised):
-    """The vectorised score_curve gives update's floats exactly: pushes, stops, reversals, standstill, steps."""
-    from detection.motion_aware import StiffnessLsq
+def test_offline_stiffness_lsq_and_window_equal_their_update_bit_for_bit(seed, n, n_ref, quantised):
+    """The vectorised score_curves give update's floats exactly: pushes, stops, reversals, standstill, steps."""
+    from detection.motion_aware import StiffnessLsq, StiffnessWindow
 
     rng = np.random.default_rng(seed)
     t = np.arange(n) * 0.01
@@ -273,14 +273,14 @@ def test_offline_stiffness_lsq_equals_its_update_bit_for_bit(seed, n, n_ref, qua
     if quantised:  # whole units of the Nano-17 and a 1 µm encoder: ties, zeros, flat windows
         f = np.round(f * 160.0) / 160.0
         x = np.round(x * 1e6) / 1e6
-    det = StiffnessLsq(n_ref, 0.01)
-    assert np.array_equal(det.score_curve(t, f, x, v), _streamed(det, t, f, x, v), equal_nan=True)
+    for det in (StiffnessLsq(n_ref, 0.01), StiffnessWindow(n_ref, min_travel_m=2e-6)):
+        assert np.array_equal(det.score_curve(t, f, x, v), _streamed(det, t, f, x, v), equal_nan=True), det
 
 
 def test_offline_stiffness_lsq_on_every_cut_of_a_1_khz_push():
-    """Blocks of the vectorised fit: a window of 300 samples over 12,000, against update."""
+    """Blocks of the vectorised fits: windows of 300 and 50 samples over 12,000, against update."""
     from detection import motion_aware
-    from detection.motion_aware import StiffnessLsq
+    from detection.motion_aware import StiffnessLsq, StiffnessWindow
 
     rng = np.random.default_rng(5)
     n = 12_000
@@ -289,12 +289,16 @@ def test_offline_stiffness_lsq_on_every_cut_of_a_1_khz_push():
     x = np.cumsum(v) * 0.001
     f = -x * 500.0 - 50_000.0 * np.maximum(0.0, x - 0.03) + rng.normal(0.0, 0.003, n)
     det = StiffnessLsq(300, 0.003)
+    win = StiffnessWindow(50)
     expected = _streamed(det, t, f, x, v)
+    expected_win = _streamed(win, t, f, x, v)
     assert np.array_equal(det.score_curve(t, f, x, v), expected, equal_nan=True)
+    assert np.array_equal(win.score_curve(t, f, x, v), expected_win, equal_nan=True)
     old = motion_aware._LSQ_BLOCK_ELEMENTS
     try:
-        motion_aware._LSQ_BLOCK_ELEMENTS = 299 * 7  # 7 rows a block: many block boundaries
+        motion_aware._LSQ_BLOCK_ELEMENTS = 299 * 7  # 7 rows a block (of the 300-sample window): more boundaries
         assert np.array_equal(det.score_curve(t, f, x, v), expected, equal_nan=True)
+        assert np.array_equal(win.score_curve(t, f, x, v), expected_win, equal_nan=True)
     finally:
         motion_aware._LSQ_BLOCK_ELEMENTS = old
-    assert np.nanmax(expected) > 10.0  # the contact is in the recording
+    assert np.nanmax(expected) > 10.0 and np.nanmax(expected_win) > 10.0  # the contact is in the recording
