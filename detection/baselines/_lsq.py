@@ -52,5 +52,11 @@ def windows(x: NDArray[np.float64], n: int) -> NDArray[np.float64]:
 
 
 def chunk_rows(n: int) -> int:
-    """Rows per chunk for windows of ``n`` samples (about 1 M floats per array)."""
-    return max(256, min(CHUNK_ROWS, (1 << 20) // max(n, 1)))
+    """Rows per chunk for windows of ``n`` samples (about 128 K floats, 1 MB, per ``n``-wide block).
+
+    Small enough that a statistic's temporaries stay in the core's cache: the GLR baseline
+    (``n`` = eight times its window) over the full suite's 28 cases at 1 kHz took 16.7 s with
+    1 M floats, 4.3 s with 128 K (2026-12-24, free machine; the curves equal bit for bit, each row
+    is computed on its own).
+    """
+    return max(8, min(CHUNK_ROWS, (1 << 17) // max(n, 1)))

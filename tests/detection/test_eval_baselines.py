@@ -45,6 +45,18 @@ def test_streaming_equals_offline(key):
 
 
 @pytest.mark.parametrize("key", FORCE_ONLY)
+def test_offline_curves_do_not_depend_on_the_chunk_size(key, monkeypatch):
+    """The windowed statistics are computed row by row: any chunking gives the same floats."""
+    from detection.baselines import _lsq
+
+    t, f = kinked(2, n=3000)
+    ctx = SensorContext(sample_rate_hz=1000.0, noise_sigma_n=0.01)
+    default = get(key).make(ctx).score_curve(t, f)
+    monkeypatch.setattr(_lsq, "chunk_rows", lambda n: 3)
+    assert np.array_equal(get(key).make(ctx).score_curve(t, f), default, equal_nan=True)
+
+
+@pytest.mark.parametrize("key", FORCE_ONLY)
 def test_large_timestamps_and_offsets_change_nothing(key):
     t, f = kinked(2)
     det = get(key).make(CTX)
