@@ -302,9 +302,9 @@ class SweepRecordings:
     asks that for every threshold of a grid, so most of the time went into
     call overhead. Prepared, a recording keeps its rising-edge *candidates*:
     sample ``i`` alarms at threshold ``th`` exactly when
-    ``score[i-1] < th <= score[i]`` (NaN as -inf; the first sample after
-    -inf), so the edges at ``th`` are the candidates with
-    ``lo < th <= hi``. Sorted by ``hi``, the candidates that can fire at a
+    ``score[i-1] < th <= score[i]`` (a NaN score counts as -inf, and the
+    first sample has -inf before it), so the edges at ``th`` are the
+    candidates ``lo < th <= hi``. Sorted by ``hi``, the candidates that can fire at a
     high threshold are a short prefix, scored in plain Python; a long prefix
     (a low threshold in noise) takes one vectorised mask. The outcomes are
     those of ``score_case(t, alarm_indices(t, s, th, refractory), tc,
