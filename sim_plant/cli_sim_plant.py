@@ -169,9 +169,15 @@ def run(args: argparse.Namespace) -> int:
         f"{params.axis.state_rate_hz:g} Hz, speedup {config.speedup:g}x, signing {'on' if key else 'off'}"
         + (f", recording {args.record}" if args.record else "")
     )
+    from teleop.core.realtime import quiet_gc
+
+    # the start-up heap (pymavlink's dialect, numpy, the rig) frozen out of the collector's full
+    # collections, which otherwise stall this loop by tens of ms (teleop.core.realtime.quiet_gc)
+    gc_guard = quiet_gc(off=False)
     try:
         server.run(stop, duration_s=args.duration)
     finally:
+        gc_guard.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
         server.close()

@@ -58,16 +58,26 @@ class quiet_gc:  # noqa: N801 - used like a function: ``g = quiet_gc(); …; g.c
     than the whole period; the slave's per-period objects (commands, samples,
     messages) hold no reference cycles, so reference counting frees them and
     the collector is not needed while the loop runs.
+
+    ``off=False`` only freezes: the collector keeps running over what the
+    loop creates (and frees its cycles), but a full collection no longer
+    scans everything the process imported. For a loop that does create some
+    cycles (the simulated rig's: ≈ 300 objects in a 4 s demo, MAVLink
+    parsing), where switching the collector off would grow memory for as
+    long as it runs. Measured in the simulated rig of ``demo --record``
+    (2026-12-24): full collections of 26–33 ms, which left the slave without
+    force samples long enough for FORCE_STALE in every run, became 5–7 ms.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, off: bool = True) -> None:
         import gc
 
         self._gc = gc
         self._was = gc.isenabled()
         gc.collect()
         gc.freeze()
-        gc.disable()
+        if off:
+            gc.disable()
 
     def close(self) -> None:
         if self._was:

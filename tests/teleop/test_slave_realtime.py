@@ -92,6 +92,21 @@ def test_quiet_gc_restores_the_collector() -> None:
     assert gc.isenabled()
 
 
+def test_quiet_gc_can_only_freeze() -> None:
+    """off=False: the collector stays on, the heap that existed is out of its scans until close."""
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    with quiet_gc(off=False):
+        assert gc.isenabled()
+        assert gc.get_freeze_count() > 0
+        cycle: list[object] = []
+        cycle.append(cycle)
+        del cycle
+        assert gc.collect() >= 1  # what the loop creates is still collected
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
 def test_summary_of_the_recent_periods_only() -> None:
     st = LoopStats(0.001, capacity=100)
     for i in range(150):  # the ring wrapped: the newest ten are 2 ms, the rest 1 ms
