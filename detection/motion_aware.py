@@ -536,10 +536,8 @@ def _lsq_curve(f: NDArray[np.float64], x: NDArray[np.float64], v: NDArray[np.flo
     """:meth:`StiffnessLsq.update` over a whole recording with motion (every position finite).
 
     Equal bit for bit because every float operation is the streaming one in
-    the same order: the window sums are running sums (``np.cumsum`` adds
-    left to right as the loop's ``+=`` does, and ``+ 0.0`` gives the loop's
-    ``0.0 +`` start for a sum of signed zeros); the elementwise arithmetic is
-    the same IEEE operations; the CUSUM recursion runs in Python. Sample
+    the same order: the window fits of :func:`_window_fits`, the same
+    elementwise IEEE operations, the CUSUM recursion in Python. Sample
     ``i >= n - 1`` fits the ``n - 1`` samples before it (the streaming
     window's ``xs[:-1]``); earlier samples are NaN (not ready).
     """

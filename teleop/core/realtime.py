@@ -62,8 +62,8 @@ class quiet_gc:  # noqa: N801 - used like a function: ``g = quiet_gc(); …; g.c
     ``off=False`` only freezes: the collector keeps running over what the
     loop creates (and frees its cycles), but a full collection no longer
     scans everything the process imported. For a loop that does create some
-    cycles (the simulated rig's: ≈ 300 objects in a 4 s demo, MAVLink
-    parsing), where switching the collector off would grow memory for as
+    cycles (the simulated rig's: ≈ 300 objects freed by the collector in a
+    4 s demo), where switching the collector off would grow memory for as
     long as it runs. Measured in the simulated rig of ``demo --record``
     (2026-12-24): full collections of 26–33 ms, which left the slave without
     force samples long enough for FORCE_STALE in every run, became 5–7 ms.

@@ -119,7 +119,7 @@ class SessionSpec:
     rig: str = "realistic"  #: simulated rig: "realistic" (disturbances on) or "ideal" (docs/sim_plant.md)
     #: white noise σ the force sensor adds on top of the rig's own (N; 0: the rig's Nano-17 as it is). The
     #: slave is configured for the sum (``sensor_noise_n`` = hypot(config's, this)), as an installer sets
-    #: it for the sensor actually fitted; the evaluation's noise scenarios add their σ the same way
+    #: it for the sensor actually fitted
     added_noise_n: float = 0.0
 
     def __post_init__(self) -> None:
