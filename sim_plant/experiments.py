@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from plant.interface import AxisCommand, AxisMode, ForceSample
+from plant.interface import AxisCommand, AxisMode, ForceSample, SensorFlag
 from sim_plant.contact import BoneGeometry, contact_from_geometry
 from sim_plant.disturbances import Disturbances
 from sim_plant.params import STRIP_MASS_KG, AxisParams, Calibration, RigParams, SensorParams, TissueParams
 from sim_plant.rig import SimRig
-from sim_plant.rig_model import RigReadout, RigState
+from sim_plant.rig_model import PeriodRun, RigReadout, RigState
 from teleop.core.errors import ConfigError, UserError
 
 FloatArray = NDArray[np.float64]
@@ -326,19 +326,62 @@ class _PaperProtocol:
         self.push_end = math.nan
         self.pull_end = math.nan
 
-    def __call__(self, t: float, state: RigView) -> AxisCommand:
+    def _next_phase(self, t: float, x_ref: float, v_ref: float) -> None:
+        # at most one step a period, on the state the last period left
         if self.phase == 0 and t >= START_HOLD_S:
             self.phase, self.t_phase = 1, t
-        elif self.phase == 1 and state.x_ref == self.start - PULL_M and state.v_ref == 0.0:
+        elif self.phase == 1 and x_ref == self.start - PULL_M and v_ref == 0.0:
             self.phase, self.t_phase, self.pull_end = 2, t, t
         elif self.phase == 2 and t >= self.t_phase + DWELL_S:
             self.phase, self.t_phase, self.push_start = 3, t, t
-        elif self.phase == 3 and state.x_ref == self.start - PULL_M + PUSH_M and state.v_ref == 0.0:
+        elif self.phase == 3 and x_ref == self.start - PULL_M + PUSH_M and v_ref == 0.0:
             self.phase, self.t_phase, self.push_end = 4, t, t
-        target = {0: self.start, 1: self.start - PULL_M, 2: self.start - PULL_M}.get(
+
+    def _target(self) -> float:
+        return {0: self.start, 1: self.start - PULL_M, 2: self.start - PULL_M}.get(
             self.phase, self.start - PULL_M + PUSH_M)
+
+    def __call__(self, t: float, state: RigView) -> AxisCommand:
+        self._next_phase(t, state.x_ref, state.v_ref)
         self.seq += 1
-        return AxisCommand(t, AxisMode.POSITION, target, self.v, self.flim, self.seq)
+        return AxisCommand(t, AxisMode.POSITION, self._target(), self.v, self.flim, self.seq)
+
+    def run(self, rig: SimRig, last_period: int, command_period_s: float = COMMAND_PERIOD_S) -> list[PeriodRun]:
+        """Drive ``rig`` through the protocol, a phase per :meth:`SimRig.run_periods` call.
+
+        The same periods, commands and stop as ``simulate(params, self, ..., stop=self.done)``
+        with ``last_period + 1`` periods at most (tests/sim_plant/test_experiments_batched.py):
+        a phase's command is held (one object: the drive does not act on ``t_s`` and ``seq``)
+        until the period after which its end condition holds (the move arrived, the time is up).
+        """
+        runs: list[PeriodRun] = []
+        state = rig.readout()
+        x_ref, v_ref = state.x_ref, state.v_ref
+        k = 0
+        while k <= last_period:
+            t = k * command_period_s
+            self._next_phase(t, x_ref, v_ref)
+            reach, stop_at, end = math.nan, math.inf, last_period + 1
+            if self.phase in (0, 2):  # held until the period whose start time ends the phase
+                t_next = START_HOLD_S if self.phase == 0 else self.t_phase + DWELL_S
+                end = k + 1
+                while end <= last_period and end * command_period_s < t_next:
+                    end += 1
+            elif self.phase in (1, 3):
+                reach = self._target()
+            else:
+                stop_at = self.t_phase + END_HOLD_S  # done()
+            self.seq += 1
+            cmd = AxisCommand(t, AxisMode.POSITION, self._target(), self.v, self.flim, self.seq)
+            periods = range(k, min(end, last_period + 1))
+            run = rig.run_periods([j * command_period_s + command_period_s for j in periods], [cmd] * len(periods),
+                                  reach_setpoint_m=reach, stop_at_s=stop_at)
+            runs.append(run)
+            k += run.periods
+            if run.periods == 0 or self.phase == 4:  # done (or out of periods)
+                break
+            x_ref, v_ref = float(run.x_ref_m[-1]), float(run.v_ref_mps[-1])
+        return runs
 
     def done(self, t: float, state: RigView) -> bool:
         return self.phase == 4 and t >= self.t_phase + END_HOLD_S
@@ -372,18 +415,25 @@ def run_protocol(preset: ExperimentPreset | str, seed: int = 0, sensor_rate_hz: 
     proto = _PaperProtocol(p.speed_mps, start_m=params.contact.contact_pos_m)
     travel = (PULL_M + PUSH_M) / p.speed_mps
     duration = START_HOLD_S + travel + DWELL_S + END_HOLD_S + 2.0
-    state, samples, positions, onsets = simulate(params, proto, duration, seed, stop=proto.done)
+    rig = SimRig(params, seed)
+    # simulate(params, proto, duration, seed, stop=proto.done), a phase per call (_PaperProtocol.run)
+    runs = proto.run(rig, int(math.ceil(duration / COMMAND_PERIOD_S)))
+    t = np.concatenate([r.sample_t_s for r in runs])
+    f = np.concatenate([r.sample_force_n for r in runs])
+    sat = (np.concatenate([r.sample_flags for r in runs]) & int(SensorFlag.SATURATED)) != 0
     if not include_pull:
         record_from = max(proto.pull_end, proto.push_start - RECORD_LEAD_S)
-        samples = [s for s in samples if s.t_s >= record_from - 1e-9]
-    t = np.array([s.t_s for s in samples])
-    f = np.array([s.force_n for s in samples])
-    sat = np.array([s.saturated for s in samples], dtype=bool)
-    pt = np.array([q[0] for q in positions])
-    px = np.array([q[1] for q in positions])
+        keep = t >= record_from - 1e-9
+        t, f, sat = t[keep], f[keep], sat[keep]
+    pt = np.concatenate([r.t_s for r in runs])
+    px = np.concatenate([r.x_meas_m for r in runs])
+    onsets: list[float] = []  # every closing of the gap, in order
+    for onset in np.concatenate([r.contact_onset_s for r in runs]).tolist():
+        if onset == onset and (not onsets or onset != onsets[-1]):
+            onsets.append(onset)
     pos = np.interp(t, pt, px) if len(pt) else np.zeros_like(t)
     return ProtocolRecord(p, int(seed), t, f, sat, _first_after(onsets, proto.push_start), proto.push_start,
-                          proto.push_end, pos, params, state.t_s)
+                          proto.push_end, pos, params, rig.state.t_s)
 
 
 # analysis ---------------------------------------------------------------------

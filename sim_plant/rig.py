@@ -42,15 +42,19 @@ the ideal rig's, unchanged.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import fields
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from plant.interface import AxisCommand, AxisMode, AxisState, DriveFault, ForceSample, SensorFlag
 from sim_plant import axis as ax
 from sim_plant import disturbances as dm
 from sim_plant import sensor as sn
 from sim_plant.params import AxisParams, ContactParams, RigParams, SensorParams, TissueParams
-from sim_plant.rig_model import RigReadout, RigState, RigTruth, step_plan
+from sim_plant.rig_model import PeriodRun, RigReadout, RigState, RigTruth, step_plan
 from sim_plant.tissue import make_specimen, step_coefficients
 
 __all__ = [
@@ -652,6 +656,60 @@ class SimRig:
                 out.append((o, pos, vel))
         return out
 
+    def run_periods(self, t_end_s: Sequence[float] | NDArray[np.float64],
+                    commands: Sequence[AxisCommand | None], *, reach_setpoint_m: float = math.nan,
+                    stop_at_s: float = math.inf, contact_after_s: float = -math.inf,
+                    post_contact_s: float = math.inf, contact_s: float = math.nan) -> PeriodRun:
+        """Many command periods at once: ``advance_samples(t_end_s[k], commands[k])`` for each ``k``.
+
+        What a commander's loop over :meth:`advance_samples` gets, in one call (the compiled
+        path crosses into machine code once, not once a period; a command object repeated in
+        ``commands`` is checked once). After each period the run notes the contact (the first
+        ``contact_onset_s`` at or after ``contact_after_s``; ``contact_s`` is one seen before)
+        and stops early after the first period at whose end ``x_ref == reach_setpoint_m`` with
+        ``v_ref == 0`` (a position move arrived), or the state's time ``>= stop_at_s``, or
+        ``t_s >= contact + post_contact_s``. Equal to that loop on either path, sample for
+        sample (tests/sim_plant/test_rig_periods.py).
+        """
+        if self._engine is not None:
+            self._state = None
+            return self._engine.run_periods(t_end_s, commands, reach_setpoint_m, stop_at_s, contact_after_s,
+                                            post_contact_s, contact_s)
+        if len(commands) != len(t_end_s):
+            raise ValueError(f"run_periods: {len(commands)} commands for {len(t_end_s)} periods")
+        per: list[tuple[float, float, float, float, float]] = []
+        smp: list[tuple[float, float, int, int, float, float]] = []
+        contact = contact_s
+        for t_end, cmd in zip(t_end_s, commands):
+            for s, pos, vel in self.advance_samples(float(t_end), cmd):
+                smp.append((s.t_s, s.force_n, s.seq, int(s.flags), pos, vel))
+            if self.compiled:  # auto mode switched to the kernel: the rest of the run is compiled
+                rest = len(per) + 1
+                st = self.readout()
+                per.append((st.t_s, st.x_meas, st.x_ref, st.v_ref, st.contact_onset_s))
+                onset = st.contact_onset_s
+                if contact != contact and onset == onset and onset >= contact_after_s:
+                    contact = onset
+                if not self._stop_after(st, reach_setpoint_m, stop_at_s, contact, post_contact_s):
+                    tail = self.run_periods(t_end_s[rest:], commands[rest:], reach_setpoint_m=reach_setpoint_m,
+                                            stop_at_s=stop_at_s, contact_after_s=contact_after_s,
+                                            post_contact_s=post_contact_s, contact_s=contact)
+                    return _join_runs(per, smp, tail)
+                return _join_runs(per, smp, None, contact)
+            st = self.state
+            per.append((st.t_s, st.x_meas, st.x_ref, st.v_ref, st.contact_onset_s))
+            onset = st.contact_onset_s
+            if contact != contact and onset == onset and onset >= contact_after_s:
+                contact = onset
+            if self._stop_after(st, reach_setpoint_m, stop_at_s, contact, post_contact_s):
+                break
+        return _join_runs(per, smp, None, contact)
+
+    def _stop_after(self, st: RigState | RigReadout, reach_m: float, stop_at_s: float, contact: float,
+                    post_s: float) -> bool:
+        return ((st.x_ref == reach_m and st.v_ref == 0.0) or st.t_s >= stop_at_s
+                or (contact == contact and self.t_s >= contact + post_s))
+
     def readout(self) -> RigState | RigReadout:
         """The fields a commander reads each period (:class:`RigReadout`), or the state itself.
 
@@ -681,3 +739,22 @@ class SimRig:
         if self._engine is not None:
             return self._engine.truth()
         return rig_truth(self.state, self.params)
+
+
+def _join_runs(per: list[tuple[float, float, float, float, float]],
+               smp: list[tuple[float, float, int, int, float, float]], tail: PeriodRun | None,
+               contact_s: float = math.nan) -> PeriodRun:
+    """A :class:`PeriodRun` of the rows stepped one by one, followed by ``tail`` (a compiled rest)."""
+    P = np.array(per, dtype=float).reshape(-1, 5)
+    S = np.array([r[:2] + r[4:] for r in smp], dtype=float).reshape(-1, 4)
+    SI = np.array([r[2:4] for r in smp], dtype=np.int64).reshape(-1, 2)
+    run = PeriodRun(P[:, 0], P[:, 1], P[:, 2], P[:, 3], P[:, 4], S[:, 0], S[:, 1], SI[:, 0], SI[:, 1], S[:, 2],
+                    S[:, 3], contact_s)
+    if tail is None:
+        return run
+    joined: dict[str, Any] = {f: np.concatenate((getattr(run, f), getattr(tail, f))) for f in _RUN_ARRAYS}
+    return PeriodRun(**joined, contact_s=tail.contact_s)
+
+
+_RUN_ARRAYS = ("t_s", "x_meas_m", "x_ref_m", "v_ref_mps", "contact_onset_s", "sample_t_s", "sample_force_n",
+               "sample_seq", "sample_flags", "sample_pos_m", "sample_vel_mps")

@@ -36,6 +36,11 @@ does. :meth:`RigEngine.advance_samples` delivers only the samples, each with
 the drive's latest report before it, without building the reports (the
 evaluation's case generation); :meth:`RigEngine.readout` reads the fields a
 commander needs without building the whole state (``experiments.simulate``).
+:func:`_run_periods` (:meth:`RigEngine.run_periods`) runs many command periods
+in one call, the latency queue and the attaching of the drive's report done
+compiled too, with the stop rules its callers need (a move arrived, a time, a
+while after contact): the case generation and the paper protocol cross into
+machine code once a phase instead of once every 10 ms.
 """
 
 from __future__ import annotations
@@ -627,7 +632,107 @@ def _run_ticks(n_ticks: int, cmd_kind: int, cmd_mode: int, cmd_setpoint: float, 
     return n_ax, n_smp, accepted
 
 
+# columns of _run_periods' outputs
+(R_T, R_XMEAS, R_XREF, R_VREF, R_ONSET, N_R) = range(6)  # per period (RP)
+(S_T, S_VAL, S_POS, S_VEL, N_S) = range(5)  # per delivered sample (RS; RI: seq, flag bits)
+# _run_periods' scalars in and out (X): the drive's latest report, the contact as a commander sees it
+(X_POS, X_VEL, X_CONTACT, N_X) = range(4)
+
+
+def _run_periods(t_end: Any, kind: Any, mode: Any, setpoint: Any, vel_limit: Any, force_limit: Any,
+                 reach_x: float, stop_t: float, armed_s: float, post_s: float, servo_rate: float,
+                 latency: float, max_ticks: int, X: Any, PE: Any, PS: Any, PI: Any, n_pending: int,
+                 F: Any, I: Any, P: Any, Q: Any, G: Any, FL: Any, W: Any, B: Any, SG: Any, OF: Any, OI: Any,
+                 RP: Any, RS: Any, RI: Any) -> tuple[int, int, int, int, int]:
+    """Many command periods in one call: what a loop of :meth:`RigEngine.advance_samples` calls does.
+
+    Period ``k`` applies the command ``kind[k]`` … ``force_limit[k]`` (as :func:`_run_ticks` takes
+    it) and runs to ``t_end[k]``; the samples it delivers (after the sensor latency, each with the
+    drive's latest report before it: :meth:`RigEngine.advance_samples`' rule, operation for
+    operation) go to ``RS`` / ``RI``, and the state a commander reads after it (tick time,
+    ``x_meas``, ``x_ref``, ``v_ref``, contact onset) to ``RP[k]``. ``PE`` / ``PS`` / ``PI`` hold the
+    samples not yet delivered (emit time; t, value; seq, flag bits), ``n_pending`` of them at the
+    start. ``X`` carries the drive's latest report and the contact: the first onset at or after
+    ``armed_s`` seen after a period (NaN: none yet).
+
+    Stops after the first period after which ``x_ref == reach_x`` and ``v_ref == 0``, or the tick
+    time ``>= stop_t``, or the contact is known and ``tick / servo_rate >= contact + post_s``.
+    Returns (periods run, samples delivered, samples still pending, index of the last period whose
+    command was accepted or -1, 0 — or -1 there when a period has more than ``max_ticks`` ticks, what
+    ``OF`` / ``OI`` hold).
+    """
+    period = P[P_PERIOD]
+    cap = Q[Q_NAXISCAP]
+    head = 0
+    tail = n_pending
+    n_out = 0
+    last_accepted = -1
+    pos, vel, contact = X[X_POS], X[X_VEL], X[X_CONTACT]
+    n = t_end.shape[0]
+    done = 0
+    for k in range(n):
+        tick = I[I_TICK]
+        n_ticks = int(math.floor((t_end[k] - tick * period) / period + 1e-7))
+        n_run = n_ticks if n_ticks > 0 else 0
+        if n_run > max_ticks:
+            X[X_POS], X[X_VEL], X[X_CONTACT] = pos, vel, contact
+            return done, n_out, tail - head, last_accepted, -1
+        n_ax, n_smp = 0, 0
+        if n_ticks > 0 or kind[k] != 0:
+            n_ax, n_smp, accepted = _run_ticks(n_run, kind[k], mode[k], setpoint[k], vel_limit[k], force_limit[k],
+                                               F, I, P, Q, G, FL, W, B, SG, OF, OI)
+            if accepted:
+                last_accepted = k
+        for i in range(n_smp):
+            row = cap + i
+            PE[tail] = OF[row, 0] + latency
+            PS[tail, 0] = OF[row, 0]
+            PS[tail, 1] = OF[row, 1]
+            PI[tail, 0] = OI[row, 0]
+            PI[tail, 1] = OI[row, 1]
+            tail += 1
+        if n_ticks > 0:
+            limit = (I[I_TICK] - 1) * period + period + _EPS_T
+            j = 0
+            while head < tail and PE[head] <= limit:
+                while j < n_ax and OF[j, 0] <= PE[head]:
+                    pos, vel = OF[j, 1], OF[j, 2]
+                    j += 1
+                RS[n_out, S_T], RS[n_out, S_VAL], RS[n_out, S_POS], RS[n_out, S_VEL] = PS[head, 0], PS[head, 1], pos, vel
+                RI[n_out, 0], RI[n_out, 1] = PI[head, 0], PI[head, 1]
+                n_out += 1
+                head += 1
+            if n_ax > 0:
+                pos, vel = OF[n_ax - 1, 1], OF[n_ax - 1, 2]
+        while head < tail and PE[head] <= t_end[k] + _EPS_T:
+            RS[n_out, S_T], RS[n_out, S_VAL], RS[n_out, S_POS], RS[n_out, S_VEL] = PS[head, 0], PS[head, 1], pos, vel
+            RI[n_out, 0], RI[n_out, 1] = PI[head, 0], PI[head, 1]
+            n_out += 1
+            head += 1
+        tick = I[I_TICK]
+        onset = F[F_TONSET]
+        RP[k, R_T], RP[k, R_XMEAS], RP[k, R_XREF], RP[k, R_VREF], RP[k, R_ONSET] = (
+            tick * period, F[F_XMEAS], F[F_XREF], F[F_VREF], onset)
+        done = k + 1
+        if contact != contact and onset == onset and onset >= armed_s:
+            contact = onset
+        if F[F_XREF] == reach_x and F[F_VREF] == 0.0:
+            break
+        if tick * period >= stop_t:
+            break
+        if contact == contact and tick / servo_rate >= contact + post_s:
+            break
+    # what is still pending moves to the front, for the caller to take back
+    for i in range(tail - head):
+        PE[i] = PE[head + i]
+        PS[i, 0], PS[i, 1] = PS[head + i, 0], PS[head + i, 1]
+        PI[i, 0], PI[i, 1] = PI[head + i, 0], PI[head + i, 1]
+    X[X_POS], X[X_VEL], X[X_CONTACT] = pos, vel, contact
+    return done, n_out, tail - head, last_accepted, 0
+
+
 _KERNEL: Callable[..., tuple[int, int, bool]] | None = None
+_BATCH: Callable[..., tuple[int, int, int, int, int]] | None = None
 _TRIED = False
 
 #: ``SimRig(fast=None)`` in ``auto`` mode switches to the kernel once this process has stepped this many
@@ -723,8 +828,18 @@ def kernel() -> Callable[..., tuple[int, int, bool]] | None:
     for name in ("_uniform", "_normal", "_round", "_ramp", "_step_coefficients", "_transmission_error",
                  "_backlash_offset", "_stick_mu", "_frame_acc", "_velocity_profile", "_position_profile"):
         g[name] = jit(g[name])
-    _KERNEL = jit(_run_ticks)
+    _KERNEL = g["_run_ticks"] = jit(_run_ticks)  # a global dispatcher: _run_periods calls it compiled
     return _KERNEL
+
+
+def batch_kernel() -> Callable[..., tuple[int, int, int, int, int]] | None:
+    """:func:`_run_periods` compiled (loaded on first use), or None when :func:`kernel` is None."""
+    global _BATCH
+    if _BATCH is None and kernel() is not None:
+        import numba
+
+        _BATCH = numba.njit(cache=True, nogil=True)(_run_periods)
+    return _BATCH
 
 
 def available() -> bool:
@@ -1091,6 +1206,55 @@ class RigEngine:
         while pending and pending[0][0] <= t_s + _EPS_T:
             out.append((pending.popleft()[1], pos, vel))
         return out
+
+    def run_periods(self, t_end_s: Any, commands: Any, reach_x: float, stop_t: float, armed_s: float,
+                    post_s: float, contact_s: float) -> Any:
+        """:func:`_run_periods` on the engine's state: :meth:`sim_plant.rig.SimRig.run_periods`' compiled path."""
+        from sim_plant.rig_model import PeriodRun
+
+        batch = batch_kernel()
+        assert batch is not None  # an engine exists only when the kernel does
+        t_end = np.ascontiguousarray(t_end_s, dtype=float)
+        n = t_end.shape[0]
+        if len(commands) != n:
+            raise ValueError(f"run_periods: {len(commands)} commands for {n} periods")
+        checked: dict[int, tuple[int, int, float, float, float]] = {}
+        args = []
+        for cmd in commands:  # one check per distinct command object: a held command is checked once
+            a = checked.get(id(cmd))
+            if a is None:
+                a = checked[id(cmd)] = self._command_args(cmd)
+            args.append(a)
+        table = np.array(args, dtype=float).reshape(n, 5)
+        kind = np.ascontiguousarray(table[:, 0], dtype=np.int64)
+        mode = np.ascontiguousarray(table[:, 1], dtype=np.int64)
+        setpoint, vel_limit, force_limit = (np.ascontiguousarray(table[:, i]) for i in (2, 3, 4))
+        pending = self.pending
+        span_s = float(t_end.max()) - self.t_s if n else 0.0
+        cap = len(pending) + int(max(span_s, 0.0) * self.P[P_SRATE]) + n + 8
+        PE, PS, PI = np.empty(cap), np.empty((cap, 2)), np.empty((cap, 2), dtype=np.int64)
+        for i, (emit_s, smp) in enumerate(pending):
+            PE[i], PS[i, 0], PS[i, 1], PI[i, 0], PI[i, 1] = emit_s, smp.t_s, smp.force_n, smp.seq, int(smp.flags)
+        X = np.array([self.drive_report[0], self.drive_report[1], contact_s])
+        RP, RS, RI = np.empty((n, N_R)), np.empty((cap, N_S)), np.empty((cap, 2), dtype=np.int64)
+        done, n_out, n_left, last_accepted, err = batch(
+            t_end, kind, mode, setpoint, vel_limit, force_limit, float(reach_x), float(stop_t), float(armed_s),
+            float(post_s), float(self._ticks_per_s), float(self._latency_s), self._chunk, X, PE, PS, PI,
+            len(pending), self.F, self.I, self.P, self.Q, self.G, self.FL, self.W, self.B, self.SG, self.OF, self.OI,
+            RP, RS, RI)
+        self._tick = int(self.I[I_TICK])
+        if last_accepted >= 0:
+            self._accepted(commands[last_accepted])
+        self.pending = deque((e, ForceSample(t, v, q, self._flag(b)))
+                             for e, (t, v), (q, b) in zip(PE[:n_left].tolist(), PS[:n_left].tolist(),
+                                                          PI[:n_left].tolist()))
+        self.drive_report = (float(X[X_POS]), float(X[X_VEL]))
+        if err:
+            raise ValueError(f"run_periods: period {done} is longer than {self._chunk} servo ticks")
+        RP, RS, RI = RP[:done], RS[:n_out], RI[:n_out]
+        return PeriodRun(RP[:, R_T].copy(), RP[:, R_XMEAS].copy(), RP[:, R_XREF].copy(), RP[:, R_VREF].copy(),
+                         RP[:, R_ONSET].copy(), RS[:, S_T].copy(), RS[:, S_VAL].copy(), RI[:, 0].copy(),
+                         RI[:, 1].copy(), RS[:, S_POS].copy(), RS[:, S_VEL].copy(), float(X[X_CONTACT]))
 
     def _flag(self, bits: int) -> SensorFlag:
         fl = self._flags.get(bits)

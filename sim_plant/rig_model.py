@@ -99,6 +99,35 @@ class RigReadout:
         return getattr(state, name)
 
 
+@dataclass(frozen=True, slots=True)
+class PeriodRun:
+    """What :meth:`sim_plant.rig.SimRig.run_periods` ran: one row a period, one a delivered sample.
+
+    The per-period arrays are what a commander reads after each period (the
+    state's ``t_s``, ``x_meas``, ``x_ref``, ``v_ref``, ``contact_onset_s``); the
+    per-sample ones are :meth:`~sim_plant.rig.SimRig.advance_samples`' items
+    (each sample with the drive's latest report before it), in delivery order.
+    """
+
+    t_s: Any  #: (periods,) the state's time after each period (s)
+    x_meas_m: Any
+    x_ref_m: Any
+    v_ref_mps: Any
+    contact_onset_s: Any  #: NaN before the first closing of the gap
+    sample_t_s: Any  #: (samples,) sensor time stamps (s)
+    sample_force_n: Any
+    sample_seq: Any  #: int64
+    sample_flags: Any  #: int64 bits of plant.interface.SensorFlag
+    sample_pos_m: Any  #: the drive's latest reported position before each sample (NaN before the first)
+    sample_vel_mps: Any
+    contact_s: float  #: the first onset at or after the run's ``contact_after_s`` seen after a period (NaN: none)
+
+    @property
+    def periods(self) -> int:
+        """How many periods ran (fewer than asked when a stop rule ended the run)."""
+        return len(self.t_s)
+
+
 @fast_init  # built every control period (teleop.core.frozen)
 @dataclass(frozen=True, slots=True)
 class RigTruth:

@@ -13,7 +13,6 @@ injected afterwards, before the contact only.
 
 from __future__ import annotations
 
-import bisect
 import math
 import zlib
 from collections.abc import Callable
@@ -59,42 +58,55 @@ class _Operator:
     def __init__(self, motion: MotionProfile, start_m: float, armed_after_s: float) -> None:
         self.motion = motion
         self.ends = motion.segment_ends_s()
-        self._ends = self.ends.tolist()  # bisect on a list: numpy's searchsorted costs ~1.5 µs a call
         self.targets = start_m + motion.segment_end_positions_m()
         self.speeds = [abs(s.vel_mps) for s in motion.segments]
         self.armed_after = armed_after_s
         self.contact_s = math.nan
-        self.seq = 0
 
     def watch(self, onset: float) -> None:
         """Note the rig's latest contact onset (``RigState.contact_onset_s``)."""
         if self.contact_s != self.contact_s and onset == onset and onset >= self.armed_after:
             self.contact_s = float(onset)
 
-    def __call__(self, t: float, onset: float) -> AxisCommand:
-        from plant.interface import AxisCommand, AxisMode
-
-        self.watch(onset)
-        self.seq += 1
+    def _segment(self, k: int) -> tuple[float, float]:
+        """(target, speed) of the POSITION command in segment ``k``; the last one keeps pushing."""
         m = self.motion
-        if m.has_tremor and t >= m.tremor_from_s:
-            v = float(m.velocity(t))
-            return AxisCommand(t, AxisMode.VELOCITY, v, 0.04, FORCE_LIMIT_N, self.seq)
-        k = bisect.bisect_right(self._ends, t)  # = np.searchsorted(self.ends, t, side="right")
         last = len(self.ends) - 1
-        if k >= last:
-            k = last
+        if k == last:
             direction = math.copysign(1.0, m.segments[last].vel_mps) if m.segments[last].vel_mps else 0.0
             target = float(self.targets[last]) + direction * PUSH_ON_M
         else:
             target = float(self.targets[k])
-        speed = self.speeds[k] or max(self.speeds) or 1e-3
-        return AxisCommand(t, AxisMode.POSITION, target, speed, FORCE_LIMIT_N, self.seq)
+        return target, self.speeds[k] or max(self.speeds) or 1e-3
+
+    def commands(self, times_s: list[float]) -> list[AxisCommand]:
+        """The command of each period starting at ``times_s``.
+
+        POSITION to the end of the segment the period starts in, with the segment's speed as
+        velocity limit (VELOCITY along the motion under tremor). A segment's command is one
+        object for all its periods (a slave refreshes the same setpoint; only ``t_s`` and ``seq``
+        would differ, which the drive does not act on: the held command has 0 for both), so
+        :meth:`sim_plant.rig.SimRig.run_periods` checks it once; under tremor each period has its own.
+        """
+        from plant.interface import AxisCommand, AxisMode
+
+        m = self.motion
+        last = len(self.ends) - 1
+        # the segment a period starts in: the first whose end is after its start
+        segments = np.minimum(np.searchsorted(self.ends, times_s, side="right"), last).tolist()
+        held: dict[int, AxisCommand] = {}
+        for k in set(segments):
+            held[k] = AxisCommand(0.0, AxisMode.POSITION, *self._segment(k), FORCE_LIMIT_N, 0)
+        out = [held[k] for k in segments]
+        if m.has_tremor:
+            for i, t in enumerate(times_s):
+                if t >= m.tremor_from_s:
+                    out[i] = AxisCommand(t, AxisMode.VELOCITY, float(m.velocity(t)), 0.04, FORCE_LIMIT_N, i + 1)
+        return out
 
 
 def generate(scenario: Scenario, split: str, seed: int) -> Case:
     """Simulate one case of ``scenario`` (deterministic for ``seed``)."""
-    from plant.interface import ForceSample
     from sim_plant.experiments import get_preset, rig_params_for
 
     preset = get_preset(scenario.experiment)
@@ -118,22 +130,16 @@ def generate(scenario: Scenario, split: str, seed: int) -> Case:
     else:
         duration = float(scenario.duration_s or motion.duration_s)
     rig = SimRig(params, seed=cseed, start_pos_m=None if scenario.start_gap_m == 0.0 else start_m)
-    forces: list[ForceSample] = []
-    # the drive's latest state when each force sample arrives (what a slave steps its detector with)
-    drive: list[tuple[float, float]] = []
-    for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1):
-        t_cmd = k * COMMAND_PERIOD_S
-        cmd = op(t_cmd, rig.contact_onset_s)  # not rig.state: building the whole state costs more
-        # the samples with the drive's latest report before each (no AxisState objects built)
-        for sample, pos_m, vel_mps in rig.advance_samples(t_cmd + COMMAND_PERIOD_S, cmd):
-            forces.append(sample)
-            drive.append((pos_m, vel_mps))
-        op.watch(rig.contact_onset_s)
-        if scenario.contact and op.contact_s == op.contact_s and rig.t_s >= op.contact_s + POST_CONTACT_S:
-            break
-    t = np.array([s.t_s for s in forces])
-    f = np.array([s.force_n for s in forces])
-    pv = np.array(drive, dtype=float).reshape(-1, 2)
+    # the scripted slave's loop (a command every 10 ms, the samples kept with the drive's latest state
+    # before each: what a slave steps its detector with) in one call; it ends POST_CONTACT_S after contact
+    times = [k * COMMAND_PERIOD_S for k in range(int(math.ceil(duration / COMMAND_PERIOD_S)) + 1)]
+    op.watch(rig.contact_onset_s)
+    run = rig.run_periods([t_cmd + COMMAND_PERIOD_S for t_cmd in times], op.commands(times),
+                          contact_after_s=armed, post_contact_s=POST_CONTACT_S if scenario.contact else math.inf,
+                          contact_s=op.contact_s)
+    op.contact_s = run.contact_s
+    t, f = run.sample_t_s, run.sample_force_n
+    pv = np.column_stack((run.sample_pos_m, run.sample_vel_mps))
     if pv.size and not np.isfinite(pv[0, 0]):  # a sample before the drive's first state: its first state
         first = pv[np.isfinite(pv[:, 0])][0]
         pv[~np.isfinite(pv[:, 0])] = first
