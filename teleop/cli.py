@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from teleop import __version__
+from teleop.core.blas import limit_blas_threads
 from teleop.core.errors import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_USAGE, UserError
 
 PROG = "fracture-teleop"
@@ -81,7 +82,31 @@ def _command_of(argv: Sequence[str]) -> str | None:
     return argv[0] if argv and argv[0] in COMMANDS else None
 
 
+def _freeze_heap_at_exit() -> None:
+    """At exit, after every other exit handler, take the heap out of the cyclic collector.
+
+    Python's shutdown runs full collections over every object still alive; with numba's
+    compiled kernel loaded (and scipy, which numba imports) that is ≈ 0.3–0.4 s of a batch
+    command's wall time, for memory the process is about to give back anyway. Objects are
+    still freed by reference count as the modules are cleared (files are flushed and closed);
+    only garbage in reference cycles is left to the OS. Measured 2026-12-24 (docs/campaigns.md):
+    shutdown 0.34–0.43 s → 0.04–0.05 s.
+    """
+    import atexit
+    import gc
+
+    global _FREEZE_REGISTERED
+    if not _FREEZE_REGISTERED:
+        _FREEZE_REGISTERED = True
+        atexit.register(gc.freeze)  # registered first, so it runs last
+
+
+_FREEZE_REGISTERED = False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    limit_blas_threads()  # before any subcommand loads numpy (teleop.core.blas)
+    _freeze_heap_at_exit()
     words = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(only=_command_of(words))
     args = parser.parse_args(words)

@@ -11,6 +11,9 @@ import pytest
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("MAVLINK20", "1")
+# One BLAS thread, as the command line asks for (teleop.core.blas): here before any test module loads
+# numpy, for this process and every process the tests start.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 # One cache for the whole test session, shared by this process and every process the tests start: the
 # stability proofs and the generated MAVLink dialect (plant.dialect, teleop.slave.stability key them by
