@@ -46,6 +46,8 @@ from typing import Any
 
 
 _ENV = dict(os.environ)
+# the in-process probes below run as the command line does: one BLAS thread (teleop.core.blas)
+_ENV.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def _cli(args: list[str]) -> tuple[str, float, float]:
