@@ -48,7 +48,8 @@ def test_slave_process_runs_the_core_against_the_simulated_rig(env) -> None:
         states = [s for _, s in report["states"]]
         assert states[0] == "DISABLED" and "FOLLOWING" in states
         # the scripted operator pulls 4 mm away and pushes back into the bone: detected and clamped
-        assert report["detections"] >= 1 and report["final_state"] == "COLLISION_CLAMPED", report
+        why = {k: report.get(k) for k in ("detections", "states", "faults", "final_cause", "loop", "plant")}
+        assert report["detections"] >= 1 and report["final_state"] == "COLLISION_CLAMPED", why
         assert report["loop"]["periods"] > 1000
         assert report["loop"]["period_p50_ms"] == pytest.approx(1.0, abs=0.05)
         assert report["plant"]["force_rate_hz"] > 50.0 and report["operator"] == "local:hurried"
