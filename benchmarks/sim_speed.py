@@ -44,10 +44,11 @@ import tempfile
 import time
 from typing import Any
 
+from teleop.core.blas import limit_blas_threads
+
 
 _ENV = dict(os.environ)
-# the in-process probes below run as the command line does: one BLAS thread (teleop.core.blas)
-_ENV.setdefault("OPENBLAS_NUM_THREADS", "1")
+limit_blas_threads(_ENV)  # the in-process probes below run as the command line does
 
 
 def _cli(args: list[str]) -> tuple[str, float, float]:

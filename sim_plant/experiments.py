@@ -350,7 +350,7 @@ class _PaperProtocol:
         """Drive ``rig`` through the protocol, a phase per :meth:`SimRig.run_periods` call.
 
         The same periods, commands and stop as ``simulate(params, self, ..., stop=self.done)``
-        with ``last_period + 1`` periods at most (tests/sim_plant/test_experiments_batched.py):
+        with ``last_period + 1`` periods at most (tests/sim_plant/test_rig_periods.py):
         a phase's command is held (one object: the drive does not act on ``t_s`` and ``seq``)
         until the period after which its end condition holds (the move arrived, the time is up).
         """
@@ -373,7 +373,7 @@ class _PaperProtocol:
                 stop_at = self.t_phase + END_HOLD_S  # done()
             self.seq += 1
             cmd = AxisCommand(t, AxisMode.POSITION, self._target(), self.v, self.flim, self.seq)
-            periods = range(k, min(end, last_period + 1))
+            periods = range(k, end)
             run = rig.run_periods([j * command_period_s + command_period_s for j in periods], [cmd] * len(periods),
                                   reach_setpoint_m=reach, stop_at_s=stop_at)
             runs.append(run)

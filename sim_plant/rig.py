@@ -671,38 +671,30 @@ class SimRig:
         ``t_s >= contact + post_contact_s``. Equal to that loop on either path, sample for
         sample (tests/sim_plant/test_rig_periods.py).
         """
+        if len(commands) != len(t_end_s):
+            raise ValueError(f"run_periods: {len(commands)} commands for {len(t_end_s)} periods")
         if self._engine is not None:
             self._state = None
             return self._engine.run_periods(t_end_s, commands, reach_setpoint_m, stop_at_s, contact_after_s,
                                             post_contact_s, contact_s)
-        if len(commands) != len(t_end_s):
-            raise ValueError(f"run_periods: {len(commands)} commands for {len(t_end_s)} periods")
         per: list[tuple[float, float, float, float, float]] = []
         smp: list[tuple[float, float, int, int, float, float]] = []
         contact = contact_s
-        for t_end, cmd in zip(t_end_s, commands):
+        for k, (t_end, cmd) in enumerate(zip(t_end_s, commands)):
             for s, pos, vel in self.advance_samples(float(t_end), cmd):
                 smp.append((s.t_s, s.force_n, s.seq, int(s.flags), pos, vel))
-            if self.compiled:  # auto mode switched to the kernel: the rest of the run is compiled
-                rest = len(per) + 1
-                st = self.readout()
-                per.append((st.t_s, st.x_meas, st.x_ref, st.v_ref, st.contact_onset_s))
-                onset = st.contact_onset_s
-                if contact != contact and onset == onset and onset >= contact_after_s:
-                    contact = onset
-                if not self._stop_after(st, reach_setpoint_m, stop_at_s, contact, post_contact_s):
-                    tail = self.run_periods(t_end_s[rest:], commands[rest:], reach_setpoint_m=reach_setpoint_m,
-                                            stop_at_s=stop_at_s, contact_after_s=contact_after_s,
-                                            post_contact_s=post_contact_s, contact_s=contact)
-                    return _join_runs(per, smp, tail)
-                return _join_runs(per, smp, None, contact)
-            st = self.state
+            st = self.readout()  # the state itself, or the kernel's readout once auto mode switched
             per.append((st.t_s, st.x_meas, st.x_ref, st.v_ref, st.contact_onset_s))
             onset = st.contact_onset_s
             if contact != contact and onset == onset and onset >= contact_after_s:
                 contact = onset
             if self._stop_after(st, reach_setpoint_m, stop_at_s, contact, post_contact_s):
                 break
+            if self.compiled:  # auto mode switched to the kernel: the rest of the run is compiled
+                tail = self.run_periods(t_end_s[k + 1:], commands[k + 1:], reach_setpoint_m=reach_setpoint_m,
+                                        stop_at_s=stop_at_s, contact_after_s=contact_after_s,
+                                        post_contact_s=post_contact_s, contact_s=contact)
+                return _join_runs(per, smp, tail)
         return _join_runs(per, smp, None, contact)
 
     def _stop_after(self, st: RigState | RigReadout, reach_m: float, stop_at_s: float, contact: float,

@@ -636,7 +636,14 @@ def _run_ticks(n_ticks: int, cmd_kind: int, cmd_mode: int, cmd_setpoint: float, 
 (R_T, R_XMEAS, R_XREF, R_VREF, R_ONSET, N_R) = range(6)  # per period (RP)
 (S_T, S_VAL, S_POS, S_VEL, N_S) = range(5)  # per delivered sample (RS; RI: seq, flag bits)
 # _run_periods' scalars in and out (X): the drive's latest report, the contact as a commander sees it
-(X_POS, X_VEL, X_CONTACT, N_X) = range(4)
+X_POS, X_VEL, X_CONTACT = range(3)
+
+
+def _deliver(RS: Any, RI: Any, n_out: int, PS: Any, PI: Any, i: int, pos: float, vel: float) -> int:
+    # pending sample i, with the drive's report (pos, vel), into delivered row n_out; the next row
+    RS[n_out, S_T], RS[n_out, S_VAL], RS[n_out, S_POS], RS[n_out, S_VEL] = PS[i, 0], PS[i, 1], pos, vel
+    RI[n_out, 0], RI[n_out, 1] = PI[i, 0], PI[i, 1]
+    return n_out + 1
 
 
 def _run_periods(t_end: Any, kind: Any, mode: Any, setpoint: Any, vel_limit: Any, force_limit: Any,
@@ -698,16 +705,12 @@ def _run_periods(t_end: Any, kind: Any, mode: Any, setpoint: Any, vel_limit: Any
                 while j < n_ax and OF[j, 0] <= PE[head]:
                     pos, vel = OF[j, 1], OF[j, 2]
                     j += 1
-                RS[n_out, S_T], RS[n_out, S_VAL], RS[n_out, S_POS], RS[n_out, S_VEL] = PS[head, 0], PS[head, 1], pos, vel
-                RI[n_out, 0], RI[n_out, 1] = PI[head, 0], PI[head, 1]
-                n_out += 1
+                n_out = _deliver(RS, RI, n_out, PS, PI, head, pos, vel)
                 head += 1
             if n_ax > 0:
                 pos, vel = OF[n_ax - 1, 1], OF[n_ax - 1, 2]
         while head < tail and PE[head] <= t_end[k] + _EPS_T:
-            RS[n_out, S_T], RS[n_out, S_VAL], RS[n_out, S_POS], RS[n_out, S_VEL] = PS[head, 0], PS[head, 1], pos, vel
-            RI[n_out, 0], RI[n_out, 1] = PI[head, 0], PI[head, 1]
-            n_out += 1
+            n_out = _deliver(RS, RI, n_out, PS, PI, head, pos, vel)
             head += 1
         tick = I[I_TICK]
         onset = F[F_TONSET]
@@ -826,7 +829,8 @@ def kernel() -> Callable[..., tuple[int, int, bool]] | None:
     jit = numba.njit(cache=True, nogil=True)
     g = globals()
     for name in ("_uniform", "_normal", "_round", "_ramp", "_step_coefficients", "_transmission_error",
-                 "_backlash_offset", "_stick_mu", "_frame_acc", "_velocity_profile", "_position_profile"):
+                 "_backlash_offset", "_stick_mu", "_frame_acc", "_velocity_profile", "_position_profile",
+                 "_deliver"):
         g[name] = jit(g[name])
     _KERNEL = g["_run_ticks"] = jit(_run_ticks)  # a global dispatcher: _run_periods calls it compiled
     return _KERNEL
@@ -1216,8 +1220,6 @@ class RigEngine:
         assert batch is not None  # an engine exists only when the kernel does
         t_end = np.ascontiguousarray(t_end_s, dtype=float)
         n = t_end.shape[0]
-        if len(commands) != n:
-            raise ValueError(f"run_periods: {len(commands)} commands for {n} periods")
         checked: dict[int, tuple[int, int, float, float, float]] = {}
         args = []
         for cmd in commands:  # one check per distinct command object: a held command is checked once

@@ -11,9 +11,11 @@ import pytest
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("MAVLINK20", "1")
-# One BLAS thread, as the command line asks for (teleop.core.blas): here before any test module loads
-# numpy, for this process and every process the tests start.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# One BLAS thread, as the command line asks for: here before any test module loads numpy, for this
+# process and every process the tests start (teleop.core imports only the standard library and numpy)
+from teleop.core.blas import limit_blas_threads  # noqa: E402
+
+limit_blas_threads()
 
 # One cache for the whole test session, shared by this process and every process the tests start: the
 # stability proofs and the generated MAVLink dialect (plant.dialect, teleop.slave.stability key them by

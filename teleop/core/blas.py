@@ -17,7 +17,6 @@ wall and 11.9 → 10.7 CPU s; ``experiments --table all``, three runs each,
 from __future__ import annotations
 
 import os
-import sys
 from collections.abc import MutableMapping
 
 __all__ = ["BLAS_THREADS_VARIABLE", "limit_blas_threads"]
@@ -26,13 +25,11 @@ __all__ = ["BLAS_THREADS_VARIABLE", "limit_blas_threads"]
 BLAS_THREADS_VARIABLE = "OPENBLAS_NUM_THREADS"
 
 
-def limit_blas_threads(environ: MutableMapping[str, str] = os.environ) -> bool:
+def limit_blas_threads(environ: MutableMapping[str, str] = os.environ) -> None:
     """Ask for one BLAS thread, unless the user chose a number (their choice stands).
 
     OpenBLAS reads the variable once, when numpy or scipy first loads it: the
     setting takes effect in this process only if neither is imported yet, and
-    in every process started from it (the workers of ``--jobs``). Returns
-    whether this process's BLAS follows the variable's value.
+    in every process started from it (the workers of ``--jobs``).
     """
     environ.setdefault(BLAS_THREADS_VARIABLE, "1")
-    return "numpy" not in sys.modules and "scipy" not in sys.modules

@@ -57,6 +57,8 @@ def test_the_heap_is_frozen_only_at_exit() -> None:
     """main() registers gc.freeze at exit; while it runs the collector works as usual."""
     code = """
 import atexit, gc
+# registered before main's handler, so it runs after it: what the shutdown's collections then see
+atexit.register(lambda: print("frozen at exit:", gc.get_freeze_count() > 0))
 from teleop.cli import main
 try:
     main(["keys", "--help"])
@@ -64,4 +66,9 @@ except SystemExit:
     pass
 print(gc.isenabled(), gc.get_freeze_count() == 0)
 """
-    assert _child(code) == "True True"
+    environ = dict(os.environ)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    *_, running, at_exit = proc.stdout.strip().splitlines()
+    assert running == "True True"
+    assert at_exit == "frozen at exit: True"
