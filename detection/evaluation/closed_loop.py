@@ -19,7 +19,8 @@ Groups (``full``; ``quick`` runs experiment 4.5 of the first and the steady appr
 - ``operator <profile>``: every operator profile on the heaviest tissue (1.6),
   the softest contact (3.1, 30°) and the hardest experiment (4.5) at 1, 5 and
   9 mm/s;
-- ``long approach``: gaps 10, 20 and 40 mm at 1, 5 and 9 mm/s (4.5, 3.1);
+- ``long approach``: gaps 10, 20 and 30 mm at 1, 5 and 9 mm/s (4.5, 3.1); 30 mm is the whole
+  soft range the slave allows behind the contact (``limits.pos_min_m``): from farther it never enables;
 - ``softest contact``: experiment 3.1 (30°) at 1, 3, 5, 7 and 9 mm/s;
 - ``steady approach``: the steady operator at 9 mm/s from 20 mm on 1.6, 3.1 and
   4.5 — the approach time against the same run without a detector is the
@@ -81,7 +82,7 @@ def _cases_without_detector(suite: str) -> list[tuple[str, str, float | None, st
     out += [("paper experiments", e, None, "hurried", None) for e in ALL_EXPERIMENTS]
     out += [("9 mm/s", e, 9.0, "hurried", None) for e in ALL_EXPERIMENTS]
     out += [(f"operator {p}", e, v, p, None) for p in _PROFILES for e in ("1.6", "3.1", "4.5") for v in (1.0, 5.0, 9.0)]
-    out += [("long approach", e, v, "hurried", g) for e in ("4.5", "3.1") for g in (10.0, 20.0, 40.0)
+    out += [("long approach", e, v, "hurried", g) for e in ("4.5", "3.1") for g in (10.0, 20.0, 30.0)
             for v in (1.0, 5.0, 9.0)]
     out += [("softest contact", "3.1", v, "hurried", None) for v in (1.0, 3.0, 5.0, 7.0, 9.0)]
     out += [("steady approach", e, 9.0, "steady", 20.0) for e in ("1.6", "3.1", "4.5")]
@@ -106,6 +107,16 @@ def closed_loop_cases(suite: str, detectors: Sequence[str] = SESSION_DETECTORS) 
 #: (:func:`teleop.studies.closed_loop.run_case`) and passes it in: the evaluation does not import the
 #: session (issue 11, layering).
 CaseRunner = Callable[[ClosedLoopCase], dict[str, Any]]
+
+
+def session_key(case: ClosedLoopCase) -> tuple[Any, ...]:
+    """What makes the lockstep session of ``case`` (all but its group; the speed resolved)."""
+    speed = case.speed_mm_s
+    if speed is None:
+        from sim_plant.experiments import get_preset
+
+        speed = get_preset(case.experiment).speed_mm_s
+    return (case.experiment, float(speed), case.operator, case.gap_mm, case.detector, case.seed)
 
 
 def _stats(values: Sequence[float | None]) -> dict[str, float | None]:
@@ -174,14 +185,23 @@ def closed_loop_results(
     """
     keys = tuple(detectors) if detectors else SESSION_DETECTORS
     cases = closed_loop_cases(suite, keys)
+    # groups overlap (the hurried operator at 9 mm/s on 3.1 is in three): a session is deterministic,
+    # so each distinct one runs once and every group that has it gets its result
+    slot: dict[tuple[Any, ...], int] = {}
+    distinct: list[ClosedLoopCase] = []
+    for c in cases:
+        if slot.setdefault(session_key(c), len(distinct)) == len(distinct):
+            distinct.append(c)
     if progress:
-        progress(f"closed loop: {len(cases)} lockstep sessions (detectors {', '.join(keys)})")
+        progress(f"closed loop: {len(cases)} runs, {len(distinct)} distinct lockstep sessions "
+                 f"(detectors {', '.join(keys)})")
     try:
         from teleop.core.parallel import map_cases
 
-        runs = map_cases(run_case, cases, jobs=jobs, scheduler=scheduler)
+        ran = map_cases(run_case, distinct, jobs=jobs, scheduler=scheduler)
     except Exception as exc:  # noqa: BLE001 - another team's module: report, do not crash the evaluation
         return {"available": False, "reason": f"the lockstep session failed: {type(exc).__name__}: {exc}"}
+    runs = [{**ran[slot[session_key(c)]], "group": c.group} for c in cases]
     summary = summarise(runs)
     ratios = approach_ratios(runs)
     return {

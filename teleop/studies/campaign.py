@@ -56,8 +56,14 @@ class CampaignSpec:
             raise ConfigError(f"link_latency_s_max = {self.link_latency_s_max} s: must be 0 … 0.04")
         if not (0.0 <= self.paper_start_share <= 1.0):
             raise ConfigError(f"paper_start_share = {self.paper_start_share}: must be 0 … 1")
-        if not (0.0 < self.gap_mm_min <= self.gap_mm_max <= 50.0):
-            raise ConfigError(f"gap_mm_min/max = {self.gap_mm_min}/{self.gap_mm_max} mm: need 0 < min <= max <= 50")
+        # every preset's contact is at 0 and the runs use the default slave: from farther back than its
+        # soft limit the slave never enables (the session refuses such a start)
+        from teleop.slave.config import SlaveConfig
+
+        gap_max_mm = -SlaveConfig().limits.pos_min_m * 1e3
+        if not (0.0 < self.gap_mm_min <= self.gap_mm_max <= gap_max_mm):
+            raise ConfigError(f"gap_mm_min/max = {self.gap_mm_min}/{self.gap_mm_max} mm: need 0 < min <= max <= "
+                              f"{gap_max_mm:g} (the slave's soft limit behind the contact, limits.pos_min_m)")
         if not (0.0 <= self.added_noise_n_max <= 0.5):
             raise ConfigError(f"added_noise_n_max = {self.added_noise_n_max} N: must be 0 … 0.5")
 

@@ -53,8 +53,8 @@ from teleop.slave.invariants import MonitorLimits, PeriodRecord, SlaveObserver, 
 if TYPE_CHECKING:
     from sim_plant.params import RigParams
 
-__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "with_added_noise",
-           "run_session"]
+__all__ = ["INJECTIONS", "Injection", "RunResult", "SessionSpec", "check_config_for_rig", "check_start_for_slave",
+           "with_added_noise", "run_session"]
 
 # module constants: on Python 3.11 each enum member read (``AxisMode.POSITION``) goes through
 # EnumType's __getattr__ hook, and the loop below runs every period (issue 14)
@@ -285,6 +285,21 @@ class _FaultyDetector:
         return self.inner.score_curve(*args, **kwargs)
 
 
+def check_start_for_slave(config: SlaveConfig, start_pos_m: float) -> None:
+    """Refuse a start the slave would never enable from: outside its soft limits (UserError).
+
+    The slave raises POSITION_LIMIT there and stays DISABLED, so a run from such a start
+    measures nothing; it would only look like an approach that never reached the bone.
+    """
+    lim = config.limits
+    if not lim.pos_min_m <= start_pos_m <= lim.pos_max_m:
+        raise UserError(
+            f"start at {start_pos_m * 1e3:g} mm (the gap from the contact): outside the slave's soft limits "
+            f"limits.pos_min_m/pos_max_m = [{lim.pos_min_m * 1e3:g}, {lim.pos_max_m * 1e3:g}] mm; "
+            "the slave would never enable"
+        )
+
+
 def _rig_for(spec: SessionSpec) -> tuple[RigParams, float]:
     from sim_plant.experiments import get_preset, rig_params_for
 
@@ -309,6 +324,8 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
     check_config_for_rig(cfg, rig_params)
     speed = speed_mm_s * 1e-3
     contact_pos = rig_params.contact.contact_pos_m
+    if spec.gap_m is not None:
+        check_start_for_slave(cfg, contact_pos - spec.gap_m)
     rig = SimRig(rig_params, seed=spec.seed, start_pos_m=None if spec.gap_m is None else contact_pos - spec.gap_m)
     from teleop.slave.core import detector_for
 

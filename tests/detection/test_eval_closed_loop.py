@@ -19,7 +19,7 @@ def test_the_full_groups_cover_every_profile_gap_speed_and_experiment() -> None:
     cases = closed_loop_cases("full", ("paper",))
     assert {c.operator for c in cases} == set(PROFILES)
     assert {c.experiment for c in cases} == set(ALL_EXPERIMENTS)
-    assert max(c.gap_mm or 0.0 for c in cases) == 40.0
+    assert max(c.gap_mm or 0.0 for c in cases) == 30.0  # the whole soft range behind the contact
     speeds = {c.speed_mm_s for c in cases if c.speed_mm_s is not None}
     assert min(speeds) == 1.0 and max(speeds) == 9.0
     # the envelope's evidence needs the same steady approach without a detector
@@ -62,3 +62,48 @@ def test_a_real_closed_loop_run_reports_what_the_rig_saw() -> None:
     assert r["group"] == "operator restart" and r["reached_bone"]
     assert r["approach_time_s"] > 0.5  # 4 mm with a 1 s pause before the bone
     assert r["invariant_violations"] == 0
+
+
+def test_every_case_starts_where_the_slave_would_enable() -> None:
+    """A start behind the soft limit leaves the slave DISABLED (POSITION_LIMIT) for the whole run: such a
+    case measures nothing and would only look like an approach that never reached the bone (the 40 mm
+    long approaches did, until they were checked)."""
+    from sim_plant.experiments import get_preset, rig_params_for
+    from teleop.slave.config import SlaveConfig
+    from teleop.studies.lockstep import check_start_for_slave
+
+    for case in closed_loop_cases("full"):
+        if case.gap_mm is not None:
+            contact = rig_params_for(get_preset(case.experiment)).contact.contact_pos_m
+            check_start_for_slave(SlaveConfig(), contact - case.gap_mm * 1e-3)
+
+
+def test_a_session_from_behind_the_soft_limit_is_refused() -> None:
+    from teleop.core.errors import UserError
+    from teleop.studies.lockstep import SessionSpec, run_session
+
+    with pytest.raises(UserError, match="soft limits"):
+        run_session(SessionSpec(experiment="4.5", speed_mm_s=9.0, gap_m=0.04))
+
+
+def test_a_session_shared_by_groups_runs_once_and_each_group_gets_it() -> None:
+    from detection.evaluation.closed_loop import closed_loop_results, session_key
+    from sim_plant.experiments import get_preset
+
+    calls: list[ClosedLoopCase] = []
+
+    def fake(case: ClosedLoopCase) -> dict[str, object]:
+        calls.append(case)
+        speed = case.speed_mm_s if case.speed_mm_s is not None else get_preset(case.experiment).speed_mm_s
+        return {**_run(case.detector, case.group, exp=case.experiment), "speed_mm_s": speed,
+                "gap_mm": case.gap_mm, "operator": case.operator}
+
+    out = closed_loop_results("full", fake)
+    cases = closed_loop_cases("full")
+    assert len(calls) == len({session_key(c) for c in cases}) < len(cases)
+    assert [(r["group"], r["experiment"], r["detector"]) for r in out["runs"]] == [
+        (c.group, c.experiment, c.detector) for c in cases]
+    # the hurried operator at 9 mm/s on 3.1 without a gap is one session in three groups
+    shared = [r for r in out["runs"] if r["experiment"] == "3.1" and r["speed_mm_s"] == 9.0
+              and r["gap_mm"] is None and r["operator"] == "hurried" and r["detector"] == "default"]
+    assert {r["group"] for r in shared} == {"9 mm/s", "operator hurried", "softest contact"}

@@ -167,5 +167,8 @@ def test_a_campaign_with_a_bad_gap_range_is_one_line(capsys: pytest.CaptureFixtu
     assert "--gap-mm 9: expected MIN,MAX in mm" in capsys.readouterr().err
     assert main(["campaign", "--gap-mm", "0,5", "--sample", "1"]) == 2
     assert "gap_mm_min/max" in capsys.readouterr().err
+    # from behind the slave's soft limit (30 mm) no run would ever enable
+    assert main(["campaign", "--gap-mm", "1,40", "--sample", "1"]) == 2
+    assert "soft limit" in capsys.readouterr().err
     assert main(["campaign", "--added-noise-n", "-1", "--sample", "1"]) == 2
     assert "added_noise_n_max" in capsys.readouterr().err

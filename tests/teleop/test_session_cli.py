@@ -44,6 +44,9 @@ def test_human_summary_and_contrast(capsys) -> None:
         (["--speed-mm-s", "50"], "0.1 … 20 mm/s"),
         (["--operator", "sleepy"], "--operator"),
         (["--gap-mm", "60"], "--gap-mm"),
+        # behind the slave's soft limit (30 mm from the contact): it would never enable, and the run
+        # would only look like an approach that never reached the bone
+        (["--gap-mm", "40"], "soft limits"),
         (["--config", "/nonexistent/slave.toml"], "cannot read"),
     ],
 )
