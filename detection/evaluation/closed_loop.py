@@ -27,7 +27,8 @@ Groups (``full``; ``quick`` runs experiment 4.5 of the first and the steady appr
   evidence for the slave's approach envelope (docs/safety.md).
 
 The targets (issue 17): no missed contact, no false detection, peak contact
-force <= 5 N, travel after contact <= 0.3 mm in every group.
+force <= 5 N, travel after contact <= 0.3 mm in every group; and every run ran (a run whose
+slave never left DISABLED counts as ``never_enabled`` and fails its group).
 """
 
 from __future__ import annotations
@@ -137,14 +138,17 @@ def summarise(runs: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             contacts = [r for r in rs if r["reached_bone"]]
             missed = sum(1 for r in contacts if not r["detected"])
             false = sum(int(r["false_detections"]) for r in rs)
+            # a run whose slave never left DISABLED tested nothing (a start it refuses, a bad case)
+            never_enabled = sum(1 for r in rs if not r.get("enabled", True))
             pf = _stats([r["peak_contact_force_n"] for r in contacts])
             tr = _stats([r["travel_after_contact_mm"] for r in contacts])
             meets = None
             if det != "none":
-                meets = (missed == 0 and false == 0 and (pf["max"] or 0.0) <= TARGET_PEAK_FORCE_N
+                meets = (missed == 0 and false == 0 and never_enabled == 0 and (pf["max"] or 0.0) <= TARGET_PEAK_FORCE_N
                          and (tr["max"] or 0.0) <= TARGET_TRAVEL_MM)
             groups[g] = {
-                "runs": len(rs), "contacts": len(contacts), "detected": len(contacts) - missed, "missed": missed,
+                "runs": len(rs), "never_enabled": never_enabled, "contacts": len(contacts),
+                "detected": len(contacts) - missed, "missed": missed,
                 "false_detections": false, "peak_contact_force_n": pf, "travel_after_contact_mm": tr,
                 "approach_time_s": _stats([r["approach_time_s"] for r in contacts]),
                 "invariant_violations": sum(int(r["invariant_violations"]) for r in rs),
@@ -233,8 +237,9 @@ def _markdown(runs: Sequence[dict[str, Any]], summary: dict[str, Any], ratios: d
         for g, s in groups.items():
             pf, tr, ap = s["peak_contact_force_n"], s["travel_after_contact_mm"], s["approach_time_s"]
             meets = {True: "met", False: "**missed**", None: "-"}[s["meets_targets"]]
+            runs_note = f" (**{s['never_enabled']} never enabled**)" if s["never_enabled"] else ""
             lines.append(
-                f"| {det} | {g} | {s['runs']} | {s['contacts']} | {s['missed']} | {s['false_detections']} | "
+                f"| {det} | {g} | {s['runs']}{runs_note} | {s['contacts']} | {s['missed']} | {s['false_detections']} | "
                 f"{_fmt(pf['median'])} / {_fmt(pf['max'])} | {_fmt(tr['median'], 3)} / {_fmt(tr['max'], 3)} | "
                 f"{_fmt(ap['median'])} | {meets} |"
             )
@@ -245,7 +250,7 @@ def _markdown(runs: Sequence[dict[str, Any]], summary: dict[str, Any], ratios: d
             parts = ", ".join(f"{e}: {_fmt(v, 3)}" for e, v in r["ratios"].items())
             lines.append(f"- {det}: {parts} (max {_fmt(r['max_ratio'], 3)})")
     bad = [r for r in runs if r["detector"] != "none" and (
-        (r["reached_bone"] and not r["detected"]) or r["false_detections"]
+        not r.get("enabled", True) or (r["reached_bone"] and not r["detected"]) or r["false_detections"]
         or (r["peak_contact_force_n"] or 0.0) > TARGET_PEAK_FORCE_N
         or (r["travel_after_contact_mm"] or 0.0) > TARGET_TRAVEL_MM)]
     if bad:

@@ -179,6 +179,8 @@ class RunResult:
     speed_at_contact_mm_s: float
     gap_mm: float | None = None  #: the run started this far from contact (None: the paper protocol)
     added_noise_n: float = 0.0  #: white noise σ added to the rig's sensor (SessionSpec.added_noise_n)
+    #: the slave left DISABLED at least once (its published status); a run where it never did measured nothing
+    enabled: bool = True
     trace: dict[str, list[float]] | None = None
     #: every safety-invariant violation of the run (teleop.slave.invariants; empty: all held)
     violations: list[Violation] = field(default_factory=list)
@@ -211,6 +213,7 @@ class RunResult:
             "speed_at_contact_mm_s": finite_or_none(self.speed_at_contact_mm_s, 3),
             "gap_mm": self.gap_mm,
             "added_noise_n": self.added_noise_n,
+            "enabled": self.enabled,
             "approach_time_s": finite_or_none(self.approach_time_s, 4),
             "invariant_violations": len(self.violations),
         }
@@ -511,6 +514,7 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
         speed_at_contact_mm_s=contact_speed * 1e3,
         gap_mm=None if spec.gap_m is None else round(spec.gap_m * 1e3, 6),
         added_noise_n=spec.added_noise_n,
+        enabled=enabled,
         trace=trace,
         violations=observer.violations,
         records=observer.records,

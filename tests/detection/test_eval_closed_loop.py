@@ -48,6 +48,13 @@ def test_summary_counts_misses_false_detections_and_the_targets() -> None:
     assert s["none"]["all"]["meets_targets"] is None  # no targets for the contrast
 
 
+def test_a_run_whose_slave_never_enabled_fails_its_group() -> None:
+    runs = [_run("d", "long approach"), {**_run("d", "long approach", reached=False), "enabled": False}]
+    s = summarise(runs)["d"]["long approach"]
+    assert s["never_enabled"] == 1 and not s["meets_targets"]
+    assert summarise([_run("d")])["d"]["g"]["never_enabled"] == 0
+
+
 def test_approach_ratio_is_against_the_same_run_without_a_detector() -> None:
     runs = [_run("none", "steady approach", approach=2.0), _run("d", "steady approach", approach=2.2),
             _run("none", "steady approach", approach=2.0, exp="3.1"),
@@ -59,7 +66,7 @@ def test_approach_ratio_is_against_the_same_run_without_a_detector() -> None:
 
 def test_a_real_closed_loop_run_reports_what_the_rig_saw() -> None:
     r = run_case(ClosedLoopCase("operator restart", "4.5", 9.0, "restart", None, "paper"))
-    assert r["group"] == "operator restart" and r["reached_bone"]
+    assert r["group"] == "operator restart" and r["reached_bone"] and r["enabled"]
     assert r["approach_time_s"] > 0.5  # 4 mm with a 1 s pause before the bone
     assert r["invariant_violations"] == 0
 

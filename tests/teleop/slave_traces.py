@@ -229,9 +229,10 @@ def digest_session(kwargs: dict[str, Any]) -> str:
     kw["injections"] = tuple(Injection(*i) for i in kw.get("injections", ()))
     r = run_session(SessionSpec(record=True, **kw))
     h = hashlib.sha256()
-    # a result field added after the digests were recorded, at its default, changes the repr but not
-    # what ran: drop it so the recorded digests keep proving the behaviour unchanged
-    h.update(repr(r).replace(", added_noise_n=0.0,", ",").encode())
+    # result fields added after the digests were recorded, at their default (every recorded session
+    # enabled), change the repr but not what ran: drop them so the recorded digests keep proving the
+    # behaviour unchanged (a session that did not enable would still differ)
+    h.update(repr(r).replace(", added_noise_n=0.0,", ",").replace(", enabled=True,", ",").encode())
     return h.hexdigest()
 
 
