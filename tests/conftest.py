@@ -72,8 +72,9 @@ def _session_cache_warm(request: pytest.FixtureRequest) -> None:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group the tests for ``pytest -n 2 --dist loadgroup`` (see pyproject's addopts).
 
-    Every test that starts processes of the project is in one group, run by one worker one after the
-    other: two such tests at once on the 2-core CI machine are the load at which the rig and the slave
+    Every test that starts processes of the project (``multiprocess``) or runs threads and sockets on
+    the wall clock here (``wallclock``: the in-process rig server, the zenoh links) is in one group, run
+    by one worker one after the other, at normal priority: two such tests at once on the 2-core CI machine are the load at which the rig and the slave
     miss their periods and the tests fail for reasons outside them. Every other test is grouped with its
     module, so a module's fixtures are built once. The other worker runs those pure tests meanwhile.
     """
@@ -81,8 +82,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         return  # without pytest-xdist (not the test extra) the marker is unknown to --strict-markers
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
-            name = PROCESS_GROUP if item.get_closest_marker("multiprocess") else item.nodeid.split("::", 1)[0]
+            name = PROCESS_GROUP if _timed(item) else item.nodeid.split("::", 1)[0]
             item.add_marker(pytest.mark.xdist_group(name))
+
+
+def _timed(item: pytest.Item) -> bool:
+    """A test that runs on the wall clock: it starts the project's processes, or threads and sockets here."""
+    return item.get_closest_marker("multiprocess") is not None or item.get_closest_marker("wallclock") is not None
 
 
 def _can_renice() -> bool:
@@ -104,5 +110,5 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     other worker runs meanwhile, as on a deployed host where nothing else competes with the session.
     """
     if _RENICE:
-        want = 0 if item.get_closest_marker("multiprocess") else PURE_TEST_NICENESS
+        want = 0 if _timed(item) else PURE_TEST_NICENESS
         os.setpriority(os.PRIO_PROCESS, 0, want)

@@ -20,6 +20,10 @@ from teleop.cli_master import DEVICE_WAIT_UNATTENDED_S, device_wait_s
 from teleop.core.errors import ConfigError, UserError
 from tests.haptics.test_sdl import VirtualStick
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 sdl2 = load_sdl()
 FLAGS = sdl2.SDL_INIT_JOYSTICK | sdl2.SDL_INIT_HAPTIC
 

@@ -21,6 +21,10 @@ from plant.link import PlantLink
 from .conftest import wait_for
 from .test_sim_server import serving
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 TIMEOUT_S, LEASE_S = 0.1, 1.5
 A = Source(("127.0.0.1", 1000), 255, 190, 0xA)
 B = Source(("127.0.0.1", 1001), 255, 190, 0xB)

@@ -17,6 +17,10 @@ from plant.netft import NetFTForceSource  # noqa: E402
 
 from .conftest import url_of, wait_for  # noqa: E402
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 COUNTS_PER_N = 1_000_000
 
 

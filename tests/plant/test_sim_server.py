@@ -24,6 +24,10 @@ from sim_plant.server import ServerConfig, SimPlantServer
 
 from .conftest import wait_for
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 
 def _params(sensor_rate_hz=100.0, state_rate_hz=100.0, experiment=None):
     p = rig_params_for(experiment) if experiment else RigParams()

@@ -20,6 +20,10 @@ from teleop.transport_options import TransportOptions
 from tests.security import attacker as atk
 from tests.security.conftest import until
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 
 def _rig(tls: KeysDir | None, label: str):  # noqa: ANN202
     proto = "tls" if tls is not None else "tcp"

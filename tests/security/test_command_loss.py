@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from plant.dialect import RIG_COMPONENT_ID, RIG_SYSTEM_ID, load
 from plant.dialect.convert import axis_command_msg, rig_status_msg, to_rig_status
 from plant.endpoint import MavEndpoint
@@ -12,6 +14,10 @@ from plant.transport import UdpClient, UdpListener
 from sim_plant.params import RigParams
 from sim_plant.rig import SimRig
 from sim_plant.server import SimPlantServer
+
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
 
 
 def test_gaps_in_each_senders_command_sequence_are_counted_and_reported() -> None:

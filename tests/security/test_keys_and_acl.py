@@ -23,6 +23,10 @@ from teleop.transport_options import TransportOptions
 from tests.security import attacker as atk
 from tests.security.conftest import until
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 
 def test_keys_init_writes_a_ca_role_certificates_and_the_rig_key(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-m", "teleop", "keys", "init", str(tmp_path / "k"), "--hosts",

@@ -26,6 +26,10 @@ from teleop.slave import SlaveConfig
 from tests.plant.conftest import wait_for
 from tests.plant.test_sim_server import serving
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 HOLD_STILL = AxisCommand(0.0, AxisMode.VELOCITY, 0.0, 0.01, 100.0, 1)
 
 

@@ -12,6 +12,8 @@ import io
 import threading
 import time
 
+import pytest
+
 from plant.commander import Source
 from plant.link import PlantLink
 from teleop.node_slave import SlaveNode, SlaveNodeConfig
@@ -19,6 +21,10 @@ from teleop.operator_source import LocalOperator
 from haptics.scripted_operator import ScriptedParams, make_operator
 from teleop.slave import SlaveConfig
 from tests.plant.test_sim_server import serving
+
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
 
 
 def test_the_rig_naming_another_commander_is_a_fault_of_the_slave() -> None:

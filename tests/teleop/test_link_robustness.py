@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from teleop.link import MasterLink, SlaveLink, free_tcp_endpoint, open_session
 from teleop.protocol.messages import SCHEMA_VERSION, Feedback, Heartbeat, SafetyState, SafetyStatus, encode
 from teleop.transport_options import TransportOptions
+
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
 
 
 def _until(cond, timeout_s: float = 3.0) -> bool:  # noqa: ANN001

@@ -25,6 +25,10 @@ from teleop.telemetry.hub import Telemetry
 from teleop.telemetry.sinks import FoxgloveServerSink, McapFileSink, parse_host_port
 from tests.teleop.foxglove_client import capture
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 names = st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=0x2FF), max_size=20)
 VALUES: dict[str, Any] = {

@@ -15,6 +15,10 @@ from teleop.core.errors import UserError
 from teleop.training.progress import next_case, report
 from teleop.training.store import MIGRATIONS, SCHEMA_VERSION, StoreError, TrainingStore, default_db_path
 
+# on the wall clock in this process (threads, sockets, timeouts): with the process tests, one at a time
+# and at normal priority under two xdist workers (tests/conftest.py)
+pytestmark = pytest.mark.wallclock
+
 
 def _result(score: float) -> dict:
     return {"score": score, "components": {"peak_contact_force_n": {"value": 1.0, "points": 20.0, "weight": 25.0}},
