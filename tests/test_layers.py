@@ -301,6 +301,7 @@ def _study_like(module: str) -> bool:
             and (any(within(module, s) for s in STUDIES) or any(w in module for w in STUDY_WORDS)))
 
 
+@pytest.mark.multiprocess  # the real rig, slave and master (running_nodes)
 @pytest.mark.parametrize("node", ["slave", "master"])
 def test_the_running_node_loads_no_study_module(running_nodes: NodeImports, node: str) -> None:
     """``fracture-teleop slave`` / ``master`` as real processes: no simulator, session, study, evaluation,
@@ -311,6 +312,7 @@ def test_the_running_node_loads_no_study_module(running_nodes: NodeImports, node
     assert not bad, f"the running {node} loaded {bad}"
 
 
+@pytest.mark.multiprocess  # the real rig, slave and master (running_nodes)
 @pytest.mark.parametrize("node", ["slave", "master"])
 def test_the_running_node_loads_neither_matplotlib_nor_python_control(running_nodes: NodeImports, node: str) -> None:
     """Neither node loads matplotlib, nor python-control (whose package imports matplotlib when it is
