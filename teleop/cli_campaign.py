@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed-mm-s", default="1,12", metavar="MIN,MAX",
                         help="reduction speed range, mm/s (default 1,12)")
     parser.add_argument("--gap-mm", default="1,20", metavar="MIN,MAX",
-                        help="start gap range of the approaches, mm (default 1,20)")
+                        help="start gap range of the approaches, mm (default 1,20; at most 30, the slave's soft "
+                             "limit behind the contact)")
     parser.add_argument("--paper-start-share", type=float, default=0.25, metavar="P",
                         help="share of runs starting as the paper protocol (at contact, pull, push back) instead "
                              "of an approach from a gap (default 0.25)")

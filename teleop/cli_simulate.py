@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                                        PROFILES.items()) + " (default hurried)")
     parser.add_argument("--gap-mm", type=float, default=None, metavar="MM",
                         help="start this far from contact and push from there (no pull; the operator knows the "
-                             "gap); default: the paper protocol (start at contact, pull 4 mm, push back)")
+                             "gap; at most the slave's soft limit behind the contact, 30 mm by default); "
+                             "default: the paper protocol (start at contact, pull 4 mm, push back)")
     from detection.keys import KEYS
 
     parser.add_argument("--detector", default="default", choices=KEYS, metavar="KEY",
