@@ -1,7 +1,7 @@
 """Simulation speed of the commands users wait for: simulated seconds per wall second.
 
 Run: ``python benchmarks/sim_speed.py [--full] [--jobs N] [--reference]
-[--only simulate,experiments,evaluate,period,casegen,jit]``
+[--only simulate,experiments,evaluate,closedloop,period,casegen,jit]``
 
 Each command runs as the user runs it (``python -m teleop ...`` in a
 subprocess, so start-up and imports count) and prints:
@@ -12,6 +12,9 @@ subprocess, so start-up and imports count) and prints:
   each experiment's ``duration_s`` when the JSON has it, else the last sample
   time of each force curve it writes;
 - ``evaluate --suite quick`` (and ``--suite full`` with ``--full``): wall time;
+- ``closedloop`` (only when asked: ``--only closedloop``, about a minute): the evaluation's
+  closed-loop sessions alone (``evaluate --suite full --closed-loop only``); simulated time is
+  the sum of each distinct session's ``duration_s``;
 - ``jit``: the cost of the compiled rig kernel (sim_plant.rig_kernel): importing
   numba, compiling the kernel into an empty cache, loading it from the cache;
 - ``period``: one closed-loop lockstep session in a process (experiment 4.5,
@@ -123,6 +126,20 @@ def evaluate(suite: str, jobs: int | None) -> None:
           f"CPU {cpu:.2f} s [{load}]")
 
 
+def closed_loop(jobs: int | None) -> None:
+    """The evaluation's closed-loop sessions alone: ``evaluate --suite full --closed-loop only``."""
+    load = _load()
+    out, wall, cpu = _cli(["evaluate", "--suite", "full", "--closed-loop", "only", "--json", *_jobs_args(jobs)])
+    runs = json.loads(out)["closed_loop"]["runs"]
+    # a session shared by several groups runs once: count its simulated time once
+    distinct = {tuple(r.get(k) for k in ("experiment", "speed_mm_s", "operator", "gap_mm", "detector")): r["duration_s"]
+                for r in runs}
+    sim_s = sum(distinct.values())
+    print(f"evaluate --suite full --closed-loop only: {len(runs)} runs, {len(distinct)} sessions, simulated "
+          f"{sim_s:.1f} s, wall {wall:.2f} s, CPU {cpu:.2f} s -> {sim_s / wall:.1f}x real time (wall), "
+          f"{sim_s / cpu:.1f}x per CPU second [{load}]")
+
+
 def _python(code: str, env: dict[str, str]) -> float:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     if proc.returncode != 0:
@@ -224,6 +241,8 @@ def main() -> None:
         evaluate("quick", args.jobs)
         if args.full:
             evaluate("full", args.jobs)
+    if "closedloop" in only:
+        closed_loop(args.jobs)
     if "period" in only:
         period_cost()
     if "casegen" in only:

@@ -124,8 +124,8 @@ def stalled_master_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
         os.kill(master.pid, signal.SIGSTOP)
         run["t_stop"], run["t_stop_wall"] = time.monotonic(), time.time()
         time.sleep(2.0)
+        run["t_cont"] = time.monotonic()  # before the signal, as t_slave_cont below
         os.kill(master.pid, signal.SIGCONT)
-        run["t_cont"] = time.monotonic()
         time.sleep(0.3)
         # phase 2: a second slave on the rig while the first is stalled
         os.kill(slave.pid, signal.SIGSTOP)
@@ -136,8 +136,10 @@ def stalled_master_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
         procs.append(second)
         run["second_waiting"] = _wait_line(tmp / "second.err", "waiting up to", second, 40.0)
         time.sleep(0.5)
-        os.kill(slave.pid, signal.SIGCONT)
+        # the time *before* the signal: stamped after it, the monitor thread could already hold the rig's
+        # RIG_STATUS of the slave's return inside the "frozen" window (a clean-clone run: idle 500, 1001, 0 ms)
         run["t_slave_cont"] = time.monotonic()
+        os.kill(slave.pid, signal.SIGCONT)
         second.communicate(timeout=60)
         run["second_rc"], run["second_s"] = second.returncode, time.monotonic() - t0
         run["second_exit_after_cont_s"] = time.monotonic() - run["t_slave_cont"]
