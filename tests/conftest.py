@@ -34,8 +34,10 @@ if not _kept:
 
 #: the one xdist group of every test that starts the project's processes (``--dist loadgroup``)
 PROCESS_GROUP = "processes"
-#: niceness of a worker while it runs a test that starts no real-time processes
-PURE_TEST_NICENESS = 10
+#: niceness of a worker while it runs a test that is not on the wall clock: the lowest priority, so the
+#: timed tests beside it (and the processes they start) get the CPU whenever they want it — at 10 the
+#: two-worker clean-clone runs still showed races in the timed tests' own threads
+PURE_TEST_NICENESS = 19
 
 
 def _warm_session_cache() -> None:
@@ -103,7 +105,7 @@ _RENICE = bool(os.environ.get("PYTEST_XDIST_WORKER")) and _can_renice()  # only 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
-    """A pure test runs at niceness 10, a process test at 0 (where the host lets the worker go back).
+    """A pure test runs at niceness 19, a timed test at 0 (where the host lets the worker go back).
 
     The processes a test starts inherit its worker's niceness: the master and the observers of a process
     test (normal priority; the rig and the slave run SCHED_FIFO) then win the CPU over the pure tests the

@@ -181,6 +181,13 @@ def test_the_rig_holds_the_drive_for_a_stalled_commander_and_refuses_a_usurper()
         states: list[AxisState] = []
         _send_for(a, PULL, 0.2, states)
         assert wait_for(lambda: (list(a.poll()) or True) and a.commander() == "self")
+        # RIG_AXIS_CONFIG comes at 1 Hz: it may follow the status that names the commander (a two-worker
+        # clean-clone run asserted it before it had come). A keeps commanding meanwhile: its stall below
+        # must stay the 0.4 s the test is about, within the lease
+        for _ in range(25):
+            if a.axis_config is not None:
+                break
+            _send_for(a, PULL, 0.1, states)
         assert a.axis_config is not None and a.axis_config.commander_lease_s == pytest.approx(1.5)
         pos_at_stall = server.rig.truth.pos_m
         usurped: list[AxisState] = []
@@ -192,7 +199,8 @@ def test_the_rig_holds_the_drive_for_a_stalled_commander_and_refuses_a_usurper()
         # the drive decelerated on its own timeout and held; nothing of B moved it toward the bone
         assert server.rig.truth.pos_m <= pos_at_stall + 1e-5
         assert wait_for(lambda: (list(b.poll()) or True) and b.rig_status is not None
-                        and b.rig_status.commander_idle_s >= 0.1 and b.commander() == "other")
+                        and b.rig_status.commander_idle_s >= 0.1 and b.commander() == "other"
+                        and b.axis_config is not None)
         assert lease_wait_s(b.rig_status.commander_idle_s, 0.1, b.axis_config.commander_lease_s) is not None
         assert wait_for(lambda: bool(server.rig.state.faults & DriveFault.COMMAND_TIMEOUT))
         # A is back within its lease: its commands are executed again
