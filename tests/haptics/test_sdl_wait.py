@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import _thread
 import math
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -117,9 +118,15 @@ def test_master_ctrl_c_while_waiting_stops_at_once(capsys: pytest.CaptureFixture
         time.sleep(0.3)
         _thread.interrupt_main()  # SIGINT's KeyboardInterrupt, raised in the main thread
 
+    # Python's own SIGINT handler, as in a terminal: interrupt_main does nothing while SIGINT is ignored,
+    # and a clean-clone run had this test's process ignore it (the wait, unbounded, then never ended)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=ctrl_c, daemon=True).start()
     t0 = time.monotonic()
-    assert main(["master", "--device", "sdl", "--device-wait", "inf"]) == 130
+    try:
+        assert main(["master", "--device", "sdl", "--device-wait", "inf"]) == 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert time.monotonic() - t0 < 1.5  # within one wait slice of the interrupt
     assert capsys.readouterr().err.splitlines() == [
         f"fracture-teleop master: {WAITING_MESSAGE}",
