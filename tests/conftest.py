@@ -3,9 +3,16 @@
 import atexit
 import os
 import shutil
+import signal
 import tempfile
 
 import pytest
+
+# A run started with SIGINT ignored (a background job of a shell without job control) would hand that on
+# to every process the tests start, and the Ctrl-C tests would wait for an interrupt that never comes.
+# Python's own handler here: a handler is reset to the default at exec, so the children get Ctrl-C too.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # SDL must never try to open a window or audio device in tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
