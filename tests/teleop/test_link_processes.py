@@ -53,14 +53,29 @@ def _run_master(endpoint: str, rig: str, node_id: str, report: mp.Queue, run_s: 
         link.close()
 
 
-def _run_slave(endpoint: str, rig: str, report: mp.Queue, run_s: float) -> None:
-    """A slave that publishes feedback at 200 Hz and reports what it accepted."""
+def _run_slave(endpoint: str, rig: str, report: mp.Queue, run_s: float,
+               until: tuple[int, int] | None = None) -> None:
+    """A slave that publishes feedback at 200 Hz and reports what it accepted.
+
+    ``until`` = (commands, rejected heartbeats): report as soon as this many commands (accepted or
+    rejected) and rejected master heartbeats have arrived, or after ``run_s`` at the latest. (A fixed
+    window had ended before the last heartbeat on a loaded host: 49 of 50.)
+    """
     link = SlaveLink(TransportOptions(rig_id=rig, listen=(endpoint,)), "slave-under-test")
+
+    def arrived() -> bool:
+        if until is None:
+            return False
+        st = link.stats()
+        commands = st["command"].received + st["command"].rejected if "command" in st else 0
+        heartbeats = st["heartbeat_master"].rejected if "heartbeat_master" in st else 0
+        return commands >= until[0] and heartbeats >= until[1]
+
     try:
         report.put(("ready",))
         t0 = time.monotonic()
         n = 0
-        while time.monotonic() - t0 < run_s:
+        while time.monotonic() - t0 < run_s and not arrived():
             link.publish(Feedback(0.0, 0, -0.5, 0.001 * n, 0.0, 1.0, SafetyState.FOLLOWING))
             if n % 2 == 0:
                 link.send_heartbeat()
@@ -134,7 +149,7 @@ def test_commands_and_feedback_flow_between_processes(rig: tuple[str, str]) -> N
 def test_a_second_master_is_refused_and_cannot_command(rig: tuple[str, str]) -> None:
     endpoint, rig_id = rig
     report = CTX.Queue()
-    slave = _start(_run_slave, endpoint, rig_id, report, 1.0)
+    slave = _start(_run_slave, endpoint, rig_id, report, 20.0, (100, 50))
     opts = TransportOptions(rig_id=rig_id, connect=(endpoint,))
     first = MasterLink(opts, "first")
     second = MasterLink(opts, "second")
@@ -149,10 +164,13 @@ def test_a_second_master_is_refused_and_cannot_command(rig: tuple[str, str]) -> 
             second.send_heartbeat()
             first.send_command(1.0, deadman=True)
             first.send_heartbeat()
-            time.sleep(0.002)
-        _, holder, accepted, rejected, hb_rejected = _wait(report, "done")
-        assert holder == "first"
-        assert accepted == 50 and rejected == 50 and hb_rejected == 50
+            # at 100 Hz, not 500: the streams DROP when their queue is full (a frozen peer must not stall
+            # the sender), and at 500 Hz messages went missing on a loaded host (accepted/rejected/rejected
+            # heartbeats 50/50/49 in a clean-clone run, 50/49/49 locally)
+            time.sleep(0.01)
+        _, holder, accepted, rejected, hb_rejected = _wait(report, "done", timeout_s=25.0)
+        assert (accepted, rejected, hb_rejected) == (50, 50, 50) and holder == "first", \
+            (holder, accepted, rejected, hb_rejected)
     finally:
         first.close()
         second.close()
