@@ -130,10 +130,12 @@ def closed_loop(jobs: int | None) -> None:
     """The evaluation's closed-loop sessions alone: ``evaluate --suite full --closed-loop only``."""
     load = _load()
     out, wall, cpu = _cli(["evaluate", "--suite", "full", "--closed-loop", "only", "--json", *_jobs_args(jobs)])
+    from detection.evaluation.closed_loop import ClosedLoopCase, session_key
+
     runs = json.loads(out)["closed_loop"]["runs"]
     # a session shared by several groups runs once: count its simulated time once
-    distinct = {tuple(r.get(k) for k in ("experiment", "speed_mm_s", "operator", "gap_mm", "detector")): r["duration_s"]
-                for r in runs}
+    distinct = {session_key(ClosedLoopCase(r["group"], r["experiment"], r["speed_mm_s"], r["operator"], r["gap_mm"],
+                                           r["detector"])): r["duration_s"] for r in runs}
     sim_s = sum(distinct.values())
     print(f"evaluate --suite full --closed-loop only: {len(runs)} runs, {len(distinct)} sessions, simulated "
           f"{sim_s:.1f} s, wall {wall:.2f} s, CPU {cpu:.2f} s -> {sim_s / wall:.1f}x real time (wall), "

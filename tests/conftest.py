@@ -83,8 +83,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
     Every test that starts processes of the project (``multiprocess``) or runs threads and sockets on
     the wall clock here (``wallclock``: the in-process rig server, the zenoh links) is in one group, run
-    by one worker one after the other, at normal priority: two such tests at once on the 2-core CI machine are the load at which the rig and the slave
-    miss their periods and the tests fail for reasons outside them. Every other test is grouped with its
+    by one worker one after the other, at normal priority: two such tests at once on the 2-core CI
+    machine are the load at which the rig and the slave miss their periods and the tests fail for
+    reasons outside them. Every other test is grouped with its
     module, so a module's fixtures are built once. The other worker runs those pure tests meanwhile.
     """
     if not config.pluginmanager.hasplugin("xdist"):

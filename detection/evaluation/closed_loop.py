@@ -139,7 +139,7 @@ def summarise(runs: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             missed = sum(1 for r in contacts if not r["detected"])
             false = sum(int(r["false_detections"]) for r in rs)
             # a run whose slave never left DISABLED tested nothing (a start it refuses, a bad case)
-            never_enabled = sum(1 for r in rs if not r.get("enabled", True))
+            never_enabled = sum(1 for r in rs if not r["enabled"])
             pf = _stats([r["peak_contact_force_n"] for r in contacts])
             tr = _stats([r["travel_after_contact_mm"] for r in contacts])
             meets = None
@@ -191,10 +191,12 @@ def closed_loop_results(
     cases = closed_loop_cases(suite, keys)
     # groups overlap (the hurried operator at 9 mm/s on 3.1 is in three): a session is deterministic,
     # so each distinct one runs once and every group that has it gets its result
+    keys_of = [session_key(c) for c in cases]
     slot: dict[tuple[Any, ...], int] = {}
     distinct: list[ClosedLoopCase] = []
-    for c in cases:
-        if slot.setdefault(session_key(c), len(distinct)) == len(distinct):
+    for c, key in zip(cases, keys_of):
+        if key not in slot:
+            slot[key] = len(distinct)
             distinct.append(c)
     if progress:
         progress(f"closed loop: {len(cases)} runs, {len(distinct)} distinct lockstep sessions "
@@ -205,7 +207,7 @@ def closed_loop_results(
         ran = map_cases(run_case, distinct, jobs=jobs, scheduler=scheduler)
     except Exception as exc:  # noqa: BLE001 - another team's module: report, do not crash the evaluation
         return {"available": False, "reason": f"the lockstep session failed: {type(exc).__name__}: {exc}"}
-    runs = [{**ran[slot[session_key(c)]], "group": c.group} for c in cases]
+    runs = [{**ran[slot[key]], "group": c.group} for c, key in zip(cases, keys_of)]
     summary = summarise(runs)
     ratios = approach_ratios(runs)
     return {
@@ -250,7 +252,7 @@ def _markdown(runs: Sequence[dict[str, Any]], summary: dict[str, Any], ratios: d
             parts = ", ".join(f"{e}: {_fmt(v, 3)}" for e, v in r["ratios"].items())
             lines.append(f"- {det}: {parts} (max {_fmt(r['max_ratio'], 3)})")
     bad = [r for r in runs if r["detector"] != "none" and (
-        not r.get("enabled", True) or (r["reached_bone"] and not r["detected"]) or r["false_detections"]
+        not r["enabled"] or (r["reached_bone"] and not r["detected"]) or r["false_detections"]
         or (r["peak_contact_force_n"] or 0.0) > TARGET_PEAK_FORCE_N
         or (r["travel_after_contact_mm"] or 0.0) > TARGET_TRAVEL_MM)]
     if bad:

@@ -327,9 +327,10 @@ def run_session(spec: SessionSpec, rig_params: RigParams | None = None) -> RunRe
     check_config_for_rig(cfg, rig_params)
     speed = speed_mm_s * 1e-3
     contact_pos = rig_params.contact.contact_pos_m
-    if spec.gap_m is not None:
-        check_start_for_slave(cfg, contact_pos - spec.gap_m)
-    rig = SimRig(rig_params, seed=spec.seed, start_pos_m=None if spec.gap_m is None else contact_pos - spec.gap_m)
+    start_pos = None if spec.gap_m is None else contact_pos - spec.gap_m
+    if start_pos is not None:
+        check_start_for_slave(cfg, start_pos)
+    rig = SimRig(rig_params, seed=spec.seed, start_pos_m=start_pos)
     from teleop.slave.core import detector_for
 
     detector: Any = detector_for(cfg, spec.detector)

@@ -33,6 +33,7 @@ def _run(det: str, group: str = "g", *, reached: bool = True, detected: bool = T
             "reached_bone": reached, "detected": detected, "false_detections": false,
             "peak_contact_force_n": peak if reached else 0.1, "travel_after_contact_mm": travel if reached else None,
             "approach_time_s": approach if reached else None, "invariant_violations": 0, "final_state": "X",
+            "enabled": True,
             "operator": "steady"}
 
 

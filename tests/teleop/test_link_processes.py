@@ -58,8 +58,8 @@ def _run_slave(endpoint: str, rig: str, report: mp.Queue, run_s: float,
     """A slave that publishes feedback at 200 Hz and reports what it accepted.
 
     ``until`` = (commands, rejected heartbeats): report as soon as this many commands (accepted or
-    rejected) and rejected master heartbeats have arrived, or after ``run_s`` at the latest. (A fixed
-    window had ended before the last heartbeat on a loaded host: 49 of 50.)
+    rejected) and rejected master heartbeats have arrived, or after ``run_s`` at the latest, so a slow
+    set-up on a loaded host cannot end the window before the last message.
     """
     link = SlaveLink(TransportOptions(rig_id=rig, listen=(endpoint,)), "slave-under-test")
 
@@ -164,9 +164,10 @@ def test_a_second_master_is_refused_and_cannot_command(rig: tuple[str, str]) -> 
             second.send_heartbeat()
             first.send_command(1.0, deadman=True)
             first.send_heartbeat()
-            # at 100 Hz, not 500: the streams DROP when their queue is full (a frozen peer must not stall
-            # the sender), and at 500 Hz messages went missing on a loaded host (accepted/rejected/rejected
-            # heartbeats 50/50/49 in a clean-clone run, 50/49/49 locally)
+            # at 100 Hz, not 500: at 500 Hz messages went missing on a loaded host (accepted/rejected/
+            # rejected heartbeats 50/50/49 in a clean-clone run, 50/49/49 locally). The streams drop rather
+            # than block by design (a frozen peer must not stall the sender); which queue dropped them was
+            # not pinned down. 0 missing in 12 local runs at 100 Hz, 6 of them beside a CPU-bound job
             time.sleep(0.01)
         _, holder, accepted, rejected, hb_rejected = _wait(report, "done", timeout_s=25.0)
         assert (accepted, rejected, hb_rejected) == (50, 50, 50) and holder == "first", \
